@@ -1,0 +1,147 @@
+"""Benchmark runner behind ``spcwarp bench``: times benchmark cases and writes JSON records.
+
+A case module in :mod:`spcwarp.benchmarks` exposes ``run(device: str, *, quick: bool) -> list[dict]``
+and builds its records with :func:`record`, timing with :func:`time_call`. Every record names the
+device, the sizes, the time, the throughput and its ratio to a baseline measured in the same run
+(and, where known, to the hardware limit).
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import platform
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import warp as wp
+
+from spcwarp.runtime import device_description, init
+
+CASE_MODULES = ["shape", "render", "lmap", "gravity"]
+"""Modules of :mod:`spcwarp.benchmarks`, one per stage."""
+
+
+@dataclass(frozen=True)
+class Timing:
+    """Result of :func:`time_call`.
+
+    seconds : float, median wall time of one call (device synchronised)
+    best : float, fastest call, seconds
+    repeats : int, timed calls
+    """
+
+    seconds: float
+    best: float
+    repeats: int
+
+
+def time_call(
+    fn: Callable[[], object], device: str, *, repeats: int = 5, warmup: int = 1, max_seconds: float = 20.0
+) -> Timing:
+    """Median wall time of ``fn()`` on ``device``, synchronising before and after every call.
+
+    Warm-up calls (kernel compilation, allocation) are not timed; stops early after ``max_seconds``.
+    """
+    init()
+    for _ in range(warmup):
+        fn()
+    wp.synchronize_device(device)
+    times: list[float] = []
+    start = time.perf_counter()
+    for _ in range(max(1, repeats)):
+        t0 = time.perf_counter()
+        fn()
+        wp.synchronize_device(device)
+        times.append(time.perf_counter() - t0)
+        if time.perf_counter() - start > max_seconds:
+            break
+    times.sort()
+    return Timing(times[len(times) // 2], times[0], len(times))
+
+
+def record(
+    name: str,
+    device: str,
+    *,
+    sizes: dict,
+    timing: Timing,
+    work: float,
+    unit: str,
+    baseline: str | None = None,
+    baseline_throughput: float | None = None,
+    limit: str | None = None,
+    limit_throughput: float | None = None,
+    extra: dict | None = None,
+) -> dict:
+    """One benchmark record.
+
+    Parameters
+    ----------
+    name : str, the case (e.g. ``"shape.properties"``)
+    device : str, Warp device name
+    sizes : dict, the problem sizes (e.g. ``{"q": 512}``)
+    timing : Timing
+    work : float, units of work done by one call (pairs, rays, bytes ...)
+    unit : str, the name of that unit per second (``"rays/s"``)
+    baseline, baseline_throughput : name and throughput (same unit) of a baseline measured in the same run
+    limit, limit_throughput : name and throughput of the hardware limit (e.g. memory bandwidth)
+    """
+    thr = work / timing.seconds if timing.seconds > 0 else float("inf")
+    rec = {
+        "name": name,
+        "device": device,
+        "device_name": device_description(device),
+        "sizes": sizes,
+        "time_s": timing.seconds,
+        "best_time_s": timing.best,
+        "repeats": timing.repeats,
+        "throughput": thr,
+        "throughput_unit": unit,
+    }
+    if baseline is not None and baseline_throughput:
+        rec["baseline"] = baseline
+        rec["baseline_throughput"] = baseline_throughput
+        rec["ratio_to_baseline"] = thr / baseline_throughput
+    if limit is not None and limit_throughput:
+        rec["limit"] = limit
+        rec["limit_throughput"] = limit_throughput
+        rec["ratio_to_limit"] = thr / limit_throughput
+    if extra:
+        rec.update(extra)
+    return rec
+
+
+def run_benchmarks(
+    devices: list[str], *, only: list[str] | None = None, quick: bool = False, progress: bool = True
+) -> dict:
+    """Run the benchmark cases of every module in ``only`` (default all) on each device.
+
+    Returns
+    -------
+    dict with ``host``, ``warp_version`` and ``records`` (list of :func:`record` dicts)
+    """
+    init()
+    records: list[dict] = []
+    for mod_name in only or CASE_MODULES:
+        try:
+            mod = importlib.import_module(f"spcwarp.benchmarks.{mod_name}")
+        except ModuleNotFoundError as exc:
+            raise ValueError(f"unknown benchmark {mod_name!r}; known: {', '.join(CASE_MODULES)}") from exc
+        for dev in devices:
+            if progress:
+                print(f"bench {mod_name} on {dev} ...", flush=True)
+            records.extend(mod.run(dev, quick=quick))
+    return {
+        "host": platform.node(),
+        "python": platform.python_version(),
+        "warp_version": wp.config.version,
+        "quick": quick,
+        "records": records,
+    }
+
+
+def to_json(result: dict) -> str:
+    """JSON text of a :func:`run_benchmarks` result."""
+    return json.dumps(result, indent=2)

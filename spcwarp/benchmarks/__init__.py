@@ -1,0 +1,1 @@
+"""Benchmark cases run by ``spcwarp bench``, one module per stage."""

@@ -1,0 +1,1 @@
+"""Command-line interface: ``spcwarp`` and its sub-commands, one module per command group."""
