@@ -1,0 +1,57 @@
+"""Warp kernels for L-map creation and the L-map's own height-field BVH (SPEC.md sections 1, 11).
+
+Positions are float32 relative to a host-chosen origin: the shape BVH's origin for ray casts onto a
+shape, the map centre V for the height field. Map pixel ``(i, j)`` is flat element
+``(j + Q) * N + (i + Q)`` of an ``(N, N)`` array (row along u2, column along u1).
+"""
+
+import warp as wp
+
+
+@wp.kernel
+def cast_heights_kernel(
+    mesh: wp.uint64,
+    center: wp.vec3,
+    u1: wp.vec3,
+    u2: wp.vec3,
+    u3: wp.vec3,
+    scale: float,
+    half_size: int,
+    ray_height: float,
+    heights: wp.array(dtype=float),
+    hit: wp.array(dtype=wp.int32),
+):
+    """Heights along u3 of the first surface hit by a ray cast along -u3 from V + x + H u3.
+
+    ``center`` is V relative to the mesh's origin; heights are metres above the plane through V.
+    """
+    tid = wp.tid()
+    n = 2 * half_size + 1
+    i = tid % n - half_size
+    j = tid // n - half_size
+    x = center + (float(i) * scale) * u1 + (float(j) * scale) * u2
+    q = wp.mesh_query_ray(mesh, x + ray_height * u3, -u3, 2.0 * ray_height)
+    if q.result:
+        heights[tid] = ray_height - q.t
+        hit[tid] = 1
+    else:
+        heights[tid] = 0.0
+        hit[tid] = 0
+
+
+@wp.kernel
+def heightfield_points_kernel(
+    heights: wp.array(dtype=float),
+    u1: wp.vec3,
+    u2: wp.vec3,
+    u3: wp.vec3,
+    scale: float,
+    half_size: int,
+    points: wp.array(dtype=wp.vec3),
+):
+    """Vertex positions P - V = x1 u1 + x2 u2 + h u3 of an L-map's height field (one per pixel)."""
+    tid = wp.tid()
+    n = 2 * half_size + 1
+    i = tid % n - half_size
+    j = tid // n - half_size
+    points[tid] = (float(i) * scale) * u1 + (float(j) * scale) * u2 + heights[tid] * u3
