@@ -7,9 +7,16 @@ Grid layout used everywhere in spcwarp: ``vectors[f - 1, j, i]`` is v(i, j, f), 
 
 from __future__ import annotations
 
+import functools
+import os
+import warnings
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
+
+from spcwarp.atomic import atomic_path
+from spcwarp.errors import InputFileError, SpcwarpError
 
 UNITS: dict[str, float] = {"m": 1.0, "km": 1000.0}
 """Length units an ICQ model may be stated in, with their size in metres."""
@@ -58,6 +65,22 @@ def cube_points(q: int) -> np.ndarray:
 
 
 def distinct_index(q: int) -> tuple[np.ndarray, int]:
+    """Seam deduplication: the distinct-vertex id of every label (a fresh copy; see :func:`_distinct_index`).
+
+    Returns
+    -------
+    index : (6, q + 1, q + 1) int64
+        Id in 0 .. n - 1 of the distinct vector each label stands for (labels sharing a cube point
+        share an id; ids follow the first label at which each cube point appears).
+    n : int
+        Number of distinct vectors, 6 q^2 + 2.
+    """
+    index, n = _distinct_index(int(q))
+    return index.copy(), n
+
+
+@functools.lru_cache(maxsize=8)
+def _distinct_index(q: int) -> tuple[np.ndarray, int]:
     """Seam deduplication: the distinct-vertex id of every label.
 
     Returns
@@ -75,8 +98,9 @@ def distinct_index(q: int) -> tuple[np.ndarray, int]:
     order = np.argsort(first)
     rank = np.empty_like(order)
     rank[order] = np.arange(order.size)
-    ids = rank[inverse]
-    return ids.reshape(6, q + 1, q + 1).astype(np.int64), int(order.size)
+    ids = rank[inverse].reshape(6, q + 1, q + 1).astype(np.int64)
+    ids.setflags(write=False)
+    return ids, int(order.size)
 
 
 def quad_labels(q: int) -> np.ndarray:
@@ -181,7 +205,7 @@ class ShapeModel:
 
     def quads(self) -> np.ndarray:
         """Facets as distinct-vertex indices in right-hand order: ``(6 q^2, 4)`` int64."""
-        index, _ = distinct_index(self.q)
+        index, _ = _distinct_index(self.q)
         return index.reshape(-1)[quad_labels(self.q).reshape(-1, 4)]
 
     def triangles(self) -> np.ndarray:
@@ -198,3 +222,559 @@ class ShapeModel:
 
         verts, _ = self.distinct_vertices()
         return trimesh.Trimesh(verts, self.triangles(), process=False)
+
+    def vertex_normals(self) -> np.ndarray:
+        """Outward unit normal at every label: ``(6, q + 1, q + 1, 3)`` float64 (see :func:`vertex_normals`)."""
+        return vertex_normals(self)
+
+    def densify(self) -> ShapeModel:
+        """The model at 2q by bilinear interpolation within each cell (see :func:`densify`)."""
+        return densify(self)
+
+    def seam_report(self, *, rtol: float = 1e-3) -> SeamReport:
+        """Duplicated seam vectors that disagree by more than ``rtol`` x mean radius (see :class:`SeamReport`)."""
+        return seam_report(self, rtol=rtol)
+
+
+def icq_directions(q: int) -> np.ndarray:
+    """Unit direction of every label (the normalised cube point): ``(6, q + 1, q + 1, 3)`` float64."""
+    d = cube_points(q)
+    return d / np.linalg.norm(d, axis=-1, keepdims=True)
+
+
+# ---------------------------------------------------------------------------------------------
+# Seam check
+# ---------------------------------------------------------------------------------------------
+
+DEFAULT_SEAM_RTOL = 1e-3
+"""Default seam tolerance, as a fraction of the model's mean radius.
+
+Published Gaskell models repeat seam vectors that differ by up to ~1e-4 of the body radius (rounding
+of the written digits and independent updates of the faces); 1e-3 lets those through and flags seams
+that are really torn (a wrong face order, a corrupted file).
+"""
+
+
+@dataclass(frozen=True)
+class SeamReport:
+    """Duplicated seam vectors of an ICQ model that disagree with the first label of their cube point.
+
+    Attributes
+    ----------
+    rtol : float
+        Tolerance as a fraction of the mean radius.
+    tolerance : float
+        The same tolerance as a length, in the model's unit.
+    n_duplicates : int
+        Labels that repeat an earlier label's cube point (6 (q+1)^2 - (6 q^2 + 2)).
+    max_difference : float
+        Largest distance between a duplicate and the first label of its cube point, model unit.
+    mismatches : tuple of (int, int, float)
+        ``(label, first_label, distance)`` for every duplicate beyond ``tolerance``; labels are 1-based
+        Lv numbers (the line of a vector in the file is Lv + 1).
+    """
+
+    rtol: float
+    tolerance: float
+    n_duplicates: int
+    max_difference: float
+    mismatches: tuple[tuple[int, int, float], ...]
+
+    @property
+    def ok(self) -> bool:
+        """True when every duplicated seam vector agrees within the tolerance."""
+        return not self.mismatches
+
+    def summary(self) -> str:
+        """One line describing the result."""
+        if self.ok:
+            return (
+                f"seams agree: {self.n_duplicates} duplicated vectors within {self.tolerance:.3g} "
+                f"(max difference {self.max_difference:.3g})"
+            )
+        lab, first, dist = self.mismatches[0]
+        return (
+            f"{len(self.mismatches)} of {self.n_duplicates} duplicated seam vectors disagree by more than "
+            f"{self.tolerance:.3g} ({self.rtol:g} x mean radius); max {self.max_difference:.3g}, "
+            f"first: label {lab} (line {lab + 1}) vs label {first} (line {first + 1}), {dist:.3g}"
+        )
+
+
+def seam_report(model: ShapeModel, *, rtol: float = DEFAULT_SEAM_RTOL) -> SeamReport:
+    """Compare every duplicated seam vector with the first label of its cube point.
+
+    Parameters
+    ----------
+    model : ShapeModel
+    rtol : float, tolerance as a fraction of the mean radius of the distinct vertices
+
+    Returns
+    -------
+    SeamReport
+    """
+    index, n = _distinct_index(model.q)
+    flat = index.reshape(-1)
+    _, first = np.unique(flat, return_index=True)
+    v = model.vectors.reshape(-1, 3)
+    ref_label = first[flat]
+    dup = ref_label != np.arange(flat.size)
+    dist = np.linalg.norm(v - v[ref_label], axis=1)
+    mean_radius = float(np.mean(np.linalg.norm(v[first], axis=1)))
+    tol = rtol * mean_radius
+    bad = np.nonzero(dup & (dist > tol))[0]
+    mism = tuple((int(b) + 1, int(ref_label[b]) + 1, float(dist[b])) for b in bad)
+    return SeamReport(
+        rtol=float(rtol),
+        tolerance=tol,
+        n_duplicates=int(dup.sum()),
+        max_difference=float(dist[dup].max()) if dup.any() else 0.0,
+        mismatches=mism,
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# ICQ files
+# ---------------------------------------------------------------------------------------------
+
+
+def read_icq(
+    path: str | os.PathLike,
+    *,
+    unit: str,
+    return_report: bool = False,
+    seam_rtol: float = DEFAULT_SEAM_RTOL,
+) -> ShapeModel | tuple[ShapeModel, SeamReport]:
+    """Read an ICQ file: q on the first line, then 6 (q+1)^2 vectors "x y z [albedo]" in label order.
+
+    Fortran ``D`` exponents (``1.0D+00``) are accepted; a fourth column is kept as ``albedo``.
+
+    Parameters
+    ----------
+    path : path of the file
+    unit : ``"m"`` or ``"km"``, the length unit the file is written in (ICQ files carry none;
+        published Gaskell models are in km)
+    return_report : bool, also return the :class:`SeamReport`; otherwise a ``UserWarning`` is issued
+        when duplicated seam vectors disagree
+    seam_rtol : float, seam tolerance as a fraction of the mean radius
+
+    Returns
+    -------
+    ShapeModel, or (ShapeModel, SeamReport) when ``return_report``
+
+    Raises
+    ------
+    InputFileError
+        Naming the file and line: empty or truncated file, wrong vector count for the stated q,
+        q not a positive integer, wrong number of fields, non-numeric fields, NaN or infinite values.
+    """
+    unit_scale(unit)
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except UnicodeDecodeError as exc:
+        raise InputFileError(path, f"not a text ICQ file ({exc.reason})") from None
+    lines = text.splitlines()
+    if not lines or not lines[0].strip():
+        raise InputFileError(path, "empty first line; an ICQ file starts with q", 1)
+    head = lines[0].split()
+    if len(head) != 1:
+        raise InputFileError(path, f"the first line must hold q alone, found {lines[0].strip()!r}", 1)
+    try:
+        q = int(head[0])
+    except ValueError:
+        raise InputFileError(path, f"q must be a positive integer, found {head[0]!r}", 1) from None
+    if q <= 0:
+        raise InputFileError(path, f"q must be a positive integer, found {q}", 1)
+    n = 6 * (q + 1) ** 2
+    body = lines[1:]
+    while body and not body[-1].strip():
+        body.pop()
+    if len(body) < n:
+        raise InputFileError(
+            path,
+            f"truncated: q = {q} needs {n} vectors, the file ends after {len(body)}",
+            len(body) + 1,
+        )
+    if len(body) > n:
+        raise InputFileError(
+            path,
+            f"wrong vector count: q = {q} needs {n} vectors, found {len(body)} lines of vectors "
+            f"(first extra line shown)",
+            n + 2,
+        )
+    rows = "\n".join(body).replace("D", "E").replace("d", "e").split("\n")
+    tokens = [r.split() for r in rows]
+    ncols = np.fromiter((len(t) for t in tokens), dtype=np.int64, count=n)
+    ncol = int(ncols[0])
+    if ncol not in (3, 4):
+        raise InputFileError(path, f"expected 3 fields (x y z) or 4 (x y z albedo), found {ncol}", 2)
+    odd = np.nonzero(ncols != ncol)[0]
+    if odd.size:
+        k = int(odd[0])
+        raise InputFileError(path, f"expected {ncol} fields like line 2, found {ncols[k]}", k + 2)
+    try:
+        values = np.array([x for t in tokens for x in t], dtype=np.float64)
+    except ValueError:
+        for k, t in enumerate(tokens):
+            for c, x in enumerate(t):
+                try:
+                    float(x)
+                except ValueError:
+                    raise InputFileError(
+                        path, f"field {c + 1} is not a number: {body[k].split()[c]!r}", k + 2
+                    ) from None
+        raise
+    values = values.reshape(n, ncol)
+    bad = np.nonzero(~np.isfinite(values).all(axis=1))[0]
+    if bad.size:
+        k = int(bad[0])
+        raise InputFileError(path, f"NaN or infinite value: {body[k].strip()!r}", k + 2)
+    vectors = values[:, :3].reshape(6, q + 1, q + 1, 3)
+    albedo = values[:, 3].reshape(6, q + 1, q + 1) if ncol == 4 else None
+    model = ShapeModel(vectors, unit, albedo)
+    report = seam_report(model, rtol=seam_rtol)
+    if return_report:
+        return model, report
+    if not report.ok:
+        warnings.warn(f"{path}: {report.summary()}", UserWarning, stacklevel=2)
+    return model
+
+
+def write_icq(model: ShapeModel, path: str | os.PathLike) -> None:
+    """Write ``model`` as an ICQ file (atomically): q, then 6 (q+1)^2 lines "x y z [albedo]".
+
+    Values are written with 17 significant digits (``%.16e``), so a read gives back the same float64
+    numbers; the file is in ``model.unit`` (not recorded in the file).
+    """
+    q = model.q
+    data = model.vectors.reshape(-1, 3)
+    if model.albedo is not None:
+        data = np.column_stack([data, model.albedo.reshape(-1)])
+    with atomic_path(path) as tmp:
+        with open(tmp, "w") as f:
+            f.write(f"{q:10d}\n")
+            np.savetxt(f, data, fmt="% .16e")
+
+
+# ---------------------------------------------------------------------------------------------
+# Normals and densification
+# ---------------------------------------------------------------------------------------------
+
+_FACE_NORMAL_AXIS = ((2, 1), (1, -1), (0, -1), (1, 1), (0, 1), (2, -1))
+"""(axis, sign) of the outward normal of faces 1..6 of the cube."""
+
+
+def _point_keys(p: np.ndarray, q: int) -> np.ndarray:
+    """Integer key of integer cube points ``p`` (..., 3) with entries in [-q, q]."""
+    m = 2 * q + 1
+    p = p.astype(np.int64) + q
+    return (p[..., 0] * m + p[..., 1]) * m + p[..., 2]
+
+
+def grid_neighbours(q: int) -> np.ndarray:
+    """Distinct-vertex ids of the four grid neighbours of every label, across edges where needed.
+
+    Returns
+    -------
+    (6, q + 1, q + 1, 4) int64
+        Ids of v(i + 1, j), v(i - 1, j), v(i, j + 1), v(i, j - 1) of the label's own face; a step
+        over a face edge lands on the adjacent face's grid point one step from that edge. At the
+        8 cube corners two of the four steps lead to the same vertex (a corner has three neighbours).
+    """
+    cp = cube_points_int(q)
+    index, _ = _distinct_index(q)
+    keys = _point_keys(cp, q).reshape(-1)
+    order = np.argsort(keys, kind="stable")
+    sorted_keys = keys[order]
+    sorted_ids = index.reshape(-1)[order]
+    out = np.empty((6, q + 1, q + 1, 4), dtype=np.int64)
+    for f in range(6):
+        di = cp[f, 0, 1] - cp[f, 0, 0]
+        dj = cp[f, 1, 0] - cp[f, 0, 0]
+        axis, sign = _FACE_NORMAL_AXIS[f]
+        for k, step in enumerate((di, -di, dj, -dj)):
+            p = cp[f] + step
+            over = np.abs(p) > q
+            overshoot = np.where(over, np.abs(p) - q, 0).sum(axis=-1)
+            p = np.clip(p, -q, q)
+            p[..., axis] -= sign * overshoot
+            pos = np.searchsorted(sorted_keys, _point_keys(p, q))
+            out[f, :, :, k] = sorted_ids[pos]
+    return out
+
+
+def vertex_normals(model: ShapeModel) -> np.ndarray:
+    """Outward unit normal at every label (SPEC.md section 7), float64.
+
+    n(i, j, f) is the direction of (v(i, j+1) - v(i, j-1)) x (v(i+1, j) - v(i-1, j)) computed on the
+    seam-deduplicated vertices, with neighbours across an edge taken from the adjacent face; at a
+    cube corner (three neighbours) it is the normal of the triangle of the three. Labels that share
+    a cube point get the same normal.
+
+    Returns
+    -------
+    (6, q + 1, q + 1, 3) float64, unit vectors
+    """
+    verts, _ = model.distinct_vertices()
+    nb = grid_neighbours(model.q)
+    n = np.cross(verts[nb[..., 2]] - verts[nb[..., 3]], verts[nb[..., 0]] - verts[nb[..., 1]])
+    norm = np.linalg.norm(n, axis=-1, keepdims=True)
+    if np.any(norm == 0):
+        raise SpcwarpError("degenerate shape model: a vertex normal has zero length (coincident neighbours)")
+    return n / norm
+
+
+def _densify_grid(g: np.ndarray) -> np.ndarray:
+    """Bilinear refinement of (6, q+1, q+1, ...) to (6, 2q+1, 2q+1, ...); even points are the old points."""
+    q = g.shape[1] - 1
+    out = np.empty((6, 2 * q + 1, 2 * q + 1) + g.shape[3:], dtype=np.float64)
+    out[:, ::2, ::2] = g
+    out[:, 1::2, ::2] = 0.5 * (g[:, :-1, :] + g[:, 1:, :])
+    out[:, ::2, 1::2] = 0.5 * (g[:, :, :-1] + g[:, :, 1:])
+    out[:, 1::2, 1::2] = 0.25 * (g[:, :-1, :-1] + g[:, 1:, :-1] + g[:, :-1, 1:] + g[:, 1:, 1:])
+    return out
+
+
+def densify(model: ShapeModel) -> ShapeModel:
+    """The model at 2q: bilinear interpolation within each cell; even points of the new grid are the old points.
+
+    Edge midpoints depend only on the two edge vectors, so seams stay consistent; albedo (if any) is
+    interpolated the same way.
+    """
+    alb = None if model.albedo is None else _densify_grid(model.albedo)
+    return ShapeModel(_densify_grid(model.vectors), model.unit, alb)
+
+
+# ---------------------------------------------------------------------------------------------
+# Triangle meshes (OBJ, PLY, ...)
+# ---------------------------------------------------------------------------------------------
+
+MESH_SUFFIXES = (".obj", ".ply", ".stl", ".off")
+"""File suffixes read and written as triangle meshes (by trimesh); any other file is an ICQ file."""
+
+
+def is_mesh_path(path: str | os.PathLike) -> bool:
+    """True when ``path`` names a triangle-mesh file (by suffix, see :data:`MESH_SUFFIXES`)."""
+    return Path(path).suffix.lower() in MESH_SUFFIXES
+
+
+def read_mesh(path: str | os.PathLike):
+    """Read a triangle mesh (OBJ, PLY, STL, OFF) as a ``trimesh.Trimesh``, vertices as stored.
+
+    Raises
+    ------
+    InputFileError
+        When trimesh cannot read the file, it has no triangles, or it holds NaN/inf coordinates.
+    """
+    import trimesh
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(2, "no such file", str(path))
+    try:
+        mesh = trimesh.load(str(path), force="mesh", process=False)
+    except Exception as exc:  # trimesh raises many types for bad files
+        raise InputFileError(path, f"cannot read as a triangle mesh: {exc}") from None
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise InputFileError(path, "no triangles found")
+    if not np.all(np.isfinite(mesh.vertices)):
+        raise InputFileError(path, "vertex coordinates contain NaN or infinite values")
+    return mesh
+
+
+def check_closed(mesh, *, name: str = "mesh") -> None:
+    """Raise ``SpcwarpError`` unless the triangle mesh is closed (watertight after merging duplicate vertices)
+    and faces outward (positive signed volume)."""
+    import trimesh
+
+    merged = trimesh.Trimesh(np.asarray(mesh.vertices), np.asarray(mesh.faces), process=True)
+    if not merged.is_watertight:
+        raise SpcwarpError(f"{name}: the triangle mesh is not closed (it has boundary or non-manifold edges)")
+    if not merged.is_winding_consistent:
+        raise SpcwarpError(f"{name}: the triangle mesh's faces are not consistently oriented")
+    if merged.volume <= 0:
+        raise SpcwarpError(f"{name}: the triangle mesh faces inward (negative volume); flip its faces")
+
+
+def write_mesh(shape, path: str | os.PathLike) -> None:
+    """Write a ``ShapeModel`` (triangulated, distinct vertices) or a ``trimesh.Trimesh`` to OBJ/PLY/STL/OFF.
+
+    The format follows the suffix of ``path``; the file is written atomically. Coordinates are in the
+    model's unit (mesh files record none).
+    """
+    if not is_mesh_path(path):
+        raise ValueError(f"{path}: not a mesh file suffix; use one of {', '.join(MESH_SUFFIXES)}")
+    mesh = shape.to_trimesh() if isinstance(shape, ShapeModel) else shape
+    kwargs = {"include_normals": False} if Path(path).suffix.lower() == ".obj" else {}
+    with atomic_path(path) as tmp:
+        mesh.export(str(tmp), **kwargs)
+
+
+# ---------------------------------------------------------------------------------------------
+# Mesh import (radial ray casting)
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ImportReport:
+    """What :func:`import_mesh` found along the ICQ directions.
+
+    Attributes
+    ----------
+    center : (3,) float64, the casting centre, in the model unit
+    n_rays : int, radial lines cast (one per distinct vertex, 6 q^2 + 2)
+    n_multiple : int, radial lines whose first crossing from the centre is not the outermost one
+        (overhangs or caves: there the ICQ model keeps only the outer surface)
+    max_gap : float, largest difference outer - first crossing radius, model unit
+    """
+
+    center: np.ndarray
+    n_rays: int
+    n_multiple: int
+    max_gap: float
+
+
+def _import_setup(mesh, q: int, center):
+    """Shared set-up of :func:`import_mesh` and :func:`import_mesh_reference`."""
+    if int(q) != q or q <= 0:
+        raise ValueError(f"q must be a positive integer, got {q}")
+    q = int(q)
+    verts = np.asarray(mesh.vertices, dtype=np.float64)
+    faces = np.asarray(mesh.faces, dtype=np.int64)
+    if center is None:
+        from spcwarp.properties import mesh_properties
+
+        center = mesh_properties(verts, faces).center_of_mass
+    center = np.asarray(center, dtype=np.float64).reshape(3)
+    if not np.all(np.isfinite(center)):
+        raise ValueError(f"centre must be finite, got {center}")
+    index, n = _distinct_index(q)
+    _, first = np.unique(index.reshape(-1), return_index=True)
+    dirs = icq_directions(q).reshape(-1, 3)[first]
+    return q, verts - center, faces, center, dirs, index
+
+
+def _import_finish(q, r_out, r_in, dirs, index, center, unit, tol, return_report):
+    miss = np.nonzero(r_out < 0)[0]
+    if miss.size:
+        d = dirs[miss[0]]
+        raise SpcwarpError(
+            f"{miss.size} of {r_out.size} ICQ directions never meet the mesh from the centre "
+            f"({center[0]:.6g}, {center[1]:.6g}, {center[2]:.6g}), first along ({d[0]:.4f}, {d[1]:.4f}, "
+            f"{d[2]:.4f}): the centre is outside the body or the mesh is not closed"
+        )
+    pts = center + dirs * r_out[:, None]
+    model = ShapeModel(pts[index], unit)
+    if not return_report:
+        return model
+    gap = r_out - np.where(r_in >= 0, r_in, r_out)
+    rep = ImportReport(center, int(r_out.size), int(np.sum(gap > tol)), float(gap.max()))
+    return model, rep
+
+
+def import_mesh(
+    mesh,
+    q: int,
+    *,
+    unit: str,
+    center=None,
+    device: str | None = None,
+    return_report: bool = False,
+) -> ShapeModel | tuple[ShapeModel, ImportReport]:
+    """Resample a closed triangle mesh into an ICQ model of resolution q by radial ray casting (Warp).
+
+    From the centre, a ray along the ICQ direction of every distinct vertex is cast through a
+    ``wp.Mesh`` BVH and the OUTERMOST crossing kept: v = centre + r_max d. The ICQ model is a radial
+    function, so overhangs are bridged and caves filled: wherever a radial line crosses the surface
+    more than once, only the outer surface survives and the non-star-shaped part of the body is lost
+    (the report counts such directions). Vectors stay in the mesh's own frame (not shifted to the centre).
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh (or anything with ``vertices`` (n, 3) and ``faces`` (m, 3)), closed, outward
+    q : int, ICQ resolution
+    unit : ``"m"`` or ``"km"``, the unit of the mesh coordinates (mesh files record none)
+    center : (3,) float, casting centre in that unit; default the mesh's volume centroid
+    device : Warp device (``"cpu"``, ``"cuda:0"``); default Warp's default device
+    return_report : bool, also return an :class:`ImportReport`
+
+    Returns
+    -------
+    ShapeModel (``unit``), or (ShapeModel, ImportReport)
+
+    Raises
+    ------
+    SpcwarpError
+        When some direction never meets the mesh (centre outside the body, or a mesh with holes).
+
+    Notes
+    -----
+    Float32 on the device: mesh points relative to the centre, radii with ~1e-7 relative error.
+    """
+    import warp as wp
+
+    from spcwarp.kernels.shape import radial_hits_kernel
+    from spcwarp.runtime import init, resolve_device
+
+    init()
+    unit_scale(unit)
+    device = resolve_device(device)
+    q, rel, faces, center, dirs, index = _import_setup(mesh, q, center)
+    r_far = 1.01 * float(np.linalg.norm(rel, axis=1).max()) + 1e-30
+    scale = r_far
+    with wp.ScopedDevice(device):
+        wmesh = wp.Mesh(
+            points=wp.array((rel / scale).astype(np.float32), dtype=wp.vec3),
+            indices=wp.array(faces.astype(np.int32).reshape(-1), dtype=wp.int32),
+        )
+        wdirs = wp.array(dirs.astype(np.float32), dtype=wp.vec3)
+        outer = wp.empty(dirs.shape[0], dtype=float)
+        inner = wp.empty(dirs.shape[0], dtype=float)
+        wp.launch(
+            radial_hits_kernel,
+            dim=dirs.shape[0],
+            inputs=[wmesh.id, wdirs, 1.0, 1e-5, outer, inner],
+            outputs=[],
+        )
+        r_out = outer.numpy().astype(np.float64)
+        r_in = inner.numpy().astype(np.float64)
+    r_out = np.where(r_out >= 0, r_out * scale, -1.0)
+    r_in = np.where(r_in >= 0, r_in * scale, -1.0)
+    return _import_finish(q, r_out, r_in, dirs, index, center, unit, 1e-5 * scale, return_report)
+
+
+def import_mesh_reference(
+    mesh, q: int, *, unit: str, center=None, return_report: bool = False
+) -> ShapeModel | tuple[ShapeModel, ImportReport]:
+    """Float64 numpy reference of :func:`import_mesh`: every ray against every triangle (Moller-Trumbore).
+
+    Same arguments and result; cost O(rays x triangles), so meant for small q and small meshes.
+    """
+    unit_scale(unit)
+    q, rel, faces, center, dirs, index = _import_setup(mesh, q, center)
+    a = rel[faces[:, 0]]
+    e1 = rel[faces[:, 1]] - a
+    e2 = rel[faces[:, 2]] - a
+    n = dirs.shape[0]
+    r_out = np.full(n, -1.0)
+    r_in = np.full(n, -1.0)
+    chunk = max(1, 4_000_000 // max(1, faces.shape[0]))
+    eps = 1e-12
+    for s in range(0, n, chunk):
+        d = dirs[s : s + chunk]  # (m, 3)
+        p = np.cross(d[:, None, :], e2[None])  # (m, T, 3)
+        det = np.einsum("tk,mtk->mt", e1, p)
+        ok = np.abs(det) > 1e-300
+        inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+        tv = -a  # origin - a
+        u = np.einsum("tk,mtk->mt", tv, p) * inv
+        qv = np.cross(tv, e1)  # (T, 3)
+        v = np.einsum("mk,tk->mt", d, qv) * inv
+        t = np.einsum("tk,tk->t", e2, qv)[None, :] * inv
+        hit = ok & (u >= -eps) & (v >= -eps) & (u + v <= 1 + eps) & (t > 0)
+        tt = np.where(hit, t, -1.0)
+        r_out[s : s + chunk] = tt.max(axis=1)
+        r_in[s : s + chunk] = np.where(hit, t, np.inf).min(axis=1)
+    r_in[~np.isfinite(r_in)] = -1.0
+    scale = float(np.linalg.norm(rel, axis=1).max())
+    return _import_finish(q, r_out, r_in, dirs, index, center, unit, 1e-5 * scale, return_report)

@@ -1,0 +1,193 @@
+"""``spcwarp shape info`` and ``spcwarp shape convert``: ICQ models and triangle meshes (OBJ, PLY, STL, OFF).
+
+A file whose suffix is .obj/.ply/.stl/.off is a triangle mesh; any other file is an ICQ file. Neither
+format records a length unit: ``--unit`` states it, default km (the unit of published Gaskell ICQ
+models and of most small-body meshes); every printed number is in that unit.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import numpy as np
+
+from spcwarp.errors import SpcwarpError
+from spcwarp.properties import Properties, mesh_properties, properties
+from spcwarp.shape import (
+    UNITS,
+    ShapeModel,
+    check_closed,
+    import_mesh,
+    is_mesh_path,
+    read_icq,
+    read_mesh,
+    write_icq,
+    write_mesh,
+)
+
+DEFAULT_UNIT = "km"
+"""Unit assumed for shape files when ``--unit`` is not given."""
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``shape`` command group (``info``, ``convert``)."""
+    p = sub.add_parser("shape", help="ICQ shape models and triangle meshes: properties, conversion")
+    ssub = p.add_subparsers(dest="shape_command", metavar="SUBCOMMAND")
+    p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
+
+    unit_help = f"length unit of the file (files record none; default {DEFAULT_UNIT})"
+    pi = ssub.add_parser(
+        "info", help="q, counts, volume, area, centre of mass, principal moments per unit mass"
+    )
+    pi.add_argument("file", help="ICQ file, or a closed triangle mesh (.obj .ply .stl .off)")
+    pi.add_argument("--unit", choices=sorted(UNITS), default=DEFAULT_UNIT, help=unit_help)
+    pi.add_argument("--json", action="store_true", help="print JSON instead of text")
+    pi.add_argument("--device", default=None, help="Warp device for ICQ properties (default: Warp's default)")
+    pi.set_defaults(func=_info)
+
+    pc = ssub.add_parser(
+        "convert",
+        help="ICQ <-> OBJ/PLY (mesh in needs --q for ICQ out; ICQ or mesh resampled at --q by ray casting)",
+    )
+    pc.add_argument("input", help="ICQ file or closed triangle mesh")
+    pc.add_argument("output", help="output file: .obj/.ply/.stl/.off writes a triangle mesh, else ICQ")
+    pc.add_argument(
+        "--q", type=int, default=None, help="resample to this ICQ resolution (required mesh -> ICQ)"
+    )
+    pc.add_argument("--unit", choices=sorted(UNITS), default=DEFAULT_UNIT, help=unit_help)
+    pc.add_argument(
+        "--out-unit", choices=sorted(UNITS), default=None, help="unit of the output (default --unit)"
+    )
+    pc.add_argument(
+        "--center",
+        type=float,
+        nargs=3,
+        metavar=("X", "Y", "Z"),
+        default=None,
+        help="ray-casting centre for resampling, in --unit (default: volume centroid of a mesh, "
+        "origin of an ICQ model)",
+    )
+    pc.add_argument("--device", default=None, help="Warp device for ray casting (default: Warp's default)")
+    pc.set_defaults(func=_convert)
+
+
+def _info(args: argparse.Namespace) -> int:
+    path = args.file
+    if is_mesh_path(path):
+        mesh = read_mesh(path)
+        check_closed(mesh, name=path)
+        props = mesh_properties(mesh.vertices, mesh.faces, unit=args.unit)
+        counts = {
+            "q": None,
+            "vertices": int(len(mesh.vertices)),
+            "facets": int(len(mesh.faces)),
+            "triangles": int(len(mesh.faces)),
+        }
+        fmt = "triangle mesh"
+        seams = None
+    else:
+        model, report = read_icq(path, unit=args.unit, return_report=True)
+        props = properties(model, device=args.device)
+        counts = {
+            "q": model.q,
+            "vertices": model.n_vertices,
+            "facets": model.n_facets,
+            "triangles": model.n_triangles,
+        }
+        fmt = "ICQ"
+        seams = report
+        if not report.ok:
+            print(f"spcwarp: warning: {path}: {report.summary()}", file=sys.stderr)
+    if args.json:
+        out = {"file": str(path), "format": fmt, **counts, **props.to_dict()}
+        if seams is not None:
+            out["seam_mismatches"] = len(seams.mismatches)
+            out["seam_max_difference"] = seams.max_difference
+        print(json.dumps(out, indent=2))
+        return 0
+    print(_info_text(path, fmt, counts, props, seams))
+    return 0
+
+
+def _info_text(path, fmt: str, counts: dict, p: Properties, seams) -> str:
+    u = p.unit
+    q = "" if counts["q"] is None else f", q = {counts['q']}"
+    lines = [
+        f"{path}: {fmt}{q}, unit {u}",
+        f"  vertices {counts['vertices']}, facets {counts['facets']}, triangles {counts['triangles']}",
+        f"  volume                     {p.volume:.10g} {u}^3",
+        f"  area                       {p.area:.10g} {u}^2",
+        "  centre of mass             " + " ".join(f"{x:.6g}" for x in p.center_of_mass) + f" {u}",
+        "  principal moments / mass   "
+        + " ".join(f"{x:.8g}" for x in p.principal_moments_per_mass)
+        + f" {u}^2",
+    ]
+    for k in range(3):
+        ax = p.principal_axes[:, k]
+        lines.append(f"  principal axis {k + 1}           " + " ".join(f"{x:+.6f}" for x in ax))
+    if p.cell_area is not None:
+        lines.append(
+            f"  cell sums (Eq. 13-14)      area {p.cell_area:.10g} {u}^2, volume {p.cell_volume:.10g} {u}^3"
+        )
+    if seams is not None:
+        lines.append(f"  {seams.summary()}")
+    return "\n".join(lines)
+
+
+def _convert(args: argparse.Namespace) -> int:
+    src, dst = args.input, args.output
+    out_unit = args.out_unit or args.unit
+    note = ""
+    if is_mesh_path(src):
+        mesh = read_mesh(src)
+        check_closed(mesh, name=src)
+        if args.q is None and not is_mesh_path(dst):
+            raise SpcwarpError(f"{src}: a triangle mesh needs --q to become an ICQ model")
+        shape = mesh
+        if args.q is not None:
+            shape, rep = import_mesh(
+                mesh, args.q, unit=args.unit, center=args.center, device=args.device, return_report=True
+            )
+            note = _import_note(rep)
+        elif out_unit != args.unit:
+            shape = mesh.copy()
+            shape.vertices = np.asarray(mesh.vertices) * (UNITS[args.unit] / UNITS[out_unit])
+    else:
+        shape = read_icq(src, unit=args.unit)
+        if args.q is not None:
+            center = np.zeros(3) if args.center is None else args.center
+            shape, rep = import_mesh(
+                shape.to_trimesh(),
+                args.q,
+                unit=args.unit,
+                center=center,
+                device=args.device,
+                return_report=True,
+            )
+            note = _import_note(rep)
+    if isinstance(shape, ShapeModel):
+        shape = shape.in_unit(out_unit)
+        if is_mesh_path(dst):
+            write_mesh(shape, dst)
+            what = f"triangle mesh of ICQ q = {shape.q} ({shape.n_vertices} vertices, {shape.n_triangles} triangles)"
+        else:
+            write_icq(shape, dst)
+            what = f"ICQ q = {shape.q} ({6 * (shape.q + 1) ** 2} vectors)"
+    else:
+        if not is_mesh_path(dst):
+            raise SpcwarpError(f"{dst}: a triangle mesh needs --q to become an ICQ model")
+        write_mesh(shape, dst)
+        what = f"triangle mesh ({len(shape.vertices)} vertices, {len(shape.faces)} triangles)"
+    print(f"wrote {dst}: {what}, unit {out_unit}{note}")
+    return 0
+
+
+def _import_note(rep) -> str:
+    if rep.n_multiple == 0:
+        return ""
+    return (
+        f"; {rep.n_multiple} of {rep.n_rays} radial lines cross the surface more than once "
+        f"(overhangs filled, outer surface kept; largest gap {rep.max_gap:.4g})"
+    )
