@@ -1,0 +1,200 @@
+"""Warp kernels for the gravity of a homogeneous ICQ body, summed over bilinear cells (SPEC.md Eq. 15-17).
+
+Each cell is the bilinear patch V(x, y) = V0 + V1 x + V2 y + V3 x y, x, y in [0, 1] (Eq. 16), with
+area element da = (A0 + A1 x + A2 y) dx dy (Eq. 17). For a field point R the kernels accumulate
+
+    u(R) = sum over cells of  integral da . (V - R) / |V - R|      (U = -(G rho / 2) u)
+    w(R) = sum over cells of  integral da / |V - R|                (g = -G rho w)
+
+with a 2 x 2 Gauss-Legendre rule on each (sub)cell. A (sub)cell whose size (longer diagonal) exceeds
+``angle`` times its distance from R is split into four by bilinear interpolation, recursively, up to
+``max_depth`` levels (an explicit stack of packed (ix, iy, depth) integers, no recursion).
+
+Precision: cell coefficients and points are float32 relative to the body centre chosen by the host;
+each (sub)cell's four Gauss terms are summed in float32 and the sum over cells in float64.
+"""
+
+import warp as wp
+
+MAX_DEPTH = 12
+"""Deepest subdivision level the stack supports (a level-d sub-cell has edge 2^-d of the cell)."""
+
+STACK_SIZE = 3 * MAX_DEPTH + 4
+stack_t = wp.types.vector(length=STACK_SIZE, dtype=wp.int32)
+
+GAUSS_LO = wp.constant(0.21132486540518713)  # (1 - 1/sqrt(3)) / 2
+GAUSS_HI = wp.constant(0.78867513459481287)  # (1 + 1/sqrt(3)) / 2
+
+
+@wp.struct
+class GravityCells:
+    """Device view of the per-cell coefficients (all ``n`` long, float32, metres, relative to the origin).
+
+    v0, v1, v2, v3 : Eq. 16 coefficients; a0, a1, a2 : Eq. 17 coefficients (m^2);
+    centre : V(1/2, 1/2); size : the cell's longer diagonal, m; n : number of cells.
+    """
+
+    v0: wp.array(dtype=wp.vec3)
+    v1: wp.array(dtype=wp.vec3)
+    v2: wp.array(dtype=wp.vec3)
+    v3: wp.array(dtype=wp.vec3)
+    a0: wp.array(dtype=wp.vec3)
+    a1: wp.array(dtype=wp.vec3)
+    a2: wp.array(dtype=wp.vec3)
+    centre: wp.array(dtype=wp.vec3)
+    size: wp.array(dtype=wp.float32)
+    n: int
+
+
+@wp.func
+def patch_node(
+    v0: wp.vec3,
+    v1: wp.vec3,
+    v2: wp.vec3,
+    v3: wp.vec3,
+    a0: wp.vec3,
+    a1: wp.vec3,
+    a2: wp.vec3,
+    x: float,
+    y: float,
+    r: wp.vec3,
+) -> wp.vec4:
+    """(da . (V - R) / |V - R|, da / |V - R|) at one point (x, y) of the patch, unit weight."""
+    p = v0 + v1 * x + v2 * y + v3 * (x * y) - r
+    a = a0 + a1 * x + a2 * y
+    l2 = wp.dot(p, p)
+    out = wp.vec4(0.0)
+    if l2 > 0.0:
+        inv = 1.0 / wp.sqrt(l2)
+        out = wp.vec4(wp.dot(a, p) * inv, a[0] * inv, a[1] * inv, a[2] * inv)
+    return out
+
+
+@wp.func
+def patch_gauss(
+    v0: wp.vec3,
+    v1: wp.vec3,
+    v2: wp.vec3,
+    v3: wp.vec3,
+    a0: wp.vec3,
+    a1: wp.vec3,
+    a2: wp.vec3,
+    x0: float,
+    y0: float,
+    w: float,
+    r: wp.vec3,
+) -> wp.vec4:
+    """2 x 2 Gauss rule over the sub-cell [x0, x0 + w] x [y0, y0 + w]: (u, w_x, w_y, w_z) contributions."""
+    xl = x0 + w * GAUSS_LO
+    xh = x0 + w * GAUSS_HI
+    yl = y0 + w * GAUSS_LO
+    yh = y0 + w * GAUSS_HI
+    s = patch_node(v0, v1, v2, v3, a0, a1, a2, xl, yl, r)
+    s += patch_node(v0, v1, v2, v3, a0, a1, a2, xh, yl, r)
+    s += patch_node(v0, v1, v2, v3, a0, a1, a2, xl, yh, r)
+    s += patch_node(v0, v1, v2, v3, a0, a1, a2, xh, yh, r)
+    return s * (0.25 * w * w)
+
+
+@wp.func
+def bilinear(v0: wp.vec3, v1: wp.vec3, v2: wp.vec3, v3: wp.vec3, x: float, y: float) -> wp.vec3:
+    return v0 + v1 * x + v2 * y + v3 * (x * y)
+
+
+@wp.func
+def patch_subdivided(
+    v0: wp.vec3,
+    v1: wp.vec3,
+    v2: wp.vec3,
+    v3: wp.vec3,
+    a0: wp.vec3,
+    a1: wp.vec3,
+    a2: wp.vec3,
+    r: wp.vec3,
+    angle2: float,
+    max_depth: int,
+) -> wp.vec4d:
+    """Recursive bilinear subdivision of one cell (its four children first), float64 sum of the leaves."""
+    st = stack_t()
+    st[0] = 0 | (0 << 12) | (1 << 24)
+    st[1] = 1 | (0 << 12) | (1 << 24)
+    st[2] = 0 | (1 << 12) | (1 << 24)
+    st[3] = 1 | (1 << 12) | (1 << 24)
+    top = int(4)  # noqa: UP018 (a dynamic, mutable loop variable in Warp)
+    acc = wp.vec4d(wp.float64(0.0))
+    while top > 0:
+        top -= 1
+        e = st[top]
+        ix = e & 4095
+        iy = (e >> 12) & 4095
+        dep = e >> 24
+        w = 1.0 / float(1 << dep)
+        x0 = float(ix) * w
+        y0 = float(iy) * w
+        split = int(0)  # noqa: UP018
+        if dep < max_depth:
+            c00 = bilinear(v0, v1, v2, v3, x0, y0)
+            c10 = bilinear(v0, v1, v2, v3, x0 + w, y0)
+            c01 = bilinear(v0, v1, v2, v3, x0, y0 + w)
+            c11 = bilinear(v0, v1, v2, v3, x0 + w, y0 + w)
+            d1 = c11 - c00
+            d2 = c10 - c01
+            s2 = wp.max(wp.dot(d1, d1), wp.dot(d2, d2))
+            dc = (c00 + c10 + c01 + c11) * 0.25 - r
+            if s2 > angle2 * wp.dot(dc, dc):
+                split = 1
+        if split == 1:
+            nd = (dep + 1) << 24
+            st[top] = (2 * ix) | ((2 * iy) << 12) | nd
+            st[top + 1] = (2 * ix + 1) | ((2 * iy) << 12) | nd
+            st[top + 2] = (2 * ix) | ((2 * iy + 1) << 12) | nd
+            st[top + 3] = (2 * ix + 1) | ((2 * iy + 1) << 12) | nd
+            top += 4
+        else:
+            res = patch_gauss(v0, v1, v2, v3, a0, a1, a2, x0, y0, w, r)
+            acc += wp.vec4d(wp.float64(res[0]), wp.float64(res[1]), wp.float64(res[2]), wp.float64(res[3]))
+    return acc
+
+
+@wp.kernel
+def gravity_sum(
+    cells: GravityCells,
+    points: wp.array(dtype=wp.vec3),
+    chunk: int,
+    angle: float,
+    max_depth: int,
+    out_u: wp.array(dtype=wp.float64),
+    out_w: wp.array(dtype=wp.vec3d),
+):
+    """Thread (p, b): point p against cells [b chunk, (b + 1) chunk); float64 atomics into the outputs.
+
+    out_u[p] += sum da . (V - R) / |V - R| (m^2), out_w[p] += sum da / |V - R| (m); both zeroed by the host.
+    """
+    p, b = wp.tid()
+    r = points[p]
+    start = b * chunk
+    end = wp.min(start + chunk, cells.n)
+    angle2 = angle * angle
+    su = wp.float64(0.0)
+    sw = wp.vec3d(wp.float64(0.0))
+    for k in range(start, end):
+        v0 = cells.v0[k]
+        v1 = cells.v1[k]
+        v2 = cells.v2[k]
+        v3 = cells.v3[k]
+        a0 = cells.a0[k]
+        a1 = cells.a1[k]
+        a2 = cells.a2[k]
+        dc = cells.centre[k] - r
+        s = cells.size[k]
+        if s * s <= angle2 * wp.dot(dc, dc) or max_depth == 0:
+            res = patch_gauss(v0, v1, v2, v3, a0, a1, a2, 0.0, 0.0, 1.0, r)
+            su += wp.float64(res[0])
+            sw += wp.vec3d(wp.float64(res[1]), wp.float64(res[2]), wp.float64(res[3]))
+        else:
+            acc = patch_subdivided(v0, v1, v2, v3, a0, a1, a2, r, angle2, max_depth)
+            su += acc[0]
+            sw += wp.vec3d(acc[1], acc[2], acc[3])
+    if end > start:
+        wp.atomic_add(out_u, p, su)
+        wp.atomic_add(out_w, p, sw)
