@@ -1,0 +1,206 @@
+"""Spherical-harmonic kernels (SPEC.md section 8): volume integrals of solid harmonics over signed tetrahedra.
+
+Everything here is float64: the coefficients are sums of millions of small terms of both signs.
+
+Conventions shared with :mod:`spcwarp.harmonics` (which documents them in full):
+
+- Regular solid harmonics in the fully normalised (geodesy, 4 pi, no Condon-Shortley phase) basis,
+  ``E_nm(x) = r^n Pbar_nm(sin phi) exp(i m lambda)``, are built by the recursions
+  ``E_00 = 1``, ``E_mm = sect[m] (x + i y) E_{m-1,m-1}``,
+  ``E_nm = alpha[k] z E_{n-1,m} - beta[k] r^2 E_{n-2,m}`` with ``k = n (n + 1) / 2 + m``.
+- A coefficient index is ``k = n (n + 1) / 2 + m`` (packed lower triangle, m <= n).
+- The body is the signed sum of tetrahedra (origin, a, b, c) over the outward triangles. For a
+  polynomial homogeneous of degree n, ``int_tet f dV = det(a, b, c) / (n + 3) * int_T f(a + u (b - a) +
+  v (c - a)) du dv`` over the reference triangle T; the kernel sums ``det * sum_q w_q E_nm(y_q)`` with a
+  triangle rule (u_q, v_q, w_q) exact to the requested degree, and the host applies ``1 / (n + 3)``.
+"""
+
+import warp as wp
+
+
+@wp.kernel
+def tetra_moments_kernel(
+    vertices: wp.array(dtype=wp.vec3d),
+    triangles: wp.array(dtype=wp.vec3i),
+    rule: wp.array(dtype=wp.vec3d),
+    tri_per_block: int,
+    nmax: int,
+    sect: wp.array(dtype=wp.float64),
+    alpha: wp.array(dtype=wp.float64),
+    beta: wp.array(dtype=wp.float64),
+    out_c: wp.array2d(dtype=wp.float64),
+    out_s: wp.array2d(dtype=wp.float64),
+):
+    """Thread (block b, order m): partial sums over the block's triangles of ``det * w_q * E_nm(y_q)``.
+
+    vertices : (nv,) vec3d, scaled by 1 / reference radius, relative to the frame's origin
+    triangles : (nt,) vec3i, outward (right-hand) vertex indices
+    rule : (nq,) vec3d, (u, v, weight) on the reference triangle, weights summing to 1/2
+    out_c, out_s : (n_blocks, (nmax + 1)(nmax + 2) / 2) float64; the thread adds to ``[b, k(n, m)]``
+        for n = m .. nmax only (no other thread writes there), so no atomics are needed.
+    """
+    b, m = wp.tid()
+    t0 = b * tri_per_block
+    t1 = wp.min(t0 + tri_per_block, triangles.shape[0])
+    zero = wp.float64(0.0)
+    kmm = m * (m + 1) // 2 + m
+    for t in range(t0, t1):
+        tri = triangles[t]
+        p0 = vertices[tri[0]]
+        p1 = vertices[tri[1]]
+        p2 = vertices[tri[2]]
+        det = wp.dot(p0, wp.cross(p1, p2))
+        e1 = p1 - p0
+        e2 = p2 - p0
+        for iq in range(rule.shape[0]):
+            rq = rule[iq]
+            y = p0 + rq[0] * e1 + rq[1] * e2
+            w = rq[2] * det
+            px = y[0]
+            py = y[1]
+            pz = y[2]
+            r2 = wp.dot(y, y)
+            # sectoral E_mm = prod_j sect[j] * (x + i y)^m
+            er = wp.float64(1.0)
+            ei = zero
+            for j in range(1, m + 1):
+                f = sect[j]
+                nr = f * (er * px - ei * py)
+                ni = f * (er * py + ei * px)
+                er = nr
+                ei = ni
+            out_c[b, kmm] = out_c[b, kmm] + w * er
+            out_s[b, kmm] = out_s[b, kmm] + w * ei
+            # column n = m + 1 .. nmax
+            pr = er
+            pi = ei
+            qr = zero
+            qi = zero
+            for n in range(m + 1, nmax + 1):
+                k = n * (n + 1) // 2 + m
+                a = alpha[k] * pz
+                c = beta[k] * r2
+                cr = a * pr - c * qr
+                ci = a * pi - c * qi
+                out_c[b, k] = out_c[b, k] + w * cr
+                out_s[b, k] = out_s[b, k] + w * ci
+                qr = pr
+                qi = pi
+                pr = cr
+                pi = ci
+
+
+@wp.kernel
+def sum_blocks_kernel(partial: wp.array2d(dtype=wp.float64), out: wp.array(dtype=wp.float64)):
+    """out[k] = sum over blocks b of partial[b, k], compensated (Kahan-Neumaier) float64 sum."""
+    k = wp.tid()
+    s = wp.float64(0.0)
+    comp = wp.float64(0.0)
+    for b in range(partial.shape[0]):
+        v = partial[b, k]
+        t = s + v
+        if wp.abs(s) >= wp.abs(v):
+            comp = comp + ((s - t) + v)
+        else:
+            comp = comp + ((v - t) + s)
+        s = t
+    out[k] = s + comp
+
+
+@wp.kernel
+def exterior_field_kernel(
+    points: wp.array(dtype=wp.vec3d),
+    nmax: int,
+    sect: wp.array(dtype=wp.float64),
+    alpha: wp.array(dtype=wp.float64),
+    beta: wp.array(dtype=wp.float64),
+    kc: wp.array(dtype=wp.float64),
+    ks: wp.array(dtype=wp.float64),
+    grad_z: wp.array(dtype=wp.float64),
+    grad_p: wp.array(dtype=wp.float64),
+    grad_m: wp.array(dtype=wp.float64),
+    potential: wp.array(dtype=wp.float64),
+    gradient: wp.array(dtype=wp.vec3d),
+):
+    """Sum of ``Re[(C - i S) Ibar_nm]`` and its gradient at points (scaled by 1 / reference radius).
+
+    ``Ibar_nm(x) = E_nm(x) / r^(2n+1)`` are the exterior (irregular) solid harmonics, built with the
+    same recursion divided by r^2 per step. With coefficient index k(n, m) (see the module docstring),
+    ``kc, ks`` hold C and S up to degree nmax, and ``grad_z, grad_p, grad_m`` the ladder factors:
+    ``d/dz Ibar_nm = -grad_z[k] Ibar_{n+1,m}``, ``(d/dx + i d/dy) Ibar_nm = -grad_p[k] Ibar_{n+1,m+1}``,
+    ``(d/dx - i d/dy) Ibar_nm = grad_m[k] Ibar_{n+1,m-1}`` (m >= 1; m = 0 uses the conjugate of the
+    second). ``sect, alpha, beta`` must reach degree nmax + 1. One thread per point; float64 throughout.
+    """
+    i = wp.tid()
+    x = points[i]
+    inv_r2 = wp.float64(1.0) / wp.dot(x, x)
+    zero = wp.float64(0.0)
+    half = wp.float64(0.5)
+    u = zero
+    gx = zero
+    gy = zero
+    gz = zero
+    # sectoral Ibar_mm of the current order, for m = 0 .. nmax + 1
+    sr = wp.sqrt(inv_r2)
+    si = zero
+    for m in range(0, nmax + 2):
+        if m > 0:
+            f = sect[m] * inv_r2
+            nr = f * (sr * x[0] - si * x[1])
+            ni = f * (sr * x[1] + si * x[0])
+            sr = nr
+            si = ni
+        # walk the column of order m (degree n = m .. nmax + 1); Ibar_{n,m} = (pr, pi)
+        pr = sr
+        pi = si
+        qr = zero
+        qi = zero
+        for n in range(m, nmax + 2):
+            if n > m:
+                k1 = n * (n + 1) // 2 + m
+                a = alpha[k1] * x[2] * inv_r2
+                c = beta[k1] * inv_r2
+                cr = a * pr - c * qr
+                ci = a * pi - c * qi
+                qr = pr
+                qi = pi
+                pr = cr
+                pi = ci
+            # (pr, pi) = Ibar_{n, m}. Contributions of this harmonic:
+            # potential term (n, m) when n <= nmax and m <= n
+            if n <= nmax:
+                k = n * (n + 1) // 2 + m
+                u = u + kc[k] * pr + ks[k] * pi
+            # gradient terms that use Ibar_{n, m} as the degree-(n'+1) harmonic, n' = n - 1
+            if n >= 1:
+                np_ = n - 1
+                # d/dz of (n', m): needs m <= n'
+                if m <= np_:
+                    kk = np_ * (np_ + 1) // 2 + m
+                    g = -grad_z[kk]
+                    gz = gz + g * (kc[kk] * pr + ks[kk] * pi)
+                # (d/dx + i d/dy) of (n', m - 1) = -grad_p * Ibar_{n, m}
+                if m >= 1 and m - 1 <= np_:
+                    kk = np_ * (np_ + 1) // 2 + m - 1
+                    g = -grad_p[kk]
+                    # D+ = g * I ; Re[K D+] and Re[K D+ / i] with K = C - i S
+                    dr = g * pr
+                    di = g * pi
+                    if m - 1 == 0:
+                        # m' = 0: D- = conj(D+); d/dx = Re(D+), d/dy = Im(D+)
+                        gx = gx + kc[kk] * dr
+                        gy = gy + kc[kk] * di
+                    else:
+                        # d/dx I = (D+ + D-) / 2, d/dy I = (D+ - D-) / (2 i)
+                        gx = gx + half * (kc[kk] * dr + ks[kk] * di)
+                        gy = gy + half * (kc[kk] * di - ks[kk] * dr)
+                # (d/dx - i d/dy) of (n', m + 1) = grad_m * Ibar_{n, m}, m' = m + 1 >= 1
+                if m + 1 <= np_:
+                    kk = np_ * (np_ + 1) // 2 + m + 1
+                    g = grad_m[kk]
+                    dr = g * pr
+                    di = g * pi
+                    gx = gx + half * (kc[kk] * dr + ks[kk] * di)
+                    gy = gy + half * (-(kc[kk] * di - ks[kk] * dr))
+    potential[i] = u
+    gradient[i] = wp.vec3d(gx, gy, gz)
