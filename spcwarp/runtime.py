@@ -12,6 +12,9 @@ def init() -> None:
     global _initialised
     if not _initialised:
         wp.config.quiet = True
+        # recent Warp ignores ``quiet``: its banner and module-load messages are INFO-level log records
+        if hasattr(wp.config, "log_level"):
+            wp.config.log_level = wp.LOG_WARNING
         wp.init()
         _initialised = True
 
