@@ -496,8 +496,9 @@ def read_scene(path: str | os.PathLike) -> Scene:
     try:
         stage = Usd.Stage.Open(path)
     except Tf.ErrorException as exc:
-        msg = str(exc).strip().splitlines()[-1] if str(exc).strip() else "unreadable"
-        raise InputFileError(path, f"cannot open as a USD stage: {msg}") from None
+        text = str(exc)
+        msg = "not a valid USD layer" if "Failed to open layer" in text or not text.strip() else text
+        raise InputFileError(path, f"cannot open as a USD stage: {msg.strip()[-300:]}") from None
     if stage is None:
         raise InputFileError(path, "cannot open as a USD stage")
     mpu = float(UsdGeom.GetStageMetersPerUnit(stage))
