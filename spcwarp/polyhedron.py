@@ -46,8 +46,8 @@ class PolyhedronField:
 
     @property
     def inside(self) -> np.ndarray:
-        """(n,) bool: the point is inside the body (solid-angle sum above 2 pi)."""
-        return self.solid_angle > 2.0 * np.pi
+        """(n,) bool: the point is strictly inside the body (solid-angle sum 4 pi; on a face it is 2 pi)."""
+        return self.solid_angle > 3.0 * np.pi
 
     def laplacian(self, density: float) -> np.ndarray:
         """(n,) float64, s^-2: Laplacian of the potential, 4 pi G rho inside, 0 outside (Poisson)."""
