@@ -313,3 +313,32 @@ def flags_ok_kernel(flags: wp.array2d(dtype=wp.uint8), ok: wp.array2d(dtype=wp.u
     if flags[m, p] == wp.uint8(0):
         o = wp.uint8(1)
     ok[m, p] = o
+
+
+@wp.kernel
+def slope_offset_sum_kernel(
+    slopes: wp.array2d(dtype=wp.vec2),
+    slopes0: wp.array2d(dtype=wp.vec2),
+    pixel_ok: wp.array2d(dtype=wp.uint8),
+    sums: wp.array2d(dtype=wp.float64),
+):
+    """sums[m] += (t1 - t01, t2 - t02, 1) over the pixels with pixel_ok != 0; launch dim (M, P)."""
+    m, p = wp.tid()
+    if pixel_ok[m, p] != wp.uint8(0):
+        d = slopes[m, p] - slopes0[m, p]
+        wp.atomic_add(sums, m, 0, wp.float64(d[0]))
+        wp.atomic_add(sums, m, 1, wp.float64(d[1]))
+        wp.atomic_add(sums, m, 2, wp.float64(1.0))
+
+
+@wp.kernel
+def shift_slopes_kernel(
+    slopes: wp.array2d(dtype=wp.vec2), sums: wp.array2d(dtype=wp.float64), out: wp.array2d(dtype=wp.vec2)
+):
+    """out = slopes - mean offset (sums[m, 0:2] / sums[m, 2]); launch dim (M, P)."""
+    m, p = wp.tid()
+    n = sums[m, 2]
+    if n > wp.float64(0.0):
+        out[m, p] = slopes[m, p] - wp.vec2(float(sums[m, 0] / n), float(sums[m, 1] / n))
+    else:
+        out[m, p] = slopes[m, p]

@@ -336,15 +336,20 @@ def solve_slopes_albedo(
     return _to_solution(s, out)
 
 
-def _gain_from_sums(sums: np.ndarray, gain0: np.ndarray, bg0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Solve the (M, K) 2x2 weighted least-squares problems E = Lambda x + Phi, Phi >= 0 (float64)."""
+def _gain_from_sums(
+    sums: np.ndarray, gain0: np.ndarray, bg0: np.ndarray, fit_background: bool = True
+) -> tuple[np.ndarray, np.ndarray]:
+    """Solve the (M, K) 2x2 weighted least-squares problems E = Lambda x + Phi, Phi >= 0 (float64).
+
+    With ``fit_background=False`` Phi stays at ``bg0`` and Lambda alone is fitted.
+    """
     s1, sx, sxx, se, sxe = (sums[..., i] for i in range(5))
     gain = np.array(gain0, dtype=np.float64, copy=True)
     bg = np.array(bg0, dtype=np.float64, copy=True)
     has = (s1 > 0) & (sxx > 0)
     det = sxx * s1 - sx * sx
     # x must vary over the map for Lambda and Phi to be separable
-    sep = has & (det > 1e-9 * sxx * s1)
+    sep = has & (det > 1e-9 * sxx * s1) & fit_background
     with np.errstate(divide="ignore", invalid="ignore"):
         lam2 = (s1 * sxe - sx * se) / det
         phi2 = (sxx * se - sx * sxe) / det
@@ -356,6 +361,8 @@ def _gain_from_sums(sums: np.ndarray, gain0: np.ndarray, bg0: np.ndarray) -> tup
     neg = phi < 0
     phi = np.where(neg, 0.0, phi)
     lam = np.where(neg, lam0, lam)
+    if not fit_background:
+        phi, lam = bg, lam_keep
     gain = np.where(has, lam, gain)
     bg = np.where(has, phi, bg)
     return gain, bg
@@ -385,6 +392,7 @@ def estimate_gain_background(
     pixel_mask=None,
     gain0=None,
     background0=None,
+    fit_background: bool = True,
     device: str | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Re-estimate (Lambda_k, Phi_k) of every image from all usable samples of the map (float64 sums).
@@ -401,6 +409,7 @@ def estimate_gain_background(
     model : photometric model name or id
     pixel_mask : (M?, N, N) bool, pixels to use (default all), e.g. ``flags == 0``
     gain0, background0 : (M?, K) float, previous values (default 1 and 0)
+    fit_background : bool, False keeps Phi = background0 and fits Lambda alone
     device : Warp device for numpy inputs
 
     Returns
@@ -418,7 +427,7 @@ def estimate_gain_background(
     )
     g0 = np.broadcast_to(np.asarray(1.0 if gain0 is None else gain0, np.float64), (s.m, s.k))
     b0 = np.broadcast_to(np.asarray(0.0 if background0 is None else background0, np.float64), (s.m, s.k))
-    gain, bg = _gain_from_sums(sums, g0, b0)
+    gain, bg = _gain_from_sums(sums, g0, b0, fit_background)
     return s.out_images(gain), s.out_images(bg)
 
 
@@ -467,6 +476,8 @@ def solve_photometry(
     min_valid: int = 3,
     cond_limit: float = 1e-5,
     xtol: float = 1e-6,
+    tilt: str = "nominal",
+    fit_background: bool = True,
     device: str | None = None,
 ) -> PhotometrySolution:
     """Alternate the per-pixel solve, the albedo normalisation and the gain/background refit.
@@ -476,6 +487,16 @@ def solve_photometry(
     unflagged pixels. A final per-pixel solve and normalisation follow the last round, so the returned
     solution, gain and background are consistent. Arguments as in :func:`solve_slopes_albedo`;
     ``rounds`` >= 0 refits (0: one solve with the given gain and background, then normalisation).
+
+    ``tilt``: a tilt of the whole map changes every image's brightness by a factor that depends on
+    its Sun direction, exactly like errors of the per-image gains, so photometry alone cannot tell
+    the two apart. With ``"nominal"`` (default) the gains are refitted from the solved slopes shifted
+    so that their mean over the map equals the mean nominal slope: the map's tilt comes from the
+    nominal heights (the constraining shape), as in SPC. ``"free"`` refits from the solved slopes as
+    they are (the tilt then absorbs gain errors). The background Phi is weakly determined (a constant
+    offset is nearly equivalent to a change of albedo and slopes), so it converges slowly and, with
+    gain errors, to a biased value; start it at the best prior value (0 for images of an airless body
+    against black sky) or hold it there with ``fit_background=False`` (then only Lambda is refitted).
 
     Returns
     -------
@@ -488,6 +509,8 @@ def solve_photometry(
     a0 = s.per_pixel(albedo0, "albedo0")
     gain = np.array(np.broadcast_to(np.asarray(gain0, np.float64), (s.m, s.k)))
     bg = np.array(np.broadcast_to(np.asarray(background0, np.float64), (s.m, s.k)))
+    if tilt not in ("nominal", "free"):
+        raise ValueError(f"tilt: expected 'nominal' or 'free', got {tilt!r}")
     opts = dict(model=mid, iterations=iterations, min_valid=min_valid, cond_limit=cond_limit, xtol=xtol)
     ok = wp.empty((s.m, s.p), dtype=wp.uint8, device=s.device)
     sums = wp.zeros((s.m, 2), dtype=wp.float64, device=s.device)
@@ -506,9 +529,20 @@ def solve_photometry(
         gain = gain * mean[:, None]
         return out
 
+    shifted = wp.empty((s.m, s.p), dtype=wp.vec2, device=s.device)
+    tsum = wp.zeros((s.m, 3), dtype=wp.float64, device=s.device)
     for _ in range(int(rounds)):
         out = solve_and_normalise()
-        gain, bg = _gain_from_sums(_gain_sums(s, out[0], out[1], ok, mid), gain, bg)
+        t_fit = out[0]
+        if tilt == "nominal":
+            tsum.zero_()
+            dim = (s.m, s.p)
+            wp.launch(
+                kslopes.slope_offset_sum_kernel, dim=dim, inputs=[out[0], t0, ok, tsum], device=s.device
+            )
+            wp.launch(kslopes.shift_slopes_kernel, dim=dim, inputs=[out[0], tsum, shifted], device=s.device)
+            t_fit = shifted
+        gain, bg = _gain_from_sums(_gain_sums(s, t_fit, out[1], ok, mid), gain, bg, fit_background)
     out = solve_and_normalise()
     return PhotometrySolution(_to_solution(s, out), s.out_images(gain), s.out_images(bg), int(rounds))
 
