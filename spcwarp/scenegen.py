@@ -275,7 +275,7 @@ def elongated(
     subdivisions : int, icosphere level (5 -> 10242 vertices)
     axes_ratio : (b/a, c/a) of the base ellipsoid
     n_craters : int
-    crater_diameter : (min, max) metres; default (4 mesh edges, 0.25 length)
+    crater_diameter : (min, max) metres; default (3 mesh edges, 0.25 length)
     roughness : float, rms relative radial roughness
     albedo_variation : float, maximum relative albedo deviation (mean 1)
     """
@@ -290,8 +290,9 @@ def elongated(
     ang = np.arccos(np.clip(dirs @ saddle_dir, -1, 1))
     radius -= 0.12 * semi[1] * np.exp(-((ang / 0.55) ** 2))
     radius *= 1.0 + roughness * sphere_noise(dirs, _rng(seed, _ROUGH), base_frequency=4.0, octaves=5)
-    edge = float(length) * math.pi / (2.0 * 3.0 * 2**subdivisions)
-    dmin, dmax = crater_diameter or (4.0 * edge, 0.25 * float(length))
+    edge = float(np.prod(semi)) ** (1.0 / 3.0) * 1.1 / 2**subdivisions  # mean icosphere edge, metres
+    dmax_default = 0.25 * float(length)
+    dmin, dmax = crater_diameter or (min(3.0 * edge, 0.2 * dmax_default), dmax_default)
     rc = _rng(seed, _CRATERS)
     centers = _random_dirs(rc, n_craters)
     diam = power_law_sizes(rc, n_craters, dmin, dmax, 2.0)
