@@ -205,9 +205,9 @@ def rubble_pile(
     seed: int = 0,
     length: float = 535.0,
     subdivisions: int = 5,
-    n_boulders: int = 40,
-    boulder_diameter: tuple[float, float] = (8.0, 40.0),
-    roughness: float = 0.012,
+    n_boulders: int = 150,
+    boulder_diameter: tuple[float, float] = (6.0, 40.0),
+    roughness: float = 0.02,
     albedo_variation: float = 0.15,
 ) -> BodyMesh:
     """Itokawa-like rubble pile: two lobes, boulders, rough surface.
@@ -261,7 +261,7 @@ def elongated(
     length: float = 2000.0,
     subdivisions: int = 5,
     axes_ratio: tuple[float, float] = (0.36, 0.33),
-    n_craters: int = 80,
+    n_craters: int = 150,
     crater_diameter: tuple[float, float] | None = None,
     roughness: float = 0.004,
     albedo_variation: float = 0.12,
