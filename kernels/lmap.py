@@ -55,3 +55,22 @@ def heightfield_points_kernel(
     i = tid % n - half_size
     j = tid // n - half_size
     points[tid] = (float(i) * scale) * u1 + (float(j) * scale) * u2 + heights[tid] * u3
+
+
+@wp.kernel
+def closest_point_kernel(
+    mesh: wp.uint64,
+    points: wp.array(dtype=wp.vec3),
+    max_dist: float,
+    face: wp.array(dtype=wp.int32),
+    bary: wp.array(dtype=wp.vec2),
+):
+    """Closest mesh point to each query point: face index (-1 if none within max_dist) and (u, v)."""
+    tid = wp.tid()
+    q = wp.mesh_query_point_no_sign(mesh, points[tid], max_dist)
+    if q.result:
+        face[tid] = q.face
+        bary[tid] = wp.vec2(q.u, q.v)
+    else:
+        face[tid] = -1
+        bary[tid] = wp.vec2(0.0, 0.0)

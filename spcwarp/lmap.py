@@ -13,7 +13,8 @@ Conventions (pinned for every L-map stage)
 - Many maps: a leading map axis (``(M, N, N)``).
 - Orientation made by :func:`create_lmap`: ``u3`` is the area-weighted mean normal of the shape's
   triangles whose centroids lie within the map's footprint radius ``(Q + 1/2) s sqrt(2)`` of the
-  requested point (the nearest triangles when none do); ``u1 = normalize(z_body x u3)`` points east
+  surface point (when fewer than 8 do, the shape is coarser than the map and the smooth normal at the
+  closest surface point is used: vertex normals interpolated barycentrically); ``u1 = normalize(z_body x u3)`` points east
   (increasing longitude), falling back to ``normalize(x_body - (x_body . u3) u3)`` within 1e-6 of the
   poles; ``u2 = u3 x u1`` points north; ``u1 x u2 = u3``.
 - Precision: geometry (V, axes) is float64 on the host; kernels receive map-local float32 positions
@@ -416,17 +417,68 @@ class ShapeBVH:
         return float(e.mean())
 
 
+def vertex_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """Unit area-weighted vertex normals (float64, (n, 3)); zero for unused vertices."""
+    tri = vertices[triangles]
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    vn = np.zeros_like(vertices)
+    for c in range(3):
+        np.add.at(vn, triangles[:, c], cross)
+    norm = np.linalg.norm(vn, axis=1, keepdims=True)
+    return np.divide(vn, norm, out=np.zeros_like(vn), where=norm > 0)
+
+
+def closest_surface_point(bvh: ShapeBVH, point: np.ndarray) -> tuple[np.ndarray, int, tuple[float, float]]:
+    """The closest point of the shape to ``point`` (Warp BVH query).
+
+    Returns
+    -------
+    surface_point : (3,) float64, metres (float32 precision relative to the BVH origin)
+    face : int, the triangle it lies on
+    bary : (u, v), barycentric weights of the triangle's first and second vertices
+    """
+    init()
+    p = wp.array(
+        (np.asarray(point, np.float64) - bvh.origin).astype(np.float32)[None],
+        dtype=wp.vec3,
+        device=bvh.device,
+    )
+    face = wp.zeros(1, dtype=wp.int32, device=bvh.device)
+    bary = wp.zeros(1, dtype=wp.vec2, device=bvh.device)
+    wp.launch(
+        klmap.closest_point_kernel, dim=1, inputs=[bvh.id, p, 1.0e30], outputs=[face, bary], device=bvh.device
+    )
+    f = int(face.numpy()[0])
+    if f < 0:
+        raise ValueError("no closest point on the shape")
+    u, v = (float(x) for x in bary.numpy()[0])
+    t = bvh.vertices[bvh.triangles[f]]
+    return u * t[0] + v * t[1] + (1.0 - u - v) * t[2], f, (u, v)
+
+
 def surface_normal(
-    vertices: np.ndarray, triangles: np.ndarray, point: np.ndarray, radius: float, *, min_triangles: int = 3
+    vertices: np.ndarray,
+    triangles: np.ndarray,
+    point: np.ndarray,
+    radius: float,
+    *,
+    min_triangles: int = 8,
+    bvh: ShapeBVH | None = None,
 ) -> np.ndarray:
-    """Area-weighted mean outward normal of the triangles near a point, float64.
+    """The shape's outward normal around a point, float64.
+
+    The area-weighted mean normal of the triangles whose centroids lie within ``radius`` of
+    ``point``; when fewer than ``min_triangles`` do (a shape coarser than the map), the smooth normal
+    at the closest surface point instead: the area-weighted vertex normals interpolated
+    barycentrically (needs ``bvh``; without it, the ``min_triangles`` nearest triangles are averaged).
 
     Parameters
     ----------
     vertices : (n, 3) float, metres; triangles : (m, 3) int
     point : (3,) float, metres
-    radius : float, metres; triangles whose centroids are within it count
-    min_triangles : int; when fewer lie within ``radius``, the nearest ``min_triangles`` count instead
+    radius : float, metres
+    min_triangles : int
+    bvh : ShapeBVH of the same shape, optional
 
     Returns
     -------
@@ -436,9 +488,14 @@ def surface_normal(
     cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])  # 2 * area * normal
     dist = np.linalg.norm(tri.mean(axis=1) - point, axis=1)
     near = dist <= radius
-    if near.sum() < min_triangles:
-        near = np.argsort(dist)[:min_triangles]
-    n = cross[near].sum(axis=0)
+    if near.sum() >= min_triangles:
+        n = cross[near].sum(axis=0)
+    elif bvh is not None:
+        _, f, (u, v) = closest_surface_point(bvh, point)
+        vn = vertex_normals(bvh.vertices, bvh.triangles)[bvh.triangles[f]]
+        n = u * vn[0] + v * vn[1] + (1.0 - u - v) * vn[2]
+    else:
+        n = cross[np.argsort(dist)[:min_triangles]].sum(axis=0)
     norm = np.linalg.norm(n)
     if norm == 0 or not np.isfinite(norm):
         raise ValueError("the shape's triangles near the point have no defined mean normal")
@@ -535,9 +592,9 @@ def create_lmap(
 
     ``u3`` is the area-weighted normal of the shape's triangles within ``normal_radius`` of
     the surface point below ``point`` (default: the footprint radius ``(Q + 1/2) s sqrt(2)``); u1/u2
-    follow :func:`map_axes`. Two passes: the normal near ``point`` (the nearest triangles when none lie
-    within the radius) gives a first ray along -u3 to the surface, the normal around that surface
-    point gives the final axes. Heights come from rays cast along -u3 onto the shape's BVH; the
+    follow :func:`map_axes` (see :func:`surface_normal` for shapes coarser than the map). Two passes:
+    the normal near ``point`` gives a first ray along -u3 to the surface, the normal around that
+    surface point gives the final axes. Heights come from rays cast along -u3 onto the shape's BVH; the
     centre V is on the surface (the centre pixel has height 0). Pixels whose rays miss the shape are
     ``valid = False`` with height 0. Albedo starts at 1 and ``sigma_h`` at ``inf``.
 
@@ -568,7 +625,7 @@ def create_lmap(
     # two passes: the normal near the given point, then the normal around its surface point
     base = point
     for _ in range(2):
-        axes = map_axes(surface_normal(bvh.vertices, bvh.triangles, base, radius))
+        axes = map_axes(surface_normal(bvh.vertices, bvh.triangles, base, radius, bvh=bvh))
         heights, hit = cast_heights(bvh, base, axes, scale, q, ray_height=ray_height)
         if not hit[q, q]:
             raise ValueError(f"the ray along -u3 through point {point.tolist()} misses the shape")

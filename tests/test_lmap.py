@@ -224,3 +224,16 @@ def test_map_surface_refit(device):
     with pytest.raises(ValueError):
         surf.update(np.zeros((3, 3)))
     del flat
+
+
+def test_create_lmap_on_coarse_icq_ellipsoid(device):
+    """A shape much coarser than the map: u3 is the smooth (vertex-interpolated) normal."""
+    from spcwarp.shape import ShapeModel
+
+    shape = ShapeModel.ellipsoid(16, 1.0, 0.8, 0.6, unit="km")  # facets ~100 m; read in metres
+    m = create_lmap(shape, np.array([1100.0, 0.0, 0.0]), scale=5.0, half_size=10, device=device)
+    np.testing.assert_allclose(m.center, [1000.0, 0.0, 0.0], atol=1e-3)  # an ICQ vertex on the x axis
+    np.testing.assert_allclose(m.axes, [[0, 1, 0], [0, 0, 1], [1, 0, 0]], atol=1e-9)
+    m = create_lmap(shape, np.array([600.0, 400.0, 300.0]), scale=5.0, half_size=10, device=device)
+    g = m.center / np.array([1000.0, 800.0, 600.0]) ** 2  # the ellipsoid's normal
+    assert np.degrees(np.arccos(m.u3 @ (g / np.linalg.norm(g)))) < 1.5
