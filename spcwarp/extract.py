@@ -442,6 +442,13 @@ def extract_many(
             else ShapeBVH(shape, origin=np.mean([m.center for m in lmaps], axis=0), device=dev)
         )
     origin = bvh.origin if bvh is not None else np.zeros(3)
+    for what, d in [("shape BVH", bvh.device if bvh is not None else dev)] + [
+        ("MapSurface", sf.device) for sf in surfaces
+    ]:
+        if str(wp.get_device(d)) != str(wp.get_device(dev)):
+            raise ValueError(
+                f"the {what} is on {d!r} but the images are on {dev!r}; build both on one device"
+            )
 
     # flat heights of all maps and their views
     starts, hs, views = [], [], []
