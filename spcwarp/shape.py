@@ -778,3 +778,203 @@ def import_mesh_reference(
     r_in[~np.isfinite(r_in)] = -1.0
     scale = float(np.linalg.norm(rel, axis=1).max())
     return _import_finish(q, r_out, r_in, dirs, index, center, unit, 1e-5 * scale, return_report)
+
+
+# ---------------------------------------------------------------------------------------------
+# Exact recovery of an ICQ model written as a triangle mesh
+# ---------------------------------------------------------------------------------------------
+
+
+def _cube_rotations() -> np.ndarray:
+    """The 24 proper rotations of the cube as integer matrices, (24, 3, 3)."""
+    import itertools
+
+    mats = []
+    for perm in itertools.permutations(range(3)):
+        for signs in itertools.product((1, -1), repeat=3):
+            m = np.zeros((3, 3), dtype=np.int64)
+            m[np.arange(3), perm] = signs
+            if round(np.linalg.det(m)) == 1:
+                mats.append(m)
+    return np.array(mats)
+
+
+def _quads_from_pairs(t1: np.ndarray, t2: np.ndarray) -> np.ndarray | None:
+    """Quads (x0, x1, w, x2) from triangle pairs (x0, x1, x2), (.., x2, x1, w) sharing one edge; None if not."""
+    quads = np.full((t1.shape[0], 4), -1, dtype=np.int64)
+    found = np.zeros(t1.shape[0], dtype=np.int64)
+    for k in range(3):
+        x0, x1, x2 = t1[:, k], t1[:, (k + 1) % 3], t1[:, (k + 2) % 3]
+        for m in range(3):
+            hit = (t2[:, m] == x2) & (t2[:, (m + 1) % 3] == x1)
+            w = t2[:, (m + 2) % 3]
+            quads[hit] = np.stack([x0, x1, w, x2], axis=1)[hit]
+            found += hit
+    if np.any(found != 1) or np.any(quads < 0):
+        return None
+    return quads
+
+
+def _pair_triangles(faces: np.ndarray) -> list[np.ndarray]:
+    """Candidate quad pairings of a triangulated quad mesh: consecutive triangles, then shared longest edges."""
+    out = []
+    if faces.shape[0] % 2 == 0:
+        qd = _quads_from_pairs(faces[0::2], faces[1::2])
+        if qd is not None:
+            out.append(qd)
+    return out
+
+
+def _pair_by_longest_edge(faces: np.ndarray, verts: np.ndarray) -> np.ndarray | None:
+    e = np.stack([faces, np.roll(faces, -1, axis=1)], axis=-1)  # (m, 3, 2) edges k: (f[k], f[k+1])
+    length = np.linalg.norm(verts[e[..., 0]] - verts[e[..., 1]], axis=-1)
+    k = np.argmax(length, axis=1)
+    le = np.sort(e[np.arange(faces.shape[0]), k], axis=1)
+    key = le[:, 0] * verts.shape[0] + le[:, 1]
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    if ks.size % 2 or np.any(ks[0::2] != ks[1::2]) or np.any(ks[1:-1:2] == ks[2::2]):
+        return None
+    return _quads_from_pairs(faces[order[0::2]], faces[order[1::2]])
+
+
+def recover_icq(mesh, *, unit: str) -> ShapeModel | None:
+    """Recover the ICQ model a triangle mesh was written from, exactly, or ``None`` if it is not one.
+
+    A mesh with 6 q^2 + 2 vertices and 12 q^2 triangles that are the quads of an ICQ grid split along a
+    diagonal (vertex and face order free) is relabelled: triangles are paired into quads (consecutive
+    triangles, or the two sharing their longest edge), the quad grid is walked face by face from a cube
+    corner (a vertex of three quads) in the ICQ face layout, and of the 24 rotations of the cube the
+    one whose label directions best match the vertex directions (seen from the vertex centroid) is
+    kept. The result has the mesh's vertices as its vectors (no resampling); a model of the other
+    diagonal split differs from the mesh only by the quad-vs-triangle difference of each cell.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh (``vertices`` (n, 3), ``faces`` (m, 3)), outward
+    unit : ``"m"`` or ``"km"``, the unit of the mesh coordinates
+
+    Returns
+    -------
+    ShapeModel or None
+    """
+    unit_scale(unit)
+    verts = np.asarray(mesh.vertices, dtype=np.float64)
+    faces = np.asarray(mesh.faces, dtype=np.int64)
+    nv = verts.shape[0]
+    q = int(round(np.sqrt(max(nv - 2, 0) / 6)))
+    if q < 1 or 6 * q * q + 2 != nv or faces.shape[0] != 12 * q * q:
+        return None
+    candidates = _pair_triangles(faces)
+    if not candidates:
+        qd = _pair_by_longest_edge(faces, verts)
+        candidates = [] if qd is None else [qd]
+    for quads in candidates:
+        labels = _label_quad_grid(quads, q, nv)
+        if labels is not None:
+            return _best_rotation(labels, verts, q, unit)
+    return None
+
+
+def _label_quad_grid(quads: np.ndarray, q: int, nv: int) -> np.ndarray | None:
+    """Mesh vertex of every ICQ label, (6, q+1, q+1) int64, for one cube orientation; None if the quads
+    do not form an ICQ grid."""
+    m = quads.shape[0]
+    if m != 6 * q * q:
+        return None
+    a = quads.reshape(-1)
+    b = np.roll(quads, -1, axis=1).reshape(-1)
+    keys = a * nv + b
+    order = np.argsort(keys)
+    skeys = keys[order]
+    if np.any(skeys[1:] == skeys[:-1]):
+        return None
+    count = np.bincount(a, minlength=nv)
+    corners = np.nonzero(count == 3)[0]
+    if corners.size != 8 or np.count_nonzero(count == 4) != nv - 8:
+        return None
+
+    def find(u, v):
+        """(quad, position of u) of the quads holding directed edges u -> v; None if any is missing."""
+        k = np.asarray(u, dtype=np.int64) * nv + np.asarray(v, dtype=np.int64)
+        pos = np.searchsorted(skeys, k)
+        pos = np.minimum(pos, skeys.size - 1)
+        if np.any(skeys[pos] != k):
+            return None
+        e = order[pos]
+        return e // 4, e % 4
+
+    def corner_of(qi, p, s):
+        return quads[qi, (p + s) % 4]
+
+    G = np.full((6, q + 1, q + 1), -1, dtype=np.int64)  # G[f, j, i]
+
+    def fill_face(f: int, g00: int, g10: int) -> bool:
+        G[f, 0, 0], G[f, 0, 1] = g00, g10
+        for j in range(q):  # walk up column 0 with the horizontal edge (G(1,j) -> G(0,j)) of cell (1, j+1)
+            r = find(G[f, j, 1], G[f, j, 0])
+            if r is None:
+                return False
+            qi, p = r
+            G[f, j + 1, 0] = corner_of(qi, p, 2)
+            G[f, j + 1, 1] = corner_of(qi, p, 3)
+        for i in range(1, q):  # column i -> column i + 1 with edges (G(i,j-1) -> G(i,j)) of cells (i+1, j)
+            r = find(G[f, :-1, i], G[f, 1:, i])
+            if r is None:
+                return False
+            qi, p = r
+            G[f, 1:, i + 1] = corner_of(qi, p, 2)
+            G[f, :-1, i + 1] = corner_of(qi, p, 3)
+        return True
+
+    # face 1 from a corner and one of its quads: cell (1, 1) has cycle (1,1) (1,0) (0,0) (0,1)
+    c = int(corners[0])
+    qi = int(np.nonzero(np.any(quads == c, axis=1))[0][0])
+    p = int(np.nonzero(quads[qi] == c)[0][0])
+    if not fill_face(0, c, int(quads[qi, (p + 3) % 4])):
+        return None
+    # faces 2-5 start on face 1's edges, face 6 on face 2's: the first label of their (0,0) and (1,0)
+    # cube points lies on a face already walked (distinct ids follow label order)
+    index, n = _distinct_index(q)
+    flat_i = index.reshape(-1)
+    _, first = np.unique(flat_i, return_index=True)
+    flat_g = G.reshape(-1)
+    for f in (1, 2, 3, 4, 5):
+        g00 = flat_g[first[index[f, 0, 0]]]
+        g10 = flat_g[first[index[f, 0, 1]]]
+        if g00 < 0 or g10 < 0 or not fill_face(f, int(g00), int(g10)):
+            return None
+    # every cube point one vertex, every vertex one cube point, and the quads are the mesh's quads
+    vert_of = np.full(n, -1, dtype=np.int64)
+    vert_of[flat_i] = flat_g
+    if np.any(vert_of[flat_i] != flat_g) or np.unique(vert_of).size != nv:
+        return None
+    ql = G.reshape(-1)[quad_labels(q).reshape(-1, 4)]
+
+    def canonical(x):
+        x = np.sort(x, axis=1)
+        return x[np.lexsort(x.T[::-1])]
+
+    if not np.array_equal(canonical(ql), canonical(quads)):
+        return None
+    return G
+
+
+def _best_rotation(G: np.ndarray, verts: np.ndarray, q: int, unit: str) -> ShapeModel:
+    """Re-orient a labelling by the cube rotation that best aligns label directions with the vertices."""
+    cp = cube_points_int(q)
+    keys = _point_keys(cp, q).reshape(-1)
+    order = np.argsort(keys)
+    skeys, svert = keys[order], G.reshape(-1)[order]
+    d = verts - verts.mean(axis=0)
+    d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)
+    dirs = icq_directions(q).reshape(-1, 3)
+    pts = cp.reshape(-1, 3)
+    sample = np.arange(0, pts.shape[0], max(1, pts.shape[0] // 20000))  # scoring needs no more labels
+
+    def labelling(R, rows):  # label L takes the vertex that sat at cube point R P_L
+        return svert[np.searchsorted(skeys, _point_keys(pts[rows] @ R.T, q))]
+
+    scores = [float(np.einsum("ij,ij->", d[labelling(R, sample)], dirs[sample])) for R in _cube_rotations()]
+    best = labelling(_cube_rotations()[int(np.argmax(scores))], slice(None))
+    return ShapeModel(verts[best].reshape(6, q + 1, q + 1, 3), unit)

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import trimesh
 
 from spcwarp.cli.main import main
 from spcwarp.properties import mesh_properties, properties_reference
@@ -59,10 +60,29 @@ def test_info_mesh_text_and_json(capsys):
     assert "triangle mesh" in text and "volume" in text and "km^3" in text and "0.01728868" in text
 
 
+def test_convert_recovers_icq_mesh_exactly(tmp_path, capsys):
+    icq = tmp_path / "ito.icq"
+    assert main(["shape", "convert", str(ITOKAWA8), str(icq)]) == 0
+    assert "recovered exactly" in capsys.readouterr().out
+    m = read_icq(icq, unit="km")
+    mesh = read_mesh(ITOKAWA8)
+    assert m.q == 8
+    verts, _ = m.distinct_vertices()
+    np.testing.assert_allclose(
+        np.unique(verts, axis=0), np.unique(np.asarray(mesh.vertices), axis=0), atol=1e-15
+    )
+    ref = mesh_properties(mesh.vertices, mesh.faces)
+    # the file splits cells along the other diagonal: the quad-vs-triangle difference only
+    assert properties_reference(m).volume == pytest.approx(ref.volume, rel=3e-3)
+
+
 def test_convert_mesh_to_icq_and_back(tmp_path, capsys):
     icq = tmp_path / "ito.icq"
-    assert main(["shape", "convert", str(ITOKAWA8), str(icq), "--q", "8", "--device", "cpu"]) == 0
-    assert "ICQ q = 8" in capsys.readouterr().out
+    assert (
+        main(["shape", "convert", str(ITOKAWA8), str(icq), "--q", "8", "--resample", "--device", "cpu"]) == 0
+    )
+    out = capsys.readouterr().out
+    assert "ICQ q = 8" in out and "recovered" not in out
     m = read_icq(icq, unit="km")
     assert m.q == 8
     obj = tmp_path / "ito.obj"
@@ -98,7 +118,7 @@ def test_convert_icq_resample(tmp_path, capsys):
         (["info", "{bad}"], "truncated"),
         (["info", "{bad_obj}"], "bad.obj: no triangles found"),
         (["info", "{open_obj}"], "not closed"),
-        (["convert", "{obj}", "{out_icq}"], "needs --q"),
+        (["convert", "{sphere}", "{out_icq}"], "give --q to resample"),
         (["convert", "{obj}", "{out_icq}", "--q", "0"], "q must be a positive integer"),
     ],
 )
@@ -109,12 +129,15 @@ def test_errors_exit_nonzero_with_one_line(tmp_path, capsys, argv_tail, match):
     bad_obj.write_text("nothing here\n")
     open_obj = tmp_path / "open.obj"
     open_obj.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 3 2\nf 1 2 4\n")
+    sphere = tmp_path / "sphere.obj"
+    trimesh.creation.icosphere(subdivisions=2).export(sphere)
     names = {
         "missing": tmp_path / "none.icq",
         "bad": bad,
         "bad_obj": bad_obj,
         "open_obj": open_obj,
         "obj": ITOKAWA8,
+        "sphere": sphere,
         "out_icq": tmp_path / "o.icq",
     }
     argv = ["shape"] + [a.format(**names) for a in argv_tail]

@@ -132,3 +132,71 @@ def test_itokawa_import_at_own_q(shared_data):
     errors = np.array(errors)
     assert np.all(errors[2] < [0.01, 0.015, 0.01]), errors
     assert np.all(errors[0] > errors[1]) and np.all(errors[1] > errors[2]), errors
+
+
+# ------------------------------------------------------------------ exact recovery of ICQ meshes
+
+
+def test_recover_icq_from_shuffled_mesh():
+    from spcwarp.shape import recover_icq
+
+    m = ShapeModel.ellipsoid(7, 3.0, 2.0, 1.5)
+    t = m.to_trimesh()
+    rng = np.random.default_rng(3)
+    perm = rng.permutation(len(t.vertices))
+    inv = np.argsort(perm)
+    faces = inv[np.asarray(t.faces)].reshape(-1, 2, 3)[rng.permutation(len(t.faces) // 2)].reshape(-1, 3)
+    r = recover_icq(trimesh.Trimesh(t.vertices[perm], faces, process=False), unit="km")
+    assert r is not None and r.unit == "km"
+    np.testing.assert_array_equal(r.vectors, m.vectors)  # same labels, same orientation
+
+
+def test_recover_icq_rejects_other_meshes(shared_data):
+    from spcwarp.shape import recover_icq
+
+    assert recover_icq(read_mesh(shared_data / "bennu/sbg_bennu_nolan2013.obj"), unit="km") is None
+    assert recover_icq(trimesh.creation.icosphere(subdivisions=2), unit="m") is None
+    # an ICQ mesh with its triangles out of order is still recognised (pairs by longest edge) ...
+    m = ShapeModel.ellipsoid(3, 1, 1, 1).to_trimesh()
+    f = np.asarray(m.faces).copy()
+    f[[1, 2]] = f[[2, 1]]
+    assert recover_icq(trimesh.Trimesh(m.vertices, f, process=False), unit="m") is not None
+    # ... but right counts (q = 3: 56 vertices, 108 triangles) with one edge flipped across two cells
+    # is not an ICQ grid
+    f = np.asarray(m.faces).copy()
+    x, y, z = f[0]
+    k = next(
+        k
+        for k in range(2, len(f))
+        for r in range(3)
+        if (f[k, r], f[k, (r + 1) % 3]) in ((y, x), (z, y), (x, z))
+    )
+    a, b, c = f[k]
+    shared = {int(x), int(y), int(z)} & {int(a), int(b), int(c)}
+    (u,) = {int(x), int(y), int(z)} - shared
+    (w,) = {int(a), int(b), int(c)} - shared
+    t0 = [int(v) for v in f[0]]
+    i = t0.index(u)
+    p1, p2 = t0[(i + 1) % 3], t0[(i + 2) % 3]  # triangle (u, p1, p2); the other is (p2, p1, w)
+    f[0], f[k] = (u, p1, w), (u, w, p2)
+    flipped = trimesh.Trimesh(m.vertices, f, process=False)
+    assert flipped.is_watertight and flipped.is_winding_consistent
+    assert recover_icq(flipped, unit="m") is None
+
+
+def test_itokawa_recovered_at_own_q_within_quad_triangle_difference(shared_data):
+    from spcwarp.shape import recover_icq
+
+    for q in (8, 16, 32):
+        mesh = read_mesh(shared_data / f"itokawa/sbgat_itokawa_{q}.obj")
+        ref = mesh_properties(mesh.vertices, mesh.faces, unit="km")
+        m = recover_icq(mesh, unit="km")
+        assert m is not None and m.q == q
+        p = properties(m, device="cpu")
+        tol = 3e-3  # the files split each cell along the other diagonal: that difference only
+        assert p.volume == pytest.approx(ref.volume, rel=tol)
+        assert p.area == pytest.approx(ref.area, rel=tol)
+        np.testing.assert_allclose(p.principal_moments_per_mass, ref.principal_moments_per_mass, rtol=tol)
+        # the bilinear cell volume (Eq. 13-14) is the mean of both splits, so it lies between them
+        lo, hi = sorted([p.volume, ref.volume])
+        assert lo <= p.cell_volume <= hi

@@ -23,6 +23,7 @@ from spcwarp.shape import (
     is_mesh_path,
     read_icq,
     read_mesh,
+    recover_icq,
     write_icq,
     write_mesh,
 )
@@ -68,6 +69,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="ray-casting centre for resampling, in --unit (default: volume centroid of a mesh, "
         "origin of an ICQ model)",
+    )
+    pc.add_argument(
+        "--resample",
+        action="store_true",
+        help="ray-cast even when a mesh is an ICQ model written as triangles (by default such a mesh "
+        "is relabelled exactly when --q is absent or equals its q)",
     )
     pc.add_argument("--device", default=None, help="Warp device for ray casting (default: Warp's default)")
     pc.set_defaults(func=_convert)
@@ -143,10 +150,16 @@ def _convert(args: argparse.Namespace) -> int:
     if is_mesh_path(src):
         mesh = read_mesh(src)
         check_closed(mesh, name=src)
-        if args.q is None and not is_mesh_path(dst):
-            raise SpcwarpError(f"{src}: a triangle mesh needs --q to become an ICQ model")
         shape = mesh
-        if args.q is not None:
+        recovered = None
+        if not args.resample and (args.q is not None or not is_mesh_path(dst)):
+            recovered = recover_icq(mesh, unit=args.unit)
+            if recovered is not None and args.q not in (None, recovered.q):
+                recovered = None
+        if recovered is not None:
+            shape = recovered
+            note = "; ICQ grid recovered exactly from the mesh topology (no resampling)"
+        elif args.q is not None:
             shape, rep = import_mesh(
                 mesh, args.q, unit=args.unit, center=args.center, device=args.device, return_report=True
             )
@@ -177,7 +190,9 @@ def _convert(args: argparse.Namespace) -> int:
             what = f"ICQ q = {shape.q} ({6 * (shape.q + 1) ** 2} vectors)"
     else:
         if not is_mesh_path(dst):
-            raise SpcwarpError(f"{dst}: a triangle mesh needs --q to become an ICQ model")
+            raise SpcwarpError(
+                f"{src}: not an ICQ model written as triangles; give --q to resample it into ICQ form"
+            )
         write_mesh(shape, dst)
         what = f"triangle mesh ({len(shape.vertices)} vertices, {len(shape.faces)} triangles)"
     print(f"wrote {dst}: {what}, unit {out_unit}{note}")
