@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -194,3 +195,35 @@ def test_cli_make_and_info(tmp_path, capsys):
     )
     assert "integer" in capsys.readouterr().err
     assert main(["scene", "info", str(tmp_path / "missing.usda")]) == 2
+
+
+SCENES = Path(__file__).resolve().parents[1] / "scenes"
+
+
+@pytest.mark.parametrize(
+    "name,kind,n_views",
+    [
+        ("itokawa_like.usdc", "rubble-pile", 12),
+        ("eros_like.usdc", "elongated", 12),
+        ("lunar_patch.usdc", "terrain", 12),
+        ("tiny_rubble.usda", "rubble-pile", 4),
+    ],
+)
+def test_committed_scenes_load(name, kind, n_views):
+    p = SCENES / name
+    assert p.stat().st_size < 2_000_000
+    sc = read_scene(p)
+    assert sc.metadata["kind"] == kind and len(sc.views) == n_views
+    if kind != "terrain":
+        tm = sc.body.to_trimesh()
+        assert tm.is_watertight and tm.volume > 0
+
+
+def test_committed_tiny_scene_is_what_the_script_makes(tmp_path):
+    """scenes/make_scenes.sh's last command regenerates tiny_rubble.usda byte for byte."""
+    line = [ln for ln in (SCENES / "make_scenes.sh").read_text().splitlines() if "tiny_rubble.usda" in ln][0]
+    args = line.split('"$SPCWARP"')[1].split()
+    out = tmp_path / "tiny_rubble.usda"
+    args[args.index("--out") + 1] = str(out)
+    assert main(args) == 0
+    assert out.read_bytes() == (SCENES / "tiny_rubble.usda").read_bytes()
