@@ -14,7 +14,8 @@ Per ray (:func:`trace_ray`):
   of per-vertex normals;
 - albedo: barycentric interpolation of the per-vertex albedo;
 - cos i = n . S, cos e = n . (-d), phase alpha = acos(S . (-d)) (radians);
-- shadow: when cos i > 0 and the facet faces the Sun, one any-hit ray towards the Sun starting at the hit
+- shadow (when ``shadow_max_t > 0``; 0 switches shadows off): when cos i > 0 and the facet faces the Sun,
+  one any-hit ray towards the Sun starting at the hit
   point lifted along the geometric normal by ``offset_scale * h + 32 eps |P|`` (``h = sqrt(2 area)``
   of the hit triangle, ``eps`` the float32 epsilon), so it never hits its own facet (SPEC.md section 11);
 - radiance = albedo * R(cos i, cos e, alpha) of the photometric model (:mod:`spcwarp.kernels.photometry`),
@@ -136,11 +137,12 @@ def trace_ray(
     if mu0 <= 0.0 or ngs <= 0.0:
         out.shadow = SHADOW_SELF
         return out
-    off = offset_scale * wp.sqrt(area2) + 32.0 * FLOAT32_EPS * wp.length(p)
-    start = p + off * ng
-    if wp.mesh_query_ray_anyhit(mesh, start, sun, shadow_max_t):
-        out.shadow = SHADOW_CAST
-        return out
+    if shadow_max_t > 0.0:
+        off = offset_scale * wp.sqrt(area2) + 32.0 * FLOAT32_EPS * wp.length(p)
+        start = p + off * ng
+        if wp.mesh_query_ray_anyhit(mesh, start, sun, shadow_max_t):
+            out.shadow = SHADOW_CAST
+            return out
     out.radiance = albedo * reflectance(model, mu0, mu, alpha)
     return out
 

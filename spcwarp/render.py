@@ -165,6 +165,9 @@ class MeshModel:
     triangles : (m, 3) int, vertex indices, counter-clockwise seen from outside (outward normals)
     albedo : (n,) float, optional; per-vertex relative albedo (default 1)
     device : str, optional; Warp device (default Warp's default device)
+    bvh_constructor : str, optional
+        ``wp.Mesh`` BVH builder: ``"sah"`` (best queries, built on the CPU), ``"lbvh"`` (fast GPU build),
+        ``"median"``; None = Warp's default (SAH for CPU meshes, LBVH for CUDA meshes).
 
     Attributes
     ----------
@@ -188,6 +191,7 @@ class MeshModel:
         albedo: np.ndarray | None = None,
         *,
         device: str | None = None,
+        bvh_constructor: str | None = None,
     ) -> None:
         init()
         v = np.asarray(vertices, dtype=np.float64)
@@ -218,7 +222,7 @@ class MeshModel:
         self.points = wp.array(rel.astype(np.float32), dtype=wp.vec3, device=self.device)
         self.indices = wp.array(t.astype(np.int32).reshape(-1), dtype=wp.int32, device=self.device)
         self.albedo = wp.array(a, dtype=wp.float32, device=self.device)
-        self.mesh = wp.Mesh(points=self.points, indices=self.indices)
+        self.mesh = wp.Mesh(points=self.points, indices=self.indices, bvh_constructor=bvh_constructor)
         self.vertex_normals = wp.zeros(self.n_vertices, dtype=wp.vec3, device=self.device)
         wp.launch(
             krender.vertex_normals_kernel,
@@ -231,9 +235,15 @@ class MeshModel:
         )
 
     @classmethod
-    def from_body(cls, body, *, device: str | None = None) -> MeshModel:
+    def from_body(cls, body, *, device: str | None = None, bvh_constructor: str | None = None) -> MeshModel:
         """Model of a :class:`spcwarp.scenefile.BodyMesh` (``vertices``, ``triangles``, ``albedo``)."""
-        return cls(body.vertices, body.triangles, getattr(body, "albedo", None), device=device)
+        return cls(
+            body.vertices,
+            body.triangles,
+            getattr(body, "albedo", None),
+            device=device,
+            bvh_constructor=bvh_constructor,
+        )
 
     def __repr__(self) -> str:
         return (
@@ -319,7 +329,7 @@ def render_radiance(
     max_t = dist + 2.0 * model.radius + 1.0
     shadow_max_t = 2.0 * model.radius * 1.001 + 1.0 if settings.shadows else 0.0
 
-    def z(dtype, fill=None):
+    def z(dtype):
         return wp.empty((h, w), dtype=dtype, device=dev)
 
     out = {

@@ -257,6 +257,33 @@ def test_block_on_plane_casts_analytic_shadow(device):
     # the box's own top and sunward faces are lit, the far faces are self-shadowed (code 2)
     on_box = face >= len(pt)
     assert (code[on_box] == 2).any() and (code[on_box] == 0).any()
+    # without shadow rays the same pixels are lit
+    off = render_radiance(mm, cam, sun, photometric_model="lambert", settings=RenderSettings(shadows=False))
+    assert np.all(off["shadow_code"].numpy()[sure_shadow] == 0)
+    np.testing.assert_allclose(off["radiance"].numpy()[sure_shadow], sun[2], rtol=2e-6)
+
+
+@pytest.mark.parametrize("elevation_deg", [0.5, 5.0])
+def test_no_self_shadowing_at_grazing_sun(device, elevation_deg):
+    """A finely tessellated flat plane under a grazing Sun is lit everywhere (no shadow acne)."""
+    pv, pt = _plane(500.0, z=0.0, n=64)
+    pv = pv + np.array([3.0e4, -2.0e4, 0.0])  # away from the frame origin (the model origin follows the mesh)
+    mm = MeshModel(pv, pt, device=device)
+    cam = Camera.look_at(
+        pv.mean(axis=0) + [0.0, -300.0, 1500.0],
+        pv.mean(axis=0),
+        focal_length=0.1,
+        pixel_pitch=5e-4,
+        width=64,
+        height=64,
+    )
+    e = np.radians(elevation_deg)
+    sun = np.array([np.cos(e) * 0.6, np.cos(e) * 0.8, np.sin(e)])
+    out = render_radiance(mm, cam, sun, photometric_model="lambert")
+    vis = out["visible"].numpy().astype(bool)
+    assert vis.all()
+    assert np.all(out["shadow_code"].numpy() == 0)
+    np.testing.assert_allclose(out["radiance"].numpy(), np.sin(e), rtol=1e-4)
 
 
 def test_sphere_above_plane_casts_elliptic_shadow(device):
@@ -400,6 +427,36 @@ def test_frames_are_seeded_differently(device):
     np.testing.assert_array_equal(imgs[0].radiance, imgs[1].radiance)
 
 
+def test_generated_terrain_scene_renders(device):
+    """The library path the L-map stages use: scenegen terrain -> render_scene -> images with metadata."""
+    from spcwarp import scenegen
+
+    scene = scenegen.make_scene(
+        "terrain",
+        seed=2,
+        size=48.0,
+        resolution=1.0,
+        campaign=scenegen.Campaign(n_images=2, image_size=(40, 32)),
+    )
+    imgs = render_scene(scene, device=device)
+    assert len(imgs) == 2
+    for r, v in zip(imgs, scene.views, strict=True):
+        assert r.image.shape == (32, 40) and r.meta.camera.width == 40
+        assert r.meta.name == v.name and r.meta.sensor == v.sensor
+        np.testing.assert_allclose(r.meta.sun_direction, v.sun_direction)
+        vis = r.truth["visible"]
+        assert vis.mean() > 0.5
+        lit = vis & ~r.truth["shadow"]
+        # lit pixels: DN well above the background; radiance = albedo R of the truth angles
+        expect = r.truth["albedo"] * reflectance_reference(
+            MODELS[v.photometric_model],
+            np.cos(r.truth["incidence"]),
+            np.cos(r.truth["emission"]),
+            r.truth["phase"],
+        )
+        np.testing.assert_allclose(r.radiance[lit], expect[lit], atol=2e-6)
+
+
 def test_camera_that_sees_nothing_raises(device):
     v, f = _icosphere(2)
     mm = MeshModel(v, f, device=device)
@@ -429,3 +486,13 @@ def test_bad_inputs():
         MeshModel(np.zeros((3, 3)), np.array([[0, 1, 3]]), device="cpu")
     with pytest.raises(ValueError, match="albedo"):
         MeshModel(np.eye(3), np.array([[0, 1, 2]]), np.ones(2), device="cpu")
+
+
+def test_benchmark_body_is_closed_and_outward():
+    from spcwarp.benchmarks.render import bumpy_sphere
+
+    v, t = bumpy_sphere(10**4)
+    m = trimesh.Trimesh(v, t, process=True)
+    assert abs(len(t) - 10**4) < 300
+    assert m.is_watertight and m.is_winding_consistent
+    assert 0.9 < m.volume / (4.0 / 3.0 * np.pi * 1000.0**3) < 1.1  # positive: outward normals
