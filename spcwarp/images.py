@@ -19,7 +19,10 @@ Which image dtypes each format stores losslessly (anything else raises ``ValueEr
 ``tif``    uint16, uint8, float32, float64
 ``exr``    float16, float32
 ``fits``   float32, float64; uint16/uint8 DN images are stored as float32 (exact: OpenImageIO's
-           FITS writer turns uint16 into int16 with an offset that is not lossless)
+           FITS writer turns uint16 into int16 with an offset that is not lossless). Rows are
+           stored in the FITS convention (the first stored row is the bottom line), so FITS viewers
+           show the image upright; ``astropy.io.fits.getdata`` returns ``np.flipud`` of the spcwarp
+           ``[line, sample]`` array.
 ========== ============================================================================
 
 All files are written atomically (temporary file, then rename); the sidecar is written last, so an

@@ -225,3 +225,17 @@ def test_sensor_noise_statistics():
     out = flt.apply_reference(np.array([[0.25, 1.0]]))
     assert out.dtype == np.float32 and out.tolist() == [[1.0, 2.5]]
     assert float(flt.sigma(10.0)) == 0.0
+
+
+def test_fits_rows_follow_the_fits_convention(tmp_path):
+    """The first data row in a FITS file is the bottom image line (what FITS viewers expect)."""
+    img = np.zeros((H, W), np.float32)
+    img[0, :] = 1.0  # top line
+    img[H - 1, :] = 2.0  # bottom line
+    p = tmp_path / "f.fits"
+    write_image(p, img, _meta())
+    raw = p.read_bytes()
+    header = raw[:2880].decode("ascii")
+    assert "BITPIX  =                  -32" in header
+    data = np.frombuffer(raw[2880 : 2880 + 4 * H * W], ">f4").reshape(H, W)
+    assert np.array_equal(data, np.flipud(img))
