@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -53,13 +54,17 @@ def _scene(n_views: int = 4) -> Scene:
     return Scene(_body(), views, {"kind": "test", "seed": 3}, spin=Spin.from_ra_dec(30, 60, 3600 * 5, 10))
 
 
-@pytest.mark.parametrize("ext", ["usda", "usdc"])
-def test_round_trip(tmp_path, ext):
-    sc = _scene()
+@pytest.mark.parametrize("ext,mpu", [("usda", 1.0), ("usdc", 1.0), ("usda", 0.01)])
+def test_round_trip(tmp_path, ext, mpu):
+    sc = replace(_scene(), meters_per_unit=mpu)
     p = tmp_path / f"s.{ext}"
     write_scene(sc, p)
     r = read_scene(p)
-    assert np.array_equal(r.body.vertices, sc.body.vertices)  # float32-exact vertices survive point3f[]
+    assert r.meters_per_unit == mpu
+    if mpu == 1.0:
+        assert np.array_equal(r.body.vertices, sc.body.vertices)  # float32-exact vertices survive point3f[]
+    else:
+        assert np.abs(r.body.vertices - sc.body.vertices).max() < 1e-7 * 100.0
     assert np.array_equal(r.body.triangles, sc.body.triangles)
     assert np.array_equal(r.body.albedo, sc.body.albedo)
     assert r.metadata == sc.metadata
