@@ -344,3 +344,38 @@ def test_spin_rotation():
     R = s.rotation(1234.5)
     assert np.allclose(R @ R.T, np.eye(3), atol=1e-14) and np.linalg.det(R) == pytest.approx(1.0)
     assert np.allclose(R[:, 2], s.pole) and s.pole[2] == pytest.approx(math.sin(math.radians(-40)))
+
+
+def test_translated_body_and_animated_parent(tmp_path):
+    """World -> body uses the body's full (translated, rotating) transform; camera parents are composed."""
+    path = tmp_path / "anim.usda"
+    stage = Usd.Stage.CreateNew(str(path))
+    UsdGeom.SetStageMetersPerUnit(stage, 2.0)  # scene unit = 2 m
+    v, f = icosphere(1)
+    m = UsdGeom.Mesh.Define(stage, "/Body")
+    m.CreatePointsAttr(Vt.Vec3fArray.FromNumpy((10 * v).astype(np.float32)))
+    m.CreateFaceVertexCountsAttr([3] * len(f))
+    m.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(f.reshape(-1).astype(np.int32)))
+    m.AddTranslateOp().Set(Gf.Vec3d(100, 0, 0))
+    rx = m.AddRotateXOp()
+    rx.Set(0.0, 0.0)
+    rx.Set(30.0, 10.0)
+    sc_xf = UsdGeom.Xform.Define(stage, "/Craft")
+    tr = sc_xf.AddTranslateOp()
+    tr.Set(Gf.Vec3d(100, 0, 200), 0.0)
+    tr.Set(Gf.Vec3d(100, -50, 200), 10.0)
+    UsdGeom.Camera.Define(stage, "/Craft/Cam")  # looks down -z at the body from above
+    sun = UsdLux.DistantLight.Define(stage, "/Sun")
+    sun.AddRotateYOp().Set(90.0)  # local +Z -> world +X
+    stage.GetRootLayer().Save()
+    sc = read_scene(path)
+    assert len(sc.views) == 2
+    for v, t in zip(sc.views, (0.0, 10.0), strict=True):
+        a = math.radians(30.0 * t / 10.0)
+        Rb = np.array([[1, 0, 0], [0, math.cos(a), -math.sin(a)], [0, math.sin(a), math.cos(a)]])
+        cam_world = np.array([100.0, -5.0 * t, 200.0])
+        expect_w = 2.0 * Rb.T @ (cam_world - [100.0, 0, 0])
+        assert np.allclose(v.camera.position, expect_w, atol=1e-9)
+        assert np.allclose(v.camera.axes[2], Rb.T @ [0, 0, -1], atol=1e-12)
+        assert np.allclose(v.sun_direction, Rb.T @ [1, 0, 0], atol=1e-12)
+    assert np.allclose(np.linalg.norm(sc.body.vertices, axis=1), 20.0, rtol=1e-6)  # 10 units x 2 m

@@ -227,3 +227,16 @@ def test_committed_tiny_scene_is_what_the_script_makes(tmp_path):
     args[args.index("--out") + 1] = str(out)
     assert main(args) == 0
     assert out.read_bytes() == (SCENES / "tiny_rubble.usda").read_bytes()
+
+
+def test_close_up_campaign_aims_at_surface_targets():
+    body = elongated(seed=0, subdivisions=3, n_craters=10)
+    camp = Campaign(n_images=5, image_size=(32, 32), look_at="target", gsd_m=2.0)
+    views, _ = design_views(body, camp, kind="elongated", seed=0)
+    tm = trimesh.Trimesh(body.vertices, body.triangles, process=False)
+    for v in views:
+        c = v.camera
+        hit, _, _ = tm.ray.intersects_location([c.position], [c.axes[2]], multiple_hits=False)
+        assert len(hit) == 1  # the boresight meets the body
+        dist = np.linalg.norm(hit[0] - c.position)
+        assert c.gsd(dist) == pytest.approx(2.0, rel=1e-6)
