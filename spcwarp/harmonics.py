@@ -22,8 +22,11 @@ Method
 The body is the signed sum of the tetrahedra (origin, a, b, c) over its outward triangles, which holds
 for any closed surface, star-shaped or not. Each ``E_nm`` is homogeneous of degree n, so over a
 tetrahedron ``int E_nm dV = det(a, b, c) / (n + 3) * int_T E_nm(a + u (b - a) + v (c - a)) du dv``: a
-surface integral over the triangle, done with a collapsed Gauss-Jacobi rule exact for polynomials of
-degree ``degree``. The coefficients are therefore *exact* for the polyhedron (to float64 rounding). The
+surface integral over the triangle, done with a collapsed Gauss-Jacobi rule. With the rule exact for
+polynomials of degree N (``rule="exact"``) the coefficients are *exact* for the polyhedron (to float64
+rounding); the default ``rule="auto"`` climbs through cheaper rules (degree 3, 7, 11, ...) and stops
+when the estimated error is below 1e-15 of the coefficient scale (on fine meshes several times faster,
+same result to rounding). The
 Warp kernel (:mod:`spcwarp.kernels.harmonics`) evaluates ``E_nm`` with the standard stable recursions
 and accumulates in float64 (per-block partial sums, then a compensated sum over blocks); a plain numpy
 float64 implementation of the same formula (:func:`mesh_coefficients_reference`) is kept as the test
@@ -254,9 +257,11 @@ def _finish(
 
 
 def mesh_coefficients_reference(
-    shape: Any, degree: int, *, ref_radius: float, rule_degree: int | None = None
+    shape: Any, degree: int, *, ref_radius: float, rule: str | int = "exact"
 ) -> tuple[np.ndarray, np.ndarray]:
     """Numpy float64 reference of :func:`mesh_coefficients` (same formula, no degree limit check).
+
+    ``rule`` is ``"exact"`` or a rule degree (no ``"auto"``).
 
     Parameters and returns as :func:`mesh_coefficients`. Slow: for tests at small degree.
     """
@@ -266,7 +271,10 @@ def mesh_coefficients_reference(
     v = vertices / float(ref_radius)
     a, b, c = (v[triangles[:, i]] for i in range(3))
     det = np.einsum("ij,ij->i", a, np.cross(b, c))
-    rule = triangle_rule(degree if rule_degree is None else rule_degree)
+    rules = _rule_degrees(rule, degree)
+    if len(rules) != 1:
+        raise ValueError("the reference takes a fixed rule ('exact' or a degree)")
+    rule = triangle_rule(rules[0])
     nc = n_coefficients(degree)
     sc, ss = np.zeros(nc), np.zeros(nc)
     for u, w, wt in rule:
@@ -278,10 +286,26 @@ def mesh_coefficients_reference(
 
 
 def _block_count(n_triangles: int, degree: int, is_cuda: bool) -> int:
-    if not is_cuda:
-        return max(1, min(n_triangles, 256))
-    budget = 256 * 2**20 // (16 * n_coefficients(degree))  # partial sums within ~256 MiB
+    """Blocks of >= 16 triangles, their partial sums within 256 MiB (CUDA) or 64 MiB (CPU)."""
+    budget = (256 if is_cuda else 64) * 2**20 // (16 * n_coefficients(degree))
     return max(1, min(budget, -(-n_triangles // 16)))
+
+
+AUTO_TOLERANCE = 1e-15
+"""``rule="auto"`` accepts a rule when its (estimated) error is below this, per coefficient, relative to
+``max(1, r_max / R)^n`` (the size bound of degree-n coefficients of a body within radius r_max)."""
+
+
+def _rule_degrees(rule: str | int, degree: int) -> list[int]:
+    """The rule degrees to try, in order: one for a fixed rule, a ladder 3, 7, 11, ... for ``"auto"``."""
+    if rule == "exact":
+        return [degree]
+    if rule == "auto":
+        ladder = list(range(3, degree, 4))
+        return [*ladder, degree] if len(ladder) >= 1 else [degree]
+    if isinstance(rule, (int, np.integer)) and not isinstance(rule, bool) and rule >= 0:
+        return [int(rule)]
+    raise ValueError(f"rule must be 'auto', 'exact' or a non-negative polynomial degree, got {rule!r}")
 
 
 def mesh_coefficients(
@@ -290,7 +314,7 @@ def mesh_coefficients(
     *,
     ref_radius: float,
     device: str | None = None,
-    rule_degree: int | None = None,
+    rule: str | int = "auto",
 ) -> tuple[np.ndarray, np.ndarray]:
     """Fully normalised C_nm, S_nm of a homogeneous closed triangle mesh about its frame's origin.
 
@@ -301,9 +325,14 @@ def mesh_coefficients(
     degree : int, highest degree N (checked against :func:`max_model_degree`)
     ref_radius : float, reference radius R in the mesh's length unit (> 0)
     device : str, Warp device (default Warp's); all sums are float64 on the device
-    rule_degree : int, optional
-        Polynomial degree the triangle rule integrates exactly (default ``degree``: exact for the
-        polyhedron). A lower value is faster and only approximate.
+    rule : ``"auto"``, ``"exact"`` or int
+        The triangle rule. ``"exact"``: exact for polynomials of degree N, so the result is exact for
+        the polyhedron (cost grows as N^4 per triangle). An int p: exact to degree p only
+        (approximate for p < N). ``"auto"`` (default): rules of degree 3, 7, 11, ... until two successive ones
+        agree to :data:`AUTO_TOLERANCE` (scaled by ``max(1, r_max / R)^n``), or their changes fall so fast
+        that the next change would (geometric extrapolation), then the finer one; it ends at the exact
+        rule if neither happens. On fine meshes (small facets against the radius) it is several times
+        faster than ``"exact"`` and agrees with it to rounding.
 
     Returns
     -------
@@ -313,10 +342,10 @@ def mesh_coefficients(
     vertices, triangles = _mesh(shape)
     _check_request(degree, ref_radius, len(vertices))
     degree = int(degree)
+    ladder = _rule_degrees(rule, degree)
     dev = wp.get_device(device)
     v = vertices / float(ref_radius)
     tab = _tables(degree)
-    rule = triangle_rule(degree if rule_degree is None else int(rule_degree))
     nt = len(triangles)
     n_blocks = _block_count(nt, degree, dev.is_cuda)
     per_block = -(-nt // n_blocks)
@@ -325,25 +354,52 @@ def mesh_coefficients(
     f64 = wp.float64
     d_v = wp.array(v, dtype=wp.vec3d, device=dev)
     d_t = wp.array(triangles.astype(np.int32), dtype=wp.vec3i, device=dev)
-    d_rule = wp.array(rule, dtype=wp.vec3d, device=dev)
     d_sect = wp.array(tab.sect, dtype=f64, device=dev)
     d_alpha = wp.array(tab.alpha, dtype=f64, device=dev)
     d_beta = wp.array(tab.beta, dtype=f64, device=dev)
-    part_c = wp.zeros((n_blocks, nc), dtype=f64, device=dev)
-    part_s = wp.zeros((n_blocks, nc), dtype=f64, device=dev)
-    wp.launch(
-        kh.tetra_moments_kernel,
-        dim=(n_blocks, degree + 1),
-        inputs=[d_v, d_t, d_rule, per_block, degree, d_sect, d_alpha, d_beta, part_c, part_s],
-        device=dev,
-    )
-    sum_c = wp.zeros(nc, dtype=f64, device=dev)
-    sum_s = wp.zeros(nc, dtype=f64, device=dev)
-    wp.launch(kh.sum_blocks_kernel, dim=nc, inputs=[part_c, sum_c], device=dev)
-    wp.launch(kh.sum_blocks_kernel, dim=nc, inputs=[part_s, sum_s], device=dev)
+    part_c = wp.empty((n_blocks, nc), dtype=f64, device=dev)
+    part_s = wp.empty((n_blocks, nc), dtype=f64, device=dev)
+    sum_c = wp.empty(nc, dtype=f64, device=dev)
+    sum_s = wp.empty(nc, dtype=f64, device=dev)
     a, b, c = (v[triangles[:, i]] for i in range(3))
     volume = float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
-    return _finish(sum_c.numpy(), sum_s.numpy(), degree, volume)
+    n, _ = np.tril_indices(degree + 1)
+    scale = max(1.0, float(np.linalg.norm(v, axis=1).max())) ** n
+
+    def run(rule_degree: int) -> tuple[np.ndarray, np.ndarray]:
+        d_rule = wp.array(triangle_rule(rule_degree), dtype=wp.vec3d, device=dev)
+        part_c.zero_()
+        part_s.zero_()
+        wp.launch(
+            kh.tetra_moments_kernel,
+            dim=(n_blocks, degree + 1),
+            inputs=[d_v, d_t, d_rule, per_block, degree, d_sect, d_alpha, d_beta, part_c, part_s],
+            device=dev,
+        )
+        wp.launch(kh.sum_blocks_kernel, dim=nc, inputs=[part_c, sum_c], device=dev)
+        wp.launch(kh.sum_blocks_kernel, dim=nc, inputs=[part_s, sum_s], device=dev)
+        return sum_c.numpy().copy(), sum_s.numpy().copy()  # (on CPU .numpy() is a view)
+
+    def normalised(sums):
+        # packed coefficients, each divided by its size bound
+        return np.concatenate(sums) / np.tile((n + 3.0) * (2.0 * n + 1.0) * volume * scale, 2)
+
+    sums = run(ladder[0])
+    previous_change = np.inf
+    for p in ladder[1:]:
+        finer = run(p)
+        change = float(np.abs(normalised(finer) - normalised(sums)).max())
+        sums = finer
+        # accept the finer rule when the change is below tolerance, or when the changes fall fast and
+        # the next one (extrapolated geometrically) would be
+        if change <= AUTO_TOLERANCE or (
+            np.isfinite(previous_change)
+            and change <= 1e-2 * previous_change
+            and change * change / previous_change <= AUTO_TOLERANCE
+        ):
+            break
+        previous_change = change
+    return _finish(sums[0], sums[1], degree, volume)
 
 
 # -- fields ---------------------------------------------------------------------------------------
@@ -422,6 +478,7 @@ def homogeneous_field(
     density: float,
     unit: str | None = None,
     device: str | None = None,
+    rule: str | int = "auto",
 ) -> HarmonicField:
     """The harmonic field of a homogeneous shape (coefficients by :func:`mesh_coefficients`), in SI units.
 
@@ -433,6 +490,7 @@ def homogeneous_field(
     density : float, kg/m^3 (> 0)
     unit : str, the mesh's length unit when ``shape`` has none (``"m"`` or ``"km"``; default ``"m"``)
     device : str, Warp device
+    rule : the triangle rule, as :func:`mesh_coefficients`
 
     Returns
     -------
@@ -444,7 +502,7 @@ def homogeneous_field(
         raise ValueError(f"density must be positive, got {density}")
     scale = unit_scale(getattr(shape, "unit", None) or unit or "m")
     vertices, triangles = _mesh(shape)
-    c, s = mesh_coefficients((vertices, triangles), degree, ref_radius=ref_radius, device=device)
+    c, s = mesh_coefficients((vertices, triangles), degree, ref_radius=ref_radius, device=device, rule=rule)
     volume = mesh_volume(vertices, triangles) * scale**3
     return HarmonicField(gm=G * density * volume, ref_radius=ref_radius * scale, C=c, S=s)
 

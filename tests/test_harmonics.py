@@ -77,18 +77,34 @@ def test_kernel_matches_numpy_reference(device):
     shape = ShapeModel.ellipsoid(6, 1.4, 1.0, 0.7)
     v, t = _mesh(shape)
     v = v + np.array([0.05, -0.03, 0.02])  # off-centre: odd terms nonzero
-    for rule_degree in (None, 4):
-        c, s = h.mesh_coefficients((v, t), 10, ref_radius=1.3, device=device, rule_degree=rule_degree)
-        cr, sr = h.mesh_coefficients_reference((v, t), 10, ref_radius=1.3, rule_degree=rule_degree)
+    for rule in ("exact", 4):
+        c, s = h.mesh_coefficients((v, t), 10, ref_radius=1.3, device=device, rule=rule)
+        cr, sr = h.mesh_coefficients_reference((v, t), 10, ref_radius=1.3, rule=rule)
         np.testing.assert_allclose(c, cr, rtol=0, atol=2e-15)
         np.testing.assert_allclose(s, sr, rtol=0, atol=2e-15)
         assert np.abs(c[1:]).max() > 1e-3 and np.abs(s).max() > 1e-3
 
 
+def test_auto_rule_matches_exact(shared_data):
+    import trimesh
+
+    m = trimesh.load(str(shared_data / "itokawa" / "sbgat_itokawa_16.obj"), process=False)
+    v, t = np.asarray(m.vertices), np.asarray(m.faces)
+    R = np.linalg.norm(v, axis=1).max()
+    ce, se = h.mesh_coefficients((v, t), 20, ref_radius=R, device="cpu", rule="exact")
+    ca, sa = h.mesh_coefficients((v, t), 20, ref_radius=R, device="cpu", rule="auto")
+    assert max(np.abs(ca - ce).max(), np.abs(sa - se).max()) < 2e-15
+    c3, _ = h.mesh_coefficients((v, t), 20, ref_radius=R, device="cpu", rule=3)
+    assert np.abs(c3 - ce).max() > 1e-10  # a low rule alone is visibly approximate
+    for bad in ("fast", -1, 2.5, True):
+        with pytest.raises(ValueError, match="rule"):
+            h.mesh_coefficients((v, t), 4, ref_radius=R, device="cpu", rule=bad)
+
+
 def test_box_is_exact(device):
     """A box (exact as an ICQ model) against closed forms: C20, C22, C40, C44 and zeros elsewhere."""
     a, b, c, R = 1.3, 0.9, 0.6, 1.1
-    C, S = h.mesh_coefficients(_box(4, a, b, c), 6, ref_radius=R, device=device)
+    C, S = h.mesh_coefficients(_box(4, a, b, c), 6, ref_radius=R, device=device, rule="exact")
     c20 = (c * c - (a * a + b * b) / 2) / (3 * R * R) / math.sqrt(5)
     c22 = (a * a - b * b) / (12 * R * R) / math.sqrt(5 / 12)
     assert C[0, 0] == pytest.approx(1.0, abs=1e-14)

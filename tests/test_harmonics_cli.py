@@ -120,7 +120,7 @@ def test_bouguer(run, icq_file, tmp_path):
     assert summary["degree"] == 6 and summary["n_lon"] == 36 and summary["n_lat"] == 18
     assert summary == json.loads((out_dir / "summary.json").read_text())
     rows = np.loadtxt(out_dir / "anomaly.csv", delimiter=",", skiprows=1)
-    np.testing.assert_allclose(rows[:, 4], rows[:, 3], rtol=1e-12)  # anomaly = model
+    np.testing.assert_allclose(rows[:, 4], rows[:, 3], rtol=1e-9)  # anomaly = model (CSV: 10 digits)
     assert rows[:, 3].min() > 0
     assert (out_dir / "anomaly.png").read_bytes()[:4] == b"\x89PNG"
     assert summary["anomaly_min_mgal"] == pytest.approx(rows[:, 4].min(), rel=1e-8)

@@ -35,6 +35,24 @@ DEFAULT_UNIT = "km"
 """Unit assumed for shape files when ``--unit`` is not given (as ``spcwarp shape``)."""
 
 
+RULE_HELP = (
+    "triangle rule: 'auto' (default; cheaper rules until converged to 1e-15), 'exact' (exact for the "
+    "polyhedron, slowest) or a polynomial degree"
+)
+
+
+def _rule(text: str) -> str | int:
+    if text in ("auto", "exact"):
+        return text
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected 'auto', 'exact' or a degree, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"rule degree must be >= 0, got {value}")
+    return value
+
+
 def register(gsub: argparse._SubParsersAction) -> None:
     """Add ``harmonics`` and ``bouguer`` to the ``gravity`` group's sub-parsers ``gsub``."""
     unit_help = f"length unit of SHAPE (files record none; default {DEFAULT_UNIT})"
@@ -54,6 +72,7 @@ def register(gsub: argparse._SubParsersAction) -> None:
     ph.add_argument("--density", type=float, default=None, help="bulk density, kg/m^3 (adds GM)")
     ph.add_argument("--out", default=None, help="also write a SHADR table here (needs --density)")
     ph.add_argument("--json", action="store_true", help="print JSON instead of text")
+    ph.add_argument("--rule", type=_rule, default="auto", help=RULE_HELP)
     ph.add_argument("--device", default=None, help="Warp device (default: Warp's default)")
     ph.set_defaults(func=_harmonics)
 
@@ -86,6 +105,7 @@ def register(gsub: argparse._SubParsersAction) -> None:
     )
     pb.add_argument("--step", type=float, default=2.0, help="grid spacing, degrees (default 2)")
     pb.add_argument("--json", action="store_true", help="print the summary as JSON")
+    pb.add_argument("--rule", type=_rule, default="auto", help=RULE_HELP)
     pb.add_argument("--device", default=None, help="Warp device (default: Warp's default)")
     pb.set_defaults(func=_bouguer)
 
@@ -117,7 +137,7 @@ def _harmonics(args: argparse.Namespace) -> int:
         raise SpcwarpError("--out writes a SHADR table, which records GM: give --density too")
     vertices, triangles = _read_shape(args.shape, args.unit)
     c, s = mesh_coefficients(
-        (vertices, triangles), args.degree, ref_radius=args.ref_radius, device=args.device
+        (vertices, triangles), args.degree, ref_radius=args.ref_radius, device=args.device, rule=args.rule
     )
     volume = mesh_volume(vertices, triangles)
     r3 = np.sqrt(3.0) * args.ref_radius
@@ -130,6 +150,7 @@ def _harmonics(args: argparse.Namespace) -> int:
         "normalisation": "fully normalised (4 pi), no Condon-Shortley phase",
         "origin": "body-frame origin",
         "volume": volume,
+        "rule": args.rule,
         "center_of_mass": com,
         "C": _ragged(c),
         "S": _ragged(s),
@@ -187,6 +208,7 @@ def _bouguer(args: argparse.Namespace) -> int:
         density=args.density,
         unit=args.unit,
         device=args.device,
+        rule=args.rule,
     )
     amap = bouguer_anomaly(
         measured, model, radius=args.radius * scale, step_deg=args.step, device=args.device
