@@ -418,7 +418,9 @@ def write_image(
             f"{path}: {ext} cannot store {dtype} images losslessly; "
             f"allowed: {sorted(str(d) for d in _FORMAT_DTYPES[ext])}"
         )
+    # validate everything and serialise the sidecar before writing any file
     truth_table: dict[str, dict] = {}
+    layers: list[tuple[Path, np.ndarray]] = []
     for name, layer in (truth or {}).items():
         if not name or not all(ch.isalnum() or ch in "_-" for ch in name):
             raise ValueError(f"truth layer name {name!r} must be letters, digits, '_' or '-'")
@@ -430,13 +432,12 @@ def write_image(
                 f"truth layer {name!r}: dtype {arr.dtype} not supported (float16/32/64, bool, uint8, uint16)"
             )
         tp = truth_path(path, name, arr.dtype)
-        _oiio_write(tp, arr.astype(np.uint8) if arr.dtype == np.bool_ else arr)
+        layers.append((tp, arr.astype(np.uint8) if arr.dtype == np.bool_ else arr))
         truth_table[name] = {
             "file": tp.name,
             "dtype": str(arr.dtype),
             "channels": 1 if arr.ndim == 2 else int(arr.shape[2]),
         }
-    _oiio_write(path, stored)
     side = {
         "format": SIDECAR_FORMAT,
         "version": SIDECAR_VERSION,
@@ -446,8 +447,17 @@ def write_image(
         "meta": meta.to_dict(),
         "truth": truth_table,
     }
+    try:
+        text = json.dumps(side, indent=1, allow_nan=False) + "\n"
+    except (TypeError, ValueError) as exc:
+        raise ValueError(
+            f"{path}: image metadata is not JSON-serialisable (NaN/inf or objects in 'extra'?): {exc}"
+        ) from None
+    for tp, arr in layers:
+        _oiio_write(tp, arr)
+    _oiio_write(path, stored)
     sp = sidecar_path(path)
-    write_text(sp, json.dumps(side, indent=1, allow_nan=False) + "\n")
+    write_text(sp, text)
     return sp
 
 

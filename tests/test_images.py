@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import json
-from dataclasses import fields
+from dataclasses import fields, replace
 
 import numpy as np
 import pytest
@@ -155,6 +155,15 @@ def test_write_rejects_lossy_or_wrong_input(tmp_path):
     with pytest.raises(ValueError, match="dtype"):
         write_image(
             tmp_path / "a.tif", np.zeros((H, W), np.uint16), meta, truth={"x": np.zeros((H, W), np.int64)}
+        )
+    good = {"range": np.zeros((H, W), np.float32)}
+    with pytest.raises(ValueError, match="truth layer"):
+        write_image(
+            tmp_path / "a.tif", np.zeros((H, W), np.uint16), meta, truth={**good, "x": np.zeros((2, 2))}
+        )
+    with pytest.raises(ValueError, match="JSON"):
+        write_image(
+            tmp_path / "a.tif", np.zeros((H, W), np.uint16), replace(meta, extra={"o": object()}), truth=good
         )
     assert list(tmp_path.iterdir()) == []  # nothing half-written
 
