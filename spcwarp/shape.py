@@ -337,6 +337,33 @@ def seam_report(model: ShapeModel, *, rtol: float = DEFAULT_SEAM_RTOL) -> SeamRe
 # ---------------------------------------------------------------------------------------------
 
 
+def _fields_per_line(text: str, n: int) -> np.ndarray:
+    """Whitespace-separated fields on each of the ``n`` lines of ``text`` (vectorised over bytes)."""
+    b = np.frombuffer(text.encode(), dtype=np.uint8)
+    ws = (b == 32) | (b == 9) | (b == 10) | (b == 13) | (b == 11) | (b == 12)
+    starts = np.flatnonzero(~ws & np.concatenate(([True], ws[:-1])))
+    newlines = np.flatnonzero(b == 10)
+    return np.bincount(np.searchsorted(newlines, starts), minlength=n)[:n]
+
+
+def _parse_floats(text: str, count: int) -> np.ndarray | None:
+    """All ``count`` numbers of ``text`` as float64, or None when some field is not a number."""
+    import warnings as _w
+
+    with _w.catch_warnings():
+        _w.simplefilter("ignore")
+        try:
+            values = np.fromstring(text, dtype=np.float64, sep=" ")
+        except ValueError:
+            values = None
+    if values is None or values.size != count:
+        try:
+            values = np.array(text.split(), dtype=np.float64)
+        except ValueError:
+            return None
+    return values if values.size == count else None
+
+
 def read_icq(
     path: str | os.PathLike,
     *,
@@ -402,9 +429,8 @@ def read_icq(
             f"(first extra line shown)",
             n + 2,
         )
-    rows = "\n".join(body).replace("D", "E").replace("d", "e").split("\n")
-    tokens = [r.split() for r in rows]
-    ncols = np.fromiter((len(t) for t in tokens), dtype=np.int64, count=n)
+    text_body = "\n".join(body).replace("D", "E").replace("d", "e") + "\n"
+    ncols = _fields_per_line(text_body, n)
     ncol = int(ncols[0])
     if ncol not in (3, 4):
         raise InputFileError(path, f"expected 3 fields (x y z) or 4 (x y z albedo), found {ncol}", 2)
@@ -412,18 +438,17 @@ def read_icq(
     if odd.size:
         k = int(odd[0])
         raise InputFileError(path, f"expected {ncol} fields like line 2, found {ncols[k]}", k + 2)
-    try:
-        values = np.array([x for t in tokens for x in t], dtype=np.float64)
-    except ValueError:
-        for k, t in enumerate(tokens):
-            for c, x in enumerate(t):
+    values = _parse_floats(text_body, n * ncol)
+    if values is None:  # locate the first field that is not a number
+        for k, row in enumerate(text_body.split("\n")):
+            for c, x in enumerate(row.split()):
                 try:
                     float(x)
                 except ValueError:
                     raise InputFileError(
                         path, f"field {c + 1} is not a number: {body[k].split()[c]!r}", k + 2
                     ) from None
-        raise
+        raise InputFileError(path, "cannot parse the vectors as numbers")
     values = values.reshape(n, ncol)
     bad = np.nonzero(~np.isfinite(values).all(axis=1))[0]
     if bad.size:
@@ -451,9 +476,12 @@ def write_icq(model: ShapeModel, path: str | os.PathLike) -> None:
     if model.albedo is not None:
         data = np.column_stack([data, model.albedo.reshape(-1)])
     with atomic_path(path) as tmp:
+        line = " ".join(["% .16e"] * data.shape[1]) + "\n"
         with open(tmp, "w") as f:
             f.write(f"{q:10d}\n")
-            np.savetxt(f, data, fmt="% .16e")
+            for s in range(0, data.shape[0], 65536):
+                block = data[s : s + 65536]
+                f.write((line * block.shape[0]) % tuple(block.ravel()))
 
 
 # ---------------------------------------------------------------------------------------------
