@@ -3,6 +3,17 @@
 Grid layout used everywhere in spcwarp: ``vectors[f - 1, j, i]`` is v(i, j, f), shape
 ``(6, q + 1, q + 1, 3)``; flattening that array in C order gives label order
 ``Lv(i, j, f) - 1 = i + (q + 1) j + (q + 1)^2 (f - 1)`` (i fastest), which is the file order.
+
+Contents: ICQ files (:func:`read_icq` with a :class:`SeamReport`, :func:`write_icq`); seam deduplication
+(:func:`distinct_index`, ``ShapeModel.distinct_vertices``); facets and triangles; per-vertex normals
+(:func:`vertex_normals`, corners included); densification q -> 2q (:func:`densify`); triangle-mesh
+files (:func:`read_mesh`, :func:`write_mesh`, :func:`check_closed`); import of a closed mesh at any q
+by radial ray casting on the device (:func:`import_mesh`, float64 numpy reference
+:func:`import_mesh_reference`); exact relabelling of an ICQ model that was written as a triangle mesh
+(:func:`recover_icq`). Physical properties are in :mod:`spcwarp.properties`.
+
+Units: an ICQ file records none, so every reader takes ``unit`` ("m" or "km"); published Gaskell models
+are in km.
 """
 
 from __future__ import annotations
