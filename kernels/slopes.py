@@ -66,32 +66,6 @@ def sample_weight(
 
 
 @wp.func
-def pixel_chi2(
-    model: int,
-    m: int,
-    p: int,
-    t: wp.vec2,
-    a: float,
-    brightness: wp.array3d(dtype=float),
-    sigma: wp.array3d(dtype=float),
-    valid: wp.array3d(dtype=wp.uint8),
-    sun: wp.array2d(dtype=wp.vec3),
-    view: wp.array3d(dtype=wp.vec3),
-    gain: wp.array2d(dtype=float),
-    background: wp.array2d(dtype=float),
-) -> float:
-    """sum_k w_k (E_k - I_k(t, a))^2 over the usable samples of pixel p of map m."""
-    chi = float(0.0)  # noqa: UP018 (Warp: dynamic loop variable)
-    for k in range(brightness.shape[1]):
-        w = sample_weight(brightness, sigma, valid, m, k, p)
-        if w > 0.0:
-            rp = model_partials(model, sun[m, k], view[m, k, p], t)
-            r = brightness[m, k, p] - (gain[m, k] * a * rp[0] + background[m, k])
-            chi += w * r * r
-    return chi
-
-
-@wp.func
 def normal_equations(
     model: int,
     m: int,
@@ -190,24 +164,36 @@ def solve_slopes_kernel(
     t = wp.vec2(t0)
     a = float(a0)
     ne = normal_equations(model, m, p, t, a, brightness, sigma, valid, sun, view, gain, background)
+    A = wp.mat33(ne.A)
+    g = wp.vec3(ne.g)
+    chi = float(ne.chi)
     ill = bool(False)  # noqa: UP018 (Warp: dynamic loop variable)
     converged = bool(False)  # noqa: UP018 (Warp: dynamic loop variable)
     for _it in range(iterations):
-        Ai = scaled_inverse(ne.A, cond_limit)
+        Ai = scaled_inverse(A, cond_limit)
         if Ai[0, 0] <= 0.0:
             ill = True
             break
-        delta = Ai * ne.g
+        delta = Ai * g
         step = float(1.0)  # noqa: UP018 (Warp: dynamic loop variable)
         accepted = bool(False)  # noqa: UP018 (Warp: dynamic loop variable)
         tn = wp.vec2(t)
         an = float(a)
+        An = wp.mat33(A)
+        gn = wp.vec3(g)
+        chin = float(chi)
         for _ls in range(LINE_SEARCH_HALVINGS):
             tn = t + step * wp.vec2(delta[0], delta[1])
             an = a + step * delta[2]
             if an > 0.0:
-                chn = pixel_chi2(model, m, p, tn, an, brightness, sigma, valid, sun, view, gain, background)
-                if chn <= ne.chi:
+                # one pass over the samples gives chi^2 and, if the step is taken, the next normal equations
+                trial = normal_equations(
+                    model, m, p, tn, an, brightness, sigma, valid, sun, view, gain, background
+                )
+                if trial.chi <= chi:
+                    An = trial.A
+                    gn = trial.g
+                    chin = trial.chi
                     accepted = True
                     break
             step = step * 0.5
@@ -219,12 +205,14 @@ def solve_slopes_kernel(
         small = small and wp.abs(step * delta[2]) <= xtol * wp.max(an, 1.0)
         t = tn
         a = an
-        ne = normal_equations(model, m, p, t, a, brightness, sigma, valid, sun, view, gain, background)
+        A = An
+        g = gn
+        chi = chin
         if small:
             converged = True
             break
 
-    Ai = scaled_inverse(ne.A, cond_limit)
+    Ai = scaled_inverse(A, cond_limit)
     if ill or Ai[0, 0] <= 0.0:
         flags[m, p] = FLAG_ILL_CONDITIONED
         return
@@ -236,7 +224,7 @@ def solve_slopes_kernel(
     albedo[m, p] = a
     covariance[m, p] = Ai
     if n > 3:
-        chi2[m, p] = ne.chi / float(n - 3)
+        chi2[m, p] = chi / float(n - 3)
 
 
 @wp.kernel

@@ -586,6 +586,17 @@ def predict_brightness(
     return x if s.had_m else x[0]
 
 
+def sample_pass_bytes(m: int, k: int, n: int) -> int:
+    """Bytes read by one pass of the solve kernel over the samples of M maps of N x N pixels, K images.
+
+    Per sample: brightness and sigma (float32), valid (uint8) and view (3 float32) = 21 bytes. The
+    kernel makes 2 + (accepted and rejected Gauss-Newton trials) passes per pixel (a count, the
+    normal equations at the start, one per trial step), so ``(2 + iterations) * sample_pass_bytes``
+    bounds the traffic of a solve that converges in ``iterations`` full steps; for bandwidth figures.
+    """
+    return int(m) * int(k) * int(n) * int(n) * 21
+
+
 # --------------------------------------------------------------------------------------------------
 # float64 numpy reference of the same algorithm
 
