@@ -350,9 +350,16 @@ def _prim_time_samples(prim) -> set[float]:
     return out
 
 
+def _traverse(stage):
+    """All active, defined, loaded prims, including those inside instances (instance proxies)."""
+    from pxr import Usd
+
+    return stage.Traverse(Usd.TraverseInstanceProxies())
+
+
 def _visible_meshes(stage, UsdGeom) -> list:
     meshes = []
-    for prim in stage.Traverse():
+    for prim in _traverse(stage):
         if not prim.IsA(UsdGeom.Mesh):
             continue
         img = UsdGeom.Imageable(prim)
@@ -513,7 +520,7 @@ def read_scene(path: str | os.PathLike) -> Scene:
     body_prims = marked if marked else meshes
 
     # -- light -------------------------------------------------------------------------------------
-    lights = [p for p in stage.Traverse() if p.IsA(UsdLux.DistantLight)]
+    lights = [p for p in _traverse(stage) if p.IsA(UsdLux.DistantLight)]
     if not lights:
         raise InputFileError(path, "no Sun: the stage has no UsdLux.DistantLight prim")
     if len(lights) > 1:
@@ -527,12 +534,12 @@ def read_scene(path: str | os.PathLike) -> Scene:
     light = lights[0]
 
     # -- cameras and render settings ---------------------------------------------------------------
-    all_cams = [p for p in stage.Traverse() if p.IsA(UsdGeom.Camera)]
+    all_cams = [p for p in _traverse(stage) if p.IsA(UsdGeom.Camera)]
     settings = UsdRender.Settings.GetStageRenderSettings(stage)
     if not settings:
-        sp = [p for p in stage.Traverse() if p.IsA(UsdRender.Settings)]
+        sp = [p for p in _traverse(stage) if p.IsA(UsdRender.Settings)]
         settings = UsdRender.Settings(sp[0]) if sp else None
-    products = [UsdRender.Product(p) for p in stage.Traverse() if p.IsA(UsdRender.Product)]
+    products = [UsdRender.Product(p) for p in _traverse(stage) if p.IsA(UsdRender.Product)]
     named: list = []
     for obj in ([settings] if settings else []) + products:
         for tgt in obj.GetCameraRel().GetForwardedTargets():

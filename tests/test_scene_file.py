@@ -379,3 +379,26 @@ def test_translated_body_and_animated_parent(tmp_path):
         assert np.allclose(v.camera.axes[2], Rb.T @ [0, 0, -1], atol=1e-12)
         assert np.allclose(v.sun_direction, Rb.T @ [1, 0, 0], atol=1e-12)
     assert np.allclose(np.linalg.norm(sc.body.vertices, axis=1), 20.0, rtol=1e-6)  # 10 units x 2 m
+
+
+def test_instanced_mesh_is_found(tmp_path):
+    """A body inside an instanceable reference (an instance proxy) is read like any mesh."""
+    path = tmp_path / "inst.usda"
+    stage = Usd.Stage.CreateNew(str(path))
+    UsdGeom.SetStageMetersPerUnit(stage, 1.0)
+    v, f = icosphere(1)
+    proto = stage.CreateClassPrim("/Proto")
+    m = UsdGeom.Mesh.Define(stage, "/Proto/Rock")
+    m.CreatePointsAttr(Vt.Vec3fArray.FromNumpy((3 * v).astype(np.float32)))
+    m.CreateFaceVertexCountsAttr([3] * len(f))
+    m.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(f.reshape(-1).astype(np.int32)))
+    inst = UsdGeom.Xform.Define(stage, "/Body").GetPrim()
+    inst.GetReferences().AddInternalReference(proto.GetPath())
+    inst.SetInstanceable(True)
+    UsdGeom.Xformable(inst).AddTranslateOp().Set(Gf.Vec3d(0, 0, 0))
+    UsdLux.DistantLight.Define(stage, "/Sun")
+    UsdGeom.Camera.Define(stage, "/Cam").AddTranslateOp().Set(Gf.Vec3d(0, 0, 30))
+    stage.GetRootLayer().Save()
+    sc = read_scene(path)
+    assert sc.body.n_vertices == len(v)
+    assert np.allclose(np.linalg.norm(sc.body.vertices, axis=1), 3.0, rtol=1e-6)
