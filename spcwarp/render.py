@@ -536,7 +536,8 @@ def render_scene(
     frames: str | Sequence[int] | None = None,
     settings: RenderSettings | None = None,
     device: str | None = None,
-    progress: bool = False,
+    progress: bool = True,
+    model: MeshModel | None = None,
 ) -> list[RenderedImage]:
     """Render the views of an in-memory scene (e.g. from :func:`spcwarp.scenegen.make_scene`).
 
@@ -545,14 +546,19 @@ def render_scene(
     scene : spcwarp.scenefile.Scene (``body`` BodyMesh and ``views``)
     frames : ``"0,2,5-9"`` or a sequence of view indices; None = all views
     settings : RenderSettings, optional
-    device : str, optional; Warp device (default Warp's default)
-    progress : bool; show a tqdm progress bar
+    device : str, optional; Warp device (default Warp's default); ignored when ``model`` is given
+    progress : bool; show a tqdm progress bar (stderr)
+    model : MeshModel, optional; a prepared model of ``scene.body`` to reuse (e.g. across calls)
 
     Returns
     -------
     list of RenderedImage, in frame order; ``meta.extra["frame"]`` is each image's view index.
     """
-    return list(iter_render_scene(scene, frames=frames, settings=settings, device=device, progress=progress))
+    return list(
+        iter_render_scene(
+            scene, frames=frames, settings=settings, device=device, progress=progress, model=model
+        )
+    )
 
 
 def _progress(total: int, enabled: bool, desc: str):
@@ -616,7 +622,7 @@ def _file_digest(path: Path) -> str:
 
 def partial_directory(out_dir: str | os.PathLike) -> Path:
     """The hidden sibling ``.NAME.partial`` a campaign is rendered into before it is renamed to ``NAME``."""
-    p = Path(out_dir)
+    p = Path(out_dir).resolve()
     return p.parent / f".{p.name}.partial"
 
 
@@ -638,13 +644,14 @@ def render_campaign(
     and ``manifest.json`` (scene, its SHA-256, frames, images, settings) written last.
 
     Completeness and resume: the campaign is rendered into the hidden sibling ``.OUT.partial`` (see
-    :func:`partial_directory`), which starts with ``render-state.json`` (scene digest, frames, settings,
+    :func:`partial_directory`), which starts with ``render-state.json`` (scene path and SHA-256, settings,
     format). Each frame's files are written atomically, its sidecar last, so a frame is complete exactly
     when its sidecar and every file it names exist. When all frames are done the manifest is written and
     the directory is renamed to ``OUT``: a directory named ``OUT`` is always complete. A failed run leaves
     only ``.OUT.partial`` (never ``OUT``); an input error (bad frame, camera that sees nothing, unknown model)
     removes it, any other interruption keeps it for ``resume=True``, which re-renders only the frames not
-    complete, after checking the state file matches (same scene contents, settings and format). Resuming
+    complete, after checking the state file matches (same scene contents, settings and format; the scene
+    file may have moved). Resuming
     onto a complete ``OUT`` renders only frames it lacks.
 
     Parameters
@@ -671,7 +678,7 @@ def render_campaign(
         raise ValueError(f"unknown image format {format!r}; use one of png, tiff, exr, fits")
     ext = _FORMATS[fmt]
     scene_path = Path(scene_path)
-    out = Path(out_dir)
+    out = Path(out_dir).resolve()
     device = resolve_device(device)
     # -- validate everything that can be validated before anything is written -------------------
     scene = read_scene(scene_path)
@@ -716,7 +723,8 @@ def render_campaign(
                 old = json.loads(st_path.read_text())
             except (OSError, json.JSONDecodeError):
                 old = None
-            if old != state:
+            same = isinstance(old, dict) and all(old.get(k) == v for k, v in state.items() if k != "scene")
+            if not same:
                 raise ValueError(
                     f"{src}: cannot resume: it was rendered from a different scene file, settings or format "
                     f"(compare {st_path}); rerun without --resume (with --overwrite)"

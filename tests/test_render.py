@@ -496,3 +496,17 @@ def test_benchmark_body_is_closed_and_outward():
     assert abs(len(t) - 10**4) < 300
     assert m.is_watertight and m.is_winding_consistent
     assert 0.9 < m.volume / (4.0 / 3.0 * np.pi * 1000.0**3) < 1.1  # positive: outward normals
+
+
+def test_parse_frames():
+    from spcwarp.render import parse_frames
+
+    assert parse_frames(None, 3) == [0, 1, 2]
+    assert parse_frames("0,2,5-7", 10) == [0, 2, 5, 6, 7]
+    assert parse_frames(" 3 , 1-2,3", 4) == [1, 2, 3]
+    assert parse_frames([2, 0], 3) == [0, 2]
+    for bad in ("a", "3-1", "1-", ""):
+        with pytest.raises(ValueError):
+            parse_frames(bad, 10)
+    with pytest.raises(ValueError, match=r"\[10\] out of range.*10 views"):
+        parse_frames("0,10", 10)
