@@ -50,12 +50,16 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     pc = ssub.add_parser(
         "convert",
-        help="ICQ <-> OBJ/PLY (mesh in needs --q for ICQ out; ICQ or mesh resampled at --q by ray casting)",
+        help="ICQ <-> OBJ/PLY/STL/OFF; --q resamples by radial ray casting",
     )
     pc.add_argument("input", help="ICQ file or closed triangle mesh")
     pc.add_argument("output", help="output file: .obj/.ply/.stl/.off writes a triangle mesh, else ICQ")
     pc.add_argument(
-        "--q", type=int, default=None, help="resample to this ICQ resolution (required mesh -> ICQ)"
+        "--q",
+        type=int,
+        default=None,
+        help="resample to this ICQ resolution (needed for mesh -> ICQ unless the mesh is an ICQ model "
+        "written as triangles, which is relabelled exactly)",
     )
     pc.add_argument("--unit", choices=sorted(UNITS), default=DEFAULT_UNIT, help=unit_help)
     pc.add_argument(
