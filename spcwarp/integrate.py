@@ -31,9 +31,9 @@ zero, so the system is consistent); the solvers then return the solution whose m
 mean of ``h0`` (0 when ``h0`` is not given).
 
 Precision: heights, right-hand sides and residual norms are float64 on the device (slopes arrive as
-float32). The Neumann operator has condition number ~N^2, which would amplify float32 rounding to
-~1e-4 of the height range at N = 99; float64 keeps the iterative solvers within 1e-9 of the direct
-solve. Convergence is measured by the relative residual ||b - A h|| / ||b|| per map (RMS over the
+float32). The Neumann operator has condition number ~N^2 (~1e4 at N = 99), which can amplify
+float32 rounding (6e-8) of the heights towards the 1e-5 agreement asked of the solvers; float64
+keeps multigrid within ~1e-7 of the height range of the direct solve (measured at N = 99, 199). Convergence is measured by the relative residual ||b - A h|| / ||b|| per map (RMS over the
 map, float64), or relative to the initial residual where b = 0.
 
 Array convention (all L-map code): map pixel (i, j), i, j in -Q..Q, is element ``[j + Q, i + Q]``;
@@ -117,6 +117,8 @@ def _field_to_wp(x, name: str, m: int, nr: int, nc: int, device: str, default: f
             raise ValueError(f"{name}: wp.array must be float64, got {x.dtype}")
         if x.size != m * nr * nc:
             raise ValueError(f"{name}: wp.array of shape {x.shape} does not match maps ({m}, {nr}, {nc})")
+        if str(x.device) != device:
+            raise ValueError(f"{name}: on {x.device}, expected {device}")
         return x.reshape((m, nr, nc))
     a = np.asarray(x, dtype=np.float64)
     try:
