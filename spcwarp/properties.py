@@ -6,7 +6,9 @@ v = a . (b x c) / 6, first moment v (a + b + c) / 4 and second moment
 v / 20 (a a^T + b b^T + c c^T + s s^T), s = a + b + c; their sums are the exact volume, first and second
 moments of the solid polyhedron (any origin). An ICQ cell is integrated as its two triangles
 (p0, p1, p2), (p0, p2, p3), the split of ``ShapeModel.triangles()``, so the ICQ results equal the
-triangle-mesh integrals of ``model.to_trimesh()``. Surface area is the sum of triangle areas.
+triangle-mesh integrals of ``model.to_trimesh()``. Surface area is the sum of triangle areas. ICQ
+cells use the seam-deduplicated vertices (``ShapeModel.distinct_vertices``: the mean of the labels that
+share a cube point), so the surface is closed even where a published model's seams differ slightly.
 
 The SPEC's cell quantities, area vector dA (Eq. 13) and solid angle dOmega = Vbar . dA / |Vbar|^3
 (Eq. 14), are computed too (:func:`cell_geometry`); ``cell_area`` = sum |dA| and
