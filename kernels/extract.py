@@ -143,11 +143,14 @@ def shape_blocks(
     extent: float,
     step: float,
 ) -> bool:
-    """Whether a ray (map-local start, unit d) hits the global shape outside the map's footprint.
+    """Whether a ray (map-local start, unit d) hits the front of the global shape outside the footprint.
 
-    Hits whose map-plane coordinates fall inside the footprint (|x1|, |x2| <= extent) are skipped:
-    there the map's own height field stands for the terrain (a smoothed global shape lying above a
-    crater floor must not shadow it). Up to 16 skipped hits are stepped over.
+    Skipped hits (up to 16 are stepped over):
+
+    - inside the footprint (map-plane coordinates |x1|, |x2| <= extent): there the map's own height
+      field stands for the terrain (a smoothed global shape above a crater floor must not shadow it);
+    - back faces (the ray leaving the global shape from inside): the map's surface may lie below the
+      smoothed global surface near its border; a real occluder is entered through a front face.
     """
     t0 = wp.float32(0.0)
     origin = start + offset
@@ -159,7 +162,7 @@ def shape_blocks(
             return False
         t_hit = t0 + q.t
         hp = start + t_hit * d
-        if wp.abs(wp.dot(hp, u1)) > extent or wp.abs(wp.dot(hp, u2)) > extent:
+        if q.sign > 0.0 and (wp.abs(wp.dot(hp, u1)) > extent or wp.abs(wp.dot(hp, u2)) > extent):
             return True
         t0 = t_hit + step
     return False

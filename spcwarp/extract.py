@@ -19,8 +19,9 @@ Choices (documented, since SPEC.md leaves them open)
 - Hidden / shadowed: one ray from P towards W (up to W) and one towards the Sun (unbounded), started
   ``ray_offset * s`` along the ray, against the map's own height-field BVH
   (:class:`~spcwarp.lmap.MapSurface`) and the global shape's BVH (:class:`~spcwarp.lmap.ShapeBVH`);
-  global-shape hits inside the map footprint (``|x1|, |x2| <= (Q + 1/2) s``) do not count: there the
-  map itself stands for the terrain.
+  global-shape hits inside the map footprint (``|x1|, |x2| <= (Q + 1/2) s``) do not count (there the
+  map itself stands for the terrain), nor do back-face hits (a ray leaving the global shape from
+  inside, where the map's surface lies below the smoothed global surface near its border).
 - Sigma: the image's :class:`~spcwarp.images.SensorModel` noise, ``sqrt(read^2 + DN / electrons_per_dn
   + q^2 / 12)`` at the sampled DN, divided by ``sqrt(max(1, A))`` for a footprint covering ``A`` image
   pixels (the average of ``A`` independent pixels); ``A`` is the area of the map pixel in image pixels

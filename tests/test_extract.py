@@ -247,6 +247,11 @@ def test_global_shape_shadows_outside_but_not_inside_the_footprint(device):
     # low Sun: the wall shadows the whole map (shadow to x = 30 - 20 / tan 20 = -25)
     unlit = (ex.flags & FLAG_UNLIT) != 0  # pit walls facing away from the Sun (no shadow ray cast)
     assert sh[1][~unlit[1]].all() and not unlit[1][~pit & (np.abs(x1) >= 6)].any()
+    # a map 0.5 m below the global plane everywhere: rays leave the plane from below just outside the
+    # footprint (back faces) and must not count; the Sun from -x at 20 deg misses the wall
+    sunk = m.replace(heights=np.full_like(m.heights, -0.5))
+    ex_sunk = extract(sunk, [(img, meta_for(cam, sun_at(20.0, 180.0)))], shape=shape, device=device)
+    assert ex_sunk.valid.all()
     # without the global shape only the pit casts shadows
     ex_local = extract(m, pairs, device=device)
     assert not ((ex_local.flags[1] & FLAG_SHADOWED) != 0)[~pit & (np.abs(x1) >= 6)].any()
