@@ -321,11 +321,11 @@ def test_sphere_above_plane_casts_elliptic_shadow(device):
     assert np.all(code[sure_lit] == 0)
 
 
-def test_supersampling_equals_block_mean_of_fine_render(device):
+@pytest.mark.parametrize("n", [2, 3])
+def test_supersampling_equals_block_mean_of_fine_render(device, n):
     """samples = n equals rendering at n times the resolution and averaging n x n blocks."""
     v, f = _icosphere(4)
     mm = MeshModel(v, f, device=device)
-    n = 3
     cam = _sphere_camera(width=40, height=32, pitch=3.0e-3)
     fine = Camera(
         cam.position,
@@ -344,6 +344,10 @@ def test_supersampling_equals_block_mean_of_fine_render(device):
     diff = np.abs(coarse["radiance"].numpy() - block)
     assert diff.max() < 1.0 / n**2 and diff.mean() < 1e-5
     assert np.abs(coarse["coverage"].numpy() - cov_block).max() <= 1.0 / n**2 + 1e-6
+    # the truth layers come from the pixel-centre ray whatever the sampling
+    one = render_radiance(mm, cam, sun, photometric_model="gaskell")
+    for k in ("face", "range", "incidence", "point", "shadow_code"):
+        np.testing.assert_array_equal(coarse[k].numpy(), one[k].numpy())
     # anti-aliased limb: some pixels are partially covered
     cov = coarse["coverage"].numpy()
     assert ((cov > 0) & (cov < 1)).sum() > 20
