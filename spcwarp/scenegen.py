@@ -547,13 +547,17 @@ def _tilt(normal: np.ndarray, angle: float, azimuth: float, north_hint=(0.0, 0.0
     return math.cos(angle) * n + math.sin(angle) * h
 
 
-def _surface_point(body: BodyMesh, direction: np.ndarray) -> np.ndarray:
-    """Farthest intersection of the ray from the origin along ``direction`` with the body."""
+def _surface_points(body: BodyMesh, directions: np.ndarray) -> np.ndarray:
+    """Farthest intersections of the rays from the origin along ``directions`` (n, 3) with the body."""
     tm = body.to_trimesh()
-    locs, _, _ = tm.ray.intersects_location([np.zeros(3)], [direction], multiple_hits=True)
-    if len(locs) == 0:
-        return direction * np.linalg.norm(body.vertices, axis=1).max()
-    return locs[np.argmax(locs @ direction)]
+    d = np.asarray(directions, dtype=np.float64)
+    locs, ray, _ = tm.ray.intersects_location(np.zeros_like(d), d, multiple_hits=True)
+    rmax = float(np.linalg.norm(body.vertices, axis=1).max())
+    out = d * rmax  # fallback for a ray that misses (cannot happen for a closed body around the origin)
+    dist = np.einsum("ij,ij->i", locs, d[ray]) if len(ray) else np.zeros(0)
+    for k in np.argsort(dist):  # increasing distance: the last write per ray is the farthest
+        out[ray[k]] = locs[k]
+    return out
 
 
 def design_views(
@@ -600,6 +604,7 @@ def design_views(
         tdirs = np.stack([np.sqrt(1 - zc**2) * np.cos(phi), np.sqrt(1 - zc**2) * np.sin(phi), zc], axis=1)
         tdirs = tdirs[rng.permutation(n)]
         rmax = float(np.linalg.norm(body.vertices, axis=1).max())
+        targets = _surface_points(body, tdirs)
         spin = Spin.from_ra_dec(*c.pole_ra_dec_deg, c.spin_period_s)
     for i in range(n):
         if terrain_kind:
@@ -624,7 +629,7 @@ def design_views(
             up = np.array([0.0, 1.0, 0.0])
         else:
             u = tdirs[i]
-            target = _surface_point(body, u)
+            target = targets[i]
             sun = _tilt(u, inc[i], az[i])
             view_dir = _tilt(u, emi[i], cam_az[i])
             if c.look_at == "center":
