@@ -31,7 +31,9 @@ class GravityCells:
     """Device view of the per-cell coefficients (all ``n`` long, float32, metres, relative to the origin).
 
     v0, v1, v2, v3 : Eq. 16 coefficients; a0, a1, a2 : Eq. 17 coefficients (m^2);
-    centre : V(1/2, 1/2); size : the cell's longer diagonal, m; n : number of cells.
+    centre : V(1/2, 1/2); size : the cell's longer diagonal, m; n : number of cells;
+    node, weight : (4 n) the 2 x 2 Gauss nodes V(x_g, y_g) of cell k at 4 k .. 4 k + 3 and their weighted
+    area elements da(x_g, y_g) / 4 (m^2), for the unsubdivided (far) case.
     """
 
     v0: wp.array(dtype=wp.vec3)
@@ -43,7 +45,21 @@ class GravityCells:
     a2: wp.array(dtype=wp.vec3)
     centre: wp.array(dtype=wp.vec3)
     size: wp.array(dtype=wp.float32)
+    node: wp.array(dtype=wp.vec3)
+    weight: wp.array(dtype=wp.vec3)
     n: int
+
+
+@wp.func
+def node_term(pn: wp.vec3, wn: wp.vec3, r: wp.vec3) -> wp.vec4:
+    """(w . (P - R) / |P - R|, w / |P - R|) of one precomputed Gauss node."""
+    p = pn - r
+    l2 = wp.dot(p, p)
+    out = wp.vec4(0.0)
+    if l2 > 0.0:
+        inv = 1.0 / wp.sqrt(l2)
+        out = wp.vec4(wp.dot(wn, p) * inv, wn[0] * inv, wn[1] * inv, wn[2] * inv)
+    return out
 
 
 @wp.func
@@ -178,20 +194,24 @@ def gravity_sum(
     su = wp.float64(0.0)
     sw = wp.vec3d(wp.float64(0.0))
     for k in range(start, end):
-        v0 = cells.v0[k]
-        v1 = cells.v1[k]
-        v2 = cells.v2[k]
-        v3 = cells.v3[k]
-        a0 = cells.a0[k]
-        a1 = cells.a1[k]
-        a2 = cells.a2[k]
         dc = cells.centre[k] - r
         s = cells.size[k]
         if s * s <= angle2 * wp.dot(dc, dc) or max_depth == 0:
-            res = patch_gauss(v0, v1, v2, v3, a0, a1, a2, 0.0, 0.0, 1.0, r)
+            j = 4 * k
+            res = node_term(cells.node[j], cells.weight[j], r)
+            res += node_term(cells.node[j + 1], cells.weight[j + 1], r)
+            res += node_term(cells.node[j + 2], cells.weight[j + 2], r)
+            res += node_term(cells.node[j + 3], cells.weight[j + 3], r)
             su += wp.float64(res[0])
             sw += wp.vec3d(wp.float64(res[1]), wp.float64(res[2]), wp.float64(res[3]))
         else:
+            v0 = cells.v0[k]
+            v1 = cells.v1[k]
+            v2 = cells.v2[k]
+            v3 = cells.v3[k]
+            a0 = cells.a0[k]
+            a1 = cells.a1[k]
+            a2 = cells.a2[k]
             acc = patch_subdivided(v0, v1, v2, v3, a0, a1, a2, r, angle2, max_depth)
             su += acc[0]
             sw += wp.vec3d(acc[1], acc[2], acc[3])

@@ -166,6 +166,17 @@ class GravityCellModel:
         trip = np.einsum("ij,ij->i", v[:, 1], np.cross(v[:, 2], v[:, 3]))
         return float((np.einsum("ij,ij->i", v[:, 0], self.area_vector) + 0.25 * trip).sum() / 3.0)
 
+    def gauss_nodes(self) -> tuple[np.ndarray, np.ndarray]:
+        """2 x 2 Gauss rule of every whole cell: nodes ``(n, 4, 3)`` metres (relative to ``origin``) and
+        weighted area elements ``(n, 4, 3)`` m^2 (da at the node times 1/4); used where a cell needs no split."""
+        nodes, weights = [], []
+        v, a = self.v, self.a
+        for gy in _GAUSS:
+            for gx in _GAUSS:
+                nodes.append(v[:, 0] + v[:, 1] * gx + v[:, 2] * gy + v[:, 3] * (gx * gy))
+                weights.append(0.25 * (a[:, 0] + a[:, 1] * gx + a[:, 2] * gy))
+        return np.stack(nodes, axis=1), np.stack(weights, axis=1)
+
     def view(self, device: str) -> kern.GravityCells:
         """The float32 device arrays of the cells as a :class:`spcwarp.kernels.gravity.GravityCells` (cached)."""
         device = resolve_device(device)
@@ -178,6 +189,9 @@ class GravityCellModel:
                 setattr(s, name, wp.array(self.a[:, k].astype(f32), dtype=wp.vec3, device=device))
             s.centre = wp.array(self.centre.astype(f32), dtype=wp.vec3, device=device)
             s.size = wp.array(self.size.astype(f32), dtype=wp.float32, device=device)
+            node, weight = self.gauss_nodes()
+            s.node = wp.array(node.reshape(-1, 3).astype(f32), dtype=wp.vec3, device=device)
+            s.weight = wp.array(weight.reshape(-1, 3).astype(f32), dtype=wp.vec3, device=device)
             s.n = self.n
             self._views[device] = s
         return self._views[device]
