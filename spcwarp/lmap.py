@@ -592,16 +592,16 @@ def create_lmap(
 
     ``u3`` is the area-weighted normal of the shape's triangles within ``normal_radius`` of
     the surface point below ``point`` (default: the footprint radius ``(Q + 1/2) s sqrt(2)``); u1/u2
-    follow :func:`map_axes` (see :func:`surface_normal` for shapes coarser than the map). Two passes:
-    the normal near ``point`` gives a first ray along -u3 to the surface, the normal around that
-    surface point gives the final axes. Heights come from rays cast along -u3 onto the shape's BVH; the
+    follow :func:`map_axes` (see :func:`surface_normal` for shapes coarser than the map). The map is
+    placed at the shape's closest point to ``point``; two passes: the normal there gives a ray along
+    -u3 to the surface, the normal around that surface point gives the final axes. Heights come from rays cast along -u3 onto the shape's BVH; the
     centre V is on the surface (the centre pixel has height 0). Pixels whose rays miss the shape are
     ``valid = False`` with height 0. Albedo starts at 1 and ``sigma_h`` at ``inf``.
 
     Parameters
     ----------
     shape : ShapeBVH or anything :func:`shape_triangles` accepts (e.g. a ``BodyMesh``)
-    point : (3,) float, metres, body frame; near the surface
+    point : (3,) float, metres, body frame; the map goes to the closest surface point
     scale : float, metres per pixel (s)
     half_size : int (Q), default 49 (99 x 99 pixels)
     normal_radius : float, metres, optional
@@ -622,8 +622,9 @@ def create_lmap(
     bvh = shape if isinstance(shape, ShapeBVH) else ShapeBVH(shape, origin=point, device=device)
     q = int(half_size)
     radius = (q + 0.5) * scale * math.sqrt(2.0) if normal_radius is None else float(normal_radius)
-    # two passes: the normal near the given point, then the normal around its surface point
-    base = point
+    # start at the closest surface point; two passes: the normal there gives a ray along -u3 to the
+    # surface, the normal around that surface point gives the final axes
+    base = closest_surface_point(bvh, point)[0]
     for _ in range(2):
         axes = map_axes(surface_normal(bvh.vertices, bvh.triangles, base, radius, bvh=bvh))
         heights, hit = cast_heights(bvh, base, axes, scale, q, ray_height=ray_height)

@@ -174,8 +174,11 @@ def test_create_lmap_on_tilted_plane_and_misses(device):
     # a map larger than the plane: outer pixels miss and are invalid
     big = create_lmap((v, f), np.array([5.0, 5.0, 101.0]), scale=3.0, half_size=12, device=device)
     assert big.valid[12, 12] and not big.valid[0, 0] and big.heights[0, 0] == 0.0
-    with pytest.raises(ValueError, match="misses"):
-        create_lmap((v, f), np.array([500.0, 5.0, 100.0]), scale=1.0, half_size=2, device=device)
+    # a point far off is moved to the closest surface point first
+    far = create_lmap(
+        (v, f), np.array([5.0, 5.0, 100.0]) + 400.0 * normal, scale=1.0, half_size=2, device=device
+    )
+    np.testing.assert_allclose(far.center, [5.0, 5.0, 100.0], atol=1e-3)
 
 
 def test_cast_heights_matches_analytic_paraboloid(device):
