@@ -31,15 +31,16 @@ def tetra_moments_kernel(
     out_c: wp.array2d(dtype=wp.float64),
     out_s: wp.array2d(dtype=wp.float64),
 ):
-    """Thread (block b, order m): partial sums over the block's triangles of ``det * w_q * E_nm(y_q)``.
+    """Thread (order m, block b): partial sums over the block's triangles of ``det * w_q * E_nm(y_q)``.
 
     vertices : (nv,) vec3d, scaled by 1 / reference radius, relative to the frame's origin
     triangles : (nt,) vec3i, outward (right-hand) vertex indices
     rule : (nq,) vec3d, (u, v, weight) on the reference triangle, weights summing to 1/2
-    out_c, out_s : (n_blocks, (nmax + 1)(nmax + 2) / 2) float64; the thread adds to ``[b, k(n, m)]``
-        for n = m .. nmax only (no other thread writes there), so no atomics are needed.
+    out_c, out_s : ((nmax + 1)(nmax + 2) / 2, n_blocks) float64; the thread adds to ``[k(n, m), b]``
+        for n = m .. nmax only (no other thread writes there), so no atomics are needed. Launch with
+        dim (nmax + 1, n_blocks): neighbouring threads share m and write neighbouring addresses.
     """
-    b, m = wp.tid()
+    m, b = wp.tid()
     t0 = b * tri_per_block
     t1 = wp.min(t0 + tri_per_block, triangles.shape[0])
     zero = wp.float64(0.0)
@@ -69,8 +70,8 @@ def tetra_moments_kernel(
                 ni = f * (er * py + ei * px)
                 er = nr
                 ei = ni
-            out_c[b, kmm] = out_c[b, kmm] + w * er
-            out_s[b, kmm] = out_s[b, kmm] + w * ei
+            out_c[kmm, b] = out_c[kmm, b] + w * er
+            out_s[kmm, b] = out_s[kmm, b] + w * ei
             # column n = m + 1 .. nmax
             pr = er
             pi = ei
@@ -82,8 +83,8 @@ def tetra_moments_kernel(
                 c = beta[k] * r2
                 cr = a * pr - c * qr
                 ci = a * pi - c * qi
-                out_c[b, k] = out_c[b, k] + w * cr
-                out_s[b, k] = out_s[b, k] + w * ci
+                out_c[k, b] = out_c[k, b] + w * cr
+                out_s[k, b] = out_s[k, b] + w * ci
                 qr = pr
                 qi = pi
                 pr = cr
@@ -92,12 +93,12 @@ def tetra_moments_kernel(
 
 @wp.kernel
 def sum_blocks_kernel(partial: wp.array2d(dtype=wp.float64), out: wp.array(dtype=wp.float64)):
-    """out[k] = sum over blocks b of partial[b, k], compensated (Kahan-Neumaier) float64 sum."""
+    """out[k] = sum over blocks b of partial[k, b], compensated (Kahan-Neumaier) float64 sum."""
     k = wp.tid()
     s = wp.float64(0.0)
     comp = wp.float64(0.0)
-    for b in range(partial.shape[0]):
-        v = partial[b, k]
+    for b in range(partial.shape[1]):
+        v = partial[k, b]
         t = s + v
         if wp.abs(s) >= wp.abs(v):
             comp = comp + ((s - t) + v)

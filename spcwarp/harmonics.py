@@ -301,8 +301,9 @@ def _rule_degrees(rule: str | int, degree: int) -> list[int]:
     if rule == "exact":
         return [degree]
     if rule == "auto":
-        ladder = list(range(3, degree, 4))
-        return [*ladder, degree] if len(ladder) >= 1 else [degree]
+        if (degree // 2 + 1) ** 2 <= 64:  # N <= 15: the exact rule costs no more than a typical climb
+            return [degree]
+        return [*range(3, degree, 4), degree]
     if isinstance(rule, (int, np.integer)) and not isinstance(rule, bool) and rule >= 0:
         return [int(rule)]
     raise ValueError(f"rule must be 'auto', 'exact' or a non-negative polynomial degree, got {rule!r}")
@@ -328,11 +329,12 @@ def mesh_coefficients(
     rule : ``"auto"``, ``"exact"`` or int
         The triangle rule. ``"exact"``: exact for polynomials of degree N, so the result is exact for
         the polyhedron (cost grows as N^4 per triangle). An int p: exact to degree p only
-        (approximate for p < N). ``"auto"`` (default): rules of degree 3, 7, 11, ... until two successive ones
-        agree to :data:`AUTO_TOLERANCE` (scaled by ``max(1, r_max / R)^n``), or their changes fall so fast
-        that the next change would (geometric extrapolation), then the finer one; it ends at the exact
-        rule if neither happens. On fine meshes (small facets against the radius) it is several times
-        faster than ``"exact"`` and agrees with it to rounding.
+        (approximate for p < N). ``"auto"`` (default): for N <= 15 the exact rule; above, rules of
+        degree 3, 7, 11, ... until two successive ones agree to :data:`AUTO_TOLERANCE` (scaled by
+        ``max(1, r_max / R)^n``), or their changes fall so fast that the next change would (geometric
+        extrapolation), then the finer one; it jumps to the exact rule once climbing would cost more.
+        On fine meshes (small facets against the radius) it is several times faster than ``"exact"``
+        and agrees with it to rounding.
 
     Returns
     -------
@@ -357,8 +359,8 @@ def mesh_coefficients(
     d_sect = wp.array(tab.sect, dtype=f64, device=dev)
     d_alpha = wp.array(tab.alpha, dtype=f64, device=dev)
     d_beta = wp.array(tab.beta, dtype=f64, device=dev)
-    part_c = wp.empty((n_blocks, nc), dtype=f64, device=dev)
-    part_s = wp.empty((n_blocks, nc), dtype=f64, device=dev)
+    part_c = wp.empty((nc, n_blocks), dtype=f64, device=dev)
+    part_s = wp.empty((nc, n_blocks), dtype=f64, device=dev)
     sum_c = wp.empty(nc, dtype=f64, device=dev)
     sum_s = wp.empty(nc, dtype=f64, device=dev)
     a, b, c = (v[triangles[:, i]] for i in range(3))
@@ -372,7 +374,7 @@ def mesh_coefficients(
         part_s.zero_()
         wp.launch(
             kh.tetra_moments_kernel,
-            dim=(n_blocks, degree + 1),
+            dim=(degree + 1, n_blocks),
             inputs=[d_v, d_t, d_rule, per_block, degree, d_sect, d_alpha, d_beta, part_c, part_s],
             device=dev,
         )
@@ -384,18 +386,29 @@ def mesh_coefficients(
         # packed coefficients, each divided by its size bound
         return np.concatenate(sums) / np.tile((n + 3.0) * (2.0 * n + 1.0) * volume * scale, 2)
 
+    def points(p: int) -> int:
+        return (p // 2 + 1) ** 2
+
+    exact_cost = points(degree)
     sums = run(ladder[0])
+    spent = points(ladder[0])
     previous_change = np.inf
-    for p in ladder[1:]:
+    for i, p in enumerate(ladder[1:], start=1):
+        if i < len(ladder) - 1 and spent + points(p) >= exact_cost:
+            p = degree  # climbing further would cost more than the exact rule: take it
         finer = run(p)
+        spent += points(p)
         change = float(np.abs(normalised(finer) - normalised(sums)).max())
         sums = finer
         # accept the finer rule when the change is below tolerance, or when the changes fall fast and
         # the next one (extrapolated geometrically) would be
-        if change <= AUTO_TOLERANCE or (
-            np.isfinite(previous_change)
-            and change <= 1e-2 * previous_change
-            and change * change / previous_change <= AUTO_TOLERANCE
+        if p == degree or (
+            change <= AUTO_TOLERANCE
+            or (
+                np.isfinite(previous_change)
+                and change <= 1e-2 * previous_change
+                and change * change / previous_change <= AUTO_TOLERANCE
+            )
         ):
             break
         previous_change = change
