@@ -315,8 +315,8 @@ class ImageMeta:
 # ---------------------------------------------------------------------------------------------------
 # Low-level OpenImageIO helpers
 # ---------------------------------------------------------------------------------------------------
-def _oiio_write(path: Path, array: np.ndarray, *, attributes: dict[str, str] | None = None) -> None:
-    """Write (H, W) or (H, W, C) ``array`` to ``path`` (atomically) in its own dtype."""
+def _oiio_write(path: Path, array: np.ndarray, *, compress: bool = True) -> None:
+    """Write (H, W) or (H, W, C) ``array`` to ``path`` (atomically) in its own dtype (zip-compressed TIFF/EXR)."""
     arr = np.ascontiguousarray(array if array.ndim == 3 else array[:, :, None])
     h, w, c = arr.shape
     with atomic_path(path) as tmp:
@@ -324,12 +324,8 @@ def _oiio_write(path: Path, array: np.ndarray, *, attributes: dict[str, str] | N
         if out is None:
             raise OSError(f"{path}: OpenImageIO has no writer for this file type: {oiio.geterror()}")
         spec = oiio.ImageSpec(w, h, c, _OIIO_TYPE[arr.dtype])
-        if path.suffix.lower() in (".tif", ".tiff"):
-            spec.attribute("compression", "zip")
-        elif path.suffix.lower() == ".exr":
-            spec.attribute("compression", "zip")
-        for k, v in (attributes or {}).items():
-            spec.attribute(k, v)
+        if path.suffix.lower() in (".tif", ".tiff", ".exr"):
+            spec.attribute("compression", "zip" if compress else "none")
         ok = out.open(str(tmp), spec) and out.write_image(arr)
         err = out.geterror()
         out.close()
@@ -378,6 +374,7 @@ def write_image(
     meta: ImageMeta,
     *,
     truth: dict[str, np.ndarray] | None = None,
+    compress: bool = True,
 ) -> Path:
     """Write an image, its truth layers and its JSON sidecar (all atomically, sidecar last).
 
@@ -392,6 +389,9 @@ def write_image(
     truth : dict of name -> (H, W) or (H, W, C) array, optional
         Truth layers (see :data:`TRUTH_LAYERS`), each written in its own dtype (float16/float32 ->
         EXR, float64/bool/uint8/uint16 -> TIFF).
+    compress : bool, default True
+        Zip (deflate) compression of TIFF and EXR files (lossless). Smooth truth layers shrink ~4x, but
+        zip on a 1024 x 1024 x 3 float64 TIFF costs ~2.5 s on one CPU core; pass False for speed.
 
     Returns
     -------
@@ -454,8 +454,8 @@ def write_image(
             f"{path}: image metadata is not JSON-serialisable (NaN/inf or objects in 'extra'?): {exc}"
         ) from None
     for tp, arr in layers:
-        _oiio_write(tp, arr)
-    _oiio_write(path, stored)
+        _oiio_write(tp, arr, compress=compress)
+    _oiio_write(path, stored, compress=compress)
     sp = sidecar_path(path)
     write_text(sp, text)
     return sp

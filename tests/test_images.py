@@ -116,13 +116,14 @@ def test_truth_layers_round_trip(tmp_path):
         "label": rng.integers(0, 65535, (H, W)).astype(np.uint16),
     }
     truth["range"][0, 0] = np.nan  # no surface
-    p = tmp_path / "t.tif"
-    write_image(p, np.zeros((H, W), np.uint16), _meta(), truth=truth)
-    back = read_truth(p)
-    assert set(back) == set(truth)
-    for k, v in truth.items():
-        assert back[k].dtype == v.dtype and back[k].shape == v.shape, k
-        assert np.array_equal(back[k], v, equal_nan=True), k
+    for compress in (True, False):
+        p = tmp_path / f"t{int(compress)}.tif"
+        write_image(p, np.zeros((H, W), np.uint16), _meta(), truth=truth, compress=compress)
+        back = read_truth(p)
+        assert set(back) == set(truth)
+        for k, v in truth.items():
+            assert back[k].dtype == v.dtype and back[k].shape == v.shape, k
+            assert np.array_equal(back[k], v, equal_nan=True), k
 
 
 def test_read_campaign_sorted_and_filtered(tmp_path):
