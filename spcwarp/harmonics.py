@@ -5,15 +5,17 @@ Conventions
 -----------
 - **Normalisation**: geodesy "fully normalised" (4 pi) coefficients, no Condon-Shortley phase:
   ``Pbar_nm = N_nm P_nm`` with ``N_nm = sqrt((2 - delta_m0) (2n + 1) (n - m)! / (n + m)!)``, and
-  ``U(r, phi, lambda) = (GM / r) sum_n (R / r)^n sum_m Pbar_nm(sin phi) (C_nm cos m lambda + S_nm sin m lambda)``
+  ``V = (GM / r) sum_n (R / r)^n sum_m Pbar_nm(sin phi) (C_nm cos m lambda + S_nm sin m lambda)``
   (phi latitude, lambda east longitude, R the reference radius). Unnormalised C = Cbar * N_nm.
 - **Origin**: the coefficients of a shape are taken about the origin of the body frame in which the
   vertices are given, *not* about the centre of mass; the degree-1 terms therefore hold the centre of
   mass: ``x_cm = sqrt(3) R C_11``, ``y_cm = sqrt(3) R S_11``, ``z_cm = sqrt(3) R C_10``. ``C_00 = 1``.
-- **Homogeneous body**: ``Cbar_nm + i Sbar_nm = 1 / (V R^n (2n + 1)) * int_body E_nm dV`` with the regular
-  solid harmonic ``E_nm(x) = r^n Pbar_nm(sin phi) exp(i m lambda)`` (a homogeneous polynomial of degree n).
-- **Signs of the field**: ``potential`` is negative (-GM/r far away, J/kg); ``acceleration`` is the
-  gravitational acceleration (m/s^2, pointing towards the body), the gradient of -potential.
+- **Homogeneous body** of volume Vol: ``Cbar_nm + i Sbar_nm = 1 / (Vol R^n (2n + 1)) int_body E_nm dV``
+  with the regular solid harmonic ``E_nm(x) = r^n Pbar_nm(sin phi) exp(i m lambda)`` (a homogeneous
+  polynomial of degree n).
+- **Signs of the field**: V above is the positive geodesy potential; spcwarp's ``potential`` is -V
+  (negative, -GM/r far away, J/kg, as :mod:`spcwarp.gravity`); ``acceleration`` = grad V is the
+  gravitational acceleration (m/s^2, pointing towards the body).
 - **Validity**: the series converges outside the Brillouin sphere (the smallest origin-centred sphere
   holding the body); evaluate it only there.
 
@@ -26,18 +28,18 @@ surface integral over the triangle, done with a collapsed Gauss-Jacobi rule. Wit
 polynomials of degree N (``rule="exact"``) the coefficients are *exact* for the polyhedron (to float64
 rounding); the default ``rule="auto"`` climbs through cheaper rules (degree 3, 7, 11, ...) and stops
 when the estimated error is below 1e-15 of the coefficient scale (on fine meshes several times faster,
-same result to rounding). The
-Warp kernel (:mod:`spcwarp.kernels.harmonics`) evaluates ``E_nm`` with the standard stable recursions
-and accumulates in float64 (per-block partial sums, then a compensated sum over blocks); a plain numpy
-float64 implementation of the same formula (:func:`mesh_coefficients_reference`) is kept as the test
-reference. Cost: ``12 q^2`` triangles x ``ceil((N + 1) / 2)^2`` rule points x ``(N + 1)(N + 2) / 2``
-harmonics.
+same result to rounding). The Warp kernel (:mod:`spcwarp.kernels.harmonics`) evaluates ``E_nm`` with
+the standard stable recursions and accumulates in float64 (per-block partial sums, then a compensated
+sum over blocks); a plain numpy float64 implementation of the same formula
+(:func:`mesh_coefficients_reference`) is kept as the test reference. Cost of the exact rule:
+``12 q^2`` triangles x ``ceil((N + 1) / 2)^2`` rule points x ``(N + 1)(N + 2) / 2`` harmonics.
 
 Degree limit
 ------------
-A model with ``V`` distinct vertices has about ``V`` independent radii, while a field of degree N has
-``(N + 1)^2`` coefficients; a degree above ``floor(sqrt(V)) - 1`` describes the facets rather than the
-body and is refused (:func:`max_model_degree`; for an ICQ model, ``V = 6 q^2 + 2``, so N <= ~2.45 q - 1).
+A model with ``n_v`` distinct vertices has about ``n_v`` independent radii, while a field of degree N
+has ``(N + 1)^2`` coefficients; a degree above ``floor(sqrt(n_v)) - 1`` describes the facets rather than
+the body and is refused (:func:`max_model_degree`; an ICQ model has ``n_v = 6 q^2 + 2``, so
+N <= ~2.45 q - 1).
 Independently the degree is capped at :data:`MAX_DEGREE`.
 """
 

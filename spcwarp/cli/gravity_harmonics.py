@@ -167,7 +167,8 @@ def _harmonics(args: argparse.Namespace) -> int:
         return 0
     u = args.unit
     lines = [
-        f"{args.shape}: degree {args.degree}, reference radius {args.ref_radius:g} {u}, about the frame origin",
+        f"{args.shape}: degree {args.degree}, reference radius {args.ref_radius:g} {u}, "
+        "about the frame origin",
         f"  volume {volume:.10g} {u}^3" + (f", GM {out['GM']:.10g} m^3/s^2" if "GM" in out else ""),
     ]
     if com is not None:
