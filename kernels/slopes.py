@@ -1,7 +1,7 @@
 """Warp kernels of the per-pixel slope/albedo solve and the per-image gain/background sums (SPEC.md section 4).
 
 Layout: samples are ``(M, K, P)`` arrays (map, image, pixel with P = N*N, pixel index row * N + col),
-per-image quantities ``(M, K)``, per-pixel quantities ``(M, P)``; one launch over (M, P) serves one map or
+per-image quantities ``(M, K)`` (the photometric model id too), per-pixel quantities ``(M, P)``; one launch over (M, P) serves one map or
 many. Everything is float32 except the gain/background sums (float64 atomics over all pixels of a map).
 
 Model of a sample (SPEC.md section 3): I = gain * a * R(cos i, cos e, alpha) + background with
@@ -67,7 +67,7 @@ def sample_weight(
 
 @wp.func
 def normal_equations(
-    model: int,
+    model: wp.array2d(dtype=wp.int32),
     m: int,
     p: int,
     t: wp.vec2,
@@ -88,7 +88,7 @@ def normal_equations(
     for k in range(brightness.shape[1]):
         w = sample_weight(brightness, sigma, valid, m, k, p)
         if w > 0.0:
-            rp = model_partials(model, sun[m, k], view[m, k, p], t)
+            rp = model_partials(model[m, k], sun[m, k], view[m, k, p], t)
             lam = gain[m, k]
             r = brightness[m, k, p] - (lam * a * rp[0] + background[m, k])
             j = wp.vec3(lam * a * rp[1], lam * a * rp[2], lam * rp[0])
@@ -123,7 +123,7 @@ def scaled_inverse(A: wp.mat33, cond_limit: float) -> wp.mat33:
 
 @wp.kernel
 def solve_slopes_kernel(
-    model: int,
+    model: wp.array2d(dtype=wp.int32),
     iterations: int,
     min_valid: int,
     cond_limit: float,
@@ -229,7 +229,7 @@ def solve_slopes_kernel(
 
 @wp.kernel
 def gain_sums_kernel(
-    model: int,
+    model: wp.array2d(dtype=wp.int32),
     brightness: wp.array3d(dtype=float),
     sigma: wp.array3d(dtype=float),
     valid: wp.array3d(dtype=wp.uint8),
@@ -247,7 +247,7 @@ def gain_sums_kernel(
     w = sample_weight(brightness, sigma, valid, m, k, p)
     if w <= 0.0:
         return
-    rp = model_partials(model, sun[m, k], view[m, k, p], slopes[m, p])
+    rp = model_partials(model[m, k], sun[m, k], view[m, k, p], slopes[m, p])
     x = wp.float64(albedo[m, p] * rp[0])
     e = wp.float64(brightness[m, k, p])
     wd = wp.float64(w)
@@ -260,7 +260,7 @@ def gain_sums_kernel(
 
 @wp.kernel
 def predict_kernel(
-    model: int,
+    model: wp.array2d(dtype=wp.int32),
     sun: wp.array2d(dtype=wp.vec3),
     view: wp.array3d(dtype=wp.vec3),
     slopes: wp.array2d(dtype=wp.vec2),
@@ -271,7 +271,7 @@ def predict_kernel(
 ):
     """Predicted brightness I = gain a R + background of every sample; launch dim (M, K, P)."""
     m, k, p = wp.tid()
-    rp = model_partials(model, sun[m, k], view[m, k, p], slopes[m, p])
+    rp = model_partials(model[m, k], sun[m, k], view[m, k, p], slopes[m, p])
     out[m, k, p] = gain[m, k] * albedo[m, p] * rp[0] + background[m, k]
 
 

@@ -41,13 +41,14 @@ its device (slopes as ``wp.vec2``, covariance as ``wp.mat33``, shaped ``(M, N*N)
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
 import warp as wp
 
 from spcwarp.kernels import slopes as kslopes
-from spcwarp.photometry import model_id, reflectance_reference
+from spcwarp.photometry import MODELS, model_id, reflectance_reference
 from spcwarp.runtime import init
 
 FLAG_FEW_SAMPLES = 1
@@ -108,8 +109,28 @@ class PhotometrySolution:
 # input preparation
 
 
-def _model(model: int | str) -> int:
-    return model_id(model) if isinstance(model, str) else int(model)
+def _model_ids(model, m: int, k: int) -> np.ndarray:
+    """Photometric model(s) as an (M, K) int32 array: one name/id for all images, or one per image."""
+
+    def one(x) -> int:
+        x = x.item() if isinstance(x, np.generic) else x
+        if isinstance(x, str):
+            return model_id(x)
+        if int(x) not in MODELS.values():
+            raise ValueError(f"model: unknown photometric model id {x}; known: {sorted(MODELS.values())}")
+        return int(x)
+
+    if isinstance(model, (str, int, np.integer)):
+        return np.full((m, k), one(model), np.int32)
+    a = np.asarray(model, dtype=object)
+    ids = np.vectorize(one, otypes=[np.int32])(a) if a.size else np.zeros(a.shape, np.int32)
+    try:
+        ids = np.broadcast_to(ids, (m, k)) if ids.ndim == 2 else np.broadcast_to(ids, (k,))[None].repeat(m, 0)
+    except ValueError:
+        raise ValueError(
+            f"model: per-image models of shape {ids.shape} do not match (M, K) = ({m}, {k})"
+        ) from None
+    return np.ascontiguousarray(ids, dtype=np.int32)
 
 
 class _Samples:
@@ -177,6 +198,9 @@ class _Samples:
         a = np.ascontiguousarray(a.reshape(*flat, *inner))
         return wp.array(a, dtype=dtype, device=self.device)
 
+    def models(self, model) -> wp.array:
+        return wp.array(_model_ids(model, self.m, self.k), dtype=wp.int32, device=self.device)
+
     def per_image(self, x, name: str) -> wp.array:
         return self.field(x, name, wp.float32, (self.k,), (self.m, self.k))
 
@@ -209,7 +233,7 @@ def _solve(
     slopes0: wp.array,
     albedo0: wp.array,
     *,
-    model: int,
+    model: wp.array,
     iterations: int,
     min_valid: int,
     cond_limit: float,
@@ -308,7 +332,8 @@ def solve_slopes_albedo(
     albedo0 : (N, N) or (M, N, N) float, nominal albedo (e.g. ones, or the previous solution)
     gain : (K,) or (M, K) float, Lambda_k
     background : (K,) or (M, K) float, Phi_k
-    model : photometric model name or id (:data:`spcwarp.photometry.MODELS`)
+    model : photometric model name or id (:data:`spcwarp.photometry.MODELS`) for every image, or a
+        sequence of them per image, (K,) or (M, K)
     iterations : int, most Gauss-Newton iterations
     min_valid : int >= 3, fewest usable samples to solve a pixel
     cond_limit : float in (0, 1), smallest det of the unit-diagonal scaled normal matrix
@@ -327,7 +352,7 @@ def solve_slopes_albedo(
         s.per_image(background, "background"),
         s.per_pixel_slopes(slopes0, "slopes0"),
         s.per_pixel(albedo0, "albedo0"),
-        model=_model(model),
+        model=s.models(model),
         iterations=iterations,
         min_valid=min_valid,
         cond_limit=cond_limit,
@@ -368,7 +393,7 @@ def _gain_from_sums(
     return gain, bg
 
 
-def _gain_sums(s: _Samples, slopes: wp.array, albedo: wp.array, ok: wp.array, model: int) -> np.ndarray:
+def _gain_sums(s: _Samples, slopes: wp.array, albedo: wp.array, ok: wp.array, model: wp.array) -> np.ndarray:
     sums = wp.zeros((s.m, s.k, 5), dtype=wp.float64, device=s.device)
     wp.launch(
         kslopes.gain_sums_kernel,
@@ -417,7 +442,7 @@ def estimate_gain_background(
     gain : (M?, K) float64, background : (M?, K) float64
     """
     s = _Samples(brightness, sigma, valid, sun, view, device)
-    mid = _model(model)
+    mid = s.models(model)
     sums = _gain_sums(
         s,
         s.per_pixel_slopes(slopes, "slopes"),
@@ -504,7 +529,7 @@ def solve_photometry(
     """
     _check_options(iterations, min_valid, cond_limit)
     s = _Samples(brightness, sigma, valid, sun, view, device)
-    mid = _model(model)
+    mid = s.models(model)
     t0 = s.per_pixel_slopes(slopes0, "slopes0")
     a0 = s.per_pixel(albedo0, "albedo0")
     gain = np.array(np.broadcast_to(np.asarray(gain0, np.float64), (s.m, s.k)))
@@ -571,7 +596,7 @@ def predict_brightness(
         kslopes.predict_kernel,
         dim=(s.m, s.k, s.p),
         inputs=[
-            _model(model),
+            s.models(model),
             s.sun,
             s.view,
             s.per_pixel_slopes(slopes, "slopes"),
@@ -601,27 +626,33 @@ def sample_pass_bytes(m: int, k: int, n: int) -> int:
 # float64 numpy reference of the same algorithm
 
 
-def _partials_reference(model: int, s: np.ndarray, e: np.ndarray, t: np.ndarray):
+def _reflectance_per_image(models: np.ndarray, mu0, mu, alpha) -> np.ndarray:
+    """reflectance_reference with an (M, K) model id per image on (M, K, P) arrays."""
+    out = np.zeros(np.broadcast_shapes(np.shape(mu0), np.shape(mu), np.shape(alpha)))
+    for mid in np.unique(models):
+        sel = (models == mid)[..., None]
+        out = np.where(sel, reflectance_reference(int(mid), mu0, mu, alpha), out)
+    return out
+
+
+def _partials_reference(model: np.ndarray, s: np.ndarray, e: np.ndarray, t: np.ndarray):
     """(R, dR/dt1, dR/dt2) in float64; dR/dmu0, dR/dmu by central differences of reflectance_reference.
 
-    s: (M, K, 1, 3), e: (M, K, P, 3), t: (M, 1, P, 2) -> three (M, K, P) arrays.
+    model: (M, K) ids, s: (M, K, 1, 3), e: (M, K, P, 3), t: (M, 1, P, 2) -> three (M, K, P) arrays.
     """
+    refl = functools.partial(_reflectance_per_image, model)
     n = np.sqrt(1.0 + t[..., 0] ** 2 + t[..., 1] ** 2)
     mu0 = (s[..., 2] - s[..., 0] * t[..., 0] - s[..., 1] * t[..., 1]) / n
     mu = (e[..., 2] - e[..., 0] * t[..., 0] - e[..., 1] * t[..., 1]) / n
     alpha = np.arccos(np.clip(np.sum(s * e, axis=-1), -1.0, 1.0))
     ok = (mu0 > 0) & (mu > 0)
-    r = reflectance_reference(model, mu0, mu, alpha)
+    r = refl(mu0, mu, alpha)
     hd = 1e-6
     # one-sided where a central step would cross mu = 0 (where R is cut off)
     a0 = np.maximum(mu0 - hd, 1e-300)
     a1 = np.maximum(mu - hd, 1e-300)
-    d0 = (reflectance_reference(model, mu0 + hd, mu, alpha) - reflectance_reference(model, a0, mu, alpha)) / (
-        mu0 + hd - a0
-    )
-    d1 = (
-        reflectance_reference(model, mu0, mu + hd, alpha) - reflectance_reference(model, mu0, a1, alpha)
-    ) / (mu + hd - a1)
+    d0 = (refl(mu0 + hd, mu, alpha) - refl(a0, mu, alpha)) / (mu0 + hd - a0)
+    d1 = (refl(mu0, mu + hd, alpha) - refl(mu0, a1, alpha)) / (mu + hd - a1)
     d0 = np.where(ok, d0, 0.0)
     d1 = np.where(ok, d1, 0.0)
     r = np.where(ok, r, 0.0)
@@ -657,12 +688,12 @@ def solve_slopes_albedo_reference(
     the photometric formulas exist once. Meant as the test oracle: slow for large problems.
     """
     _check_options(iterations, min_valid, cond_limit)
-    mid = _model(model)
     e_ = np.asarray(brightness, np.float64)
     had_m = e_.ndim == 4
     if not had_m:
         e_ = e_[None]
     m, k, nr, nc = e_.shape
+    mid = _model_ids(model, m, k)
     p = nr * nc
 
     def full(x, natural, inner=()):

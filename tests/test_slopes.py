@@ -318,3 +318,33 @@ def test_bad_input_messages():
         S.solve_slopes_albedo(*bad)
     with pytest.raises(ValueError, match="unknown photometric model"):
         S.solve_slopes_albedo(*good, model="hapke")
+
+
+def test_per_image_photometric_models(device):
+    rng = np.random.default_rng(23)
+    n, k = 6, 12
+    sun, view = geometry(rng, n, k)
+    t = rng.uniform(-0.3, 0.3, (n, n, 2))
+    a = rng.uniform(0.8, 1.2, (n, n))
+    gain, bg = rng.uniform(0.5, 2.0, k), np.zeros(k)
+    models = ["gaskell", "lambert", "lunar-lambert", "lommel-seeliger"] * 3
+    e = np.empty((k, n, n))
+    for i, name in enumerate(models):
+        e[i : i + 1], valid_i = render(
+            MODELS[name], sun[i : i + 1], view[i : i + 1], t, a, gain[i : i + 1], bg[:1]
+        )
+    d = dict(brightness=e, sigma=np.full(e.shape, 0.01), valid=np.ones(e.shape, bool), sun=sun, view=view)
+    a_in = args(d, np.zeros_like(t), np.ones_like(a), gain, bg)
+    sol = S.solve_slopes_albedo(*a_in, model=models, device=device)
+    assert np.all(sol.flags == 0) and np.abs(sol.slopes - t).max() < 1e-5
+    ref = S.solve_slopes_albedo_reference(*a_in, model=[MODELS[x] for x in models])
+    assert np.abs(ref.slopes - t).max() < 1e-9
+    # one model for all images is then wrong for most of them
+    wrong = S.solve_slopes_albedo(*a_in, model="lambert", device=device)
+    assert np.abs(wrong.slopes - t).max() > 1e-3
+    pred = S.predict_brightness(sun, view, t, a, gain, bg, model=models, device=device)
+    np.testing.assert_allclose(pred, e, atol=2e-6)
+    with pytest.raises(ValueError, match="model"):
+        S.solve_slopes_albedo(*a_in, model=models[:5], device=device)
+    with pytest.raises(ValueError, match="model"):
+        S.solve_slopes_albedo(*a_in, model=9, device=device)
