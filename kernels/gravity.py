@@ -176,20 +176,23 @@ def patch_subdivided(
 def gravity_sum(
     cells: GravityCells,
     points: wp.array(dtype=wp.vec3),
+    cell_begin: int,
+    cell_end: int,
     chunk: int,
     angle: float,
     max_depth: int,
     out_u: wp.array(dtype=wp.float64),
     out_w: wp.array(dtype=wp.vec3d),
 ):
-    """Thread (p, b): point p against cells [b chunk, (b + 1) chunk); float64 atomics into the outputs.
+    """Thread (p, b): point p against cells [cell_begin + b chunk, + chunk) within [.., cell_end); float64
+    atomics into the outputs.
 
     out_u[p] += sum da . (V - R) / |V - R| (m^2), out_w[p] += sum da / |V - R| (m); both zeroed by the host.
     """
     p, b = wp.tid()
     r = points[p]
-    start = b * chunk
-    end = wp.min(start + chunk, cells.n)
+    start = cell_begin + b * chunk
+    end = wp.min(start + chunk, cell_end)
     angle2 = angle * angle
     su = wp.float64(0.0)
     sw = wp.vec3d(wp.float64(0.0))

@@ -34,6 +34,8 @@ distinct vertices) for the kernel; per-(sub)cell Gauss terms are float32, the su
 from __future__ import annotations
 
 import math
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -235,6 +237,7 @@ def gravity_field(
     density: float,
     settings: GravitySettings = GravitySettings(),
     device: str | None = None,
+    threads: int | None = None,
 ) -> GravityField:
     """Potential and acceleration of the homogeneous body at ``points`` (Warp kernel, points x cells).
 
@@ -245,6 +248,8 @@ def gravity_field(
     density : float, kg/m^3
     settings : GravitySettings
     device : str or None, Warp device
+    threads : int or None, CPU only: the cells are split over this many concurrent launches (default
+        ``os.cpu_count()``); on CUDA one launch of (points x blocks of cells) threads
 
     Returns
     -------
@@ -259,22 +264,37 @@ def gravity_field(
     if n == 0:
         return GravityField(np.zeros(0), np.zeros((0, 3)))
     rel = wp.array((pts - cells.origin).astype(np.float32), dtype=wp.vec3, device=device)
-    out_u = wp.zeros(n, dtype=wp.float64, device=device)
-    out_w = wp.zeros(n, dtype=wp.vec3d, device=device)
+    angle, depth = float(settings.angle), int(settings.max_depth)
+
+    def launch(c0: int, c1: int, blocks: int) -> tuple[np.ndarray, np.ndarray]:
+        out_u = wp.zeros(n, dtype=wp.float64, device=device)
+        out_w = wp.zeros(n, dtype=wp.vec3d, device=device)
+        chunk = -(-(c1 - c0) // blocks)
+        wp.launch(
+            kern.gravity_sum,
+            dim=(n, blocks),
+            inputs=[view, rel, c0, c1, chunk, angle, depth],
+            outputs=[out_u, out_w],
+            device=device,
+        )
+        return out_u.numpy(), out_w.numpy()
+
     if wp.get_device(device).is_cuda:
         blocks = max(1, min(-(-cells.n // 64), -(-(1 << 18) // n)))
+        u, w = launch(0, cells.n, blocks)
     else:
-        blocks = 1
-    chunk = -(-cells.n // blocks)
-    wp.launch(
-        kern.gravity_sum,
-        dim=(n, blocks),
-        inputs=[view, rel, chunk, float(settings.angle), int(settings.max_depth)],
-        outputs=[out_u, out_w],
-        device=device,
-    )
+        # Warp runs a CPU launch on one thread; launches release the GIL, so split the cells over threads
+        nt = max(1, min(int(threads or os.cpu_count() or 1), cells.n // 256 + 1))
+        if nt == 1:
+            u, w = launch(0, cells.n, 1)
+        else:
+            edges = np.linspace(0, cells.n, nt + 1).astype(int)
+            with ThreadPoolExecutor(nt) as ex:
+                parts = list(ex.map(lambda k: launch(edges[k], edges[k + 1], 1), range(nt)))
+            u = np.sum([p[0] for p in parts], axis=0)
+            w = np.sum([p[1] for p in parts], axis=0)
     gr = G * density
-    return GravityField(-0.5 * gr * out_u.numpy(), -gr * out_w.numpy())
+    return GravityField(-0.5 * gr * u, -gr * w)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -472,6 +492,7 @@ def surface_gravity(
     settings: GravitySettings = GravitySettings(),
     device: str | None = None,
     cells: GravityCellModel | None = None,
+    threads: int | None = None,
 ) -> SurfaceGravity:
     """Potential, acceleration and gravity-relative slope at every distinct vertex of ``shape``.
 
@@ -483,6 +504,7 @@ def surface_gravity(
     settings : GravitySettings (the vertices lie on the surface: subdivision runs to ``max_depth``)
     device : str or None, Warp device
     cells : GravityCellModel of ``shape`` if already built
+    threads : int or None, CPU launches run concurrently (see :func:`gravity_field`)
 
     Returns
     -------
@@ -493,7 +515,12 @@ def surface_gravity(
     verts = verts * unit_scale(shape.unit)
     normals = _vertex_normals(shape, index, len(verts))
     f = gravity_field(
-        cells if cells is not None else shape, verts, density=density, settings=settings, device=device
+        cells if cells is not None else shape,
+        verts,
+        density=density,
+        settings=settings,
+        device=device,
+        threads=threads,
     )
     acc = f.acceleration + centrifugal_acceleration(verts, w)
     pot = f.potential + rotational_potential(verts, w)

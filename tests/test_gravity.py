@@ -273,6 +273,15 @@ def test_kernel_many_points_and_km_unit(device):
     assert _rel(a.potential[:20], ref.potential).max() < 2e-6
 
 
+def test_cpu_threads_split_cells_without_changing_the_sum():
+    cells = GravityCellModel.from_shape(ShapeModel.ellipsoid(12, 1000.0, 800.0, 600.0))
+    pts = np.array([[2500.0, 100.0, -40.0], [0.0, 0.0, 0.0], [990.0, 10.0, 20.0]])
+    one = gravity_field(cells, pts, density=RHO, device="cpu", threads=1)
+    three = gravity_field(cells, pts, density=RHO, device="cpu", threads=3)
+    np.testing.assert_allclose(three.potential, one.potential, rtol=1e-13)
+    np.testing.assert_allclose(three.acceleration, one.acceleration, rtol=1e-12, atol=1e-20)
+
+
 def test_bad_inputs():
     shape = ShapeModel.ellipsoid(2, 1.0, 1.0, 1.0)
     with pytest.raises(ValueError, match="density"):

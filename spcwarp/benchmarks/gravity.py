@@ -4,8 +4,8 @@ Cases:
 
 - ``gravity.field``: potential + acceleration at field points 1.5-4 radii from a lumpy body (no
   subdivision: the pure cell-sum rate), q = 64, 128, 256, 512 (quick: 16). Work = points x cells.
-  On CUDA 4096 points at every q; on the CPU (Warp runs CPU kernels on one thread) the point count is
-  scaled down with q to keep each case near 2 s (recorded in ``sizes``). Baseline measured in the same
+  On CUDA 4096 points at every q; on the CPU (one Warp launch per core, cells split between them) the
+  point count is scaled down with q to keep each case near 2 s (recorded in ``sizes``). Baseline measured in the same
   run: the float64 numpy reference of the same cell formula (:func:`spcwarp.gravity.gravity_field_reference`)
   on a subset of the points. A second record, ``gravity.polyhedron_numpy``, times the float64 numpy
   Werner-Scheeres polyhedron (:func:`spcwarp.polyhedron.polyhedron_field`) of the triangulated model (two
@@ -67,6 +67,15 @@ def _n_points(device: str, cells: int) -> int:
     return int(np.clip(4.0e7 / cells, 16, 1024))
 
 
+def _threads(device: str) -> int | None:
+    """Concurrent CPU launches :func:`spcwarp.gravity.gravity_field` uses (None on CUDA)."""
+    import os
+
+    import warp as wp
+
+    return None if wp.get_device(device).is_cuda else (os.cpu_count() or 1)
+
+
 def _field_records(device: str, q: int, first: bool) -> list[dict]:
     shape = _body(q)
     cells = GravityCellModel.from_shape(shape)
@@ -101,6 +110,7 @@ def _field_records(device: str, q: int, first: bool) -> list[dict]:
                 "baseline_time_s": tref.seconds,
                 "potential_max_rel_diff_to_baseline": rel,
                 "precision": "float32 terms, float64 sums",
+                "cpu_threads": _threads(device),
                 **PUBLISHED,
             },
         )
@@ -137,7 +147,7 @@ def _surface_record(device: str, q: int) -> dict:
     def run():
         return surface_gravity(shape, density=RHO, spin=w, device=device, cells=cells)
 
-    t = time_call(run, device, repeats=2 if q >= 256 else 3, warmup=0 if q >= 256 else 1)
+    t = time_call(run, device, repeats=1 if q >= 256 else 2, warmup=0)
     s = run()
     pairs = shape.n_vertices * cells.n
     return record(
@@ -149,6 +159,7 @@ def _surface_record(device: str, q: int) -> dict:
         unit="vertex-cell pairs/s",
         extra={
             "vertices_per_s": shape.n_vertices / t.seconds,
+            "cpu_threads": _threads(device),
             "slope_deg_max": float(s.slope.max()),
             "note": "points on the surface: neighbouring cells subdivided to max_depth (default settings)",
         },
