@@ -78,7 +78,7 @@ def test_jacobi_matches_direct(device, constrained):
     assert np.abs(res.heights - ref).max() <= 1e-5 * np.ptp(ref)
 
 
-@pytest.mark.parametrize("n", [2, 3, 8, 33, 99, 100])
+@pytest.mark.parametrize("n", [2, 3, 8, 33, 64, 65, 99, 100, 199])
 @pytest.mark.parametrize("constrained", [False, True])
 def test_multigrid_matches_direct(device, n, constrained):
     rng = np.random.default_rng(n)
