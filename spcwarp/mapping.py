@@ -14,10 +14,24 @@ It never imports the renderer.
 
 from __future__ import annotations
 
-import math
+import time
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
+from typing import Any
 
 import numpy as np
+
+from spcwarp.extract import (
+    ExtractionSettings,
+    ImageStack,
+    SelectionSettings,
+    accepted_indices,
+    extract_many,
+    select_images,
+)
+from spcwarp.integrate import integrate_heights
+from spcwarp.lmap import LMap, MapSurface, ShapeBVH, cast_heights
+from spcwarp.runtime import init, resolve_device
 
 # ---------------------------------------------------------------------------------------------------
 # settings and history
@@ -55,7 +69,13 @@ class MappingSettings:
     solve_iterations : int
         Gauss-Newton steps of the per-pixel slope/albedo solve per round.
     fit_background : bool
-        Estimate Phi_k (else Phi_k = 0 and only Lambda_k is fitted).
+        Refit Phi_k with Lambda_k (default False: Phi_k stays at its prior, the sensor's calibrated
+        background level from the image metadata, 0 when none). A constant offset is nearly
+        equivalent to a change of albedo, so a free Phi_k drifts over the outer iterations (on the
+        terrain tests it ran to -1000 DN with the heights getting worse); fit it only with a good prior.
+    sigma_floor : float, DN
+        Sample weights use max(sigma, sigma_floor): noise-free images have sigma = 0, which the
+        per-pixel solve would treat as unusable.
     selection : object or None
         Image-selection settings handed to :func:`spcwarp.extract.select_images` (None: its defaults).
     extraction : object or None
@@ -71,8 +91,9 @@ class MappingSettings:
     constraint_sigma: float | None = None
     slope_sigma: float = 0.02
     gain_rounds: int = 3
-    solve_iterations: int = 3
-    fit_background: bool = True
+    solve_iterations: int = 20
+    fit_background: bool = False
+    sigma_floor: float = 1.0
     selection: object | None = None
     extraction: object | None = None
 
@@ -87,6 +108,8 @@ class MappingSettings:
             raise ValueError(f"constraint_weight must be >= 0 (got {self.constraint_weight})")
         if self.constraint_sigma is not None and not self.constraint_sigma > 0:
             raise ValueError(f"constraint_sigma must be positive metres (got {self.constraint_sigma})")
+        if not self.sigma_floor > 0:
+            raise ValueError(f"sigma_floor must be positive DN (got {self.sigma_floor})")
         if int(self.gain_rounds) < 1 or int(self.solve_iterations) < 1:
             raise ValueError("gain_rounds and solve_iterations must be >= 1")
 
@@ -247,5 +270,424 @@ def constraint_weight_map(
     return np.where(ok, h, 0.0), np.where(ok, float(w_c), 0.0)
 
 
-def _isfinite_or(a: float, default: float) -> float:
-    return float(a) if math.isfinite(a) else default
+def constraint_heights(lmap: LMap, shape: Any, *, device: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Constraining heights h_c of a map from a (smoothed) global shape: rays along -u3 onto its BVH.
+
+    Parameters
+    ----------
+    lmap : LMap (its centre, axes, scale and size)
+    shape : ShapeBVH or any triangle shape (see :func:`spcwarp.lmap.shape_triangles`)
+
+    Returns
+    -------
+    h_c : (N, N) float64, metres along u3 relative to the map's plane through V (0 where no hit)
+    hit : (N, N) bool, where the ray met the shape
+    """
+    bvh = shape if isinstance(shape, ShapeBVH) else ShapeBVH(shape, origin=lmap.center, device=device)
+    return cast_heights(bvh, lmap.center, lmap.axes, lmap.scale, lmap.half_size)
+
+
+# ---------------------------------------------------------------------------------------------------
+# the outer iteration
+# ---------------------------------------------------------------------------------------------------
+
+
+def build_lmaps(
+    lmaps: Sequence[LMap],
+    images: Sequence[tuple[np.ndarray, Any]] | ImageStack,
+    shape: Any,
+    *,
+    h_c: Sequence[np.ndarray | None] | None = None,
+    settings: MappingSettings | None = None,
+    device: str | None = None,
+    progress: bool | Callable[[int, int], None] = False,
+) -> tuple[list[LMap], list[History]]:
+    """Build many L-maps together: every stage runs as one batched launch over all maps.
+
+    The maps iterate in lock-step; a map whose height change fell below the tolerance is frozen
+    (kept, no longer extracted) while the others go on.
+
+    Parameters
+    ----------
+    lmaps : M LMap, created on the global shape (their heights are the starting heights)
+    images : ``(image, meta)`` pairs ((H, W) DN arrays and ImageMeta), or an ImageStack
+    shape : the global shape (ShapeBVH or triangles, e.g. a smoothed scene body): occluder of the
+        visibility and shadow rays outside the map footprints, and the source of h_c where not given
+    h_c : per map (N, N) constraining heights in metres along u3 (None: cast from ``shape``)
+    settings : MappingSettings
+    device : Warp device
+    progress : True for a tqdm bar over iterations, or a callable ``(iteration, max_iterations)``
+
+    Returns
+    -------
+    lmaps : M LMap with solved heights, albedo (mean 1), slopes, validity, sigma_h
+    histories : M History
+    """
+    init()
+    cfg = settings or MappingSettings()
+    dev = resolve_device(device)
+    lmaps = list(lmaps)
+    m_count = len(lmaps)
+    if m_count == 0:
+        return [], []
+    stack = images if isinstance(images, ImageStack) else ImageStack(list(images), device=dev)
+    bvh = (
+        shape
+        if isinstance(shape, ShapeBVH)
+        else ShapeBVH(shape, origin=np.mean([m.center for m in lmaps], axis=0), device=dev)
+    )
+    sel_cfg = cfg.selection if cfg.selection is not None else SelectionSettings()
+    ext_cfg = cfg.extraction if cfg.extraction is not None else ExtractionSettings()
+
+    histories = [History() for _ in lmaps]
+    indices = []
+    for lm, hist in zip(lmaps, histories, strict=True):
+        sel = select_images(lm, stack.metas, sel_cfg)
+        ix = accepted_indices(sel)
+        hist.selected = ix
+        hist.rejected = {s.index: s.reason for s in sel if not s.accepted}
+        if len(ix) < 3:
+            raise ValueError(
+                f"L-map {lm.name or '(unnamed)'}: only {len(ix)} images pass selection (need >= 3); "
+                + "; ".join(f"{k}: {r}" for k, r in list(hist.rejected.items())[:6])
+            )
+        indices.append(ix)
+
+    # constraining heights
+    hcs, wcs = [], []
+    for mi, lm in enumerate(lmaps):
+        given = None if h_c is None else h_c[mi]
+        if given is None:
+            hc, hit = constraint_heights(lm, bvh)
+            hc, w = constraint_weight_map(hc, hit, cfg.w_c(lm.scale))
+        else:
+            hc, w = constraint_weight_map(given, None, cfg.w_c(lm.scale))
+        hcs.append(hc)
+        wcs.append(w)
+
+    surfaces = [MapSurface(lm, device=dev) for lm in lmaps]
+    state = [_MapState(lm, lm.heights.copy(), lm.albedo.copy()) for lm in lmaps]
+    for st, ix in zip(state, indices, strict=True):
+        st.background = np.array([_prior_background(stack.metas[k]) for k in ix], np.float64)
+    active = list(range(m_count))
+    bar = None
+    if progress is True:
+        from tqdm import tqdm
+
+        bar = tqdm(total=cfg.max_iterations, desc="L-map iterations", unit="it", leave=False)
+    try:
+        for it in range(1, cfg.max_iterations + 1):
+            t0 = time.perf_counter()
+            current = [
+                state[i].lmap.replace(heights=state[i].heights, albedo=state[i].albedo) for i in active
+            ]
+            exts = extract_many(
+                current,
+                stack,
+                [indices[i] for i in active],
+                shape=bvh,
+                surfaces=[surfaces[i] for i in active],
+                settings=ext_cfg,
+                device=dev,
+            )
+            # group the active maps by size: one batched solve and integration per group
+            groups: dict[int, list[int]] = {}
+            for pos, i in enumerate(active):
+                groups.setdefault(lmaps[i].size, []).append(pos)
+            done = []
+            for poss in groups.values():
+                ids = [active[p] for p in poss]
+                gexts = [exts[p] for p in poss]
+                kmax = max(ex.n_images for ex in gexts)
+                t_nom = np.stack([np.moveaxis(current[p].finite_difference_slopes(), 0, -1) for p in poss])
+                alb0 = np.stack([state[i].albedo for i in ids])
+                gain0 = np.ones((len(ids), kmax))
+                bg0 = np.zeros((len(ids), kmax))
+                for r, i in enumerate(ids):
+                    k = gexts[r].n_images
+                    bg0[r, :k] = state[i].background
+                    if state[i].gain is not None:
+                        gain0[r, :k] = state[i].gain
+                if it == 1:
+                    gain0 = _initial_gain(gexts, t_nom, alb0, bg0, cfg, dev)
+                sol = _solve_maps(gexts, t_nom, alb0, gain0, bg0, cfg, dev)
+                res = integrate_heights(
+                    sol["slopes"],
+                    scale=np.array([lmaps[i].scale for i in ids]),
+                    h_c=np.stack([hcs[i] for i in ids]),
+                    w_c=np.stack([wcs[i] for i in ids]),
+                    h0=np.stack([state[i].heights for i in ids]),
+                    method=cfg.integration,
+                    tol=cfg.integration_tolerance,
+                    max_sweeps=cfg.integration_max_sweeps,
+                    device=dev,
+                )
+                sweeps = res.cycles if cfg.integration == "multigrid" else res.sweeps
+                new_h = np.asarray(res.heights, dtype=np.float64)
+                for r, i in enumerate(ids):
+                    st, ex, lm = state[i], gexts[r], lmaps[i]
+                    k = ex.n_images
+                    dh = np.abs(new_h[r] - st.heights) / lm.scale
+                    st.heights = new_h[r].copy()
+                    st.albedo = sol["albedo"][r].copy()
+                    st.gain = sol["gain"][r, :k].copy()
+                    st.background = sol["background"][r, :k].copy()
+                    st.ok = sol["ok"][r].copy()
+                    st.slopes = np.moveaxis(sol["slopes"][r], -1, 0).copy()
+                    st.sigma_t = sol["sigma_t"][r].copy()
+                    surfaces[i].update(st.heights)
+                    rec = IterationRecord(
+                        iteration=it,
+                        images=int(np.count_nonzero(ex.valid.reshape(k, -1).any(axis=1))),
+                        residual_rms=float(sol["residual_rms"][r]),
+                        residual_rms_dn=float(sol["residual_rms_dn"][r]),
+                        height_change_rms_gsd=float(np.sqrt(np.mean(dh**2))),
+                        height_change_max_gsd=float(dh.max()),
+                        integration_sweeps=int(sweeps),
+                        solved_fraction=float(st.ok.mean()),
+                        seconds=0.0,
+                    )
+                    histories[i].iterations.append(rec)
+                    if rec.height_change_max_gsd < cfg.height_tolerance:
+                        histories[i].converged = True
+                        done.append(i)
+            dt = (time.perf_counter() - t0) / max(1, len(active))
+            for i in active:
+                r = histories[i].iterations[-1]
+                histories[i].iterations[-1] = IterationRecord(**{**asdict(r), "seconds": dt})
+            active = [i for i in active if i not in done]
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(maps_left=len(active))
+            elif callable(progress):
+                progress(it, cfg.max_iterations)
+            if not active:
+                break
+    finally:
+        if bar is not None:
+            bar.close()
+
+    out = []
+    for i, lm in enumerate(lmaps):
+        st = state[i]
+        histories[i].gain = np.asarray(st.gain)
+        histories[i].background = np.asarray(st.background)
+        out.append(st.final(lm, histories[i]))
+    return out, histories
+
+
+def build_lmap(
+    lmap: LMap,
+    images: Sequence[tuple[np.ndarray, Any]] | ImageStack,
+    shape: Any,
+    *,
+    h_c: np.ndarray | None = None,
+    settings: MappingSettings | None = None,
+    device: str | None = None,
+    progress: bool | Callable[[int, int], None] = False,
+) -> tuple[LMap, History]:
+    """Build one L-map by the outer SPC iteration (see the module docstring and :func:`build_lmaps`).
+
+    Parameters
+    ----------
+    lmap : LMap created on the global shape (e.g. :func:`spcwarp.lmap.create_lmap`); its heights
+        start the iteration
+    images : ``(image, meta)`` pairs ((H, W) DN arrays, ImageMeta) or an ImageStack
+    shape : the global shape (a smoothed body mesh): occluder outside the map and source of h_c
+    h_c : (N, N) float, metres along u3, optional; constraining heights (default: rays along -u3 onto
+        ``shape``)
+    settings : MappingSettings
+    device : Warp device
+    progress : True for a tqdm bar, or a callable ``(iteration, max_iterations)``
+
+    Returns
+    -------
+    lmap : LMap with solved heights (m), albedo (mean 1 over valid pixels), slopes, valid, sigma_h
+    history : History
+    """
+    maps, hists = build_lmaps(
+        [lmap],
+        images,
+        shape,
+        h_c=None if h_c is None else [h_c],
+        settings=settings,
+        device=device,
+        progress=progress,
+    )
+    return maps[0], hists[0]
+
+
+@dataclass
+class _MapState:
+    lmap: LMap
+    heights: np.ndarray
+    albedo: np.ndarray
+    gain: np.ndarray | None = None
+    background: np.ndarray | None = None
+    ok: np.ndarray | None = None
+    slopes: np.ndarray | None = None
+    sigma_t: np.ndarray | None = None
+
+    def final(self, lm: LMap, hist: History) -> LMap:
+        ok = (np.zeros((lm.size, lm.size), bool) if self.ok is None else self.ok) & lm.valid
+        sigma_h = np.full((lm.size, lm.size), np.inf)
+        if self.sigma_t is not None:
+            sigma_h = np.where(ok & np.isfinite(self.sigma_t), self.sigma_t * lm.scale, np.inf)
+        last = hist.iterations[-1] if hist.iterations else None
+        meta = dict(lm.metadata)
+        meta.update(
+            {
+                "built_by": "spcwarp.mapping.build_lmap",
+                "iterations": len(hist.iterations),
+                "converged": bool(hist.converged),
+                "images": [int(k) for k in hist.selected],
+                "residual_rms": None if last is None else last.residual_rms,
+            }
+        )
+        return lm.replace(
+            heights=self.heights,
+            albedo=self.albedo,
+            valid=ok,
+            sigma_h=sigma_h,
+            slopes=self.slopes if self.slopes is not None else lm.finite_difference_slopes(self.heights),
+            metadata=meta,
+        )
+
+
+def _pad_samples(exts: Sequence[Any], sigma_floor: float) -> dict[str, np.ndarray]:
+    """Stack M extractions into (M, Kmax, ...) arrays (padding images are invalid); sigma floored."""
+    m = len(exts)
+    kmax = max(ex.n_images for ex in exts)
+    n = exts[0].brightness.shape[-1]
+    out = {
+        "brightness": np.zeros((m, kmax, n, n), np.float32),
+        "sigma": np.ones((m, kmax, n, n), np.float32),
+        "valid": np.zeros((m, kmax, n, n), np.uint8),
+        "sun": np.tile(np.array([0.0, 0.0, 1.0], np.float32), (m, kmax, 1)),
+        "view": np.tile(np.array([0.0, 0.0, 1.0], np.float32), (m, kmax, n, n, 1)),
+        "models": np.zeros((m, kmax), np.int32),
+    }
+    for i, ex in enumerate(exts):
+        k = ex.n_images
+        out["brightness"][i, :k] = ex.brightness
+        out["sigma"][i, :k] = np.maximum(ex.sigma, sigma_floor)
+        out["valid"][i, :k] = ex.valid
+        sun = np.asarray(ex.sun, np.float32)
+        out["sun"][i, :k] = sun / np.linalg.norm(sun, axis=-1, keepdims=True)
+        out["view"][i, :k] = ex.view
+        out["models"][i, :k] = ex.models
+        if k:
+            out["models"][i, k:] = ex.models[0]
+    return out
+
+
+def _solve_maps(
+    exts: Sequence[Any],
+    t_nom: np.ndarray,
+    albedo: np.ndarray,
+    gain: np.ndarray,
+    background: np.ndarray,
+    cfg: MappingSettings,
+    device: str,
+) -> dict[str, np.ndarray]:
+    """The photometric solve of one outer iteration for M maps at once (D1's batched Warp kernels).
+
+    :func:`spcwarp.slopes.solve_photometry` alternates the per-pixel Gauss-Newton solve of
+    (t1, t2, a) started at the nominal (curl-free) slopes ``t_nom`` and the previous albedo, the
+    albedo normalisation (mean 1 over solved pixels, Lambda_k rescaled) and the Lambda_k (and, if
+    ``cfg.fit_background``, Phi_k) refit, ``cfg.gain_rounds`` times. The map's mean tilt is taken
+    from the nominal slopes (``tilt="nominal"``): a tilt and the per-image gains cannot be told
+    apart photometrically. Flagged pixels keep the nominal slopes and the previous albedo.
+
+    Parameters
+    ----------
+    exts : M Extraction (may differ in K; padded)
+    t_nom : (M, N, N, 2) nominal slopes; albedo : (M, N, N)
+    gain, background : (M, Kmax) starting Lambda_k, Phi_k
+
+    Returns
+    -------
+    dict with slopes (M, N, N, 2), albedo (M, N, N), ok (M, N, N) bool, gain, background (M, Kmax),
+    sigma_t (M, N, N) (RMS of the two slope standard deviations; inf where unsolved),
+    residual_rms (M,) in sigma units and residual_rms_dn (M,) over valid samples
+    """
+    from spcwarp.slopes import predict_brightness as predict_samples
+    from spcwarp.slopes import solve_photometry
+
+    smp = _pad_samples(exts, cfg.sigma_floor)
+    sol = solve_photometry(
+        smp["brightness"],
+        smp["sigma"],
+        smp["valid"],
+        smp["sun"],
+        smp["view"],
+        t_nom,
+        albedo,
+        gain,
+        background,
+        model=smp["models"],
+        rounds=cfg.gain_rounds,
+        iterations=cfg.solve_iterations,
+        fit_background=cfg.fit_background,
+        device=device,
+    )
+    ps = sol.solution
+    ok = np.asarray(ps.flags) == 0
+    slopes = np.where(ok[..., None], np.asarray(ps.slopes, np.float64), t_nom)
+    alb = np.where(ok, np.asarray(ps.albedo, np.float64), albedo)
+    sig = np.asarray(ps.sigma, np.float64)
+    sigma_t = np.where(ok, np.sqrt(0.5 * (sig[..., 0] ** 2 + sig[..., 1] ** 2)), np.inf)
+    pred = predict_samples(
+        smp["sun"], smp["view"], slopes, alb, sol.gain, sol.background, model=smp["models"], device=device
+    )
+    v = smp["valid"] > 0
+    d = np.where(v, smp["brightness"] - pred, 0.0)
+    cnt = np.maximum(v.sum(axis=(1, 2, 3)), 1)
+    rms_dn = np.sqrt((d**2).sum(axis=(1, 2, 3)) / cnt)
+    rms = np.sqrt(((d / smp["sigma"]) ** 2).sum(axis=(1, 2, 3)) / cnt)
+    return {
+        "slopes": slopes,
+        "albedo": alb,
+        "ok": ok,
+        "gain": np.asarray(sol.gain, np.float64),
+        "background": np.asarray(sol.background, np.float64),
+        "sigma_t": sigma_t,
+        "residual_rms": rms,
+        "residual_rms_dn": rms_dn,
+    }
+
+
+def _prior_background(meta: Any) -> float:
+    """Phi_k prior: the sensor's calibrated background level in the image metadata (0 if none)."""
+    sensor = getattr(meta, "sensor", None)
+    bg = float(getattr(sensor, "background", 0.0) or 0.0) if sensor is not None else 0.0
+    return max(bg, 0.0)
+
+
+def _initial_gain(
+    exts: Sequence[Any],
+    t_nom: np.ndarray,
+    albedo: np.ndarray,
+    background: np.ndarray,
+    cfg: MappingSettings,
+    device: str,
+) -> np.ndarray:
+    """Lambda_k of the first iteration: fitted to the nominal slopes and albedo with Phi_k held at its prior."""
+    from spcwarp.slopes import estimate_gain_background
+
+    smp = _pad_samples(exts, cfg.sigma_floor)
+    gain, _ = estimate_gain_background(
+        smp["brightness"],
+        smp["sigma"],
+        smp["valid"],
+        smp["sun"],
+        smp["view"],
+        t_nom,
+        albedo,
+        model=smp["models"],
+        gain0=np.ones_like(background),
+        background0=background,
+        fit_background=False,
+        device=device,
+    )
+    return np.asarray(gain, np.float64)
