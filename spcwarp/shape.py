@@ -120,9 +120,17 @@ def quad_labels(q: int) -> np.ndarray:
     Facet (i, j, f), i, j = 1..q, has corners Lv(i, j), Lv(i, j - 1), Lv(i - 1, j - 1), Lv(i - 1, j);
     entry ``[f - 1, j - 1, i - 1]`` holds them as 0-based label indices (``Lv - 1``).
     """
+    return _quad_labels(int(q)).copy()
+
+
+@functools.lru_cache(maxsize=4)
+def _quad_labels(q: int) -> np.ndarray:
+    """Cached, read-only :func:`quad_labels`."""
     f, j, i = np.meshgrid(np.arange(1, 7), np.arange(1, q + 1), np.arange(1, q + 1), indexing="ij")
     corners = [label(i, j, f, q), label(i, j - 1, f, q), label(i - 1, j - 1, f, q), label(i - 1, j, f, q)]
-    return np.stack(corners, axis=-1).astype(np.int64) - 1
+    out = np.stack(corners, axis=-1).astype(np.int64) - 1
+    out.setflags(write=False)
+    return out
 
 
 @dataclass(frozen=True)
@@ -209,15 +217,15 @@ class ShapeModel:
         """
         index, n = distinct_index(self.q)
         flat = index.reshape(-1)
-        sums = np.zeros((n, 3))
-        np.add.at(sums, flat, self.vectors.reshape(-1, 3))
+        v = self.vectors.reshape(-1, 3)
+        sums = np.stack([np.bincount(flat, weights=v[:, k], minlength=n) for k in range(3)], axis=1)
         counts = np.bincount(flat, minlength=n).astype(np.float64)
         return sums / counts[:, None], index
 
     def quads(self) -> np.ndarray:
         """Facets as distinct-vertex indices in right-hand order: ``(6 q^2, 4)`` int64."""
         index, _ = _distinct_index(self.q)
-        return index.reshape(-1)[quad_labels(self.q).reshape(-1, 4)]
+        return index.reshape(-1)[_quad_labels(self.q).reshape(-1, 4)]
 
     def triangles(self) -> np.ndarray:
         """Facets split along the (corner 0, corner 2) diagonal: ``(12 q^2, 3)`` int64, outward."""
