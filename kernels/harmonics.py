@@ -205,3 +205,99 @@ def exterior_field_kernel(
                     gy = gy + half * (-(kc[kk] * di - ks[kk] * dr))
     potential[i] = u
     gradient[i] = wp.vec3d(gx, gy, gz)
+
+
+CHUNK = wp.constant(8)
+"""Degrees accumulated in registers per thread by :func:`tetra_moments_chunked_kernel`."""
+
+vec8d = wp.types.vector(length=8, dtype=wp.float64)
+
+
+@wp.kernel
+def tetra_moments_chunked_kernel(
+    vertices: wp.array(dtype=wp.vec3d),
+    triangles: wp.array(dtype=wp.vec3i),
+    rule: wp.array(dtype=wp.vec3d),
+    tri_per_block: int,
+    nmax: int,
+    sect: wp.array(dtype=wp.float64),
+    alpha: wp.array(dtype=wp.float64),
+    beta: wp.array(dtype=wp.float64),
+    out_c: wp.array2d(dtype=wp.float64),
+    out_s: wp.array2d(dtype=wp.float64),
+):
+    """Same sums as :func:`tetra_moments_kernel`, accumulated in registers: thread (m, chunk c, block b).
+
+    The thread walks the column of order m up to degree n0 = m + 8 c at every rule point (recomputing the
+    lower degrees) and accumulates degrees n0 .. n0 + 7 only, in registers; it stores its sums once at
+    the end, so global memory sees no per-point traffic (worth it on GPUs; about twice the arithmetic).
+    Launch with dim (nmax + 1, ceil((nmax + 1) / 8), n_blocks); threads with n0 > nmax return.
+    """
+    m, c, b = wp.tid()
+    n0 = m + c * CHUNK
+    if n0 > nmax:
+        return
+    t0 = b * tri_per_block
+    t1 = wp.min(t0 + tri_per_block, triangles.shape[0])
+    zero = wp.float64(0.0)
+    acc_c = vec8d()
+    acc_s = vec8d()
+    for t in range(t0, t1):
+        tri = triangles[t]
+        p0 = vertices[tri[0]]
+        p1 = vertices[tri[1]]
+        p2 = vertices[tri[2]]
+        det = wp.dot(p0, wp.cross(p1, p2))
+        e1 = p1 - p0
+        e2 = p2 - p0
+        for iq in range(rule.shape[0]):
+            rq = rule[iq]
+            y = p0 + rq[0] * e1 + rq[1] * e2
+            w = rq[2] * det
+            px = y[0]
+            py = y[1]
+            pz = y[2]
+            r2 = wp.dot(y, y)
+            pr = wp.float64(1.0)
+            pi = zero
+            for j in range(1, m + 1):
+                f = sect[j]
+                nr = f * (pr * px - pi * py)
+                ni = f * (pr * py + pi * px)
+                pr = nr
+                pi = ni
+            qr = zero
+            qi = zero
+            # (pr, pi) = E_{n-1,m} and (qr, qi) = E_{n-2,m} after the step to degree n - 1
+            for n in range(m + 1, n0 + 1):
+                k = n * (n + 1) // 2 + m
+                a = alpha[k] * pz
+                cc = beta[k] * r2
+                cr = a * pr - cc * qr
+                ci = a * pi - cc * qi
+                qr = pr
+                qi = pi
+                pr = cr
+                pi = ci
+            acc_c[0] = acc_c[0] + w * pr
+            acc_s[0] = acc_s[0] + w * pi
+            for i in range(1, CHUNK):
+                n = n0 + i
+                if n <= nmax:
+                    k = n * (n + 1) // 2 + m
+                    a = alpha[k] * pz
+                    cc = beta[k] * r2
+                    cr = a * pr - cc * qr
+                    ci = a * pi - cc * qi
+                    qr = pr
+                    qi = pi
+                    pr = cr
+                    pi = ci
+                    acc_c[i] = acc_c[i] + w * pr
+                    acc_s[i] = acc_s[i] + w * pi
+    for i in range(CHUNK):
+        n = n0 + i
+        if n <= nmax:
+            k = n * (n + 1) // 2 + m
+            out_c[k, b] = acc_c[i]
+            out_s[k, b] = acc_s[i]

@@ -318,6 +318,7 @@ def mesh_coefficients(
     ref_radius: float,
     device: str | None = None,
     rule: str | int = "auto",
+    kernel: str = "auto",
 ) -> tuple[np.ndarray, np.ndarray]:
     """Fully normalised C_nm, S_nm of a homogeneous closed triangle mesh about its frame's origin.
 
@@ -337,6 +338,11 @@ def mesh_coefficients(
         extrapolation), then the finer one; it jumps to the exact rule once climbing would cost more.
         On fine meshes (small facets against the radius) it is several times faster than ``"exact"``
         and agrees with it to rounding.
+    kernel : ``"auto"``, ``"column"`` or ``"chunked"``
+        ``"column"``: one thread per (order, triangle block) walks its column of degrees once per rule
+        point and accumulates into memory (fastest on CPU, where that memory stays in cache);
+        ``"chunked"``: one thread per (order, 8 degrees, block) accumulates in registers at about twice
+        the arithmetic (for GPUs). ``"auto"``: chunked on CUDA, column on CPU. Same sums either way.
 
     Returns
     -------
@@ -348,6 +354,9 @@ def mesh_coefficients(
     degree = int(degree)
     ladder = _rule_degrees(rule, degree)
     dev = wp.get_device(device)
+    if kernel not in ("auto", "column", "chunked"):
+        raise ValueError(f"kernel must be 'auto', 'column' or 'chunked', got {kernel!r}")
+    chunked = kernel == "chunked" or (kernel == "auto" and dev.is_cuda)
     v = vertices / float(ref_radius)
     tab = _tables(degree)
     nt = len(triangles)
@@ -372,14 +381,19 @@ def mesh_coefficients(
 
     def run(rule_degree: int) -> tuple[np.ndarray, np.ndarray]:
         d_rule = wp.array(triangle_rule(rule_degree), dtype=wp.vec3d, device=dev)
-        part_c.zero_()
-        part_s.zero_()
-        wp.launch(
-            kh.tetra_moments_kernel,
-            dim=(degree + 1, n_blocks),
-            inputs=[d_v, d_t, d_rule, per_block, degree, d_sect, d_alpha, d_beta, part_c, part_s],
-            device=dev,
-        )
+        inputs = [d_v, d_t, d_rule, per_block, degree, d_sect, d_alpha, d_beta, part_c, part_s]
+        if chunked:
+            n_chunks = -(-(degree + 1) // kh.CHUNK)
+            wp.launch(
+                kh.tetra_moments_chunked_kernel,
+                dim=(degree + 1, n_chunks, n_blocks),
+                inputs=inputs,
+                device=dev,
+            )
+        else:
+            part_c.zero_()
+            part_s.zero_()
+            wp.launch(kh.tetra_moments_kernel, dim=(degree + 1, n_blocks), inputs=inputs, device=dev)
         wp.launch(kh.sum_blocks_kernel, dim=nc, inputs=[part_c, sum_c], device=dev)
         wp.launch(kh.sum_blocks_kernel, dim=nc, inputs=[part_s, sum_s], device=dev)
         return sum_c.numpy().copy(), sum_s.numpy().copy()  # (on CPU .numpy() is a view)

@@ -73,16 +73,21 @@ def test_triangle_rule_exact_to_its_degree(degree):
 
 
 # -- coefficients ---------------------------------------------------------------------------------
-def test_kernel_matches_numpy_reference(device):
+@pytest.mark.parametrize("kernel", ["column", "chunked"])
+def test_kernel_matches_numpy_reference(device, kernel):
     shape = ShapeModel.ellipsoid(6, 1.4, 1.0, 0.7)
     v, t = _mesh(shape)
     v = v + np.array([0.05, -0.03, 0.02])  # off-centre: odd terms nonzero
-    for rule in ("exact", 4):
-        c, s = h.mesh_coefficients((v, t), 10, ref_radius=1.3, device=device, rule=rule)
-        cr, sr = h.mesh_coefficients_reference((v, t), 10, ref_radius=1.3, rule=rule)
+    for degree, rule in ((10, "exact"), (10, 4), (12, "exact"), (1, "exact"), (0, "exact")):
+        c, s = h.mesh_coefficients((v, t), degree, ref_radius=1.3, device=device, rule=rule, kernel=kernel)
+        cr, sr = h.mesh_coefficients_reference((v, t), degree, ref_radius=1.3, rule=rule)
         np.testing.assert_allclose(c, cr, rtol=0, atol=2e-15)
         np.testing.assert_allclose(s, sr, rtol=0, atol=2e-15)
-        assert np.abs(c[1:]).max() > 1e-3 and np.abs(s).max() > 1e-3
+        assert c[0, 0] == pytest.approx(1.0, abs=1e-14)
+        if degree >= 1:
+            assert np.abs(c[1:]).max() > 1e-3 and np.abs(s).max() > 1e-3
+    with pytest.raises(ValueError, match="kernel"):
+        h.mesh_coefficients((v, t), 2, ref_radius=1.3, device=device, kernel="fast")
 
 
 def test_auto_rule_matches_exact(shared_data):

@@ -5,7 +5,9 @@ Cases (full run; ``quick`` in brackets):
 - ``harmonics.coefficients``: :func:`spcwarp.harmonics.mesh_coefficients` of an ICQ ellipsoid,
   q = 64 and 256 [16], degree N = 16 and 32 [8], with the default ``rule="auto"`` and (q = 64 [16]
   only: it costs ~(N/2 + 1)^2 rule points per triangle) ``rule="exact"``. Throughput in
-  triangle-harmonics per second (12 q^2 triangles x (N + 1)(N + 2) / 2 coefficients per call).
+  triangle-harmonics per second (12 q^2 triangles x (N + 1)(N + 2) / 2 coefficients per call). The
+  device's default kernel (``kernel="auto"``: register-chunked on CUDA, column walk on CPU) is timed,
+  and on CUDA also the column kernel, so the two can be compared.
   Baseline, same run, for the exact rule: the float64 numpy reference of the same formula and rule
   (:func:`spcwarp.harmonics.mesh_coefficients_reference`) on a q = 8 [4] model, same degree; the ratio
   is of triangle-harmonics per second (per-triangle work does not depend on q).
@@ -19,6 +21,7 @@ No hardware limit is quoted: the kernels are float64 arithmetic-bound with small
 from __future__ import annotations
 
 import numpy as np
+import warp as wp
 
 from spcwarp import harmonics as h
 from spcwarp.bench import record, time_call
@@ -34,9 +37,14 @@ def _coefficient_records(device: str, quick: bool) -> list[dict]:
     degrees = [8] if quick else [16, 32]
     exact_q = qs[0]
     base_q = 4 if quick else 8
+    # the default kernel of the device, and on CUDA the other one for comparison
+    cases = [("auto", "auto"), ("exact", "auto")]
+    if wp.get_device(device).is_cuda:
+        cases += [("auto", "column"), ("exact", "column")]
     out = []
     # compile the kernels outside the timings
-    h.mesh_coefficients(_shape(2), 2, ref_radius=1.5, device=device)
+    for _, kernel in cases:
+        h.mesh_coefficients(_shape(2), 2, ref_radius=1.5, device=device, kernel=kernel)
     for degree in degrees:
         base = _shape(base_q)
         t_ref = time_call(
@@ -49,19 +57,19 @@ def _coefficient_records(device: str, quick: bool) -> list[dict]:
         for q in qs:
             shape = _shape(q)
             work = shape.n_triangles * h.n_coefficients(degree)
-            for rule in ("auto", "exact"):
+            for rule, kernel in cases:
                 if rule == "exact" and q != exact_q:
                     continue
                 timing = time_call(
-                    lambda s=shape, n=degree, r=rule: h.mesh_coefficients(
-                        s, n, ref_radius=1.5, device=device, rule=r
+                    lambda s=shape, n=degree, r=rule, k=kernel: h.mesh_coefficients(
+                        s, n, ref_radius=1.5, device=device, rule=r, kernel=k
                     ),
                     device,
                     repeats=3,
                     warmup=0,
                     max_seconds=30.0,
                 )
-                extra = {"rule": rule}
+                extra = {"rule": rule, "kernel": kernel}
                 if rule == "exact":
                     extra["rule_points_per_triangle"] = (degree // 2 + 1) ** 2
                 out.append(
