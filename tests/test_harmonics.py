@@ -233,6 +233,14 @@ def test_field_kernel_matches_reference_and_gradient(device):
     ur, ar = h.evaluate_field_reference(f, pts)
     np.testing.assert_allclose(u, ur, rtol=1e-13)
     np.testing.assert_allclose(a, ar, rtol=0, atol=1e-13 * np.abs(ar).max())
+    # truncating the series = evaluating a truncated field
+    u5, a5 = h.evaluate_field(f, pts, degree=5, device=device)
+    ut, at = h.evaluate_field(f.truncated(5), pts, device=device)
+    np.testing.assert_array_equal(u5, ut)
+    np.testing.assert_array_equal(a5, at)
+    assert np.abs(u5 - u).max() > 1e-6 * np.abs(u).max()
+    with pytest.raises(ValueError):
+        f.truncated(13)
     # acceleration = -grad potential (central differences of the reference potential)
     eps = 1e-3
     for ax in range(3):
