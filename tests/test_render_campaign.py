@@ -227,3 +227,26 @@ def test_read_scene_errors_are_input_errors(tmp_path):
     with pytest.raises(InputFileError):
         render_campaign(p, tmp_path / "out", device="cpu", progress=False)
     assert not (tmp_path / "out").exists()
+
+
+def test_committed_example_scene_renders(tmp_path):
+    """scenes/tiny_rubble.usda (committed) renders through the CLI; DN match the sensor model of each view."""
+    from spcwarp.photometry import MODELS, reflectance_reference
+
+    stage = Path(__file__).resolve().parents[1] / "scenes" / "tiny_rubble.usda"
+    out = tmp_path / "tiny"
+    assert main(["render", str(stage), "--out", str(out), "--device", "cpu", "--quiet"]) == 0
+    images = read_campaign(out)
+    assert len(images) == 4
+    for img, meta in images:
+        assert img.shape == (48, 64)
+        t = read_truth(out / f"{meta.name}.png")
+        lit = t["visible"] & ~t["shadow"]
+        assert lit.sum() > 50
+        r = t["albedo"] * reflectance_reference(
+            MODELS[meta.photometric_model], np.cos(t["incidence"]), np.cos(t["emission"]), t["phase"]
+        )
+        np.testing.assert_allclose(t["radiance"][lit], r[lit], atol=2e-6)
+        expect = meta.sensor.expected_dn(t["radiance"])
+        z = (img - expect) / meta.sensor.sigma(expect)
+        assert abs(z.mean()) < 5 / np.sqrt(z.size) + 0.05 and 0.8 < z.std() < 1.2
