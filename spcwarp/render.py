@@ -31,8 +31,11 @@ albedo         float32 (H, W)            interpolated vertex albedo; NaN where n
 radiance       float32 (H, W)            noise-free albedo * R averaged over the samples (0 off the body)
 coverage       float32 (H, W)            fraction of the sub-pixel rays that hit the body
 shadow_code    uint8 (H, W)              0 lit or no hit, 1 cast shadow, 2 facing away from the Sun
-face           int32 (H, W)              index of the hit triangle, -1 where none (memory only)
+face           int32 (H, W)              index of the hit triangle, -1 where none (on disk only on request)
 ============== ========================= ===============================================================
+
+Off the body the float geometry layers are NaN (never silently: ``visible`` says where), masks False.
+``render_campaign`` writes :data:`DISK_TRUTH_LAYERS` by default (``RenderSettings.truth_layers``).
 
 All device arithmetic is float32; positions are relative to the model origin, so the float32 resolution
 is that of the body's size (SPEC.md section 11), not of its distance from any other origin.
