@@ -8,7 +8,9 @@ area element da = (A0 + A1 x + A2 y) dx dy (Eq. 17). For a field point R the ker
 
 with a 2 x 2 Gauss-Legendre rule on each (sub)cell. A (sub)cell whose size (longer diagonal) exceeds
 ``angle`` times its distance from R is split into four by bilinear interpolation, recursively, up to
-``max_depth`` levels (an explicit stack of packed (ix, iy, depth) integers, no recursion).
+``max_depth`` levels (an explicit stack of packed (ix, iy, depth) integers, no recursion). A piece at
+the deepest level that is still too close (the pieces around a point on the surface) is integrated
+exactly as two flat triangles (the Werner & Scheeres face terms), so the singular 1/|V - R| is handled.
 
 Precision: cell coefficients and points are float32 relative to the body centre chosen by the host;
 each (sub)cell's four Gauss terms are summed in float32 and the sum over cells in float64.
@@ -113,6 +115,44 @@ def patch_gauss(
 
 
 @wp.func
+def edge_term(a: wp.vec3, b: wp.vec3, n: wp.vec3) -> float:
+    """(m . a) L of the edge a -> b (corners relative to R) of a face with unit normal n (Werner & Scheeres).
+
+    m = unit(e x n) is the edge's outward in-plane normal, L = ln((|a| + |b| + |e|) / (|a| + |b| - |e|));
+    on the edge's line (|a| + |b| = |e|) the product's limit 0 is returned."""
+    e = b - a
+    le = wp.length(e)
+    s = wp.length(a) + wp.length(b)
+    out = float(0.0)  # noqa: UP018
+    if s - le > 0.0 and le > 0.0:
+        m = wp.normalize(wp.cross(e, n))
+        out = wp.dot(m, a) * wp.log((s + le) / (s - le))
+    return out
+
+
+@wp.func
+def flat_triangle(a: wp.vec3, b: wp.vec3, c: wp.vec3) -> wp.vec4:
+    """Exact (h I, n I) of the flat triangle a, b, c (corners relative to R, outward counter-clockwise).
+
+    I = integral dA / |P - R| = sum_e (m_e . r_e) L_e - h omega, h = n . a, omega the signed solid angle;
+    h I = integral da . (P - R) / |P - R| and n I = integral da / |P - R|, like :func:`patch_gauss`."""
+    nc = wp.cross(b - a, c - a)
+    ln = wp.length(nc)
+    out = wp.vec4(0.0)
+    if ln > 0.0:
+        n = nc / ln
+        h = wp.dot(n, a)
+        la = wp.length(a)
+        lb = wp.length(b)
+        lc = wp.length(c)
+        den = la * lb * lc + la * wp.dot(b, c) + lb * wp.dot(c, a) + lc * wp.dot(a, b)
+        omega = 2.0 * wp.atan2(wp.dot(a, wp.cross(b, c)), den)
+        i = edge_term(a, b, n) + edge_term(b, c, n) + edge_term(c, a, n) - h * omega
+        out = wp.vec4(h * i, n[0] * i, n[1] * i, n[2] * i)
+    return out
+
+
+@wp.func
 def bilinear(v0: wp.vec3, v1: wp.vec3, v2: wp.vec3, v3: wp.vec3, x: float, y: float) -> wp.vec3:
     return v0 + v1 * x + v2 * y + v3 * (x * y)
 
@@ -147,19 +187,16 @@ def patch_subdivided(
         w = 1.0 / float(1 << dep)
         x0 = float(ix) * w
         y0 = float(iy) * w
-        split = int(0)  # noqa: UP018
-        if dep < max_depth:
-            c00 = bilinear(v0, v1, v2, v3, x0, y0)
-            c10 = bilinear(v0, v1, v2, v3, x0 + w, y0)
-            c01 = bilinear(v0, v1, v2, v3, x0, y0 + w)
-            c11 = bilinear(v0, v1, v2, v3, x0 + w, y0 + w)
-            d1 = c11 - c00
-            d2 = c10 - c01
-            s2 = wp.max(wp.dot(d1, d1), wp.dot(d2, d2))
-            dc = (c00 + c10 + c01 + c11) * 0.25 - r
-            if s2 > angle2 * wp.dot(dc, dc):
-                split = 1
-        if split == 1:
+        c00 = bilinear(v0, v1, v2, v3, x0, y0)
+        c10 = bilinear(v0, v1, v2, v3, x0 + w, y0)
+        c01 = bilinear(v0, v1, v2, v3, x0, y0 + w)
+        c11 = bilinear(v0, v1, v2, v3, x0 + w, y0 + w)
+        d1 = c11 - c00
+        d2 = c10 - c01
+        s2 = wp.max(wp.dot(d1, d1), wp.dot(d2, d2))
+        dc = (c00 + c10 + c01 + c11) * 0.25 - r
+        near = s2 > angle2 * wp.dot(dc, dc)
+        if near and dep < max_depth:
             nd = (dep + 1) << 24
             st[top] = (2 * ix) | ((2 * iy) << 12) | nd
             st[top + 1] = (2 * ix + 1) | ((2 * iy) << 12) | nd
@@ -167,7 +204,12 @@ def patch_subdivided(
             st[top + 3] = (2 * ix + 1) | ((2 * iy + 1) << 12) | nd
             top += 4
         else:
-            res = patch_gauss(v0, v1, v2, v3, a0, a1, a2, x0, y0, w, r)
+            res = wp.vec4(0.0)
+            if near:
+                # deepest level, still close: the piece as two flat triangles, integrated exactly
+                res = flat_triangle(c00 - r, c01 - r, c11 - r) + flat_triangle(c00 - r, c11 - r, c10 - r)
+            else:
+                res = patch_gauss(v0, v1, v2, v3, a0, a1, a2, x0, y0, w, r)
             acc += wp.vec4d(wp.float64(res[0]), wp.float64(res[1]), wp.float64(res[2]), wp.float64(res[3]))
     return acc
 

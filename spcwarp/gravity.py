@@ -19,8 +19,10 @@ The sums (U(R) = -(G rho / 2) sum integral da . (V - R) / |V - R|, g(R) = -G rho
 are evaluated with a 2 x 2 Gauss rule per cell, which integrates the terms of the expansion of the
 integrand up to third order exactly (the one-point rule of Eq. 15 leaves an O(h^2) relative bias even
 far away); cells seen under more than ``GravitySettings.angle`` (longer diagonal / distance) are split
-recursively into four by bilinear interpolation (Eq. 16) and each piece is integrated the same way.
-Valid outside, inside and on the surface (on the surface the subdivision runs to ``max_depth``).
+recursively into four by bilinear interpolation (Eq. 16) and each piece is integrated the same way;
+pieces at ``max_depth`` still too close are integrated exactly as two flat triangles (Werner & Scheeres
+face terms), which takes care of the integrable singularity at points on the surface. Valid outside,
+inside and on the surface.
 
 Units: SI throughout (metres, kg/m^3, J/kg, m/s^2); a model in km is converted with
 :func:`spcwarp.shape.unit_scale`. Sign convention: U < 0 (U -> -GM/r far away), g = -grad U points
@@ -43,7 +45,7 @@ import warp as wp
 
 from spcwarp import shape as shape_module
 from spcwarp.kernels import gravity as kern
-from spcwarp.polyhedron import G
+from spcwarp.polyhedron import G, face_integrals
 from spcwarp.runtime import init, resolve_device
 from spcwarp.shape import ShapeModel, unit_scale
 
@@ -74,15 +76,19 @@ class GravitySettings:
     angle : float
         Subdivision limit, radians: a (sub)cell whose longer diagonal exceeds ``angle`` times the
         distance from the field point to its centre is split into four. Smaller is more accurate and
-        slower near the surface (error falls roughly as angle^4). The default meets 1e-6 relative far
-        away and ~1e-5 relative within a cell size of the surface (see ``tests/test_gravity.py``).
+        slower near the surface (the error falls roughly as angle^4). Measured with the defaults against
+        the exact bilinear-patch body (ellipsoid, q = 8 and 16): far field (3 radii) <= 2e-7 relative in
+        U and 4e-7 in g; a third of a cell outside or half a cell inside the surface <= 4e-7 (U) and
+        1.4e-6 (g); on the surface (vertices) <= 4e-7 (U) and 3e-6 (g).
     max_depth : int
-        Deepest subdivision level (a level-d piece has edge 2^-d of its cell), 0 .. 12; it bounds the
-        work at points on the surface, where pieces touching the point never pass the angle test.
+        Deepest subdivision level (a level-d piece has edge 2^-d of its cell), 0 .. 12. A piece at this
+        level that still fails the angle test (those around a point on the surface) is integrated
+        exactly as two flat triangles, so depth 5-6 already reaches ~1e-6 on the surface. 0 disables
+        subdivision (every cell by the 2 x 2 Gauss rule).
     """
 
     angle: float = 0.3
-    max_depth: int = 10
+    max_depth: int = 6
 
     def __post_init__(self) -> None:
         if not (self.angle > 0 and math.isfinite(self.angle)):
@@ -368,11 +374,21 @@ def gravity_field_reference(
             c00, c10, c01, c11 = at(x0, y0), at(x0 + wl, y0), at(x0, y0 + wl), at(x0 + wl, y0 + wl)
             s2 = np.maximum(((c11 - c00) ** 2).sum(1), ((c10 - c01) ** 2).sum(1))
             dc = 0.25 * (c00 + c10 + c01 + c11) - rr
-            split = (s2 > ang2 * (dc**2).sum(1)) & (dep < settings.max_depth)
-            leaf = ~split
+            near = s2 > ang2 * (dc**2).sum(1)
+            split = near & (dep < settings.max_depth)
+            leaf = ~near
             u, w = _gauss_np(vv[leaf], aa[leaf], x0[leaf], y0[leaf], np.full(leaf.sum(), wl), rr[leaf])
             np.add.at(u_sum, pi[leaf], u)
             np.add.at(w_sum, pi[leaf], w)
+            flat = near & ~split  # deepest level and still close: two flat triangles, exactly
+            if flat.any():
+                r_ = rr[flat][:, None, :]
+                tri_a = np.stack([c00[flat], c00[flat]], 1) - r_
+                tri_b = np.stack([c01[flat], c11[flat]], 1) - r_
+                tri_c = np.stack([c11[flat], c10[flat]], 1) - r_
+                u, w = face_integrals(tri_a, tri_b, tri_c)
+                np.add.at(u_sum, pi[flat], u.sum(1))
+                np.add.at(w_sum, pi[flat], w.sum(1))
             k = np.nonzero(split)[0]
             pi, ci = np.repeat(pi[k], 4), np.repeat(ci[k], 4)
             ix = np.repeat(2 * ix[k], 4) + np.tile([0, 1, 0, 1], len(k))

@@ -145,6 +145,46 @@ def polyhedron_field(
     return PolyhedronField(U, g, omega_sum)
 
 
+def face_integrals(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Exact surface integrals over flat triangles, corners given relative to the field point (float64).
+
+    Parameters
+    ----------
+    a, b, c : (..., 3) float, metres, the corners minus R, counter-clockwise seen from outside
+
+    Returns
+    -------
+    u : (...,) float64, m^2, integral of da . (P - R) / |P - R| = h I
+    w : (..., 3) float64, m, integral of da / |P - R| = n I
+        (U = -(G rho / 2) u and g = -G rho w for the face; degenerate triangles give 0).
+    """
+    a, b, c = (np.asarray(x, dtype=np.float64) for x in (a, b, c))
+    nc = np.cross(b - a, c - a)
+    ln = np.linalg.norm(nc, axis=-1)
+    ok = ln > 0
+    n = nc / np.where(ok, ln, 1.0)[..., None]
+    la, lb, lc = (np.linalg.norm(x, axis=-1) for x in (a, b, c))
+    total = np.zeros(ln.shape)
+    for p, q, lp, lq in ((a, b, la, lb), (b, c, lb, lc), (c, a, lc, la)):
+        e = q - p
+        le = np.linalg.norm(e, axis=-1)
+        m = np.cross(e, n)
+        mn = np.linalg.norm(m, axis=-1)
+        x = le / np.where(lp + lq > 0, lp + lq, 1.0)
+        good = (x < 1.0) & (mn > 0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            L = 2.0 * np.arctanh(np.where(good, x, 0.0))
+            t = np.einsum("...k,...k->...", m, p) / np.where(mn > 0, mn, 1.0) * L
+        total += np.where(good, t, 0.0)
+    triple = np.einsum("...k,...k->...", a, np.cross(b, c))
+    dot = lambda x, y: np.einsum("...k,...k->...", x, y)  # noqa: E731
+    den = la * lb * lc + la * dot(b, c) + lb * dot(c, a) + lc * dot(a, b)
+    omega = 2.0 * np.arctan2(triple, den)
+    h = dot(n, a)
+    I = np.where(ok, total - h * omega, 0.0)
+    return h * I, n * I[..., None]
+
+
 def polyhedron_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
     """Enclosed volume (signed tetrahedra from the origin), in the cube of the vertices' unit."""
     v, f = _check_mesh(vertices, faces)

@@ -348,8 +348,9 @@ def test_surface_gravity_matches_exact_polyhedron_on_cube(device):
     shape = ShapeModel.from_cube(4, half)
     s = surface_gravity(shape, density=RHO, device=device)
     U, g = prism_potential([-half] * 3, [half] * 3, s.vertices, density=RHO)
-    assert _rel(s.potential, U).max() < 1e-4
-    assert _rel(s.acceleration, g).max() < 1e-4
+    # measured 1.0e-6 and 2.0e-6 (the deepest pieces around each vertex are integrated exactly)
+    assert _rel(s.potential, U).max() < 1e-5
+    assert _rel(s.acceleration, g).max() < 1e-5
     # slope relative to gravity on a cube: 0 at face centres, larger towards the edges
     centre = np.argmin(np.linalg.norm(s.vertices - [0.0, 0.0, half], axis=1))
     assert s.slope[centre] < 0.1

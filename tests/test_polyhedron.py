@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from spcwarp.polyhedron import G, polyhedron_field, polyhedron_volume, prism_potential
+from spcwarp.polyhedron import G, face_integrals, polyhedron_field, polyhedron_volume, prism_potential
 
 RHO = 2500.0
 
@@ -109,6 +109,20 @@ def test_acceleration_is_minus_gradient(which):
         up, _ = field(pts + e)
         um, _ = field(pts - e)
         np.testing.assert_allclose(-(up - um) / (2 * step), g[:, k], rtol=1e-6, atol=1e-7 * np.abs(g).max())
+
+
+def test_face_integrals_sum_to_polyhedron():
+    """Per-face exact integrals (used by the ICQ sum's deepest pieces) add up to the polyhedron's field."""
+    m = trimesh.creation.icosphere(subdivisions=1, radius=1.0)
+    v, f = np.asarray(m.vertices), np.asarray(m.faces)
+    pts = np.array([[0.1, 0.2, -0.3], [2.0, 1.0, 0.5], v[3], 0.5 * (v[f[0, 0]] + v[f[0, 1]])])
+    u, w = face_integrals(*(v[f[:, k]][None] - pts[:, None] for k in range(3)))
+    P = polyhedron_field(v, f, pts, density=RHO)
+    np.testing.assert_allclose(-0.5 * G * RHO * u.sum(1), P.potential, rtol=1e-12)
+    np.testing.assert_allclose(
+        -G * RHO * w.sum(1), P.acceleration, rtol=0, atol=1e-12 * np.abs(P.acceleration).max()
+    )
+    assert np.all(np.isfinite(u)) and np.all(np.isfinite(w))
 
 
 def test_chunking_does_not_change_result():

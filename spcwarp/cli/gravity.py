@@ -41,7 +41,7 @@ def register(sub: argparse._SubParsersAction) -> None:
             "--angle", type=float, default=None, help="subdivision angle limit, radians (default 0.3)"
         )
         q.add_argument(
-            "--max-depth", type=int, default=None, help="deepest subdivision level, 0-12 (default 10)"
+            "--max-depth", type=int, default=None, help="deepest subdivision level, 0-12 (default 6)"
         )
         q.add_argument("--device", default=None, help="Warp device (default: Warp's default)")
 
