@@ -3,7 +3,7 @@
 One outer iteration is: extract (ortho-rectify every selected image onto the map grid at the current
 heights) -> alternate the per-image gain/background (Lambda_k, Phi_k) estimate with the per-pixel
 slope/albedo solve -> integrate the slopes into heights (Eq. 5, with constraining heights h_c of
-weight w_c) -> refit the map's BVH with the new heights -> re-extract. It stops when the largest
+weight w_c) -> refit the map's BVH with the new heights -> re-extract. It stops when the RMS
 height change of an iteration falls below ``MappingSettings.height_tolerance`` (in map pixels s), or
 after ``max_iterations``; every iteration is recorded in a :class:`History`.
 
@@ -47,17 +47,22 @@ class MappingSettings:
     max_iterations : int
         Upper bound on outer iterations (extract -> solve -> integrate).
     height_tolerance : float, map pixels
-        Stop once the largest height change of an iteration, max |dh| / s over valid pixels, is below this.
+        Stop once the RMS height change of an iteration, sqrt(mean(dh^2)) / s over the map, is below
+        this. (The largest change is recorded too but is not the criterion: a few pixels on boulder
+        edges and in shadow keep moving by a few hundredths of s long after the map has settled.)
     integration : str
         ``"multigrid"`` (default: V-cycles with the red-black smoother) or ``"jacobi"`` (red-black Jacobi,
         the reference solver).
-    integration_tolerance : float, map pixels
-        Convergence tolerance handed to the height integrator (largest update per sweep/cycle, / s).
+    integration_tolerance : float
+        Convergence tolerance handed to the height integrator: relative residual ||b - A h|| / ||b||
+        of the Eq. 5 system.
     integration_max_sweeps : int
         Cap on sweeps (Jacobi) or V-cycles (multigrid) per integration.
     constraint_weight : float
         w_c of Eq. 5, dimensionless: the weight of h_c relative to one neighbour term. Used where
-        ``constraint_sigma`` is None.
+        ``constraint_sigma`` is None. Height features shorter than about 2 pi s / sqrt(w_c) (200 s for
+        the default 1e-3) follow the slopes, longer ones the constraint; with w_c = 0.01 and h_c from
+        a shape smoothed to 8 s, the terrain tests lost half their accuracy to the constraint.
     constraint_sigma : float or None, metres
         Uncertainty of the constraining heights; when set, w_c = (slope_sigma * s / constraint_sigma)^2,
         i.e. the neighbour terms of Eq. 5 (height differences s * t of uncertainty slope_sigma * s)
@@ -83,11 +88,11 @@ class MappingSettings:
     """
 
     max_iterations: int = 8
-    height_tolerance: float = 0.02
+    height_tolerance: float = 0.01
     integration: str = "multigrid"
     integration_tolerance: float = 1e-4
     integration_max_sweeps: int = 20000
-    constraint_weight: float = 0.01
+    constraint_weight: float = 1e-3
     constraint_sigma: float | None = None
     slope_sigma: float = 0.02
     gain_rounds: int = 3
@@ -448,7 +453,7 @@ def build_lmaps(
                         seconds=0.0,
                     )
                     histories[i].iterations.append(rec)
-                    if rec.height_change_max_gsd < cfg.height_tolerance:
+                    if rec.height_change_rms_gsd < cfg.height_tolerance:
                         histories[i].converged = True
                         done.append(i)
             dt = (time.perf_counter() - t0) / max(1, len(active))
