@@ -14,6 +14,7 @@ It never imports the renderer.
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
@@ -696,3 +697,65 @@ def _initial_gain(
         device=device,
     )
     return np.asarray(gain, np.float64)
+
+
+def build_lmap_from_campaign(
+    scene_path: str | os.PathLike,
+    images_dir: str | os.PathLike,
+    center: np.ndarray,
+    *,
+    scale: float | None = None,
+    half_size: int = 49,
+    smooth_resolution: float | None = None,
+    settings: MappingSettings | None = None,
+    device: str | None = None,
+    progress: bool = False,
+) -> tuple[LMap, History, dict]:
+    """One L-map from files: a scene (for its global shape) and a folder of rendered images.
+
+    The scene's body mesh, smoothed by :func:`smooth_mesh` to ``smooth_resolution`` metres, is the
+    constraining shape (h_c by rays along -u3) and the occluder outside the map; the full-resolution
+    body is not used. The map is created on the smoothed shape at the surface point closest to
+    ``center`` (:func:`spcwarp.lmap.create_lmap`); the images and their geometry come from the
+    sidecars in ``images_dir`` (:func:`spcwarp.images.read_campaign`).
+
+    Parameters
+    ----------
+    scene_path : USD scene file
+    images_dir : folder of images with JSON sidecars
+    center : (3,) float, metres, body frame, a point near the wanted map centre
+    scale : float, metres per pixel (default: the median GSD of the images at the map centre)
+    half_size : int, Q
+    smooth_resolution : float, metres (default 8 s)
+    settings, device, progress : see :func:`build_lmap`
+
+    Returns
+    -------
+    lmap, history, info (dict: ``scale_m``, ``smooth_resolution_m``, ``images`` total)
+    """
+    from spcwarp.errors import SpcwarpError
+    from spcwarp.images import read_campaign
+    from spcwarp.lmap import create_lmap
+    from spcwarp.scenefile import BodyMesh, read_scene
+
+    scene = read_scene(scene_path)
+    images = read_campaign(images_dir)
+    center = np.asarray(center, dtype=np.float64).reshape(3)
+    if scale is None:
+        gsd = [np.linalg.norm(m.camera.position - center) * m.camera.ifov for _, m in images]
+        scale = float(np.median(gsd))
+    if not scale > 0:
+        raise SpcwarpError(f"map scale must be positive (got {scale})")
+    res = 8.0 * scale if smooth_resolution is None else float(smooth_resolution)
+    body = scene.body
+    smooth = BodyMesh(smooth_mesh(body.vertices, body.triangles, resolution=res), body.triangles)
+    try:
+        lm0 = create_lmap(smooth, center, scale=scale, half_size=half_size, device=device)
+    except ValueError as exc:
+        raise SpcwarpError(f"--center {center.tolist()}: {exc}") from exc
+    lmap, history = build_lmap(lm0, images, smooth, settings=settings, device=device, progress=progress)
+    meta = dict(lmap.metadata)
+    meta.update({"scene": str(scene_path), "images_dir": str(images_dir), "smooth_resolution_m": res})
+    lmap = lmap.replace(metadata=meta)
+    info = {"scale_m": float(scale), "smooth_resolution_m": res, "images": len(images)}
+    return lmap, history, info
