@@ -226,12 +226,13 @@ def gravity_sum(
     out_u: wp.array(dtype=wp.float64),
     out_w: wp.array(dtype=wp.vec3d),
 ):
-    """Thread (p, b): point p against cells [cell_begin + b chunk, + chunk) within [.., cell_end); float64
-    atomics into the outputs.
+    """Thread (b, p): point p against cells [cell_begin + b chunk, + chunk) within [.., cell_end); float64
+    atomics into the outputs. Neighbouring threads share b and so read the same cell at the same time
+    (one broadcast load per warp on CUDA).
 
     out_u[p] += sum da . (V - R) / |V - R| (m^2), out_w[p] += sum da / |V - R| (m); both zeroed by the host.
     """
-    p, b = wp.tid()
+    b, p = wp.tid()
     r = points[p]
     start = cell_begin + b * chunk
     end = wp.min(start + chunk, cell_end)

@@ -278,7 +278,7 @@ def gravity_field(
         chunk = -(-(c1 - c0) // blocks)
         wp.launch(
             kern.gravity_sum,
-            dim=(n, blocks),
+            dim=(blocks, n),
             inputs=[view, rel, c0, c1, chunk, angle, depth],
             outputs=[out_u, out_w],
             device=device,
