@@ -161,6 +161,25 @@ def test_bad_density_missing_files_and_no_partial_output(tmp_path, icq_km, capsy
     )
     assert not out_dir.exists()
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".surf")]
+    mesh_path = tmp_path / "body.obj"
+    write_mesh(ShapeModel.ellipsoid(4, 0.3, 0.2, 0.15, unit="km"), mesh_path)
+    assert (
+        main(
+            [
+                "gravity",
+                "surface",
+                str(mesh_path),
+                "--density",
+                "2000",
+                "--spin-period",
+                "5",
+                "--out",
+                str(out_dir),
+            ]
+        )
+        == 2
+    )
+    assert "needs an ICQ model" in capsys.readouterr().err
     bad = tmp_path / "bad.icq"
     bad.write_text("3\n1 2 3\n")
     assert (
