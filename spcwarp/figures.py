@@ -130,13 +130,14 @@ def comparison_figure(
         raise ValueError("comparison_figure: no images to draw")
     pick = np.unique(np.linspace(0, k - 1, min(k, max_images)).round().astype(int))
     fig, axes = plt.subplots(2, len(pick), figsize=(2.2 * len(pick), 4.6), squeeze=False)
+    cmap = plt.get_cmap("gray").with_extremes(bad="black")
     for col, kk in enumerate(pick):
         m = None if valid is None else np.asarray(valid[kk], bool)
         vmin, vmax = _robust_limits(extracted[kk], m if m is not None and m.any() else None)
         for row, arr in enumerate((extracted[kk], predicted[kk])):
             shown = np.where(m, arr, np.nan) if m is not None else arr
             ax = axes[row][col]
-            ax.imshow(shown, origin="lower", cmap="gray", vmin=vmin, vmax=vmax)
+            ax.imshow(shown, origin="lower", cmap=cmap, vmin=vmin, vmax=vmax)
             ax.set_xticks([])
             ax.set_yticks([])
             if row == 0:

@@ -1,0 +1,202 @@
+"""``spcwarp demo``: render an embedded terrain scene, build several L-maps, score them, draw figures.
+
+Nothing is downloaded: the scene is generated on the fly by :func:`spcwarp.scenegen.make_scene`
+(a 200 m lunar-style terrain patch with craters, boulders and fractal roughness, 0.5 m mesh), 12
+images are rendered (Sun from 4 azimuths, incidence 30-70 deg, emission 0-40 deg, GSD 1 m, shot and
+read noise of the default sensor), and L-maps of 1 m scale are built on a grid of centres with the
+truth mesh smoothed to 8 m as the constraining shape. Each map is scored against the full-resolution
+truth (:func:`spcwarp.truth.score_lmap`: the same numbers and keys as ``spcwarp lmap score``).
+
+Figures (PNG, into the output folder): per map ``lmap_NN.png`` (heights, truth heights, relief,
+albedo, height error, as the paper's Fig. 4) and ``images_NN.png`` (extracted image patches above
+the same views predicted from the solved map, as the paper's Fig. 2); ``convergence.png`` (residual
+and height change per iteration). The renderer is used only to make the synthetic images.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class DemoSettings:
+    """What the demo does.
+
+    Attributes
+    ----------
+    maps : int, number of L-maps (centres on a square grid around the patch centre)
+    half_size : int, Q of each map (49: 99 x 99 pixels)
+    scale : float, metres per map pixel (= image GSD)
+    images : int, rendered images
+    image_size : int, pixels per image side
+    seed : int, seeds the terrain and the campaign
+    smooth_resolution : float, metres; smoothing of the truth mesh that gives the constraining shape
+    noise : bool, apply the sensor's shot and read noise
+    """
+
+    maps: int = 4
+    half_size: int = 49
+    scale: float = 1.0
+    images: int = 12
+    image_size: int = 192
+    seed: int = 0
+    smooth_resolution: float = 8.0
+    noise: bool = True
+
+
+def map_centres(n: int, spacing: float) -> np.ndarray:
+    """``n`` centres (x, y, 0) on a square grid of ``spacing`` metres around the origin, (n, 3)."""
+    side = int(np.ceil(np.sqrt(n)))
+    k = (np.arange(side) - (side - 1) / 2.0) * spacing
+    xx, yy = np.meshgrid(k, k)
+    pts = np.stack([xx.ravel(), yy.ravel(), np.zeros(side * side)], axis=1)
+    return pts[:n]
+
+
+def run_demo(
+    out: str | os.PathLike = "spcwarp-demo",
+    *,
+    settings: DemoSettings | None = None,
+    device: str | None = None,
+    progress: bool = False,
+    log=print,
+) -> dict:
+    """Run the demo; returns a JSON-ready dict (settings, timings, per-map scores and histories).
+
+    Parameters
+    ----------
+    out : folder for the PNG figures and ``demo.json`` (created; files written atomically)
+    settings : DemoSettings
+    device : Warp device
+    progress : tqdm bars for rendering and iterations
+    log : callable for progress lines (``None``: silent)
+    """
+    from spcwarp.atomic import write_text
+    from spcwarp.extract import extract
+    from spcwarp.figures import comparison_figure, history_figure, lmap_figure
+    from spcwarp.lmap import create_lmap
+    from spcwarp.mapping import MappingSettings, build_lmaps, smooth_mesh
+    from spcwarp.render import RenderSettings, render_scene
+    from spcwarp.runtime import resolve_device
+    from spcwarp.scenefile import BodyMesh
+    from spcwarp.scenegen import Campaign, make_scene
+    from spcwarp.slopes import predict_brightness
+    from spcwarp.truth import score_lmap
+
+    cfg = settings or DemoSettings()
+    if cfg.maps < 1:
+        raise ValueError(f"maps must be >= 1 (got {cfg.maps})")
+    dev = resolve_device(device)
+    say = log or (lambda *_a, **_k: None)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    timings = {}
+
+    t0 = time.perf_counter()
+    map_side = (2 * cfg.half_size + 1) * cfg.scale
+    spacing = 0.35 * map_side
+    side = int(np.ceil(np.sqrt(cfg.maps)))
+    size = max(200.0, map_side + (side - 1) * spacing + 2.2 * cfg.image_size * cfg.scale * 0.5)
+    campaign = Campaign(
+        n_images=cfg.images,
+        image_size=(cfg.image_size + int((side - 1) * spacing / cfg.scale),) * 2,
+        gsd_m=cfg.scale,
+    )
+    scene = make_scene("terrain", seed=cfg.seed, size=size, campaign=campaign)
+    say(f"scene: terrain {size:.0f} m, {scene.body.n_triangles} triangles, {len(scene.views)} views")
+    rendered = render_scene(
+        scene, settings=RenderSettings(samples=2, noise=cfg.noise), device=dev, progress=progress
+    )
+    images = [(r.image, r.meta) for r in rendered]
+    timings["render_s"] = time.perf_counter() - t0
+
+    t1 = time.perf_counter()
+    body = scene.body
+    smooth = BodyMesh(
+        smooth_mesh(body.vertices, body.triangles, resolution=cfg.smooth_resolution), body.triangles
+    )
+    centres = map_centres(cfg.maps, spacing)
+    lmaps0 = [
+        create_lmap(smooth, c, scale=cfg.scale, half_size=cfg.half_size, name=f"map{k:02d}", device=dev)
+        for k, c in enumerate(centres)
+    ]
+    timings["setup_s"] = time.perf_counter() - t1
+    t2 = time.perf_counter()
+    lmaps, hists = build_lmaps(
+        lmaps0, images, smooth, settings=MappingSettings(), device=dev, progress=progress
+    )
+    timings["build_s"] = time.perf_counter() - t2
+    say(f"built {len(lmaps)} L-maps of {lmaps[0].size}x{lmaps[0].size} pixels in {timings['build_s']:.1f} s")
+
+    results = []
+    for k, (lm0, lm, hist) in enumerate(zip(lmaps0, lmaps, hists, strict=True)):
+        sc = score_lmap(lm, body, device=dev)
+        sc0 = score_lmap(lm0, body, device=dev)
+        x1, x2 = lm.coordinates()
+        d = sc.to_dict()
+        entry = {
+            "name": lm.name,
+            "center_m": [float(v) for v in lm.center],
+            "scale_m": lm.scale,
+            **{key: d[key] for key in ("height_rms_gsd", "height_rms_m", "albedo_rms", "valid_fraction")},
+            "initial_height_rms_gsd": sc0.height_rms_gsd,
+            "iterations": len(hist.iterations),
+            "converged": hist.converged,
+            "images": len(hist.selected),
+            "history": hist.to_dict(),
+        }
+        results.append(entry)
+        say(
+            f"  {lm.name}: height RMS {sc.height_rms_gsd:.3f} s ({sc.height_rms_m:.3f} m; start "
+            f"{sc0.height_rms_gsd:.3f} s), albedo RMS {100 * sc.albedo_rms:.2f} %, valid "
+            f"{100 * sc.valid_fraction:.1f} %, {len(hist.iterations)} iterations"
+        )
+        lmap_figure(
+            out / f"lmap_{k:02d}.png",
+            lm.heights,
+            lm.albedo,
+            scale=lm.scale,
+            valid=lm.valid,
+            height_error=np.nan_to_num(sc.height_error),
+            truth_heights=sc.truth.heights + sc.plane[0] + sc.plane[1] * x1 + sc.plane[2] * x2,
+            title=f"{lm.name}: height RMS {sc.height_rms_gsd:.3f} s, albedo RMS {100 * sc.albedo_rms:.1f} %",
+        )
+        ex = extract(lm, images, hist.selected, shape=smooth, device=dev)
+        pred = predict_brightness(
+            ex.sun, ex.view, np.moveaxis(lm.slopes, 0, -1), lm.albedo, hist.gain, hist.background,
+            model=ex.models, device=dev,
+        )  # fmt: skip
+        comparison_figure(
+            out / f"images_{k:02d}.png",
+            ex.brightness,
+            pred,
+            valid=ex.valid > 0,
+            labels=[images[i][1].name for i in hist.selected],
+            title=f"{lm.name}: extracted images (top) and the same views from the solved map (bottom)",
+        )
+    history_figure(
+        out / "convergence.png", [r["history"] for r in results], labels=[r["name"] for r in results]
+    )
+    timings["total_s"] = time.perf_counter() - t0
+    summary = {
+        "settings": {k: getattr(cfg, k) for k in cfg.__dataclass_fields__},
+        "device": dev,
+        "scene": {
+            "kind": "terrain",
+            "size_m": size,
+            "triangles": int(body.n_triangles),
+            "images": len(images),
+        },
+        "timings": timings,
+        "maps": results,
+        "figures": sorted(p.name for p in out.glob("*.png")),
+    }
+    import json
+
+    write_text(out / "demo.json", json.dumps(summary, indent=2) + "\n")
+    return summary
