@@ -197,6 +197,21 @@ def test_icq_sum_matches_polyhedron_of_bilinear_surface(q, m):
     assert eu[n:].max() < 1e-4 and eg[n:].max() < 1e-4
 
 
+def test_one_point_rule_is_biased_far_away_gauss_is_not():
+    """Why 2 x 2 Gauss: the one-point Eq. 15 sum (dA at the cell centre) is O(h^2) off even at 3 radii."""
+    pts = np.array([[3000.0, 1000.0, 500.0], [0.0, -2500.0, 1500.0]])
+    errs1, errs4 = [], []
+    for q, m in ((8, 8), (16, 4)):
+        cells = GravityCellModel.from_shape(ShapeModel.ellipsoid(q, 1000.0, 800.0, 600.0))
+        U, _ = bilinear_oracle(cells, pts, m=m)
+        d = cells.centre[None] - (pts - cells.origin)[:, None]
+        u1 = np.einsum("pck,ck->pc", d, cells.area_vector) / np.linalg.norm(d, axis=-1)
+        errs1.append(_rel(-0.5 * G * RHO * u1.sum(1), U).max())
+        errs4.append(_rel(gravity_field_reference(cells, pts, density=RHO).potential, U).max())
+    assert errs1[0] > 1e-4 and 3.5 < errs1[0] / errs1[1] < 4.5  # second order
+    assert errs4[0] < 2e-7 and errs4[0] / errs4[1] > 10  # fourth order
+
+
 def test_error_falls_as_subdivision_angle_shrinks():
     shape = ShapeModel.ellipsoid(8, 1000.0, 800.0, 600.0)
     cells = GravityCellModel.from_shape(shape)
