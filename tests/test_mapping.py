@@ -79,3 +79,24 @@ def test_history_to_dict_round_trips_json():
     d = json.loads(json.dumps(h.to_dict()))
     assert d["rejected"] == {"1": "unlit"}
     assert d["iterations"][0]["height_change_max_gsd"] == 0.9
+
+
+def test_lmap_benchmark_quick_records():
+    """The quick L-map benchmark runs every stage and reports throughput, baselines and bandwidth."""
+    from spcwarp.benchmarks.lmap import memory_limit, run
+
+    recs = run("cpu", quick=True)
+    names = {r["name"] for r in recs}
+    assert {"lmap.extract", "lmap.solve_slopes", "lmap.integrate.jacobi", "lmap.integrate.multigrid"} <= names
+    assert "lmap.iteration" in names
+    for r in recs:
+        assert r["throughput"] > 0 and r["throughput_unit"] == "maps/s"
+    solve = [r for r in recs if r["name"] == "lmap.solve_slopes"]
+    assert all(r["bandwidth_bytes_per_s"] > 0 and r["ratio_to_baseline"] > 0 for r in solve)
+    mg = [r for r in recs if r["name"] == "lmap.integrate.multigrid"]
+    jac = [r for r in recs if r["name"] == "lmap.integrate.jacobi"]
+    assert all(r["converged"] for r in mg)
+    # multigrid reaches the tolerance in far fewer fine-grid sweeps than red-black Jacobi
+    assert max(r["sweeps"] for r in mg) * 20 < min(r["sweeps"] for r in jac)
+    label, bw = memory_limit("cpu")
+    assert bw > 1e8 and "measured" in label

@@ -153,3 +153,29 @@ def test_batched_maps_match_single_maps(terrain_scene):
         np.testing.assert_allclose(mb.heights, single.heights, atol=2e-3 * m0.scale)
         np.testing.assert_allclose(mb.albedo, single.albedo, atol=2e-3)
         assert score_lmap(mb, scene.body).height_rms_gsd < 0.3
+
+
+def test_pixels_without_samples_keep_nominal_values_never_nan(terrain_scene):
+    """Saturate a patch of every image: the map pixels there have no usable sample, get flagged
+    (valid False), keep the nominal albedo, and their heights come from the integration (finite)."""
+    from spcwarp.extract import FLAG_SATURATED, extract
+
+    scene, smooth, images = terrain_scene
+    lm0 = create_lmap(smooth, np.zeros(3), scale=1.0, half_size=12)
+    burnt = []
+    for img, meta in images:
+        img = img.copy()
+        s, l, _ = meta.camera.project(lm0.center[None])[0]
+        rr, cc = np.mgrid[: img.shape[0], : img.shape[1]]
+        img[(rr + 0.5 - l) ** 2 + (cc + 0.5 - s) ** 2 < 4.0**2] = meta.sensor.max_dn
+        burnt.append((img, meta))
+    ex = extract(lm0, burnt, shape=smooth)
+    dead = ex.valid.sum(axis=0) < 3
+    assert dead[12, 12] and dead.sum() > 4 and (ex.flags & FLAG_SATURATED).any()
+    lmap, history = build_lmap(lm0, burnt, smooth, settings=MappingSettings(max_iterations=3), device="cpu")
+    assert np.all(np.isfinite(lmap.heights)) and np.all(np.isfinite(lmap.albedo))
+    assert not lmap.valid[dead].any() and lmap.valid[~dead].mean() > 0.95
+    assert np.all(np.isinf(lmap.sigma_h[dead])) and np.all(np.isfinite(lmap.sigma_h[~dead & lmap.valid]))
+    # flagged pixels keep the starting albedo (1), up to the mean-1 normalisation of the solved ones
+    assert np.ptp(lmap.albedo[dead]) < 1e-9
+    assert history.iterations[-1].solved_fraction == pytest.approx(1.0 - dead.mean(), abs=0.02)
