@@ -26,7 +26,8 @@ for any closed surface, star-shaped or not. Each ``E_nm`` is homogeneous of degr
 tetrahedron ``int E_nm dV = det(a, b, c) / (n + 3) * int_T E_nm(a + u (b - a) + v (c - a)) du dv``: a
 surface integral over the triangle, done with a collapsed Gauss-Jacobi rule. With the rule exact for
 polynomials of degree N (``rule="exact"``) the coefficients are *exact* for the polyhedron (to float64
-rounding); the default ``rule="auto"`` climbs through cheaper rules (degree 3, 7, 11, ...) and stops
+rounding); the default ``rule="auto"`` (for N >= 20; below it is the exact rule) climbs through cheaper
+rules (degree 3, 7, 11, ...) and stops
 when the estimated error is below 1e-15 of the coefficient scale (on fine meshes several times faster,
 same result to rounding). The Warp kernel (:mod:`spcwarp.kernels.harmonics`) evaluates ``E_nm`` with
 the standard stable recursions and accumulates in float64 (per-block partial sums, then a compensated
@@ -303,7 +304,7 @@ def _rule_degrees(rule: str | int, degree: int) -> list[int]:
     if rule == "exact":
         return [degree]
     if rule == "auto":
-        if (degree // 2 + 1) ** 2 <= 64:  # N <= 15: the exact rule costs no more than a typical climb
+        if degree < 20:  # the exact rule ((N//2 + 1)^2 <= 100 points) costs little more than a climb
             return [degree]
         return [*range(3, degree, 4), degree]
     if isinstance(rule, (int, np.integer)) and not isinstance(rule, bool) and rule >= 0:
@@ -332,7 +333,7 @@ def mesh_coefficients(
     rule : ``"auto"``, ``"exact"`` or int
         The triangle rule. ``"exact"``: exact for polynomials of degree N, so the result is exact for
         the polyhedron (cost grows as N^4 per triangle). An int p: exact to degree p only
-        (approximate for p < N). ``"auto"`` (default): for N <= 15 the exact rule; above, rules of
+        (approximate for p < N). ``"auto"`` (default): for N < 20 the exact rule; above, rules of
         degree 3, 7, 11, ... until two successive ones agree to :data:`AUTO_TOLERANCE` (scaled by
         ``max(1, r_max / R)^n``), or their changes fall so fast that the next change would (geometric
         extrapolation), then the finer one; it jumps to the exact rule once climbing would cost more.
