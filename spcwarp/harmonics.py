@@ -27,9 +27,8 @@ tetrahedron ``int E_nm dV = det(a, b, c) / (n + 3) * int_T E_nm(a + u (b - a) + 
 surface integral over the triangle, done with a collapsed Gauss-Jacobi rule. With the rule exact for
 polynomials of degree N (``rule="exact"``) the coefficients are *exact* for the polyhedron (to float64
 rounding); the default ``rule="auto"`` (for N >= 20; below it is the exact rule) climbs through cheaper
-rules (degree 3, 7, 11, ...) and stops
-when the estimated error is below 1e-15 of the coefficient scale (on fine meshes several times faster,
-same result to rounding). The Warp kernel (:mod:`spcwarp.kernels.harmonics`) evaluates ``E_nm`` with
+rules (degree 3, 7, 11, ...) and stops when the estimated error is below 1e-15 of the coefficient
+scale (on fine meshes several times faster, same result to rounding). The Warp kernel (:mod:`spcwarp.kernels.harmonics`) evaluates ``E_nm`` with
 the standard stable recursions and accumulates in float64 (per-block partial sums, then a compensated
 sum over blocks); a plain numpy float64 implementation of the same formula
 (:func:`mesh_coefficients_reference`) is kept as the test reference. Cost of the exact rule:
