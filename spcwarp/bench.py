@@ -19,7 +19,7 @@ import warp as wp
 
 from spcwarp.runtime import device_description, init
 
-CASE_MODULES = ["shape", "render", "lmap", "gravity"]
+CASE_MODULES = ["shape", "render", "lmap", "gravity", "harmonics"]
 """Modules of :mod:`spcwarp.benchmarks`, one per stage."""
 
 
