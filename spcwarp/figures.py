@@ -151,7 +151,7 @@ def comparison_figure(
 
 
 def history_figure(path: str | os.PathLike, histories: Sequence[dict], *, labels: Sequence[str]) -> None:
-    """Convergence of the outer iteration: RMS brightness residual and height change per iteration.
+    """Convergence of the outer iteration: RMS brightness residual and RMS height change per iteration.
 
     Parameters
     ----------
@@ -164,11 +164,11 @@ def history_figure(path: str | os.PathLike, histories: Sequence[dict], *, labels
     for hist, lab in zip(histories, labels, strict=True):
         its = [r["iteration"] for r in hist["iterations"]]
         a1.semilogy(its, [max(r["residual_rms"], 1e-12) for r in hist["iterations"]], "o-", label=lab)
-        a2.semilogy(its, [max(r["height_change_max_gsd"], 1e-12) for r in hist["iterations"]], "o-")
+        a2.semilogy(its, [max(r["height_change_rms_gsd"], 1e-12) for r in hist["iterations"]], "o-")
     a1.set_xlabel("iteration")
     a1.set_ylabel("RMS residual (sigma units)")
     a2.set_xlabel("iteration")
-    a2.set_ylabel("max height change (map pixels)")
+    a2.set_ylabel("RMS height change (map pixels)")
     a1.legend(fontsize=7)
     fig.tight_layout()
     _save(fig, path)

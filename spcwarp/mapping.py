@@ -326,8 +326,17 @@ def build_lmaps(
 
     Returns
     -------
-    lmaps : M LMap with solved heights, albedo (mean 1), slopes, validity, sigma_h
+    lmaps : M LMap with solved heights (metres along u3), albedo (mean 1 over the solved pixels),
+        slopes (the per-pixel solution; nominal slopes where flagged), ``valid`` (solved in the last
+        iteration and hit by the creation ray cast) and ``sigma_h`` = s * sigma_t, the local (relative
+        to the neighbours) height uncertainty from the formal slope covariance (``inf`` where not
+        solved); ``metadata`` records the iterations, convergence, images and final residual.
     histories : M History
+
+    Raises
+    ------
+    ValueError
+        When fewer than 3 images pass the selection for a map (the message lists rejection reasons).
     """
     init()
     cfg = settings or MappingSettings()
