@@ -203,15 +203,29 @@ def run(device: str, *, quick: bool) -> list[dict]:
     ref_thr = 1.0 / t_ref.seconds
     for m in batches:
         arr = arrays(m)
-        dev_arr = [
-            wp.array(a, dtype=dt, device=device)
-            for a, dt in zip(arr[:3], (wp.float32, wp.float32, wp.uint8), strict=True)
+        # every input on the device ((M, K, N, N) samples, flat (M, P) / (M, K) others): no copies timed
+        p = n * n
+        flat = [
+            (arr[0], wp.float32),
+            (arr[1], wp.float32),
+            (arr[2], wp.uint8),
+            (arr[3].reshape(m, k_images, 3), wp.vec3),
+            (arr[4].reshape(m, k_images, p, 3), wp.vec3),
+            (arr[5].reshape(m, p, 2), wp.vec2),
+            (arr[6].reshape(m, p), wp.float32),
+            (arr[7], wp.float32),
+            (arr[8], wp.float32),
         ]
-        dev_arr[0] = wp.array(arr[0].astype(np.float32), dtype=wp.float32, device=device)
+        dev_arr = [
+            wp.array(
+                np.ascontiguousarray(a, dtype=np.uint8 if dt == wp.uint8 else np.float32),
+                dtype=dt,
+                device=device,
+            )
+            for a, dt in flat
+        ]
         tm = time_call(
-            lambda arr=arr, dev_arr=dev_arr: solve_slopes_albedo(
-                dev_arr[0], dev_arr[1], dev_arr[2], *arr[3:], iterations=iters, xtol=0.0, device=device
-            ),
+            lambda dev_arr=dev_arr: solve_slopes_albedo(*dev_arr, iterations=iters, xtol=0.0, device=device),
             device,
             repeats=repeats,
         )
@@ -228,8 +242,8 @@ def run(device: str, *, quick: bool) -> list[dict]:
                     "bandwidth_limit_bytes_per_s": limit_bw,
                     "ratio_to_bandwidth_limit": (nbytes / tm.seconds / limit_bw) if limit_bw else None,
                     "bytes_note": f"(2 + {iters}) passes over the samples (21 B each: brightness, sigma, "
-                    "valid, view) plus per-pixel inputs/outputs; numpy->device copies of the sun/slope/"
-                    "albedo inputs are inside the timing",
+                    "valid, view) plus per-pixel inputs/outputs (slopes0, albedo0, slopes, albedo, flags, "
+                    "n_valid, covariance, chi2); all inputs are device arrays, outputs stay on the device",
                 },
             )
         )  # fmt: skip
