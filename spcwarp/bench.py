@@ -145,3 +145,20 @@ def run_benchmarks(
 def to_json(result: dict) -> str:
     """JSON text of a :func:`run_benchmarks` result."""
     return json.dumps(result, indent=2)
+
+
+def to_markdown(result: dict) -> str:
+    """A Markdown table of a :func:`run_benchmarks` result (one row per record)."""
+    rows = [
+        "| case | device | sizes | time (s) | throughput | vs baseline | vs limit |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for r in result["records"]:
+        sizes = ", ".join(f"{k}={v}" for k, v in r["sizes"].items())
+        base = f"{r['ratio_to_baseline']:.3g}x {r['baseline']}" if "ratio_to_baseline" in r else ""
+        lim = f"{r['ratio_to_limit']:.1%} of {r['limit']}" if "ratio_to_limit" in r else ""
+        rows.append(
+            f"| {r['name']} | {r['device_name']} | {sizes} | {r['time_s']:.4g} | "
+            f"{r['throughput']:.3g} {r['throughput_unit']} | {base} | {lim} |"
+        )
+    return "\n".join(rows)

@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import json
 
 from spcwarp.atomic import write_text
-from spcwarp.bench import CASE_MODULES, run_benchmarks, to_json
+from spcwarp.bench import CASE_MODULES, run_benchmarks, to_json, to_markdown
 from spcwarp.runtime import devices, resolve_device
 
 
@@ -16,10 +17,23 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--device", action="append", help="Warp device (repeatable; default: every device)")
     p.add_argument("--quick", action="store_true", help="small sizes only (a smoke run)")
     p.add_argument("--out", help="write the JSON here instead of standard output")
+    p.add_argument(
+        "--markdown", metavar="JSON", help="print an earlier run's JSON file as a Markdown table and exit"
+    )
     p.set_defaults(func=_run)
 
 
 def _run(args: argparse.Namespace) -> int:
+    if args.markdown:
+        try:
+            with open(args.markdown) as f:
+                result = json.load(f)
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"{args.markdown}: not a benchmark JSON file ({exc})") from exc
+        if "records" not in result:
+            raise ValueError(f"{args.markdown}: not a benchmark JSON file (no 'records')")
+        print(to_markdown(result))
+        return 0
     devs = [resolve_device(d) for d in args.device] if args.device else devices()
     result = run_benchmarks(devs, only=args.cases or None, quick=args.quick, progress=bool(args.out))
     text = to_json(result)
