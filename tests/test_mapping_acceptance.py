@@ -63,7 +63,7 @@ def _check_campaign(lmap, images, history):
 
 
 @pytest.mark.parametrize("noise", [False, True], ids=["noise-free", "snr50"])
-def test_terrain_map_meets_acceptance(terrain_scene, noise):
+def test_terrain_map_meets_acceptance(terrain_scene, noise, device):
     scene, smooth, images = terrain_scene
     if noise:
         scene = make_scene(
@@ -74,11 +74,11 @@ def test_terrain_map_meets_acceptance(terrain_scene, noise):
         )
         images = _render(scene, noise)
     lm0 = create_lmap(smooth, np.zeros(3), scale=1.0, half_size=49)
-    lmap, history = build_lmap(lm0, images, smooth, settings=MappingSettings(), device="cpu")
+    lmap, history = build_lmap(lm0, images, smooth, settings=MappingSettings(), device=device)
     _check_campaign(lmap, images, history)
     before = score_lmap(lm0, scene.body)
     score = score_lmap(lmap, scene.body)
-    print(f"terrain noise={noise}: {score.to_dict()} (start {before.height_rms_gsd:.3f} s)")
+    print(f"terrain noise={noise} on {device}: {score.to_dict()} (start {before.height_rms_gsd:.3f} s)")
     assert lmap.size == 99
     assert score.valid_fraction > 0.95
     assert np.all(np.isfinite(lmap.heights)) and np.all(np.isfinite(lmap.albedo))
@@ -155,7 +155,7 @@ def test_batched_maps_match_single_maps(terrain_scene):
         assert score_lmap(mb, scene.body).height_rms_gsd < 0.3
 
 
-def test_pixels_without_samples_keep_nominal_values_never_nan(terrain_scene):
+def test_pixels_without_samples_keep_nominal_values_never_nan(terrain_scene, device):
     """Saturate a patch of every image: the map pixels there have no usable sample, get flagged
     (valid False), keep the nominal albedo, and their heights come from the integration (finite)."""
     from spcwarp.extract import FLAG_SATURATED, extract
@@ -169,10 +169,10 @@ def test_pixels_without_samples_keep_nominal_values_never_nan(terrain_scene):
         rr, cc = np.mgrid[: img.shape[0], : img.shape[1]]
         img[(rr + 0.5 - l) ** 2 + (cc + 0.5 - s) ** 2 < 4.0**2] = meta.sensor.max_dn
         burnt.append((img, meta))
-    ex = extract(lm0, burnt, shape=smooth)
+    ex = extract(lm0, burnt, shape=smooth, device=device)
     dead = ex.valid.sum(axis=0) < 3
     assert dead[12, 12] and dead.sum() > 4 and (ex.flags & FLAG_SATURATED).any()
-    lmap, history = build_lmap(lm0, burnt, smooth, settings=MappingSettings(max_iterations=3), device="cpu")
+    lmap, history = build_lmap(lm0, burnt, smooth, settings=MappingSettings(max_iterations=3), device=device)
     assert np.all(np.isfinite(lmap.heights)) and np.all(np.isfinite(lmap.albedo))
     assert not lmap.valid[dead].any() and lmap.valid[~dead].mean() > 0.95
     assert np.all(np.isinf(lmap.sigma_h[dead])) and np.all(np.isfinite(lmap.sigma_h[~dead & lmap.valid]))
