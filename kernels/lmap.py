@@ -7,6 +7,25 @@ shape, the map centre V for the height field. Map pixel ``(i, j)`` is flat eleme
 
 import warp as wp
 
+NUDGE = wp.constant(1.0e-3)
+"""Lateral nudge, as a fraction of the map scale, of the retries of a ray that missed: a ray that passes
+exactly through a mesh vertex or edge (map pixels often sit on the vertices of a regular grid) can slip
+between triangles in float32 on some devices; up to four nudged rays are tried before a miss counts."""
+
+
+@wp.func
+def nudge_direction(k: int, u1: wp.vec3, u2: wp.vec3) -> wp.vec3:
+    """Offset direction of retry ``k`` of a downward ray: 0 (the ray itself), then +u1, +u2, -u1, -u2."""
+    if k == 1:
+        return u1
+    if k == 2:
+        return u2
+    if k == 3:
+        return -u1
+    if k == 4:
+        return -u2
+    return wp.vec3(0.0, 0.0, 0.0)
+
 
 @wp.kernel
 def cast_heights_kernel(
@@ -30,9 +49,17 @@ def cast_heights_kernel(
     i = tid % n - half_size
     j = tid // n - half_size
     x = center + (float(i) * scale) * u1 + (float(j) * scale) * u2
-    q = wp.mesh_query_ray(mesh, x + ray_height * u3, -u3, 2.0 * ray_height)
-    if q.result:
-        heights[tid] = ray_height - q.t
+    t = wp.float32(0.0)
+    found = wp.int32(0)
+    for k in range(5):
+        if found == 0:
+            xs = x + (NUDGE * scale) * nudge_direction(k, u1, u2)
+            q = wp.mesh_query_ray(mesh, xs + ray_height * u3, -u3, 2.0 * ray_height)
+            if q.result:
+                t = q.t
+                found = 1
+    if found == 1:
+        heights[tid] = ray_height - t
         hit[tid] = 1
     else:
         heights[tid] = 0.0

@@ -5,6 +5,7 @@ Positions are float32 relative to the truth BVH's origin; ``center`` is V minus 
 """
 
 import warp as wp
+from spcwarp.kernels.lmap import NUDGE, nudge_direction
 
 
 @wp.kernel
@@ -43,15 +44,20 @@ def truth_sample_kernel(
             du = (float(a) + 0.5) / float(nsub) - 0.5
             dv = (float(b) + 0.5) / float(nsub) - 0.5
             x = center + ((float(i) + du) * scale) * u1 + ((float(j) + dv) * scale) * u2
-            q = wp.mesh_query_ray(mesh, x + ray_height * u3, -u3, 2.0 * ray_height)
-            if q.result:
-                f = q.face
-                a0 = vertex_albedo[indices[3 * f + 0]]
-                a1 = vertex_albedo[indices[3 * f + 1]]
-                a2 = vertex_albedo[indices[3 * f + 2]]
-                hsum += ray_height - q.t
-                asum += q.u * a0 + q.v * a1 + (1.0 - q.u - q.v) * a2
-                count += 1
+            found = wp.int32(0)
+            for k in range(5):
+                if found == 0:
+                    xs = x + (NUDGE * scale) * nudge_direction(k, u1, u2)
+                    q = wp.mesh_query_ray(mesh, xs + ray_height * u3, -u3, 2.0 * ray_height)
+                    if q.result:
+                        f = q.face
+                        a0 = vertex_albedo[indices[3 * f + 0]]
+                        a1 = vertex_albedo[indices[3 * f + 1]]
+                        a2 = vertex_albedo[indices[3 * f + 2]]
+                        hsum += ray_height - q.t
+                        asum += q.u * a0 + q.v * a1 + (1.0 - q.u - q.v) * a2
+                        count += 1
+                        found = 1
     if count > 0:
         heights[tid] = hsum / float(count)
         albedo[tid] = asum / float(count)

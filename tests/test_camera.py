@@ -13,7 +13,13 @@ def _camera(rng: np.random.Generator) -> Camera:
     pos = rng.normal(size=3) * 50.0 + np.array([0.0, 0.0, 400.0])
     target = rng.normal(size=3) * 5.0
     return Camera.look_at(
-        pos, target, focal_length=0.05, pixel_pitch=1.2e-5, width=320, height=240, principal_point=(161.3, 118.7)
+        pos,
+        target,
+        focal_length=0.05,
+        pixel_pitch=1.2e-5,
+        width=320,
+        height=240,
+        principal_point=(161.3, 118.7),
     )
 
 

@@ -40,8 +40,12 @@ def test_partials_match_finite_differences(device, name):
     got = reflectance(name, *arrs).numpy()
     h = 1e-6
     m = MODELS[name]
-    d0 = (reflectance_reference(m, mu0 + h, mu, alpha) - reflectance_reference(m, mu0 - h, mu, alpha)) / (2 * h)
-    d1 = (reflectance_reference(m, mu0, mu + h, alpha) - reflectance_reference(m, mu0, mu - h, alpha)) / (2 * h)
+    d0 = (reflectance_reference(m, mu0 + h, mu, alpha) - reflectance_reference(m, mu0 - h, mu, alpha)) / (
+        2 * h
+    )
+    d1 = (reflectance_reference(m, mu0, mu + h, alpha) - reflectance_reference(m, mu0, mu - h, alpha)) / (
+        2 * h
+    )
     np.testing.assert_allclose(got[:, 1], d0, atol=1e-5)
     np.testing.assert_allclose(got[:, 2], d1, atol=1e-5)
 
@@ -51,7 +55,9 @@ def test_closed_forms():
     assert reflectance_reference(MODELS["lambert"], mu0, mu, alpha) == pytest.approx(0.6)
     assert reflectance_reference(MODELS["lommel-seeliger"], mu0, mu, alpha) == pytest.approx(0.6 / 1.4)
     L = np.exp(-0.5)  # alpha / 60 deg = 0.5
-    assert reflectance_reference(MODELS["gaskell"], mu0, mu, alpha) == pytest.approx((1 - L) * 0.6 + L * 0.6 / 1.4)
+    assert reflectance_reference(MODELS["gaskell"], mu0, mu, alpha) == pytest.approx(
+        (1 - L) * 0.6 + L * 0.6 / 1.4
+    )
     a = 30.0
     Lm = 1 - 0.019 * a + 2.42e-4 * a**2 - 1.46e-6 * a**3
     assert reflectance_reference(MODELS["lunar-lambert"], mu0, mu, alpha) == pytest.approx(
