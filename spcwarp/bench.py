@@ -19,6 +19,16 @@ import warp as wp
 
 from spcwarp.runtime import device_description, init
 
+NOMINAL_BANDWIDTH = [
+    ("H200", 4.8e12, "H200 nominal HBM3e bandwidth 4.8 TB/s"),
+    ("H100 PCIe", 2.0e12, "H100 PCIe nominal HBM2e bandwidth 2.0 TB/s"),
+    ("H100", 3.35e12, "H100 SXM nominal HBM3 bandwidth 3.35 TB/s"),
+    ("A100", 2.0e12, "A100 nominal HBM2e bandwidth 2.0 TB/s"),
+]
+"""(name fragment, bytes/s, label): nominal memory bandwidth of known cards, first match wins."""
+
+_MEMORY_LIMITS: dict[str, tuple[str, float]] = {}
+
 CASE_MODULES = ["shape", "render", "lmap", "gravity", "harmonics"]
 """Modules of :mod:`spcwarp.benchmarks`, one per stage."""
 
@@ -59,6 +69,47 @@ def time_call(
             break
     times.sort()
     return Timing(times[len(times) // 2], times[0], len(times))
+
+
+def memory_limit(device: str) -> tuple[str, float]:
+    """The memory-bandwidth limit of a device, measured once per run: ``(label, bytes/s)``.
+
+    CPU: a numpy streaming copy of a 256 MiB float64 array. CUDA: a device-to-device ``wp.copy`` of
+    1 GiB (bytes read + written / time), the practical ceiling; the card's nominal figure from
+    :data:`NOMINAL_BANDWIDTH` is named in the label where the card is known.
+    """
+    if device in _MEMORY_LIMITS:
+        return _MEMORY_LIMITS[device]
+    init()
+    dev = wp.get_device(device)
+    best = float("inf")
+    if dev.is_cuda:
+        n = 256 * 1024 * 1024
+        a = wp.ones(n, dtype=wp.float32, device=device)
+        b = wp.empty(n, dtype=wp.float32, device=device)
+        wp.copy(b, a)
+        for _ in range(5):
+            wp.synchronize_device(device)
+            t0 = time.perf_counter()
+            wp.copy(b, a)
+            wp.synchronize_device(device)
+            best = min(best, time.perf_counter() - t0)
+        nominal = next((lab for frag, _, lab in NOMINAL_BANDWIDTH if frag.lower() in dev.name.lower()), None)
+        label = "device-to-device copy (measured, same run)" + (f"; {nominal}" if nominal else "")
+        result = (label, 2.0 * 4 * n / best)
+        del a, b
+    else:
+        import numpy as np
+
+        a = np.ones(32 * 1024 * 1024)
+        c = np.empty_like(a)
+        for _ in range(5):
+            t0 = time.perf_counter()
+            np.copyto(c, a)
+            best = min(best, time.perf_counter() - t0)
+        result = ("numpy streaming copy (measured, same run)", 2.0 * a.nbytes / best)
+    _MEMORY_LIMITS[device] = result
+    return result
 
 
 def record(

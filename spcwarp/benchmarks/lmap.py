@@ -14,44 +14,10 @@ are of the solver stages only.
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import warp as wp
 
-from spcwarp.bench import Timing, record, time_call
-
-NOMINAL_BANDWIDTH = [
-    ("H200", 4.8e12, "H200 nominal HBM3e bandwidth 4.8 TB/s"),
-    ("H100 PCIe", 2.0e12, "H100 PCIe nominal HBM2e bandwidth 2.0 TB/s"),
-    ("H100", 3.35e12, "H100 SXM nominal HBM3 bandwidth 3.35 TB/s"),
-]
-"""(name fragment, bytes/s, label): nominal memory bandwidth of known cards, first match wins."""
-
-
-def memory_limit(device: str) -> tuple[str, float]:
-    """The memory-bandwidth limit of a device: (label, bytes/s).
-
-    CPU: a numpy streaming copy of a 256 MiB float64 array, measured now (read + write bytes / time).
-    CUDA: the nominal bandwidth of the card from :data:`NOMINAL_BANDWIDTH` by device name (0 when the
-    card is not in the table).
-    """
-    dev = wp.get_device(device)
-    if dev.is_cuda:
-        name = dev.name
-        for frag, bw, label in NOMINAL_BANDWIDTH:
-            if frag.lower() in name.lower():
-                return label, bw
-        return f"{name}: nominal bandwidth unknown", 0.0
-    n = 32 * 1024 * 1024
-    a = np.ones(n)
-    b = np.empty_like(a)
-    best = np.inf
-    for _ in range(5):
-        t0 = time.perf_counter()
-        np.copyto(b, a)
-        best = min(best, time.perf_counter() - t0)
-    return "numpy streaming copy (measured, same run)", 2.0 * a.nbytes / best
+from spcwarp.bench import Timing, memory_limit, record, time_call
 
 
 def _timing_from(seconds: float) -> Timing:
@@ -189,8 +155,6 @@ def run(device: str, *, quick: bool) -> list[dict]:
             np.full((m, k_images), 20.0),
         )
 
-    import warp as wp
-
     limit_name, limit_bw = memory_limit(device)
     iters = 5
     ref_arrays = arrays(1)
@@ -235,6 +199,8 @@ def run(device: str, *, quick: bool) -> list[dict]:
                 "lmap.solve_slopes", device, sizes={**base, "maps": m, "gauss_newton_iterations": iters},
                 timing=tm, work=m, unit="maps/s",
                 baseline="float64 numpy reference (1 map)", baseline_throughput=ref_thr,
+                limit=limit_name if limit_bw else None,
+                limit_throughput=(limit_bw * m / nbytes) if limit_bw else None,
                 extra={
                     "bytes_per_call": nbytes,
                     "bandwidth_bytes_per_s": nbytes / tm.seconds,

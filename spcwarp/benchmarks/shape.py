@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from spcwarp.bench import record, time_call
+from spcwarp.bench import memory_limit, record, time_call
 from spcwarp.properties import properties, property_sums, triangle_sums
 from spcwarp.shape import ShapeModel, _distinct_index, icq_directions
 
@@ -27,21 +27,6 @@ SIZES = (64, 256, 512)
 QUICK_SIZES = (16, 32)
 BYTES_PER_CELL = 16 + 24
 """Device memory read per cell by the property kernel: four int32 corner ids and (amortised) one vec3d."""
-
-PEAK_BANDWIDTH = {"H200": 4.8e12, "H100 PCIe": 2.0e12, "H100": 3.35e12, "A100": 2.0e12}
-"""Peak memory bandwidth (bytes/s) of known cards, matched against the device name in this order."""
-
-
-def _peak_bandwidth(device: str) -> float | None:
-    import warp as wp
-
-    dev = wp.get_device(device)
-    if not dev.is_cuda:
-        return None
-    for key, bw in PEAK_BANDWIDTH.items():
-        if key in dev.name:
-            return bw
-    return None
 
 
 def _body(q: int) -> ShapeModel:
@@ -80,7 +65,7 @@ def _properties_records(device: str, q: int) -> list[dict]:
     s_dev = property_sums(wv, wq)
     s_ref = _reference_sums(verts, quads)
     rel = float(abs(s_dev[0] - s_ref[0]) / abs(s_ref[0]))
-    bw = _peak_bandwidth(device)
+    limit_label, bw = memory_limit(device)
     recs = [
         record(
             "shape.properties",
@@ -91,7 +76,7 @@ def _properties_records(device: str, q: int) -> list[dict]:
             unit="cells/s",
             baseline="numpy float64 reference, same formula (cpu)",
             baseline_throughput=cells / tref.seconds,
-            limit="peak memory bandwidth" if bw else None,
+            limit=limit_label if bw else None,
             limit_throughput=bw / BYTES_PER_CELL if bw else None,
             extra={
                 "effective_bandwidth_GBps": cells * BYTES_PER_CELL / t.seconds / 1e9,
