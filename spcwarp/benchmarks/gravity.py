@@ -144,11 +144,13 @@ def _surface_record(device: str, q: int) -> dict:
     cells.view(device)
     w = np.array([0.0, 0.0, 2 * np.pi / (12.1 * 3600.0)])
 
+    last = {}
+
     def run():
-        return surface_gravity(shape, density=RHO, spin=w, device=device, cells=cells)
+        last["result"] = surface_gravity(shape, density=RHO, spin=w, device=device, cells=cells)
 
     t = time_call(run, device, repeats=1 if q >= 256 else 2, warmup=0)
-    s = run()
+    s = last["result"]  # the timed call's own result: at q = 512 one call is minutes of work
     pairs = shape.n_vertices * cells.n
     return record(
         "gravity.surface",
