@@ -35,13 +35,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--constraint-sigma",
         type=float,
         default=None,
-        help="uncertainty of the constraining heights, metres (sets w_c; default: w_c = 0.01)",
+        help="uncertainty of the constraining heights, metres (sets w_c; default: w_c = 1e-3)",
     )
     b.add_argument(
         "--smooth-resolution",
         type=float,
         default=None,
-        help="smoothing length of the global shape, metres (default: 10 s)",
+        help="smoothing length of the global shape, metres (default: 8 s)",
     )
     b.add_argument("--iterations", type=int, default=8, help="maximum outer iterations (default 8)")
     b.add_argument("--integration", choices=["multigrid", "jacobi"], default="multigrid")
