@@ -63,7 +63,7 @@ TRUTH_LAYERS: dict[str, tuple[int, str]] = {
     "phase": (1, "phase angle alpha, radians (angle between the Sun and camera directions)"),
     "normal": (3, "unit outward surface normal, body frame (x, y, z)"),
     "point": (3, "body-frame surface point, metres (x, y, z); float64 recommended"),
-    "shadow": (1, "True where the surface point is in shadow (the ray towards the Sun is blocked)"),
+    "shadow": (1, "True where the surface point is not lit: cast shadow or facing away from the Sun"),
     "visible": (1, "True where the pixel sees the body surface"),
     "albedo": (1, "interpolated relative albedo at the surface point"),
 }
