@@ -78,14 +78,7 @@ def patch_node(
     r: wp.vec3,
 ) -> wp.vec4:
     """(da . (V - R) / |V - R|, da / |V - R|) at one point (x, y) of the patch, unit weight."""
-    p = v0 + v1 * x + v2 * y + v3 * (x * y) - r
-    a = a0 + a1 * x + a2 * y
-    l2 = wp.dot(p, p)
-    out = wp.vec4(0.0)
-    if l2 > 0.0:
-        inv = 1.0 / wp.sqrt(l2)
-        out = wp.vec4(wp.dot(a, p) * inv, a[0] * inv, a[1] * inv, a[2] * inv)
-    return out
+    return node_term(v0 + v1 * x + v2 * y + v3 * (x * y), a0 + a1 * x + a2 * y, r)
 
 
 @wp.func

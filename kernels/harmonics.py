@@ -18,6 +18,20 @@ Conventions shared with :mod:`spcwarp.harmonics` (which documents them in full):
 import warp as wp
 
 
+@wp.func
+def sectoral(sect: wp.array(dtype=wp.float64), m: int, px: wp.float64, py: wp.float64) -> wp.vec2d:
+    """Sectoral term E_mm = prod_{j=1..m} sect[j] (x + i y)^m as (real, imaginary), float64."""
+    er = wp.float64(1.0)
+    ei = wp.float64(0.0)
+    for j in range(1, m + 1):
+        f = sect[j]
+        nr = f * (er * px - ei * py)
+        ni = f * (er * py + ei * px)
+        er = nr
+        ei = ni
+    return wp.vec2d(er, ei)
+
+
 @wp.kernel
 def tetra_moments_kernel(
     vertices: wp.array(dtype=wp.vec3d),
@@ -62,14 +76,9 @@ def tetra_moments_kernel(
             pz = y[2]
             r2 = wp.dot(y, y)
             # sectoral E_mm = prod_j sect[j] * (x + i y)^m
-            er = wp.float64(1.0)
-            ei = zero
-            for j in range(1, m + 1):
-                f = sect[j]
-                nr = f * (er * px - ei * py)
-                ni = f * (er * py + ei * px)
-                er = nr
-                ei = ni
+            emm = sectoral(sect, m, px, py)
+            er = emm[0]
+            ei = emm[1]
             out_c[kmm, b] = out_c[kmm, b] + w * er
             out_s[kmm, b] = out_s[kmm, b] + w * ei
             # column n = m + 1 .. nmax
@@ -258,14 +267,9 @@ def tetra_moments_chunked_kernel(
             py = y[1]
             pz = y[2]
             r2 = wp.dot(y, y)
-            pr = wp.float64(1.0)
-            pi = zero
-            for j in range(1, m + 1):
-                f = sect[j]
-                nr = f * (pr * px - pi * py)
-                ni = f * (pr * py + pi * px)
-                pr = nr
-                pi = ni
+            emm = sectoral(sect, m, px, py)
+            pr = emm[0]
+            pi = emm[1]
             qr = zero
             qi = zero
             # (pr, pi) = E_{n-1,m} and (qr, qi) = E_{n-2,m} after the step to degree n - 1
