@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import warp as wp
 
+from spcwarp.errors import SpcwarpError
 from spcwarp.runtime import device_description, init
 
 NOMINAL_BANDWIDTH = [
@@ -179,7 +180,7 @@ def run_benchmarks(
         try:
             mod = importlib.import_module(f"spcwarp.benchmarks.{mod_name}")
         except ModuleNotFoundError as exc:
-            raise ValueError(f"unknown benchmark {mod_name!r}; known: {', '.join(CASE_MODULES)}") from exc
+            raise SpcwarpError(f"unknown benchmark {mod_name!r}; known: {', '.join(CASE_MODULES)}") from exc
         for dev in devices:
             if progress:
                 print(f"bench {mod_name} on {dev} ...", flush=True)

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import warp as wp
 
+from spcwarp.errors import SpcwarpError
 from spcwarp.kernels import camera as kcam
 from spcwarp.runtime import init
 
@@ -47,13 +48,13 @@ class Camera:
         pos = np.asarray(self.position, dtype=np.float64).reshape(3)
         axes = np.asarray(self.axes, dtype=np.float64).reshape(3, 3)
         if not np.all(np.isfinite(pos)) or not np.all(np.isfinite(axes)):
-            raise ValueError("camera position and axes must be finite")
+            raise SpcwarpError("camera position and axes must be finite")
         if abs(np.linalg.det(axes) - 1.0) > 1e-6 or np.abs(axes @ axes.T - np.eye(3)).max() > 1e-6:
-            raise ValueError("camera axes must be a proper rotation (orthonormal rows, det +1)")
+            raise SpcwarpError("camera axes must be a proper rotation (orthonormal rows, det +1)")
         if not (self.focal_length > 0 and self.pixel_pitch > 0):
-            raise ValueError("focal_length and pixel_pitch must be positive")
+            raise SpcwarpError("focal_length and pixel_pitch must be positive")
         if int(self.width) <= 0 or int(self.height) <= 0:
-            raise ValueError("image width and height must be positive")
+            raise SpcwarpError("image width and height must be positive")
         pp = tuple(float(v) for v in self.principal_point)
         if math.isnan(pp[0]) or math.isnan(pp[1]):
             pp = (0.5 * int(self.width), 0.5 * int(self.height))
@@ -84,7 +85,7 @@ class Camera:
         c3 = np.asarray(target, dtype=np.float64) - position
         n = np.linalg.norm(c3)
         if n == 0:
-            raise ValueError("camera position and target coincide")
+            raise SpcwarpError("camera position and target coincide")
         c3 /= n
         up = np.asarray(up, dtype=np.float64)
         if abs(np.dot(up, c3)) > 0.999 * np.linalg.norm(up):
@@ -195,7 +196,7 @@ class Camera:
         """Inverse of :meth:`to_dict`; raises ``KeyError``/``ValueError`` naming a bad field."""
         for key in ("position_m", "axes", "focal_length_m", "pixel_pitch_m", "width", "height"):
             if key not in d:
-                raise KeyError(f"camera field {key!r} missing")
+                raise SpcwarpError(f"camera field {key!r} missing")
         return cls(
             np.array(d["position_m"], dtype=np.float64),
             np.array(d["axes"], dtype=np.float64),

@@ -22,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+from spcwarp.errors import SpcwarpError
+
 
 @dataclass(frozen=True)
 class DemoSettings:
@@ -90,7 +92,7 @@ def run_demo(
 
     cfg = settings or DemoSettings()
     if cfg.maps < 1:
-        raise ValueError(f"maps must be >= 1 (got {cfg.maps})")
+        raise SpcwarpError(f"maps must be >= 1 (got {cfg.maps})")
     dev = resolve_device(device)
     say = log or (lambda *_a, **_k: None)
     out = Path(out)

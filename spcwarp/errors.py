@@ -1,20 +1,29 @@
-"""The error type for bad user input: the CLI prints its message on one line and exits non-zero."""
+"""Error types: bad user input (one line, exit 2) as opposed to bugs (exit 1).
+
+Every error that spcwarp raises on purpose for bad input is a :class:`SpcwarpError`; it subclasses
+:class:`ValueError`, so library callers that catch ``ValueError`` keep working. The CLI prints such an
+error as one line ``spcwarp: error: MESSAGE`` and exits with status 2; anything else is a bug (exit 1).
+See ``docs/cli.md`` for the rules.
+"""
 
 from __future__ import annotations
 
 
-class SpcwarpError(Exception):
-    """Bad input or an impossible request; the message names the file, line or field at fault."""
+class SpcwarpError(ValueError):
+    """Bad input or an impossible request; the message names the file, line, option or field at fault."""
 
 
-class InputFileError(SpcwarpError, ValueError):
+class InputFileError(SpcwarpError):
     """A file that cannot be read as what it claims to be.
 
     Parameters
     ----------
-    path : str, the file
-    message : str, what is wrong
-    line : int or None, 1-based line number where the problem was found
+    path : str
+        The file.
+    message : str
+        What is wrong.
+    line : int or None
+        1-based line number where the problem was found.
     """
 
     def __init__(self, path: str, message: str, line: int | None = None) -> None:
@@ -22,3 +31,23 @@ class InputFileError(SpcwarpError, ValueError):
         super().__init__(f"{where}: {message}")
         self.path = str(path)
         self.line = line
+
+
+class OutputError(SpcwarpError):
+    """An output path that spcwarp refuses to write (exists, holds an input, is a link, is locked...)."""
+
+
+class Interrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM arrived: raised in the main thread so that every clean-up handler runs.
+
+    Parameters
+    ----------
+    signum : int
+        The signal number.
+    """
+
+    def __init__(self, signum: int) -> None:
+        import signal
+
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum

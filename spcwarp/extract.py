@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 import warp as wp
 
+from spcwarp.errors import SpcwarpError
 from spcwarp.kernels import extract as kext
 from spcwarp.lmap import LMap, MapSurface, ShapeBVH
 from spcwarp.photometry import model_id, reflectance_reference
@@ -95,9 +96,9 @@ class SelectionSettings:
 
     def __post_init__(self) -> None:
         if not 0 < self.max_incidence_deg <= 90 or not 0 < self.max_emission_deg <= 90:
-            raise ValueError("incidence and emission limits must be in (0, 90] degrees")
+            raise SpcwarpError("incidence and emission limits must be in (0, 90] degrees")
         if not self.resolution_factor >= 1:
-            raise ValueError("resolution_factor must be >= 1")
+            raise SpcwarpError("resolution_factor must be >= 1")
 
 
 @dataclass(frozen=True)
@@ -220,9 +221,9 @@ class ExtractionSettings:
 
     def __post_init__(self) -> None:
         if int(self.max_subsamples) < 1:
-            raise ValueError("max_subsamples must be >= 1")
+            raise SpcwarpError("max_subsamples must be >= 1")
         if not self.ray_offset > 0:
-            raise ValueError("ray_offset must be > 0")
+            raise SpcwarpError("ray_offset must be > 0")
 
 
 def _noise_params(sensor: Any) -> tuple[float, float, float, float]:
@@ -263,11 +264,11 @@ class ImageStack:
         if metas is None:
             pairs = list(images)
             if not all(isinstance(p, tuple) and len(p) == 2 for p in pairs):
-                raise ValueError("without metas, images must be (image, meta) pairs")
+                raise SpcwarpError("without metas, images must be (image, meta) pairs")
             images = [p[0] for p in pairs]
             metas = [p[1] for p in pairs]
         if len(images) != len(metas):
-            raise ValueError(f"{len(images)} images but {len(metas)} metadata records")
+            raise SpcwarpError(f"{len(images)} images but {len(metas)} metadata records")
         self.metas = list(metas)
         self.device = str(wp.get_device(device))
         starts, flat = [], []
@@ -276,12 +277,12 @@ class ImageStack:
             a = np.asarray(img, dtype=np.float32)
             cam = meta.camera
             if a.shape != (cam.height, cam.width):
-                raise ValueError(
+                raise SpcwarpError(
                     f"image {k} ({getattr(meta, 'name', k)}): shape {a.shape} does not match its camera "
                     f"({cam.height}, {cam.width})"
                 )
             if not np.all(np.isfinite(a)):
-                raise ValueError(f"image {k} ({getattr(meta, 'name', k)}) has non-finite pixels")
+                raise SpcwarpError(f"image {k} ({getattr(meta, 'name', k)}) has non-finite pixels")
             starts.append(total)
             flat.append(a.ravel())
             total += a.size
@@ -426,7 +427,7 @@ def extract_many(
         indices = [list(range(len(stack)))] * len(lmaps)
     indices = [list(map(int, ix)) for ix in indices]
     if len(indices) != len(lmaps):
-        raise ValueError(f"{len(lmaps)} maps but {len(indices)} image index lists")
+        raise SpcwarpError(f"{len(lmaps)} maps but {len(indices)} image index lists")
     for ix in indices:
         for k in ix:
             if not 0 <= k < len(stack):
@@ -434,7 +435,7 @@ def extract_many(
     if surfaces is None:
         surfaces = [MapSurface(m, device=dev) for m in lmaps]
     if len(surfaces) != len(lmaps):
-        raise ValueError("one MapSurface per map is needed")
+        raise SpcwarpError("one MapSurface per map is needed")
     bvh = None
     if shape is not None:
         bvh = (
@@ -447,7 +448,7 @@ def extract_many(
         ("MapSurface", sf.device) for sf in surfaces
     ]:
         if str(wp.get_device(d)) != str(wp.get_device(dev)):
-            raise ValueError(
+            raise SpcwarpError(
                 f"the {what} is on {d!r} but the images are on {dev!r}; build both on one device"
             )
 
@@ -730,7 +731,7 @@ def _map_slopes(lmap: LMap, slopes: np.ndarray | None) -> np.ndarray:
     else:
         t = lmap.finite_difference_slopes()
     if t.shape != (2, lmap.size, lmap.size):
-        raise ValueError(f"slopes must have shape {(2, lmap.size, lmap.size)}, got {t.shape}")
+        raise SpcwarpError(f"slopes must have shape {(2, lmap.size, lmap.size)}, got {t.shape}")
     return t
 
 

@@ -15,6 +15,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from spcwarp.atomic import atomic_path
+from spcwarp.errors import SpcwarpError
 
 
 def _pyplot():
@@ -127,7 +128,7 @@ def comparison_figure(
     predicted = np.asarray(predicted, np.float64)
     k = extracted.shape[0]
     if k == 0:
-        raise ValueError("comparison_figure: no images to draw")
+        raise SpcwarpError("comparison_figure: no images to draw")
     pick = np.unique(np.linspace(0, k - 1, min(k, max_images)).round().astype(int))
     fig, axes = plt.subplots(2, len(pick), figsize=(2.2 * len(pick), 4.6), squeeze=False)
     cmap = plt.get_cmap("gray").with_extremes(bad="black")

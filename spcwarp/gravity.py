@@ -47,6 +47,7 @@ import numpy as np
 import warp as wp
 
 from spcwarp import shape as shape_module
+from spcwarp.errors import SpcwarpError
 from spcwarp.kernels import gravity as kern
 from spcwarp.polyhedron import G, face_integrals
 from spcwarp.runtime import init, resolve_device
@@ -95,9 +96,9 @@ class GravitySettings:
 
     def __post_init__(self) -> None:
         if not (self.angle > 0 and math.isfinite(self.angle)):
-            raise ValueError(f"subdivision angle must be positive, got {self.angle}")
+            raise SpcwarpError(f"subdivision angle must be positive, got {self.angle}")
         if not (0 <= int(self.max_depth) <= kern.MAX_DEPTH):
-            raise ValueError(f"max_depth must be in 0..{kern.MAX_DEPTH}, got {self.max_depth}")
+            raise SpcwarpError(f"max_depth must be in 0..{kern.MAX_DEPTH}, got {self.max_depth}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -230,12 +231,12 @@ def _as_model(model: GravityCellModel | ShapeModel) -> GravityCellModel:
 
 def _check_inputs(points: np.ndarray, density: float) -> np.ndarray:
     if not (density > 0 and math.isfinite(density)):
-        raise ValueError(f"density must be positive (kg/m^3), got {density}")
+        raise SpcwarpError(f"density must be positive (kg/m^3), got {density}")
     pts = np.atleast_2d(np.asarray(points, dtype=np.float64))
     if pts.ndim != 2 or pts.shape[1] != 3:
-        raise ValueError(f"points must have shape (n, 3), got {pts.shape}")
+        raise SpcwarpError(f"points must have shape (n, 3), got {pts.shape}")
     if not np.all(np.isfinite(pts)):
-        raise ValueError("points contain NaN or infinite values")
+        raise SpcwarpError("points contain NaN or infinite values")
     return pts
 
 
@@ -438,11 +439,11 @@ def bilinear_triangulation(model: GravityCellModel | ShapeModel, m: int) -> tupl
 def spin_vector(period_hours: float, axis: np.ndarray | tuple = (0.0, 0.0, 1.0)) -> np.ndarray:
     """Spin vector omega, rad/s: 2 pi / (period in seconds) along the unit ``axis`` (body frame)."""
     if not (period_hours > 0 and math.isfinite(period_hours)):
-        raise ValueError(f"spin period must be positive (hours), got {period_hours}")
+        raise SpcwarpError(f"spin period must be positive (hours), got {period_hours}")
     ax = np.asarray(axis, dtype=np.float64).reshape(3)
     nrm = np.linalg.norm(ax)
     if not nrm > 0:
-        raise ValueError("spin axis must be a non-zero vector")
+        raise SpcwarpError("spin axis must be a non-zero vector")
     return 2.0 * np.pi / (period_hours * 3600.0) * ax / nrm
 
 
@@ -573,6 +574,10 @@ def surface_summary(surface: SurfaceGravity) -> dict:
     }
 
 
+SURFACE_FORMAT = "spcwarp-gravity-surface"
+"""``format`` of the ``summary.json`` that marks a ``gravity surface`` output folder."""
+
+
 def write_surface_products(
     surface: SurfaceGravity,
     directory,
@@ -622,7 +627,7 @@ def write_surface_products(
         "ax_m_per_s2,ay_m_per_s2,az_m_per_s2,slope_deg"
     )
     np.savetxt(d / "vertices.csv", rows, delimiter=",", header=header, comments="", fmt="%.10g")
-    summary = {**(meta or {}), **surface_summary(surface)}
+    summary = {"format": SURFACE_FORMAT, **(meta or {}), **surface_summary(surface)}
     (d / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     # Delaunay over (lon, lat) with the points near longitude +-180 repeated one turn over, so the map has
     # no gap at the date line; a vertex at a pole is repeated along the pole's edge of the map

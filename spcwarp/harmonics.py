@@ -56,7 +56,7 @@ import numpy as np
 import warp as wp
 
 from spcwarp.atomic import atomic_path, write_text
-from spcwarp.errors import InputFileError
+from spcwarp.errors import InputFileError, SpcwarpError
 from spcwarp.kernels import harmonics as kh
 from spcwarp.polyhedron import G
 from spcwarp.runtime import init
@@ -210,13 +210,13 @@ def _mesh(shape: Any) -> tuple[np.ndarray, np.ndarray]:
     vertices = np.asarray(vertices, dtype=np.float64)
     triangles = np.asarray(triangles)
     if vertices.ndim != 2 or vertices.shape[1] != 3 or triangles.ndim != 2 or triangles.shape[1] != 3:
-        raise ValueError("a mesh needs vertices (n, 3) and triangles (m, 3)")
+        raise SpcwarpError("a mesh needs vertices (n, 3) and triangles (m, 3)")
     if len(triangles) == 0:
-        raise ValueError("a mesh needs at least one triangle")
+        raise SpcwarpError("a mesh needs at least one triangle")
     if triangles.min() < 0 or triangles.max() >= len(vertices):
-        raise ValueError("mesh triangle indices out of range")
+        raise SpcwarpError("mesh triangle indices out of range")
     if not np.all(np.isfinite(vertices)):
-        raise ValueError("mesh vertices must be finite")
+        raise SpcwarpError("mesh vertices must be finite")
     return vertices, triangles.astype(np.int64)
 
 
@@ -227,15 +227,15 @@ def max_model_degree(n_vertices: int) -> int:
 
 def _check_request(degree: int, ref_radius: float, n_vertices: int) -> None:
     if int(degree) != degree or degree < 0:
-        raise ValueError(f"degree must be a non-negative integer, got {degree}")
+        raise SpcwarpError(f"degree must be a non-negative integer, got {degree}")
     limit = max_model_degree(n_vertices)
     if degree > limit:
-        raise ValueError(
+        raise SpcwarpError(
             f"degree {degree} is too high for a model with {n_vertices} vertices: at most {limit} "
             f"((N + 1)^2 <= vertices; hard cap {MAX_DEGREE})"
         )
     if not (np.isfinite(ref_radius) and ref_radius > 0):
-        raise ValueError(f"reference radius must be positive and finite, got {ref_radius}")
+        raise SpcwarpError(f"reference radius must be positive and finite, got {ref_radius}")
 
 
 def mesh_volume(vertices: np.ndarray, triangles: np.ndarray) -> float:
@@ -249,7 +249,7 @@ def _finish(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Packed sums of det * w * E_nm -> normalised (C, S) (N + 1, N + 1)."""
     if not volume > 0:
-        raise ValueError(f"mesh volume is {volume:g}: triangles must be closed and facing outward")
+        raise SpcwarpError(f"mesh volume is {volume:g}: triangles must be closed and facing outward")
     n, _ = np.tril_indices(degree + 1)
     scale = 1.0 / ((n + 3.0) * (2.0 * n + 1.0) * volume)
     c = _unpack(sum_c * scale, degree)
@@ -269,13 +269,13 @@ def mesh_coefficients_reference(
     """
     vertices, triangles = _mesh(shape)
     if not (np.isfinite(ref_radius) and ref_radius > 0):
-        raise ValueError(f"reference radius must be positive and finite, got {ref_radius}")
+        raise SpcwarpError(f"reference radius must be positive and finite, got {ref_radius}")
     v = vertices / float(ref_radius)
     a, b, c = (v[triangles[:, i]] for i in range(3))
     det = np.einsum("ij,ij->i", a, np.cross(b, c))
     rules = _rule_degrees(rule, degree)
     if len(rules) != 1:
-        raise ValueError("the reference takes a fixed rule ('exact' or a degree)")
+        raise SpcwarpError("the reference takes a fixed rule ('exact' or a degree)")
     rule = triangle_rule(rules[0])
     nc = n_coefficients(degree)
     sc, ss = np.zeros(nc), np.zeros(nc)
@@ -308,7 +308,7 @@ def _rule_degrees(rule: str | int, degree: int) -> list[int]:
         return [*range(3, degree, 4), degree]
     if isinstance(rule, (int, np.integer)) and not isinstance(rule, bool) and rule >= 0:
         return [int(rule)]
-    raise ValueError(f"rule must be 'auto', 'exact' or a non-negative polynomial degree, got {rule!r}")
+    raise SpcwarpError(f"rule must be 'auto', 'exact' or a non-negative polynomial degree, got {rule!r}")
 
 
 def mesh_coefficients(
@@ -355,7 +355,7 @@ def mesh_coefficients(
     ladder = _rule_degrees(rule, degree)
     dev = wp.get_device(device)
     if kernel not in ("auto", "column", "chunked"):
-        raise ValueError(f"kernel must be 'auto', 'column' or 'chunked', got {kernel!r}")
+        raise SpcwarpError(f"kernel must be 'auto', 'column' or 'chunked', got {kernel!r}")
     chunked = kernel == "chunked" or (kernel == "auto" and dev.is_cuda)
     v = vertices / float(ref_radius)
     tab = _tables(degree)
@@ -460,13 +460,13 @@ class HarmonicField:
         c = np.array(self.C, dtype=np.float64)
         s = np.array(self.S, dtype=np.float64)
         if c.ndim != 2 or c.shape[0] != c.shape[1] or s.shape != c.shape:
-            raise ValueError(f"C and S must both be (N + 1, N + 1), got {c.shape} and {s.shape}")
+            raise SpcwarpError(f"C and S must both be (N + 1, N + 1), got {c.shape} and {s.shape}")
         if not (np.all(np.isfinite(c)) and np.all(np.isfinite(s))):
-            raise ValueError("harmonic coefficients must be finite")
+            raise SpcwarpError("harmonic coefficients must be finite")
         if not (np.isfinite(self.ref_radius) and self.ref_radius > 0):
-            raise ValueError(f"reference radius must be positive, got {self.ref_radius}")
+            raise SpcwarpError(f"reference radius must be positive, got {self.ref_radius}")
         if not np.isfinite(self.gm):
-            raise ValueError(f"GM must be finite, got {self.gm}")
+            raise SpcwarpError(f"GM must be finite, got {self.gm}")
         c = np.tril(c)
         s = np.tril(s)
         s[:, 0] = 0.0
@@ -477,7 +477,7 @@ class HarmonicField:
             if val is not None:
                 val = np.tril(np.array(val, dtype=np.float64))
                 if val.shape != c.shape:
-                    raise ValueError(f"{name} must have the shape of C, {c.shape}")
+                    raise SpcwarpError(f"{name} must have the shape of C, {c.shape}")
                 object.__setattr__(self, name, val)
 
     @property
@@ -488,7 +488,7 @@ class HarmonicField:
     def truncated(self, degree: int) -> HarmonicField:
         """The same field up to ``degree`` (<= N) only."""
         if not 0 <= degree <= self.degree:
-            raise ValueError(f"cannot truncate a degree-{self.degree} field to degree {degree}")
+            raise SpcwarpError(f"cannot truncate a degree-{self.degree} field to degree {degree}")
         k = degree + 1
 
         def cut(a):
@@ -528,7 +528,7 @@ def homogeneous_field(
     from spcwarp.shape import unit_scale
 
     if not (np.isfinite(density) and density > 0):
-        raise ValueError(f"density must be positive, got {density}")
+        raise SpcwarpError(f"density must be positive, got {density}")
     scale = unit_scale(getattr(shape, "unit", None) or unit or "m")
     vertices, triangles = _mesh(shape)
     c, s = mesh_coefficients((vertices, triangles), degree, ref_radius=ref_radius, device=device, rule=rule)
@@ -539,7 +539,7 @@ def homogeneous_field(
 def _field_arrays(field: HarmonicField, degree: int | None) -> tuple[int, np.ndarray, np.ndarray, _Tables]:
     nmax = field.degree if degree is None else int(degree)
     if not 0 <= nmax <= field.degree:
-        raise ValueError(f"degree {degree} outside the field's 0..{field.degree}")
+        raise SpcwarpError(f"degree {degree} outside the field's 0..{field.degree}")
     return nmax, _pack(field.C, nmax), _pack(field.S, nmax), _tables(nmax + 1)
 
 
@@ -548,11 +548,11 @@ def _points(points: np.ndarray) -> np.ndarray:
     if p.ndim == 1:
         p = p.reshape(1, -1)
     if p.ndim != 2 or p.shape[1] != 3:
-        raise ValueError(f"points must be (n, 3), got {p.shape}")
+        raise SpcwarpError(f"points must be (n, 3), got {p.shape}")
     if not np.all(np.isfinite(p)):
-        raise ValueError("points must be finite")
+        raise SpcwarpError("points must be finite")
     if np.any(np.einsum("ij,ij->i", p, p) == 0):
-        raise ValueError("a harmonic field cannot be evaluated at the origin")
+        raise SpcwarpError("a harmonic field cannot be evaluated at the origin")
     return p
 
 
@@ -857,7 +857,7 @@ def sphere_grid(radius: float, *, step_deg: float) -> tuple[np.ndarray, np.ndarr
     lon : (nlon,) degrees; lat : (nlat,) degrees; points : (nlat, nlon, 3) float64 in radius's unit
     """
     if not (np.isfinite(step_deg) and 0 < step_deg <= 90):
-        raise ValueError(f"grid step must be in (0, 90] degrees, got {step_deg}")
+        raise SpcwarpError(f"grid step must be in (0, 90] degrees, got {step_deg}")
     nlon = max(1, round(360.0 / step_deg))
     nlat = max(1, round(180.0 / step_deg))
     lon = -180.0 + (np.arange(nlon) + 0.5) * 360.0 / nlon
@@ -900,11 +900,11 @@ def bouguer_anomaly(
     AnomalyMap
     """
     if not (np.isfinite(radius) and radius > 0):
-        raise ValueError(f"radius must be positive, got {radius}")
+        raise SpcwarpError(f"radius must be positive, got {radius}")
     common = min(measured.degree, model.degree)
     deg = common if degree is None else int(degree)
     if not 0 <= deg <= common:
-        raise ValueError(f"degree {degree} outside 0..{common} (the lower degree of the two fields)")
+        raise SpcwarpError(f"degree {degree} outside 0..{common} (the lower degree of the two fields)")
     lon, lat, pts = sphere_grid(radius, step_deg=step_deg)
     flat = pts.reshape(-1, 3)
     gm_ = radial_gravity(measured, flat, degree=deg, device=device).reshape(pts.shape[:2])

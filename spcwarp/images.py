@@ -44,7 +44,7 @@ import OpenImageIO as oiio
 
 from spcwarp.atomic import atomic_path, write_text
 from spcwarp.camera import Camera
-from spcwarp.errors import InputFileError
+from spcwarp.errors import InputFileError, SpcwarpError
 from spcwarp.photometry import model_id
 
 SIDECAR_FORMAT = "spcwarp-image"
@@ -142,11 +142,11 @@ class SensorModel:
         for name in ("gain", "background", "read_noise", "electrons_per_dn", "saturation"):
             v = float(getattr(self, name))
             if not math.isfinite(v) or v < 0:
-                raise ValueError(f"sensor field {name!r} must be finite and >= 0, got {v}")
+                raise SpcwarpError(f"sensor field {name!r} must be finite and >= 0, got {v}")
             object.__setattr__(self, name, v)
         bd = int(self.bit_depth)
         if bd != self.bit_depth or not 0 <= bd <= 16:
-            raise ValueError(f"sensor field 'bit_depth' must be an integer 0..16, got {self.bit_depth}")
+            raise SpcwarpError(f"sensor field 'bit_depth' must be an integer 0..16, got {self.bit_depth}")
         object.__setattr__(self, "bit_depth", bd)
         object.__setattr__(self, "seed", int(self.seed))
 
@@ -213,7 +213,7 @@ class SensorModel:
         names = {f.name for f in fields(cls)}
         unknown = set(d) - names
         if unknown:
-            raise KeyError(f"unknown sensor field(s) {sorted(unknown)}")
+            raise SpcwarpError(f"unknown sensor field(s) {sorted(unknown)}")
         return cls(**d)
 
 
@@ -263,10 +263,10 @@ class ImageMeta:
         s = np.asarray(self.sun_direction, dtype=np.float64).reshape(3)
         n = float(np.linalg.norm(s))
         if not math.isfinite(n) or abs(n - 1.0) > 1e-9:
-            raise ValueError(f"sun_direction must be a unit vector, got {s.tolist()} (norm {n})")
+            raise SpcwarpError(f"sun_direction must be a unit vector, got {s.tolist()} (norm {n})")
         object.__setattr__(self, "sun_direction", s)
         if not isinstance(self.camera, Camera):
-            raise ValueError("camera must be a spcwarp.camera.Camera")
+            raise SpcwarpError("camera must be a spcwarp.camera.Camera")
         model_id(self.photometric_model)
         object.__setattr__(self, "time_s", float(self.time_s))
         object.__setattr__(self, "exposure_s", float(self.exposure_s))
@@ -297,7 +297,7 @@ class ImageMeta:
         """Inverse of :meth:`to_dict`; raises ``KeyError``/``ValueError`` naming the bad field."""
         for key in ("name", "time_s", "camera", "sun_direction"):
             if key not in d:
-                raise KeyError(f"image metadata field {key!r} missing")
+                raise SpcwarpError(f"image metadata field {key!r} missing")
         return cls(
             name=d["name"],
             time_s=d["time_s"],
@@ -400,12 +400,12 @@ def write_image(
     path = Path(path)
     ext = path.suffix.lower()
     if ext not in IMAGE_EXTENSIONS:
-        raise ValueError(f"{path}: unsupported image extension {ext!r}; use one of {IMAGE_EXTENSIONS}")
+        raise SpcwarpError(f"{path}: unsupported image extension {ext!r}; use one of {IMAGE_EXTENSIONS}")
     image = np.asarray(image)
     if image.ndim != 2:
-        raise ValueError(f"{path}: image must be 2-D (H, W), got shape {image.shape}")
+        raise SpcwarpError(f"{path}: image must be 2-D (H, W), got shape {image.shape}")
     if image.shape != (meta.camera.height, meta.camera.width):
-        raise ValueError(
+        raise SpcwarpError(
             f"{path}: image shape {image.shape} does not match the camera "
             f"({meta.camera.height}, {meta.camera.width})"
         )
@@ -414,7 +414,7 @@ def write_image(
     if ext == ".fits" and dtype in (np.dtype(np.uint8), np.dtype(np.uint16)):
         stored = image.astype(np.float32)
     if stored.dtype not in _FORMAT_DTYPES[ext]:
-        raise ValueError(
+        raise SpcwarpError(
             f"{path}: {ext} cannot store {dtype} images losslessly; "
             f"allowed: {sorted(str(d) for d in _FORMAT_DTYPES[ext])}"
         )
@@ -423,12 +423,12 @@ def write_image(
     layers: list[tuple[Path, np.ndarray]] = []
     for name, layer in (truth or {}).items():
         if not name or not all(ch.isalnum() or ch in "_-" for ch in name):
-            raise ValueError(f"truth layer name {name!r} must be letters, digits, '_' or '-'")
+            raise SpcwarpError(f"truth layer name {name!r} must be letters, digits, '_' or '-'")
         arr = np.asarray(layer)
         if arr.ndim not in (2, 3) or arr.shape[:2] != image.shape:
-            raise ValueError(f"truth layer {name!r}: shape {arr.shape} does not match image {image.shape}")
+            raise SpcwarpError(f"truth layer {name!r}: shape {arr.shape} does not match image {image.shape}")
         if arr.dtype not in _TRUTH_EXT:
-            raise ValueError(
+            raise SpcwarpError(
                 f"truth layer {name!r}: dtype {arr.dtype} not supported (float16/32/64, bool, uint8, uint16)"
             )
         tp = truth_path(path, name, arr.dtype)
@@ -450,7 +450,7 @@ def write_image(
     try:
         text = json.dumps(side, indent=1, allow_nan=False) + "\n"
     except (TypeError, ValueError) as exc:
-        raise ValueError(
+        raise SpcwarpError(
             f"{path}: image metadata is not JSON-serialisable (NaN/inf or objects in 'extra'?): {exc}"
         ) from None
     for tp, arr in layers:

@@ -50,6 +50,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 import warp as wp
 
+from spcwarp.errors import SpcwarpError
 from spcwarp.kernels import integrate as kint
 from spcwarp.runtime import init
 
@@ -85,18 +86,18 @@ def _maps_shape(slopes) -> tuple[int, int, int, bool]:
     """(M, rows, cols, had_map_axis) of a slopes array (numpy (.., N, N, 2) or wp vec2 (.., N, N))."""
     if isinstance(slopes, wp.array):
         if slopes.dtype != wp.vec2:
-            raise ValueError(f"slopes: wp.array must have dtype wp.vec2, got {slopes.dtype}")
+            raise SpcwarpError(f"slopes: wp.array must have dtype wp.vec2, got {slopes.dtype}")
         shape = slopes.shape
     else:
         a = np.asarray(slopes)
         if a.ndim not in (3, 4) or a.shape[-1] != 2:
-            raise ValueError(f"slopes: expected shape (N, N, 2) or (M, N, N, 2), got {a.shape}")
+            raise SpcwarpError(f"slopes: expected shape (N, N, 2) or (M, N, N, 2), got {a.shape}")
         shape = a.shape[:-1]
     if len(shape) == 2:
         return 1, shape[0], shape[1], False
     if len(shape) == 3:
         return shape[0], shape[1], shape[2], True
-    raise ValueError(f"slopes: expected 2 or 3 map dimensions, got shape {shape}")
+    raise SpcwarpError(f"slopes: expected 2 or 3 map dimensions, got shape {shape}")
 
 
 def _slopes_to_wp(slopes, m: int, nr: int, nc: int, device: str) -> wp.array:
@@ -104,7 +105,7 @@ def _slopes_to_wp(slopes, m: int, nr: int, nc: int, device: str) -> wp.array:
         return slopes.reshape((m, nr, nc))
     a = np.asarray(slopes, dtype=np.float32).reshape(m, nr, nc, 2)
     if not np.all(np.isfinite(a)):
-        raise ValueError(f"slopes: {int(np.sum(~np.isfinite(a)))} non-finite values")
+        raise SpcwarpError(f"slopes: {int(np.sum(~np.isfinite(a)))} non-finite values")
     return wp.array(np.ascontiguousarray(a), dtype=wp.vec2, device=device)
 
 
@@ -114,26 +115,26 @@ def _field_to_wp(x, name: str, m: int, nr: int, nc: int, device: str, default: f
         x = default
     if isinstance(x, wp.array):
         if x.dtype != wp.float64:
-            raise ValueError(f"{name}: wp.array must be float64, got {x.dtype}")
+            raise SpcwarpError(f"{name}: wp.array must be float64, got {x.dtype}")
         if x.size != m * nr * nc:
-            raise ValueError(f"{name}: wp.array of shape {x.shape} does not match maps ({m}, {nr}, {nc})")
+            raise SpcwarpError(f"{name}: wp.array of shape {x.shape} does not match maps ({m}, {nr}, {nc})")
         if str(x.device) != device:
-            raise ValueError(f"{name}: on {x.device}, expected {device}")
+            raise SpcwarpError(f"{name}: on {x.device}, expected {device}")
         return x.reshape((m, nr, nc))
     a = np.asarray(x, dtype=np.float64)
     try:
         a = np.broadcast_to(a, (m, nr, nc))
     except ValueError:
-        raise ValueError(f"{name}: shape {a.shape} does not broadcast to maps ({m}, {nr}, {nc})") from None
+        raise SpcwarpError(f"{name}: shape {a.shape} does not broadcast to maps ({m}, {nr}, {nc})") from None
     if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name}: {int(np.sum(~np.isfinite(a)))} non-finite values")
+        raise SpcwarpError(f"{name}: {int(np.sum(~np.isfinite(a)))} non-finite values")
     return wp.array(np.ascontiguousarray(a), dtype=wp.float64, device=device)
 
 
 def _scale_to_wp(scale, m: int, device: str) -> wp.array:
     s = np.broadcast_to(np.asarray(scale, dtype=np.float64), (m,))
     if not np.all(np.isfinite(s)) or np.any(s <= 0):
-        raise ValueError(f"scale: must be positive and finite (m/pixel), got {scale!r}")
+        raise SpcwarpError(f"scale: must be positive and finite (m/pixel), got {scale!r}")
     return wp.array(np.ascontiguousarray(s), dtype=wp.float64, device=device)
 
 
@@ -296,18 +297,18 @@ def integrate_heights(
     """
     init()
     if method not in METHODS:
-        raise ValueError(f"method: unknown {method!r}; known: {', '.join(METHODS)}")
+        raise SpcwarpError(f"method: unknown {method!r}; known: {', '.join(METHODS)}")
     m, nr, nc, had_m = _maps_shape(slopes)
     if isinstance(slopes, wp.array):
         dev = str(slopes.device)
     else:
         dev = str(wp.get_device(device))
     if h_c is None and not (np.isscalar(w_c) and float(w_c) == 0.0):
-        raise ValueError("w_c: a non-zero constraint weight needs constraining heights h_c")
+        raise SpcwarpError("w_c: a non-zero constraint weight needs constraining heights h_c")
     if np.isscalar(w_c) and float(w_c) < 0:
-        raise ValueError(f"w_c: must be >= 0, got {w_c}")
+        raise SpcwarpError(f"w_c: must be >= 0, got {w_c}")
     if not isinstance(w_c, wp.array) and np.any(np.asarray(w_c, dtype=np.float64) < 0):
-        raise ValueError("w_c: must be >= 0 everywhere")
+        raise SpcwarpError("w_c: must be >= 0 everywhere")
 
     t = _slopes_to_wp(slopes, m, nr, nc, dev)
     s = _scale_to_wp(scale, m, dev)
@@ -383,7 +384,7 @@ def assemble_system(
     """
     t = np.asarray(slopes, dtype=np.float64)
     if t.ndim != 3 or t.shape[-1] != 2:
-        raise ValueError(f"slopes: expected shape (N, N, 2), got {t.shape}")
+        raise SpcwarpError(f"slopes: expected shape (N, N, 2), got {t.shape}")
     nr, nc = t.shape[:2]
     w = np.broadcast_to(np.asarray(w_c, dtype=np.float64), (nr, nc))
     hc = np.broadcast_to(np.asarray(0.0 if h_c is None else h_c, dtype=np.float64), (nr, nc))

@@ -47,7 +47,7 @@ import numpy as np
 import warp as wp
 
 from spcwarp.atomic import atomic_path
-from spcwarp.errors import InputFileError
+from spcwarp.errors import InputFileError, SpcwarpError
 from spcwarp.kernels import lmap as klmap
 from spcwarp.runtime import init
 
@@ -58,7 +58,7 @@ FORMAT_VERSION = 1
 def _array(value: Any, shape: tuple[int, ...], dtype, name: str) -> np.ndarray:
     arr = np.array(value, dtype=dtype, copy=True)
     if arr.shape != shape:
-        raise ValueError(f"LMap field {name!r} must have shape {shape}, got {arr.shape}")
+        raise SpcwarpError(f"LMap field {name!r} must have shape {shape}, got {arr.shape}")
     arr.setflags(write=False)
     return arr
 
@@ -103,14 +103,16 @@ class LMap:
         center = _array(self.center, (3,), np.float64, "center")
         axes = _array(self.axes, (3, 3), np.float64, "axes")
         if not (np.all(np.isfinite(center)) and np.all(np.isfinite(axes))):
-            raise ValueError("LMap center and axes must be finite")
+            raise SpcwarpError("LMap center and axes must be finite")
         if np.abs(axes @ axes.T - np.eye(3)).max() > 1e-9 or np.linalg.det(axes) < 0:
-            raise ValueError("LMap axes must be orthonormal rows u1, u2, u3 with u1 x u2 = u3")
+            raise SpcwarpError("LMap axes must be orthonormal rows u1, u2, u3 with u1 x u2 = u3")
         scale = float(self.scale)
         if not (math.isfinite(scale) and scale > 0):
-            raise ValueError(f"LMap scale must be a positive number of metres per pixel, got {self.scale!r}")
+            raise SpcwarpError(
+                f"LMap scale must be a positive number of metres per pixel, got {self.scale!r}"
+            )
         if int(self.half_size) != self.half_size or int(self.half_size) < 1:
-            raise ValueError(f"LMap half_size must be an integer >= 1, got {self.half_size!r}")
+            raise SpcwarpError(f"LMap half_size must be an integer >= 1, got {self.half_size!r}")
         q = int(self.half_size)
         n = 2 * q + 1
         heights = np.zeros((n, n)) if self.heights is None else self.heights
@@ -122,16 +124,16 @@ class LMap:
         valid = _array(valid, (n, n), bool, "valid")
         sigma = _array(sigma, (n, n), np.float64, "sigma_h")
         if not np.all(np.isfinite(heights)):
-            raise ValueError("LMap heights must be finite (mark undetermined pixels with valid=False)")
+            raise SpcwarpError("LMap heights must be finite (mark undetermined pixels with valid=False)")
         if not np.all(np.isfinite(albedo)):
-            raise ValueError("LMap albedo must be finite")
+            raise SpcwarpError("LMap albedo must be finite")
         if np.any(np.isnan(sigma)):
-            raise ValueError("LMap sigma_h must not be NaN (use inf for unknown)")
+            raise SpcwarpError("LMap sigma_h must not be NaN (use inf for unknown)")
         slopes = None
         if self.slopes is not None:
             slopes = _array(self.slopes, (2, n, n), np.float64, "slopes")
             if not np.all(np.isfinite(slopes)):
-                raise ValueError("LMap slopes must be finite")
+                raise SpcwarpError("LMap slopes must be finite")
         for key, value in (
             ("center", center),
             ("axes", axes),
@@ -360,13 +362,13 @@ def shape_triangles(shape: Any) -> tuple[np.ndarray, np.ndarray]:
     vertices = np.asarray(vertices, dtype=np.float64)
     triangles = np.asarray(triangles)
     if vertices.ndim != 2 or vertices.shape[1] != 3 or triangles.ndim != 2 or triangles.shape[1] != 3:
-        raise ValueError("a shape needs vertices (n, 3) and triangles (m, 3)")
+        raise SpcwarpError("a shape needs vertices (n, 3) and triangles (m, 3)")
     if len(triangles) == 0:
-        raise ValueError("a shape needs at least one triangle")
+        raise SpcwarpError("a shape needs at least one triangle")
     if triangles.min() < 0 or triangles.max() >= len(vertices):
-        raise ValueError("shape triangle indices out of range")
+        raise SpcwarpError("shape triangle indices out of range")
     if not np.all(np.isfinite(vertices)):
-        raise ValueError("shape vertices must be finite")
+        raise SpcwarpError("shape vertices must be finite")
     return vertices, triangles.astype(np.int32)
 
 
@@ -450,7 +452,7 @@ def closest_surface_point(bvh: ShapeBVH, point: np.ndarray) -> tuple[np.ndarray,
     )
     f = int(face.numpy()[0])
     if f < 0:
-        raise ValueError("no closest point on the shape")
+        raise SpcwarpError("no closest point on the shape")
     u, v = (float(x) for x in bary.numpy()[0])
     t = bvh.vertices[bvh.triangles[f]]
     return u * t[0] + v * t[1] + (1.0 - u - v) * t[2], f, (u, v)
@@ -498,7 +500,7 @@ def surface_normal(
         n = cross[np.argsort(dist)[:min_triangles]].sum(axis=0)
     norm = np.linalg.norm(n)
     if norm == 0 or not np.isfinite(norm):
-        raise ValueError("the shape's triangles near the point have no defined mean normal")
+        raise SpcwarpError("the shape's triangles near the point have no defined mean normal")
     return n / norm
 
 
@@ -629,7 +631,7 @@ def create_lmap(
         axes = map_axes(surface_normal(bvh.vertices, bvh.triangles, base, radius, bvh=bvh))
         heights, hit = cast_heights(bvh, base, axes, scale, q, ray_height=ray_height)
         if not hit[q, q]:
-            raise ValueError(f"the ray along -u3 through point {point.tolist()} misses the shape")
+            raise SpcwarpError(f"the ray along -u3 through point {point.tolist()} misses the shape")
         base = base + heights[q, q] * axes[2]
     center = base
     heights = np.where(hit, heights - heights[q, q], 0.0)
@@ -727,12 +729,12 @@ class MapSurface:
         n = 2 * self.half_size + 1
         if isinstance(heights, wp.array):
             if heights.size != n * n:
-                raise ValueError(f"heights must have {n * n} elements")
+                raise SpcwarpError(f"heights must have {n * n} elements")
             wp.copy(self._heights, heights.flatten() if heights.ndim > 1 else heights)
         else:
             h = np.asarray(heights, dtype=np.float32)
             if h.shape != (n, n):
-                raise ValueError(f"heights must have shape {(n, n)}, got {h.shape}")
+                raise SpcwarpError(f"heights must have shape {(n, n)}, got {h.shape}")
             self._heights.assign(h.ravel())
         self._fill()
         self.mesh.refit()

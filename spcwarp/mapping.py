@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from spcwarp.errors import SpcwarpError
 from spcwarp.extract import (
     ExtractionSettings,
     ImageStack,
@@ -107,19 +108,19 @@ class MappingSettings:
 
     def __post_init__(self) -> None:
         if int(self.max_iterations) < 1:
-            raise ValueError(f"max_iterations must be >= 1 (got {self.max_iterations})")
+            raise SpcwarpError(f"max_iterations must be >= 1 (got {self.max_iterations})")
         if not self.height_tolerance > 0:
-            raise ValueError(f"height_tolerance must be positive (got {self.height_tolerance})")
+            raise SpcwarpError(f"height_tolerance must be positive (got {self.height_tolerance})")
         if self.integration not in ("multigrid", "jacobi"):
-            raise ValueError(f"integration must be 'multigrid' or 'jacobi' (got {self.integration!r})")
+            raise SpcwarpError(f"integration must be 'multigrid' or 'jacobi' (got {self.integration!r})")
         if not self.constraint_weight >= 0:
-            raise ValueError(f"constraint_weight must be >= 0 (got {self.constraint_weight})")
+            raise SpcwarpError(f"constraint_weight must be >= 0 (got {self.constraint_weight})")
         if self.constraint_sigma is not None and not self.constraint_sigma > 0:
-            raise ValueError(f"constraint_sigma must be positive metres (got {self.constraint_sigma})")
+            raise SpcwarpError(f"constraint_sigma must be positive metres (got {self.constraint_sigma})")
         if not self.sigma_floor > 0:
-            raise ValueError(f"sigma_floor must be positive DN (got {self.sigma_floor})")
+            raise SpcwarpError(f"sigma_floor must be positive DN (got {self.sigma_floor})")
         if int(self.gain_rounds) < 1 or int(self.solve_iterations) < 1:
-            raise ValueError("gain_rounds and solve_iterations must be >= 1")
+            raise SpcwarpError("gain_rounds and solve_iterations must be >= 1")
 
     def w_c(self, scale: float) -> float:
         """The constraint weight w_c of Eq. 5 for a map of ``scale`` metres per pixel."""
@@ -227,7 +228,7 @@ def smooth_mesh(
     v = np.asarray(vertices, dtype=np.float64)
     tri = np.asarray(triangles, dtype=np.int64)
     if v.ndim != 2 or v.shape[1] != 3 or tri.ndim != 2 or tri.shape[1] != 3:
-        raise ValueError("smooth_mesh: vertices must be (n, 3) and triangles (m, 3)")
+        raise SpcwarpError("smooth_mesh: vertices must be (n, 3) and triangles (m, 3)")
     if not resolution > 0:
         return v.copy()
     n = v.shape[0]
@@ -272,7 +273,7 @@ def constraint_weight_map(
     w : (N, N) float64
     """
     if h_c is None:
-        raise ValueError("constraint_weight_map: no constraining heights")
+        raise SpcwarpError("constraint_weight_map: no constraining heights")
     h = np.asarray(h_c, dtype=np.float64)
     ok = np.isfinite(h) if valid_c is None else (np.asarray(valid_c, bool) & np.isfinite(h))
     return np.where(ok, h, 0.0), np.where(ok, float(w_c), 0.0)
@@ -364,7 +365,7 @@ def build_lmaps(
         hist.selected = ix
         hist.rejected = {s.index: s.reason for s in sel if not s.accepted}
         if len(ix) < 3:
-            raise ValueError(
+            raise SpcwarpError(
                 f"L-map {lm.name or '(unnamed)'}: only {len(ix)} images pass selection (need >= 3); "
                 + "; ".join(f"{k}: {r}" for k, r in list(hist.rejected.items())[:6])
             )

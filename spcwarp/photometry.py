@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
+from spcwarp.errors import SpcwarpError
 from spcwarp.kernels import photometry as kphot
 from spcwarp.runtime import init
 
@@ -25,7 +26,7 @@ def model_id(name: str) -> int:
     """Kernel id of a photometric model name; raises ``ValueError`` listing the known names."""
     key = str(name).strip().lower().replace("_", "-")
     if key not in MODELS:
-        raise ValueError(f"unknown photometric model {name!r}; known: {', '.join(MODELS)}")
+        raise SpcwarpError(f"unknown photometric model {name!r}; known: {', '.join(MODELS)}")
     return MODELS[key]
 
 

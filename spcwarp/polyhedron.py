@@ -27,6 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from spcwarp.errors import SpcwarpError
+
 G = 6.67430e-11
 """Newtonian constant of gravitation, m^3 kg^-1 s^-2 (CODATA 2018)."""
 
@@ -58,11 +60,11 @@ def _check_mesh(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
     if v.ndim != 2 or v.shape[1] != 3:
-        raise ValueError(f"vertices must have shape (n, 3), got {v.shape}")
+        raise SpcwarpError(f"vertices must have shape (n, 3), got {v.shape}")
     if f.ndim != 2 or f.shape[1] != 3:
-        raise ValueError(f"faces must have shape (m, 3), got {f.shape}")
+        raise SpcwarpError(f"faces must have shape (m, 3), got {f.shape}")
     if f.size and (f.min() < 0 or f.max() >= len(v)):
-        raise ValueError("face indices out of range")
+        raise SpcwarpError("face indices out of range")
     return v, f
 
 
@@ -92,7 +94,7 @@ def polyhedron_field(
     v, f = _check_mesh(vertices, faces)
     pts = np.atleast_2d(np.asarray(points, dtype=np.float64))
     if pts.shape[1] != 3:
-        raise ValueError(f"points must have shape (n, 3), got {pts.shape}")
+        raise SpcwarpError(f"points must have shape (n, 3), got {pts.shape}")
     p1, p2, p3 = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
     n = np.cross(p2 - p1, p3 - p1)
     nn = np.linalg.norm(n, axis=1)

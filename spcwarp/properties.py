@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from spcwarp.errors import SpcwarpError
 from spcwarp.shape import ShapeModel, unit_scale
 
 _PARTIAL_ROWS = 16384
@@ -105,7 +106,7 @@ def properties_from_sums(sums: np.ndarray, *, unit: str) -> Properties:
     s = np.asarray(sums, dtype=np.float64)
     vol = float(s[0])
     if not vol > 0:
-        raise ValueError(
+        raise SpcwarpError(
             f"the surface encloses a non-positive volume ({vol:.6g}): not closed, or facing inward"
         )
     com = s[1:4] / vol

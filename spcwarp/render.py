@@ -136,17 +136,17 @@ class RenderSettings:
 
     def __post_init__(self) -> None:
         if int(self.samples) != self.samples or int(self.samples) < 1:
-            raise ValueError(f"render setting 'samples' must be an integer >= 1, got {self.samples}")
+            raise SpcwarpError(f"render setting 'samples' must be an integer >= 1, got {self.samples}")
         object.__setattr__(self, "samples", int(self.samples))
         if self.shading not in ("flat", "smooth"):
-            raise ValueError(f"render setting 'shading' must be 'flat' or 'smooth', got {self.shading!r}")
+            raise SpcwarpError(f"render setting 'shading' must be 'flat' or 'smooth', got {self.shading!r}")
         if not (float(self.shadow_offset) >= 0.0):
-            raise ValueError(f"render setting 'shadow_offset' must be >= 0, got {self.shadow_offset}")
+            raise SpcwarpError(f"render setting 'shadow_offset' must be >= 0, got {self.shadow_offset}")
         object.__setattr__(self, "shadow_offset", float(self.shadow_offset))
         layers = tuple(self.truth_layers)
         unknown = [n for n in layers if n not in _ALL_TRUTH]
         if unknown:
-            raise ValueError(f"unknown truth layer(s) {unknown}; known: {', '.join(_ALL_TRUTH)}")
+            raise SpcwarpError(f"unknown truth layer(s) {unknown}; known: {', '.join(_ALL_TRUTH)}")
         object.__setattr__(self, "truth_layers", layers)
 
     def to_dict(self) -> dict:
@@ -200,21 +200,21 @@ class MeshModel:
         v = np.asarray(vertices, dtype=np.float64)
         t = np.asarray(triangles)
         if v.ndim != 2 or v.shape[1] != 3 or v.shape[0] < 3:
-            raise ValueError(f"mesh vertices must be (n >= 3, 3), got shape {v.shape}")
+            raise SpcwarpError(f"mesh vertices must be (n >= 3, 3), got shape {v.shape}")
         if not np.all(np.isfinite(v)):
-            raise ValueError("mesh vertices contain NaN or inf")
+            raise SpcwarpError("mesh vertices contain NaN or inf")
         if t.ndim != 2 or t.shape[1] != 3 or t.shape[0] < 1 or not np.issubdtype(t.dtype, np.integer):
-            raise ValueError(f"mesh triangles must be (m >= 1, 3) integers, got shape {t.shape} {t.dtype}")
+            raise SpcwarpError(f"mesh triangles must be (m >= 1, 3) integers, got shape {t.shape} {t.dtype}")
         if t.min() < 0 or t.max() >= v.shape[0]:
-            raise ValueError(f"mesh triangle indices must lie in 0..{v.shape[0] - 1}")
+            raise SpcwarpError(f"mesh triangle indices must lie in 0..{v.shape[0] - 1}")
         if albedo is None:
             a = np.ones(v.shape[0], dtype=np.float32)
         else:
             a = np.asarray(albedo, dtype=np.float64).reshape(-1)
             if a.shape[0] != v.shape[0]:
-                raise ValueError(f"mesh albedo has {a.shape[0]} values for {v.shape[0]} vertices")
+                raise SpcwarpError(f"mesh albedo has {a.shape[0]} values for {v.shape[0]} vertices")
             if not np.all(np.isfinite(a)) or a.min() < 0:
-                raise ValueError("mesh albedo must be finite and >= 0")
+                raise SpcwarpError("mesh albedo must be finite and >= 0")
             a = a.astype(np.float32)
         self.device = resolve_device(device)
         self.origin = 0.5 * (v.min(axis=0) + v.max(axis=0))
@@ -324,7 +324,7 @@ def render_radiance(
     sun = np.asarray(sun_direction, dtype=np.float64).reshape(3)
     ns = float(np.linalg.norm(sun))
     if not np.isfinite(ns) or ns == 0.0:
-        raise ValueError(f"sun direction must be a non-zero finite vector, got {sun.tolist()}")
+        raise SpcwarpError(f"sun direction must be a non-zero finite vector, got {sun.tolist()}")
     sun = sun / ns
     dev = model.device
     h, w = camera.height, camera.width
@@ -463,7 +463,7 @@ def render_view(
 def _scene_views(scene) -> list:
     views = _view_field(scene, "views", "frames", default=None)
     if views is None:
-        raise ValueError("scene has no 'views'")
+        raise SpcwarpError("scene has no 'views'")
     return list(views)
 
 
@@ -495,16 +495,16 @@ def parse_frames(spec: str | Iterable[int] | None, n_views: int) -> list[int]:
                 else:
                     items.append(int(part))
             except ValueError:
-                raise ValueError(f"bad frame list item {part!r} in {spec!r} (use e.g. 0,2,5-9)") from None
+                raise SpcwarpError(f"bad frame list item {part!r} in {spec!r} (use e.g. 0,2,5-9)") from None
     else:
         items = [int(i) for i in spec]
     bad = [i for i in items if not 0 <= i < n_views]
     if bad:
-        raise ValueError(
+        raise SpcwarpError(
             f"frame(s) {sorted(set(bad))} out of range: the scene has {n_views} views (0..{n_views - 1})"
         )
     if not items:
-        raise ValueError("no frames selected")
+        raise SpcwarpError("no frames selected")
     return sorted(set(items))
 
 
@@ -576,7 +576,7 @@ _FORMATS = {"png": ".png", "tif": ".tif", "tiff": ".tif", "exr": ".exr", "fits":
 def _stored_image(r: RenderedImage, ext: str) -> np.ndarray:
     if ext == ".png":
         if r.dn.dtype != np.uint16 and r.dn.dtype != np.uint8:
-            raise ValueError(
+            raise SpcwarpError(
                 "png stores integer DN only; this sensor has bit_depth 0 (float DN): use tiff, exr or fits"
             )
         return r.dn
@@ -678,7 +678,7 @@ def render_campaign(
     settings = settings or RenderSettings()
     fmt = str(format).lower().lstrip(".")
     if fmt not in _FORMATS:
-        raise ValueError(f"unknown image format {format!r}; use one of png, tiff, exr, fits")
+        raise SpcwarpError(f"unknown image format {format!r}; use one of png, tiff, exr, fits")
     ext = _FORMATS[fmt]
     scene_path = Path(scene_path)
     out = Path(out_dir).resolve()
@@ -691,22 +691,22 @@ def render_campaign(
         model_id(str(_view_field(views[i], "photometric_model", "photometry", "model", default="gaskell")))
         sensor = _view_field(views[i], "sensor", default=None) or SensorModel()
         if ext == ".png" and sensor.bit_depth == 0:
-            raise ValueError(
+            raise SpcwarpError(
                 f"frame {i}: png stores integer DN only and this sensor has bit_depth 0 (float DN): "
                 "use --format tiff, exr or fits"
             )
     names = [_view_name(views[i], i) for i in idx]
     if len(set(names)) != len(names):
-        raise ValueError(f"{scene_path}: views have duplicate names; cannot write them into one directory")
+        raise SpcwarpError(f"{scene_path}: views have duplicate names; cannot write them into one directory")
     if out.exists() and not out.is_dir():
-        raise ValueError(f"{out}: exists and is not a directory")
+        raise SpcwarpError(f"{out}: exists and is not a directory")
     complete_out = out.is_dir() and (out / MANIFEST_NAME).is_file()
     if out.exists() and any(out.iterdir()) and not (resume or overwrite):
-        raise ValueError(
+        raise SpcwarpError(
             f"{out}: output directory exists; use --resume to continue it or --overwrite to replace it"
         )
     if out.exists() and resume and not complete_out and any(out.iterdir()):
-        raise ValueError(
+        raise SpcwarpError(
             f"{out}: exists but is not a spcwarp campaign (no {MANIFEST_NAME}); not resuming into it"
         )
     state = {
@@ -728,7 +728,7 @@ def render_campaign(
                 old = None
             same = isinstance(old, dict) and all(old.get(k) == v for k, v in state.items() if k != "scene")
             if not same:
-                raise ValueError(
+                raise SpcwarpError(
                     f"{src}: cannot resume: it was rendered from a different scene file, settings or format "
                     f"(compare {st_path}); rerun without --resume (with --overwrite)"
                 )

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import warp as wp
 
+from spcwarp.errors import SpcwarpError
+
 _initialised = False
 
 
@@ -15,8 +17,38 @@ def init() -> None:
         # recent Warp ignores ``quiet``: its banner and module-load messages are INFO-level log records
         if hasattr(wp.config, "log_level"):
             wp.config.log_level = wp.LOG_WARNING
-        wp.init()
+        _init_filtered()
         _initialised = True
+
+
+_NO_DRIVER = b"Could not find or load the NVIDIA CUDA driver"
+
+
+def _init_filtered() -> None:
+    """``wp.init()`` with the native "no CUDA driver" notice dropped from stderr (a CPU-only machine is
+    a supported configuration, and the CLI promises one line per error); any other output is kept."""
+    import os
+    import sys
+    import tempfile
+
+    try:
+        fd = sys.stderr.fileno()
+    except (AttributeError, OSError, ValueError):
+        wp.init()
+        return
+    sys.stderr.flush()
+    saved = os.dup(fd)
+    with tempfile.TemporaryFile() as cap:
+        os.dup2(cap.fileno(), fd)
+        try:
+            wp.init()
+        finally:
+            os.dup2(saved, fd)
+            os.close(saved)
+            cap.seek(0)
+            text = b"".join(line for line in cap.read().splitlines(True) if _NO_DRIVER not in line)
+            if text:
+                os.write(fd, text)
 
 
 def devices() -> list[str]:
@@ -44,7 +76,7 @@ def resolve_device(name: str | None = None) -> str:
     try:
         return str(wp.get_device(name))
     except Exception as exc:  # warp raises RuntimeError/ValueError depending on version
-        raise ValueError(f"unknown device {name!r}; available: {', '.join(devices())}") from exc
+        raise SpcwarpError(f"unknown device {name!r}; available: {', '.join(devices())}") from exc
 
 
 def device_description(name: str) -> str:

@@ -70,7 +70,7 @@ import numpy as np
 
 from spcwarp.atomic import atomic_path
 from spcwarp.camera import Camera
-from spcwarp.errors import InputFileError
+from spcwarp.errors import InputFileError, SpcwarpError
 from spcwarp.images import ImageMeta, SensorModel
 from spcwarp.photometry import model_id
 
@@ -115,18 +115,18 @@ class BodyMesh:
         v = np.ascontiguousarray(np.asarray(self.vertices, dtype=np.float64))
         t = np.ascontiguousarray(np.asarray(self.triangles, dtype=np.int64))
         if v.ndim != 2 or v.shape[1] != 3 or len(v) == 0:
-            raise ValueError(f"vertices must be (n, 3), got {v.shape}")
+            raise SpcwarpError(f"vertices must be (n, 3), got {v.shape}")
         if t.ndim != 2 or t.shape[1] != 3 or len(t) == 0:
-            raise ValueError(f"triangles must be (m, 3), got {t.shape}")
+            raise SpcwarpError(f"triangles must be (m, 3), got {t.shape}")
         if t.min() < 0 or t.max() >= len(v):
-            raise ValueError(f"triangle indices out of range 0..{len(v) - 1}")
+            raise SpcwarpError(f"triangle indices out of range 0..{len(v) - 1}")
         if not np.all(np.isfinite(v)):
-            raise ValueError("vertices must be finite")
+            raise SpcwarpError("vertices must be finite")
         a = np.ones(len(v)) if self.albedo is None else np.asarray(self.albedo, dtype=np.float64).reshape(-1)
         if a.shape != (len(v),):
-            raise ValueError(f"albedo must have one value per vertex ({len(v)}), got {a.shape}")
+            raise SpcwarpError(f"albedo must have one value per vertex ({len(v)}), got {a.shape}")
         if not np.all(np.isfinite(a)) or a.min() < 0:
-            raise ValueError("albedo must be finite and >= 0")
+            raise SpcwarpError("albedo must be finite and >= 0")
         object.__setattr__(self, "vertices", v)
         object.__setattr__(self, "triangles", t)
         object.__setattr__(self, "albedo", np.ascontiguousarray(a))
@@ -168,7 +168,7 @@ class Spin:
         p = np.asarray(self.pole, dtype=np.float64).reshape(3)
         n = np.linalg.norm(p)
         if not np.isfinite(n) or n == 0:
-            raise ValueError("spin pole must be a non-zero finite vector")
+            raise SpcwarpError("spin pole must be a non-zero finite vector")
         object.__setattr__(self, "pole", p / n)
         object.__setattr__(self, "rate", float(self.rate))
         object.__setattr__(self, "phase", float(self.phase))
@@ -239,7 +239,7 @@ class View:
         s = np.asarray(self.sun_direction, dtype=np.float64).reshape(3)
         n = np.linalg.norm(s)
         if not np.isfinite(n) or n == 0:
-            raise ValueError("sun_direction must be a non-zero finite vector")
+            raise SpcwarpError("sun_direction must be a non-zero finite vector")
         object.__setattr__(self, "sun_direction", s / n)
         model_id(self.photometric_model)
 
@@ -293,16 +293,16 @@ class Scene:
         object.__setattr__(self, "views", list(self.views))
         object.__setattr__(self, "metadata", dict(self.metadata))
         if not (self.meters_per_unit > 0):
-            raise ValueError("meters_per_unit must be positive")
+            raise SpcwarpError("meters_per_unit must be positive")
         if self.up_axis not in ("Y", "Z"):
-            raise ValueError(f"up_axis must be 'Y' or 'Z', got {self.up_axis!r}")
+            raise SpcwarpError(f"up_axis must be 'Y' or 'Z', got {self.up_axis!r}")
 
     def view(self, name: str) -> View:
         """The view called ``name`` (KeyError listing a few names if absent)."""
         for v in self.views:
             if v.name == name:
                 return v
-        raise KeyError(f"no view {name!r}; views: {', '.join(v.name for v in self.views[:5])} ...")
+        raise SpcwarpError(f"no view {name!r}; views: {', '.join(v.name for v in self.views[:5])} ...")
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -791,9 +791,9 @@ def write_scene(scene: Scene, path: str | os.PathLike) -> Path:
     Gf, Sdf, Tf, Usd, UsdGeom, UsdLux, UsdRender, Vt = _pxr()
     path = Path(path)
     if path.suffix.lower() not in (".usda", ".usdc", ".usd"):
-        raise ValueError(f"{path}: scene files must end in .usda, .usdc or .usd")
+        raise SpcwarpError(f"{path}: scene files must end in .usda, .usdc or .usd")
     if not scene.views:
-        raise ValueError("a scene needs at least one view")
+        raise SpcwarpError("a scene needs at least one view")
     mpu = float(scene.meters_per_unit)
     spin = scene.spin or Spin()
     views = sorted(scene.views, key=lambda v: (v.time_s, v.name))
@@ -854,7 +854,7 @@ def write_scene(scene: Scene, path: str | os.PathLike) -> Path:
     for v in views:
         s_world = spin.rotation(v.time_s) @ v.sun_direction
         if v.time_s in seen and np.abs(seen[v.time_s] - s_world).max() > 1e-12:
-            raise ValueError(f"views at time {v.time_s} s disagree on the Sun direction")
+            raise SpcwarpError(f"views at time {v.time_s} s disagree on the Sun direction")
         seen[v.time_s] = s_world
     for t in times:
         sun_op.Set(_quat(_frame_z(seen[t])), t)
@@ -872,13 +872,13 @@ def write_scene(scene: Scene, path: str | os.PathLike) -> Path:
     product_paths = []
     for cname, cviews in by_cam.items():
         if not Sdf.Path.IsValidIdentifier(cname):
-            raise ValueError(f"camera name {cname!r} is not a valid USD prim name")
+            raise SpcwarpError(f"camera name {cname!r} is not a valid USD prim name")
         tset = [v.time_s for v in cviews]
         if len(set(tset)) != len(tset):
-            raise ValueError(f"camera {cname!r} has two views at the same time")
+            raise SpcwarpError(f"camera {cname!r} has two views at the same time")
         sizes = {(v.camera.width, v.camera.height) for v in cviews}
         if len(sizes) != 1:
-            raise ValueError(f"camera {cname!r}: views differ in image size {sorted(sizes)}")
+            raise SpcwarpError(f"camera {cname!r}: views differ in image size {sorted(sizes)}")
         (w, h) = sizes.pop()
         cam = UsdGeom.Camera.Define(stage, world.GetPath().AppendChild(cname))
         cprim = cam.GetPrim()

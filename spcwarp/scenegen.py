@@ -33,6 +33,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from spcwarp.camera import Camera
+from spcwarp.errors import SpcwarpError
 from spcwarp.images import SensorModel
 from spcwarp.photometry import model_id
 from spcwarp.scenefile import BodyMesh, Scene, Spin, View
@@ -58,7 +59,7 @@ def icosphere(subdivisions: int) -> tuple[np.ndarray, np.ndarray]:
     import trimesh
 
     if not 0 <= int(subdivisions) <= 8:
-        raise ValueError(f"subdivisions must be 0..8, got {subdivisions}")
+        raise SpcwarpError(f"subdivisions must be 0..8, got {subdivisions}")
     ico = trimesh.creation.icosphere(subdivisions=int(subdivisions), radius=1.0)
     v = np.asarray(ico.vertices, dtype=np.float64)
     return v / np.linalg.norm(v, axis=1, keepdims=True), np.asarray(ico.faces, dtype=np.int64)
@@ -67,7 +68,7 @@ def icosphere(subdivisions: int) -> tuple[np.ndarray, np.ndarray]:
 def power_law_sizes(rng: np.random.Generator, n: int, lo: float, hi: float, slope: float) -> np.ndarray:
     """``n`` sizes in [lo, hi] with cumulative distribution N(>D) proportional to D**-slope."""
     if not 0 < lo < hi:
-        raise ValueError(f"size range must satisfy 0 < lo < hi, got ({lo}, {hi})")
+        raise SpcwarpError(f"size range must satisfy 0 < lo < hi, got ({lo}, {hi})")
     u = rng.random(int(n))
     a, c = lo**-slope, hi**-slope
     return (a - u * (a - c)) ** (-1.0 / slope)
@@ -139,7 +140,7 @@ def grid_noise(
 def _albedo_from_noise(noise: np.ndarray, variation: float) -> np.ndarray:
     """Albedo with mean exactly 1 and max deviation ``variation`` (relative) from smooth noise."""
     if not 0 <= variation < 1:
-        raise ValueError(f"albedo_variation must be in [0, 1), got {variation}")
+        raise SpcwarpError(f"albedo_variation must be in [0, 1), got {variation}")
     m = np.abs(noise).max()
     a = 1.0 + variation * (noise / m if m > 0 else noise)
     return a / a.mean()
@@ -165,7 +166,7 @@ def _ellipsoid_exit(origin: np.ndarray, dirs: np.ndarray, center, semi) -> np.nd
     b = 2.0 * (v @ q)
     c = float(q @ q) - 1.0
     if c >= 0:
-        raise ValueError("ellipsoid does not contain the star centre")
+        raise SpcwarpError("ellipsoid does not contain the star centre")
     return (-b + np.sqrt(b * b - 4.0 * a * c)) / (2.0 * a)
 
 
@@ -345,9 +346,9 @@ def terrain(
     """
     n = int(round(float(size) / float(spacing))) + 1
     if n < 3:
-        raise ValueError(f"terrain needs at least 3 vertices per side (size {size}, spacing {spacing})")
+        raise SpcwarpError(f"terrain needs at least 3 vertices per side (size {size}, spacing {spacing})")
     if n > 4097:
-        raise ValueError(f"terrain of {n} x {n} vertices is too large (max 4097 per side)")
+        raise SpcwarpError(f"terrain of {n} x {n} vertices is too large (max 4097 per side)")
     spacing = float(size) / (n - 1)
     xs = np.linspace(-0.5 * size, 0.5 * size, n)
     X, Y = np.meshgrid(xs, xs)  # [iy, ix]
@@ -490,30 +491,30 @@ class Campaign:
 
     def __post_init__(self) -> None:
         if int(self.n_images) < 1:
-            raise ValueError("n_images must be >= 1")
+            raise SpcwarpError("n_images must be >= 1")
         w, h = (int(v) for v in self.image_size)
         if w < 1 or h < 1:
-            raise ValueError(f"image_size must be positive, got {self.image_size}")
+            raise SpcwarpError(f"image_size must be positive, got {self.image_size}")
         object.__setattr__(self, "image_size", (w, h))
         object.__setattr__(self, "sun_azimuths_deg", tuple(float(a) for a in self.sun_azimuths_deg))
         if not self.sun_azimuths_deg:
-            raise ValueError("sun_azimuths_deg must not be empty")
+            raise SpcwarpError("sun_azimuths_deg must not be empty")
         for name in ("incidence_deg", "emission_deg"):
             lo, hi = (float(v) for v in getattr(self, name))
             if not 0 <= lo <= hi < 90:
-                raise ValueError(f"{name} must satisfy 0 <= min <= max < 90, got ({lo}, {hi})")
+                raise SpcwarpError(f"{name} must satisfy 0 <= min <= max < 90, got ({lo}, {hi})")
             object.__setattr__(self, name, (lo, hi))
         if self.look_at not in ("center", "target"):
-            raise ValueError(f"look_at must be 'center' or 'target', got {self.look_at!r}")
+            raise SpcwarpError(f"look_at must be 'center' or 'target', got {self.look_at!r}")
         if self.range_m is not None:
             lo, hi = (float(v) for v in self.range_m)
             if not 0 < lo <= hi:
-                raise ValueError(f"range_m must satisfy 0 < min <= max, got {self.range_m}")
+                raise SpcwarpError(f"range_m must satisfy 0 < min <= max, got {self.range_m}")
             object.__setattr__(self, "range_m", (lo, hi))
         if self.gsd_m is not None and not self.gsd_m > 0:
-            raise ValueError("gsd_m must be positive")
+            raise SpcwarpError("gsd_m must be positive")
         if not (self.focal_length > 0 and self.pixel_pitch > 0):
-            raise ValueError("focal_length and pixel_pitch must be positive")
+            raise SpcwarpError("focal_length and pixel_pitch must be positive")
         model_id(self.photometric_model)
 
     def to_dict(self) -> dict:
@@ -698,13 +699,13 @@ def make_body(kind: str, *, seed: int = 0, size: float | None = None, resolution
             kwargs["length"] = float(size)
         if resolution is not None:
             if int(resolution) != float(resolution):
-                raise ValueError(
+                raise SpcwarpError(
                     f"{kind}: resolution is an icosphere subdivision level (integer), got {resolution}"
                 )
             kwargs["subdivisions"] = int(resolution)
         gen = rubble_pile if kind == "rubble-pile" else elongated
         return gen(seed=seed, **kwargs)
-    raise ValueError(f"unknown scene kind {kind!r}; use one of {', '.join(KINDS)}")
+    raise SpcwarpError(f"unknown scene kind {kind!r}; use one of {', '.join(KINDS)}")
 
 
 def make_scene(

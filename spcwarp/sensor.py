@@ -15,6 +15,7 @@ import math
 import numpy as np
 import warp as wp
 
+from spcwarp.errors import SpcwarpError
 from spcwarp.images import SensorModel
 from spcwarp.kernels import sensor as ksensor
 from spcwarp.runtime import init
@@ -39,7 +40,7 @@ def image_seed(seed: int, index: int) -> int:
     int in [0, 2**31)
     """
     if int(index) < 0:
-        raise ValueError(f"image index must be >= 0, got {index}")
+        raise SpcwarpError(f"image index must be >= 0, got {index}")
     ss = np.random.SeedSequence([int(seed) & 0xFFFFFFFFFFFFFFFF, int(index)])
     return int(ss.generate_state(1, dtype=np.uint32)[0] & 0x7FFFFFFF)
 
@@ -62,7 +63,9 @@ def apply_sensor_device(
     """
     init()
     if radiance.ndim != 2 or radiance.dtype != wp.float32:
-        raise ValueError(f"radiance must be a 2-D float32 warp array, got {radiance.ndim}-D {radiance.dtype}")
+        raise SpcwarpError(
+            f"radiance must be a 2-D float32 warp array, got {radiance.ndim}-D {radiance.dtype}"
+        )
     s = int(sensor.seed if seed is None else seed) % (2**31)
     max_dn = sensor.max_dn
     if sensor.bit_depth > 0:  # never beyond what the integer image can hold
@@ -116,9 +119,9 @@ def apply_sensor(
     else:
         a = np.asarray(radiance, dtype=np.float32)
         if a.ndim != 2:
-            raise ValueError(f"radiance must be 2-D (H, W), got shape {a.shape}")
+            raise SpcwarpError(f"radiance must be 2-D (H, W), got shape {a.shape}")
         if not np.all(np.isfinite(a)):
-            raise ValueError("radiance contains NaN or inf")
+            raise SpcwarpError("radiance contains NaN or inf")
         arr = wp.array(a, dtype=wp.float32, device=device)
     dn = apply_sensor_device(arr, sensor, seed=seed, noise=noise).numpy()
     return dn.astype(sensor.dtype)

@@ -36,7 +36,7 @@ UNITS: dict[str, float] = {"m": 1.0, "km": 1000.0}
 def unit_scale(unit: str) -> float:
     """Metres per ``unit`` (``"m"`` or ``"km"``); raises ``ValueError`` for anything else."""
     if unit not in UNITS:
-        raise ValueError(f"unknown length unit {unit!r}; use one of {', '.join(UNITS)}")
+        raise SpcwarpError(f"unknown length unit {unit!r}; use one of {', '.join(UNITS)}")
     return UNITS[unit]
 
 
@@ -53,7 +53,7 @@ def cube_points_int(q: int) -> np.ndarray:
     f6 = (A, B, -q).
     """
     if int(q) <= 0:
-        raise ValueError(f"q must be a positive integer, got {q}")
+        raise SpcwarpError(f"q must be a positive integer, got {q}")
     q = int(q)
     j, i = np.meshgrid(np.arange(q + 1), np.arange(q + 1), indexing="ij")
     A = 2 * i - q
@@ -154,9 +154,9 @@ class ShapeModel:
     def __post_init__(self) -> None:
         v = np.asarray(self.vectors, dtype=np.float64)
         if v.ndim != 4 or v.shape[0] != 6 or v.shape[1] != v.shape[2] or v.shape[3] != 3 or v.shape[1] < 2:
-            raise ValueError(f"ICQ vectors must have shape (6, q+1, q+1, 3), got {v.shape}")
+            raise SpcwarpError(f"ICQ vectors must have shape (6, q+1, q+1, 3), got {v.shape}")
         if not np.all(np.isfinite(v)):
-            raise ValueError("ICQ vectors contain NaN or infinite values")
+            raise SpcwarpError("ICQ vectors contain NaN or infinite values")
         unit_scale(self.unit)
         object.__setattr__(self, "vectors", v)
         if self.albedo is not None:
@@ -198,7 +198,7 @@ class ShapeModel:
         a, b, c : float, semi-axes in ``unit``
         """
         if min(a, b, c) <= 0:
-            raise ValueError("ellipsoid semi-axes must be positive")
+            raise SpcwarpError("ellipsoid semi-axes must be positive")
         d = cube_points(q)
         d /= np.linalg.norm(d, axis=-1, keepdims=True)
         r = 1.0 / np.sqrt((d[..., 0] / a) ** 2 + (d[..., 1] / b) ** 2 + (d[..., 2] / c) ** 2)
@@ -650,7 +650,7 @@ def write_mesh(shape, path: str | os.PathLike) -> None:
     model's unit (mesh files record none).
     """
     if not is_mesh_path(path):
-        raise ValueError(f"{path}: not a mesh file suffix; use one of {', '.join(MESH_SUFFIXES)}")
+        raise SpcwarpError(f"{path}: not a mesh file suffix; use one of {', '.join(MESH_SUFFIXES)}")
     mesh = shape.to_trimesh() if isinstance(shape, ShapeModel) else shape
     kwargs = {"include_normals": False} if Path(path).suffix.lower() == ".obj" else {}
     with atomic_path(path) as tmp:
@@ -684,7 +684,7 @@ class ImportReport:
 def _import_setup(mesh, q: int, center):
     """Shared set-up of :func:`import_mesh` and :func:`import_mesh_reference`."""
     if int(q) != q or q <= 0:
-        raise ValueError(f"q must be a positive integer, got {q}")
+        raise SpcwarpError(f"q must be a positive integer, got {q}")
     q = int(q)
     verts = np.asarray(mesh.vertices, dtype=np.float64)
     faces = np.asarray(mesh.faces, dtype=np.int64)
@@ -694,7 +694,7 @@ def _import_setup(mesh, q: int, center):
         center = mesh_properties(verts, faces).center_of_mass
     center = np.asarray(center, dtype=np.float64).reshape(3)
     if not np.all(np.isfinite(center)):
-        raise ValueError(f"centre must be finite, got {center}")
+        raise SpcwarpError(f"centre must be finite, got {center}")
     index, n = _distinct_index(q)
     _, first = np.unique(index.reshape(-1), return_index=True)
     dirs = icq_directions(q).reshape(-1, 3)[first]

@@ -47,6 +47,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
+from spcwarp.errors import SpcwarpError
 from spcwarp.kernels import slopes as kslopes
 from spcwarp.photometry import MODELS, model_id, reflectance_reference
 from spcwarp.runtime import init
@@ -117,7 +118,7 @@ def _model_ids(model, m: int, k: int) -> np.ndarray:
         if isinstance(x, str):
             return model_id(x)
         if int(x) not in MODELS.values():
-            raise ValueError(f"model: unknown photometric model id {x}; known: {sorted(MODELS.values())}")
+            raise SpcwarpError(f"model: unknown photometric model id {x}; known: {sorted(MODELS.values())}")
         return int(x)
 
     if isinstance(model, (str, int, np.integer)):
@@ -127,7 +128,7 @@ def _model_ids(model, m: int, k: int) -> np.ndarray:
     try:
         ids = np.broadcast_to(ids, (m, k)) if ids.ndim == 2 else np.broadcast_to(ids, (k,))[None].repeat(m, 0)
     except ValueError:
-        raise ValueError(
+        raise SpcwarpError(
             f"model: per-image models of shape {ids.shape} do not match (M, K) = ({m}, {k})"
         ) from None
     return np.ascontiguousarray(ids, dtype=np.int32)
@@ -153,7 +154,7 @@ class _Samples:
             self.had_m = True
             self.m, self.k, self.nr, self.nc = shape
         else:
-            raise ValueError(f"brightness: expected shape (K, N, N) or (M, K, N, N), got {shape}")
+            raise SpcwarpError(f"brightness: expected shape (K, N, N) or (M, K, N, N), got {shape}")
         self.p = self.nr * self.nc
         mkp = (self.m, self.k, self.p)
         self.brightness = self.field(brightness, "brightness", wp.float32, (self.k, self.nr, self.nc), mkp)
@@ -169,11 +170,11 @@ class _Samples:
         inner = (3,) if dtype == wp.vec3 else (2,) if dtype == wp.vec2 else ()
         if isinstance(x, wp.array):
             if x.dtype != dtype:
-                raise ValueError(f"{name}: wp.array must have dtype {dtype.__name__}, got {x.dtype}")
+                raise SpcwarpError(f"{name}: wp.array must have dtype {dtype.__name__}, got {x.dtype}")
             if x.size != int(np.prod(flat)):
-                raise ValueError(f"{name}: wp.array of shape {x.shape} does not match {flat}")
+                raise SpcwarpError(f"{name}: wp.array of shape {x.shape} does not match {flat}")
             if str(x.device) != self.device:
-                raise ValueError(f"{name}: on {x.device}, expected {self.device}")
+                raise SpcwarpError(f"{name}: on {x.device}, expected {self.device}")
             return x.reshape(flat)
         npdt = {wp.uint8: np.uint8}.get(dtype, np.float32)
         a = np.asarray(x)
@@ -185,16 +186,16 @@ class _Samples:
             try:
                 a = np.broadcast_to(a, want)
             except ValueError:
-                raise ValueError(f"{name}: shape {a.shape} does not match {want}") from None
+                raise SpcwarpError(f"{name}: shape {a.shape} does not match {want}") from None
         else:
             try:
                 a = np.broadcast_to(a, want[1:])[None]
             except ValueError:
-                raise ValueError(f"{name}: shape {a.shape} does not match {want[1:]}") from None
+                raise SpcwarpError(f"{name}: shape {a.shape} does not match {want[1:]}") from None
         if npdt == np.float32 and name not in ("brightness", "sigma", "view") and not np.all(np.isfinite(a)):
-            raise ValueError(f"{name}: {int(np.sum(~np.isfinite(a)))} non-finite values")
+            raise SpcwarpError(f"{name}: {int(np.sum(~np.isfinite(a)))} non-finite values")
         if check_unit and not np.allclose(np.linalg.norm(a, axis=-1), 1.0, atol=1e-4):
-            raise ValueError(f"{name}: expected unit vectors")
+            raise SpcwarpError(f"{name}: expected unit vectors")
         a = np.ascontiguousarray(a.reshape(*flat, *inner))
         return wp.array(a, dtype=dtype, device=self.device)
 
@@ -288,11 +289,11 @@ def _to_solution(s: _Samples, out: tuple[wp.array, ...]) -> SlopeSolution:
 
 def _check_options(iterations: int, min_valid: int, cond_limit: float) -> None:
     if int(iterations) < 1:
-        raise ValueError(f"iterations: must be >= 1, got {iterations}")
+        raise SpcwarpError(f"iterations: must be >= 1, got {iterations}")
     if int(min_valid) < 3:
-        raise ValueError(f"min_valid: must be >= 3 (three unknowns per pixel), got {min_valid}")
+        raise SpcwarpError(f"min_valid: must be >= 3 (three unknowns per pixel), got {min_valid}")
     if not 0.0 < float(cond_limit) < 1.0:
-        raise ValueError(f"cond_limit: must lie in (0, 1), got {cond_limit}")
+        raise SpcwarpError(f"cond_limit: must lie in (0, 1), got {cond_limit}")
 
 
 # --------------------------------------------------------------------------------------------------
@@ -535,7 +536,7 @@ def solve_photometry(
     gain = np.array(np.broadcast_to(np.asarray(gain0, np.float64), (s.m, s.k)))
     bg = np.array(np.broadcast_to(np.asarray(background0, np.float64), (s.m, s.k)))
     if tilt not in ("nominal", "free"):
-        raise ValueError(f"tilt: expected 'nominal' or 'free', got {tilt!r}")
+        raise SpcwarpError(f"tilt: expected 'nominal' or 'free', got {tilt!r}")
     opts = dict(model=mid, iterations=iterations, min_valid=min_valid, cond_limit=cond_limit, xtol=xtol)
     ok = wp.empty((s.m, s.p), dtype=wp.uint8, device=s.device)
     sums = wp.zeros((s.m, 2), dtype=wp.float64, device=s.device)

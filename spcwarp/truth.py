@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 import warp as wp
 
+from spcwarp.errors import SpcwarpError
 from spcwarp.kernels import truth as ktruth
 from spcwarp.lmap import LMap, ShapeBVH
 from spcwarp.runtime import init
@@ -51,9 +52,9 @@ class TruthBVH:
         n = len(self.bvh.vertices)
         a = np.ones(n) if albedo is None else np.asarray(albedo, dtype=np.float64).reshape(-1)
         if a.shape != (n,):
-            raise ValueError(f"truth albedo must have one value per vertex ({n}), got {a.shape}")
+            raise SpcwarpError(f"truth albedo must have one value per vertex ({n}), got {a.shape}")
         if not np.all(np.isfinite(a)):
-            raise ValueError("truth albedo must be finite")
+            raise SpcwarpError("truth albedo must be finite")
         self.albedo = wp.array(a.astype(np.float32), dtype=wp.float32, device=self.bvh.device)
         self.indices = wp.array(self.bvh.triangles.reshape(-1), dtype=wp.int32, device=self.bvh.device)
 
@@ -124,7 +125,7 @@ def truth_for_lmap(
         else int(subsamples)
     )
     if nsub < 1:
-        raise ValueError("subsamples must be >= 1")
+        raise SpcwarpError("subsamples must be >= 1")
     n = lmap.size
     h_start = max(4.0 * lmap.half_size, 10.0) * lmap.scale if ray_height is None else float(ray_height)
     dev = truth.device

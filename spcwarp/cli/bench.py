@@ -7,6 +7,7 @@ import json
 
 from spcwarp.atomic import write_text
 from spcwarp.bench import CASE_MODULES, run_benchmarks, to_json, to_markdown
+from spcwarp.errors import SpcwarpError
 from spcwarp.runtime import devices, resolve_device
 
 
@@ -29,9 +30,9 @@ def _run(args: argparse.Namespace) -> int:
             with open(args.markdown) as f:
                 result = json.load(f)
         except json.JSONDecodeError as exc:
-            raise ValueError(f"{args.markdown}: not a benchmark JSON file ({exc})") from exc
+            raise SpcwarpError(f"{args.markdown}: not a benchmark JSON file ({exc})") from exc
         if "records" not in result:
-            raise ValueError(f"{args.markdown}: not a benchmark JSON file (no 'records')")
+            raise SpcwarpError(f"{args.markdown}: not a benchmark JSON file (no 'records')")
         print(to_markdown(result))
         return 0
     devs = [resolve_device(d) for d in args.device] if args.device else devices()

@@ -62,7 +62,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     common(ps)
     ps.add_argument("--spin-period", type=float, required=True, help="rotation period, hours")
     ps.add_argument("--spin-axis", default="0,0,1", help="spin axis x,y,z in the body frame (default 0,0,1)")
-    ps.add_argument("--out", required=True, help="output directory (replaced atomically)")
+    ps.add_argument(
+        "--out", required=True, help="output folder (new, or an earlier surface output with --overwrite)"
+    )
+    ps.add_argument("--overwrite", action="store_true", help="replace an earlier gravity surface output")
     ps.set_defaults(func=_surface)
 
     try:
@@ -217,18 +220,32 @@ def _parse_axis(text: str) -> np.ndarray:
 
 
 def _surface(args: argparse.Namespace) -> int:
-    from spcwarp.atomic import atomic_directory
-    from spcwarp.gravity import G, spin_vector, surface_gravity, surface_summary, write_surface_products
+    from spcwarp.atomic import output_directory
+    from spcwarp.gravity import (
+        SURFACE_FORMAT,
+        G,
+        spin_vector,
+        surface_gravity,
+        surface_summary,
+        write_surface_products,
+    )
 
     _check_density(args.density)
     if not (args.spin_period > 0 and math.isfinite(args.spin_period)):
         raise SpcwarpError(f"--spin-period must be a positive number of hours, got {args.spin_period}")
     axis = _parse_axis(args.spin_axis)
     settings = _settings(args)
-    shape = _load_icq(args.shape, args.unit)
-    w = spin_vector(args.spin_period, axis)
-    surf = surface_gravity(shape, density=args.density, spin=w, settings=settings, device=args.device)
-    with atomic_directory(args.out) as tmp:
+    with output_directory(
+        args.out,
+        kind=SURFACE_FORMAT,
+        marker="summary.json",
+        inputs=[args.shape],
+        overwrite=args.overwrite,
+        expect=["vertices.csv", "potential.png", "slope.png"],
+    ) as tmp:
+        shape = _load_icq(args.shape, args.unit)
+        w = spin_vector(args.spin_period, axis)
+        surf = surface_gravity(shape, density=args.density, spin=w, settings=settings, device=args.device)
         files = write_surface_products(
             surf,
             tmp,

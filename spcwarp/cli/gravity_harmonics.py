@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from spcwarp.atomic import atomic_directory
+from spcwarp.atomic import check_output, output_directory
 from spcwarp.errors import SpcwarpError
 from spcwarp.harmonics import (
     G,
@@ -53,6 +53,10 @@ def _rule(text: str) -> str | int:
     return value
 
 
+BOUGUER_FORMAT = "spcwarp-gravity-bouguer"
+"""``format`` of the ``summary.json`` that marks a ``gravity bouguer`` output folder."""
+
+
 def register(gsub: argparse._SubParsersAction) -> None:
     """Add ``harmonics`` and ``bouguer`` to the ``gravity`` group's sub-parsers ``gsub``."""
     unit_help = f"length unit of SHAPE (files record none; default {DEFAULT_UNIT})"
@@ -89,7 +93,10 @@ def register(gsub: argparse._SubParsersAction) -> None:
     pb.add_argument("--density", type=float, required=True, help="bulk density of the model, kg/m^3")
     pb.add_argument("--field", required=True, help="measured field, SHADR text table")
     pb.add_argument("--radius", type=float, required=True, help="radius of the map sphere, in --unit")
-    pb.add_argument("--out", required=True, help="output directory (replaced atomically)")
+    pb.add_argument(
+        "--out", required=True, help="output folder (new, or an earlier bouguer output with --overwrite)"
+    )
+    pb.add_argument("--overwrite", action="store_true", help="replace an earlier gravity bouguer output")
     pb.add_argument("--unit", choices=sorted(UNITS), default=DEFAULT_UNIT, help=unit_help)
     pb.add_argument(
         "--degree",
@@ -188,6 +195,14 @@ def _bouguer(args: argparse.Namespace) -> int:
     _positive(args.radius, "--radius")
     _positive(args.ref_radius, "--ref-radius")
     _positive(args.step, "--step")
+    check_output(
+        args.out,
+        inputs=[args.shape, args.field],
+        overwrite=args.overwrite,
+        directory=True,
+        marker="summary.json",
+        kind=BOUGUER_FORMAT,
+    )
     scale = unit_scale(args.unit)
     measured = read_shadr(args.field)
     vertices, triangles = _read_shape(args.shape, args.unit)
@@ -215,6 +230,7 @@ def _bouguer(args: argparse.Namespace) -> int:
         measured, model, radius=args.radius * scale, step_deg=args.step, device=args.device
     )
     summary = {
+        "format": BOUGUER_FORMAT,
         "shape": str(args.shape),
         "field": str(args.field),
         "density": args.density,
@@ -226,7 +242,14 @@ def _bouguer(args: argparse.Namespace) -> int:
         **amap.summary(),
     }
     out = Path(args.out)
-    with atomic_directory(out) as tmp:
+    with output_directory(
+        out,
+        kind=BOUGUER_FORMAT,
+        marker="summary.json",
+        inputs=[args.shape, args.field],
+        overwrite=args.overwrite,
+        expect=["anomaly.png", "anomaly.csv"],
+    ) as tmp:
         anomaly_figure(tmp / "anomaly.png", amap)
         write_anomaly_csv(tmp / "anomaly.csv", amap)
         (tmp / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
@@ -241,4 +264,4 @@ def _bouguer(args: argparse.Namespace) -> int:
     return 0
 
 
-__all__ = ["DEFAULT_UNIT", "register"]
+__all__ = ["BOUGUER_FORMAT", "DEFAULT_UNIT", "register"]

@@ -8,6 +8,7 @@ import math
 
 import numpy as np
 
+from spcwarp.errors import SpcwarpError
 from spcwarp.images import SensorModel
 from spcwarp.scenefile import read_scene, write_scene
 from spcwarp.scenegen import KINDS, Campaign, make_scene
@@ -139,7 +140,7 @@ def _make(args: argparse.Namespace) -> int:
     res = args.resolution
     if res is not None and args.kind != "terrain":
         if res != int(res):
-            raise ValueError(f"--resolution for {args.kind} is an integer subdivision level, got {res}")
+            raise SpcwarpError(f"--resolution for {args.kind} is an integer subdivision level, got {res}")
         res = int(res)
     scene = make_scene(args.kind, seed=args.seed, campaign=campaign, size=args.size, resolution=res)
     path = write_scene(scene, args.out)
