@@ -28,6 +28,7 @@ import errno
 import fcntl
 import json
 import os
+import re
 import secrets
 import shutil
 import signal
@@ -70,11 +71,16 @@ def remove_stray_temporaries(folder: str | os.PathLike, *, stem: str | None = No
     folder = Path(folder)
     if not folder.is_dir():
         return removed
+    own = None
+    if stem is not None:  # exactly this output's temporaries: .STEM.<8 hex>.spcwarp-tmp... / -partial
+        own = re.compile(
+            rf"^\.{re.escape(stem)}\.[0-9a-f]{{8}}({re.escape(TEMP_TAG)}|{re.escape(PARTIAL_TAG)})"
+        )
     for entry in folder.iterdir():
         name = entry.name
         if not (name.startswith(".") and (TEMP_TAG in name or PARTIAL_TAG in name)):
             continue
-        if stem is not None and not name.startswith(f".{stem}."):
+        if own is not None and not own.match(name):
             continue
         if entry.is_dir() and not entry.is_symlink():
             shutil.rmtree(entry, ignore_errors=True)
@@ -108,6 +114,7 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     tmp = path.parent / f".{path.name}.{secrets.token_hex(4)}{TEMP_TAG}{path.suffix}"
     try:
         yield tmp
+        check_not_interrupted()
         if tmp.exists():
             os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
@@ -445,6 +452,7 @@ def replace_directory(src: Path, dst: Path) -> None:
     never missing its contents half-way: it is the old output or the new one. Links inside the old
     output are removed, never followed.
     """
+    check_not_interrupted()
     if dst.exists() or os.path.islink(dst):
         if os.path.islink(dst) or not dst.is_dir():
             raise OutputError(f"{dst}: not a folder; refusing to replace it")
@@ -460,7 +468,21 @@ def replace_directory(src: Path, dst: Path) -> None:
 # signals
 
 
+_signalled: int | None = None
+"""The first SIGINT/SIGTERM received (None: none). Kept even when foreign code swallowed the exception."""
+
+
+def check_not_interrupted() -> None:
+    """Raise :class:`~spcwarp.errors.Interrupted` when a signal arrived earlier, even if some library
+    (USD's C++ loaders, say) caught the exception it raised: no output is renamed into place after one."""
+    if _signalled is not None:
+        raise Interrupted(_signalled)
+
+
 def _raise_interrupted(signum: int, frame: object) -> None:
+    global _signalled
+    if _signalled is None:
+        _signalled = signum
     # ignore further SIGINT/SIGTERM while the clean-up triggered by this one runs
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import importlib
 import json
+import math
 import platform
 import time
 from collections.abc import Callable
@@ -17,6 +18,7 @@ from dataclasses import dataclass
 
 import warp as wp
 
+from spcwarp import jsonsafe
 from spcwarp.errors import SpcwarpError
 from spcwarp.runtime import device_description, init
 
@@ -176,11 +178,17 @@ def run_benchmarks(
     """
     init()
     records: list[dict] = []
-    for mod_name in only or CASE_MODULES:
+    names = list(only or CASE_MODULES)
+    unknown = [n for n in names if n not in CASE_MODULES]
+    if unknown:  # before any case runs
+        raise SpcwarpError(f"unknown benchmark {unknown[0]!r}; known: {', '.join(CASE_MODULES)}")
+    for mod_name in names:
         try:
             mod = importlib.import_module(f"spcwarp.benchmarks.{mod_name}")
         except ModuleNotFoundError as exc:
-            raise SpcwarpError(f"unknown benchmark {mod_name!r}; known: {', '.join(CASE_MODULES)}") from exc
+            if exc.name != f"spcwarp.benchmarks.{mod_name}":
+                raise
+            raise SpcwarpError(f"benchmark {mod_name!r} is not installed") from exc
         for dev in devices:
             if progress:
                 print(f"bench {mod_name} on {dev} ...", flush=True)
@@ -195,22 +203,85 @@ def run_benchmarks(
 
 
 def to_json(result: dict) -> str:
-    """JSON text of a :func:`run_benchmarks` result."""
-    return json.dumps(result, indent=2)
+    """JSON text of a :func:`run_benchmarks` result: strict JSON (a non-finite throughput is ``null``
+    and listed under ``"nonfinite"``, see :func:`spcwarp.jsonsafe.dumps`)."""
+    return jsonsafe.dumps(result, indent=2)
+
+
+_RECORD_FIELDS = {
+    "name": str,
+    "device_name": str,
+    "sizes": dict,
+    "time_s": (int, float, type(None)),
+    "throughput": (int, float, type(None)),
+    "throughput_unit": str,
+}
+"""Fields :func:`to_markdown` needs in every record, with their JSON types (null for a non-finite number)."""
+
+
+def load_result(path: str) -> dict:
+    """Read a benchmark JSON file written by ``spcwarp bench --out``, checking what :func:`to_markdown` needs.
+
+    Raises
+    ------
+    InputFileError
+        Naming the file (and the record and field) when it is not text, not JSON, or not a result.
+    """
+    from pathlib import Path
+
+    from spcwarp.errors import InputFileError
+
+    if not str(path).strip():
+        raise SpcwarpError("--markdown: empty file name")
+    try:
+        text = Path(path).read_bytes().decode("utf-8")
+    except UnicodeDecodeError:
+        raise InputFileError(path, "not a benchmark JSON file (not UTF-8 text)") from None
+    try:
+        result = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InputFileError(
+            path, f"not a benchmark JSON file ({exc.msg} at line {exc.lineno} column {exc.colno})"
+        ) from None
+    if not isinstance(result, dict) or "records" not in result:
+        raise InputFileError(path, "not a benchmark JSON file (no 'records')")
+    records = result["records"]
+    if not isinstance(records, list):
+        raise InputFileError(path, "not a benchmark JSON file ('records' is not a list)")
+    for i, r in enumerate(records):
+        if not isinstance(r, dict):
+            raise InputFileError(path, f"records[{i}] is not an object")
+        for key, kind in _RECORD_FIELDS.items():
+            if key not in r:
+                raise InputFileError(path, f"records[{i}] has no field {key!r}")
+            if not isinstance(r[key], kind) or isinstance(r[key], bool):
+                raise InputFileError(path, f"records[{i}].{key} has the wrong type ({type(r[key]).__name__})")
+    return result
+
+
+def _num(value: object, fmt: str) -> str:
+    if isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value):
+        return format(value, fmt)
+    return "n/a"
 
 
 def to_markdown(result: dict) -> str:
-    """A Markdown table of a :func:`run_benchmarks` result (one row per record)."""
+    """A Markdown table of a :func:`run_benchmarks` result (one row per record); ``n/a`` for a missing
+    or non-finite number."""
     rows = [
         "| case | device | sizes | time (s) | throughput | vs baseline | vs limit |",
         "| --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in result["records"]:
         sizes = ", ".join(f"{k}={v}" for k, v in r["sizes"].items())
-        base = f"{r['ratio_to_baseline']:.3g}x {r['baseline']}" if "ratio_to_baseline" in r else ""
-        lim = f"{r['ratio_to_limit']:.1%} of {r['limit']}" if "ratio_to_limit" in r else ""
+        base = (
+            f"{_num(r['ratio_to_baseline'], '.3g')}x {r.get('baseline', '')}"
+            if "ratio_to_baseline" in r
+            else ""
+        )
+        lim = f"{_num(r['ratio_to_limit'], '.1%')} of {r.get('limit', '')}" if "ratio_to_limit" in r else ""
         rows.append(
-            f"| {r['name']} | {r['device_name']} | {sizes} | {r['time_s']:.4g} | "
-            f"{r['throughput']:.3g} {r['throughput_unit']} | {base} | {lim} |"
+            f"| {r['name']} | {r['device_name']} | {sizes} | {_num(r['time_s'], '.4g')} | "
+            f"{_num(r['throughput'], '.3g')} {r['throughput_unit']} | {base} | {lim} |"
         )
     return "\n".join(rows)

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import warp as wp
 
-from spcwarp.errors import SpcwarpError
+from spcwarp.errors import FieldError, SpcwarpError
 from spcwarp.kernels import camera as kcam
 from spcwarp.runtime import init
 
@@ -196,7 +196,7 @@ class Camera:
         """Inverse of :meth:`to_dict`; raises ``KeyError``/``ValueError`` naming a bad field."""
         for key in ("position_m", "axes", "focal_length_m", "pixel_pitch_m", "width", "height"):
             if key not in d:
-                raise SpcwarpError(f"camera field {key!r} missing")
+                raise FieldError(f"camera field {key!r} missing")
         return cls(
             np.array(d["position_m"], dtype=np.float64),
             np.array(d["axes"], dtype=np.float64),

@@ -22,33 +22,67 @@ from pathlib import Path
 
 import numpy as np
 
+from spcwarp import jsonsafe
 from spcwarp.errors import SpcwarpError
+from spcwarp.validate import bounded, check_bounds
+
+DEMO_FORMAT = "spcwarp-demo"
+"""``format`` of the ``demo.json`` that marks a demo output folder (only such a folder is replaced)."""
+
+MAX_TERRAIN_M = 1200.0
+"""Largest terrain patch side, metres, the demo generates (0.5 m mesh: 5.8 million vertices, a few GiB
+while smoothing and rendering); the settings that set it are refused together above it."""
 
 
 @dataclass(frozen=True)
 class DemoSettings:
-    """What the demo does.
+    """What the demo does; numeric fields carry their valid ranges (checked on creation).
 
     Attributes
     ----------
-    maps : int, number of L-maps (centres on a square grid around the patch centre)
-    half_size : int, Q of each map (49: 99 x 99 pixels)
-    scale : float, metres per map pixel (= image GSD)
-    images : int, rendered images
-    image_size : int, pixels per image side
-    seed : int, seeds the terrain and the campaign
-    smooth_resolution : float, metres; smoothing of the truth mesh that gives the constraining shape
+    maps : int, 1 .. 64, number of L-maps (centres on a square grid around the patch centre)
+    half_size : int, 4 .. 128, Q of each map (49: 99 x 99 pixels)
+    scale : float, 0.1 .. 4, metres per map pixel (= image GSD)
+    images : int, 3 .. 64, rendered images
+    image_size : int, 32 .. 1024, pixels per image side
+    seed : int, 0 .. 2^32 - 1, seeds the terrain and the campaign
+    smooth_resolution : float, metres, (0, 1000]; smoothing of the truth mesh that gives the
+        constraining shape
     noise : bool, apply the sensor's shot and read noise
+
+    The terrain patch these imply (:meth:`terrain_size`) may not exceed :data:`MAX_TERRAIN_M`.
     """
 
-    maps: int = 4
-    half_size: int = 49
-    scale: float = 1.0
-    images: int = 12
-    image_size: int = 192
-    seed: int = 0
-    smooth_resolution: float = 8.0
+    maps: int = bounded(4, lo=1, hi=64, integer=True, doc="number of L-maps")
+    half_size: int = bounded(49, lo=4, hi=128, integer=True, doc="Q of each map (49: 99 x 99 pixels)")
+    scale: float = bounded(1.0, lo=0.1, hi=4.0, doc="metres per map pixel (= image GSD)", unit="m")
+    images: int = bounded(12, lo=3, hi=64, integer=True, doc="rendered images")
+    image_size: int = bounded(192, lo=32, hi=1024, integer=True, doc="pixels per image side")
+    seed: int = bounded(0, lo=0, hi=2**32 - 1, integer=True, doc="seed of the terrain and the campaign")
+    smooth_resolution: float = bounded(
+        8.0, lo=0.0, lo_open=True, hi=1000.0, doc="smoothing of the constraining shape", unit="m"
+    )
     noise: bool = True
+
+    def __post_init__(self) -> None:
+        check_bounds(self)
+        size = self.terrain_size()
+        if size > MAX_TERRAIN_M:
+            raise SpcwarpError(
+                f"maps {self.maps}, half-size {self.half_size}, scale {self.scale:g} m and image size "
+                f"{self.image_size} need a {size:.0f} m terrain patch; at most {MAX_TERRAIN_M:.0f} m "
+                "(fewer or smaller maps)"
+            )
+
+    def layout(self) -> tuple[float, float, int]:
+        """``(map side m, centre spacing m, maps per grid side)``."""
+        map_side = (2 * self.half_size + 1) * self.scale
+        return map_side, 0.35 * map_side, int(np.ceil(np.sqrt(self.maps)))
+
+    def terrain_size(self) -> float:
+        """Side of the square terrain patch, metres: every map and the image footprints around them."""
+        map_side, spacing, side = self.layout()
+        return max(200.0, map_side + (side - 1) * spacing + 2.2 * self.image_size * self.scale * 0.5)
 
 
 def map_centres(n: int, spacing: float) -> np.ndarray:
@@ -67,17 +101,41 @@ def run_demo(
     device: str | None = None,
     progress: bool = False,
     log=print,
+    overwrite: bool = False,
 ) -> dict:
     """Run the demo; returns a JSON-ready dict (settings, timings, per-map scores and histories).
 
+    The output folder is checked and locked before any work (:func:`spcwarp.atomic.output_directory`):
+    it is never ``.`` or an ancestor of the working directory, and an existing one is replaced only
+    with ``overwrite`` and only when it is an earlier demo output (its ``demo.json`` has ``"format":
+    "spcwarp-demo"``). Everything is written into a hidden temporary folder that replaces ``out`` only
+    when complete; on an error or a signal it is deleted and an earlier output stays as it was.
+
     Parameters
     ----------
-    out : folder for the PNG figures and ``demo.json`` (created; files written atomically)
+    out : folder for the PNG figures and ``demo.json``
     settings : DemoSettings
     device : Warp device
     progress : tqdm bars for rendering and iterations
     log : callable for progress lines (``None``: silent)
+    overwrite : bool, replace an earlier demo output
     """
+    from spcwarp.atomic import output_directory
+
+    cfg = settings or DemoSettings()
+    names = [f"{kind}_{k:02d}.png" for k in range(cfg.maps) for kind in ("lmap", "images")]
+    with output_directory(
+        out,
+        kind=DEMO_FORMAT,
+        marker="demo.json",
+        overwrite=overwrite,
+        expect=[*names, "convergence.png"],
+    ) as tmp:
+        return _run_demo(tmp, cfg, device=device, progress=progress, log=log)
+
+
+def _run_demo(out: Path, cfg: DemoSettings, *, device: str | None, progress: bool, log) -> dict:
+    """The demo's work, written into the (temporary) folder ``out``."""
     from spcwarp.atomic import write_text
     from spcwarp.extract import extract
     from spcwarp.figures import comparison_figure, history_figure, lmap_figure
@@ -90,20 +148,13 @@ def run_demo(
     from spcwarp.slopes import predict_brightness
     from spcwarp.truth import score_lmap
 
-    cfg = settings or DemoSettings()
-    if cfg.maps < 1:
-        raise SpcwarpError(f"maps must be >= 1 (got {cfg.maps})")
     dev = resolve_device(device)
     say = log or (lambda *_a, **_k: None)
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     timings = {}
 
     t0 = time.perf_counter()
-    map_side = (2 * cfg.half_size + 1) * cfg.scale
-    spacing = 0.35 * map_side
-    side = int(np.ceil(np.sqrt(cfg.maps)))
-    size = max(200.0, map_side + (side - 1) * spacing + 2.2 * cfg.image_size * cfg.scale * 0.5)
+    _, spacing, side = cfg.layout()
+    size = cfg.terrain_size()
     campaign = Campaign(
         n_images=cfg.images,
         image_size=(cfg.image_size + int((side - 1) * spacing / cfg.scale),) * 2,
@@ -186,6 +237,8 @@ def run_demo(
     )
     timings["total_s"] = time.perf_counter() - t0
     summary = {
+        "format": DEMO_FORMAT,
+        "version": 1,
         "settings": {k: getattr(cfg, k) for k in cfg.__dataclass_fields__},
         "device": dev,
         "scene": {
@@ -198,7 +251,5 @@ def run_demo(
         "maps": results,
         "figures": sorted(p.name for p in out.glob("*.png")),
     }
-    import json
-
-    write_text(out / "demo.json", json.dumps(summary, indent=2) + "\n")
+    write_text(out / "demo.json", jsonsafe.dumps(summary, indent=2) + "\n")
     return summary

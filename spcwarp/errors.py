@@ -33,6 +33,13 @@ class InputFileError(SpcwarpError):
         self.line = line
 
 
+class FieldError(SpcwarpError, KeyError):
+    """A required field (of a sidecar, a scene, a settings mapping) is missing or unknown."""
+
+    def __str__(self) -> str:  # KeyError would quote the message
+        return str(self.args[0]) if self.args else ""
+
+
 class OutputError(SpcwarpError):
     """An output path that spcwarp refuses to write (exists, holds an input, is a link, is locked...)."""
 

@@ -184,7 +184,10 @@ def _hillshade(h: np.ndarray, scale: float, azimuth_deg: float = 315.0, elevatio
 
 
 def _save(fig, path: str | os.PathLike) -> None:
+    """Write ``fig`` as a PNG atomically; the figure is closed also when writing fails."""
     plt = _pyplot()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
+    try:
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=110, format="png")
+    finally:
+        plt.close(fig)

@@ -46,12 +46,14 @@ from dataclasses import dataclass, field
 import numpy as np
 import warp as wp
 
+from spcwarp import jsonsafe
 from spcwarp import shape as shape_module
 from spcwarp.errors import SpcwarpError
 from spcwarp.kernels import gravity as kern
 from spcwarp.polyhedron import G, face_integrals
 from spcwarp.runtime import init, resolve_device
 from spcwarp.shape import ShapeModel, unit_scale
+from spcwarp.validate import bounded, check_bounds
 
 __all__ = [
     "G",
@@ -77,7 +79,7 @@ _GAUSS = (0.21132486540518713, 0.78867513459481287)
 class GravitySettings:
     """Accuracy settings of the cell sum.
 
-    angle : float
+    angle : float, 0.01 .. pi
         Subdivision limit, radians: a (sub)cell whose longer diagonal exceeds ``angle`` times the
         distance from the field point to its centre is split into four. Smaller is more accurate and
         slower near the surface (the error falls roughly as angle^4). Measured with the defaults against
@@ -91,14 +93,25 @@ class GravitySettings:
         subdivision (every cell by the 2 x 2 Gauss rule).
     """
 
-    angle: float = 0.3
-    max_depth: int = 6
+    angle: float = bounded(
+        0.3,
+        lo=0.01,
+        hi=math.pi,
+        doc="subdivision angle limit (smaller: more accurate near the surface, slower)",
+        unit="rad",
+        option="--angle",
+    )
+    max_depth: int = bounded(
+        6,
+        lo=0,
+        hi=kern.MAX_DEPTH,
+        integer=True,
+        doc="deepest subdivision level (0: no subdivision)",
+        option="--max-depth",
+    )
 
     def __post_init__(self) -> None:
-        if not (self.angle > 0 and math.isfinite(self.angle)):
-            raise SpcwarpError(f"subdivision angle must be positive, got {self.angle}")
-        if not (0 <= int(self.max_depth) <= kern.MAX_DEPTH):
-            raise SpcwarpError(f"max_depth must be in 0..{kern.MAX_DEPTH}, got {self.max_depth}")
+        check_bounds(self)
 
 
 @dataclass(frozen=True, eq=False)
@@ -605,7 +618,6 @@ def write_surface_products(
     -------
     list of str, the file names written
     """
-    import json
     from pathlib import Path
 
     import matplotlib
@@ -628,7 +640,7 @@ def write_surface_products(
     )
     np.savetxt(d / "vertices.csv", rows, delimiter=",", header=header, comments="", fmt="%.10g")
     summary = {"format": SURFACE_FORMAT, **(meta or {}), **surface_summary(surface)}
-    (d / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    (d / "summary.json").write_text(jsonsafe.dumps(summary, indent=2) + "\n")
     # Delaunay over (lon, lat) with the points near longitude +-180 repeated one turn over, so the map has
     # no gap at the date line; a vertex at a pole is repeated along the pole's edge of the map
     near = np.abs(lon) > 150.0

@@ -48,6 +48,7 @@ from __future__ import annotations
 import math
 import os
 import re
+import warnings
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -63,6 +64,9 @@ from spcwarp.runtime import init
 
 MAX_DEGREE = 200
 """Highest degree :func:`mesh_coefficients` computes: the exact rule then needs ~10^4 points per triangle."""
+
+MAX_TABLE_DEGREE = 2000
+"""Highest degree :func:`read_shadr` accepts: its five (N + 1)^2 float64 tables then take 160 MB."""
 
 MGAL = 1e-5
 """One milligal in m/s^2."""
@@ -679,14 +683,36 @@ def _integer(value: float, path: str, line: int, name: str) -> int:
     return int(value)
 
 
-def read_shadr(path: str | os.PathLike) -> HarmonicField:
+class TruncatedTableWarning(UserWarning):
+    """A SHADR table read with ``allow_truncated=True`` lacks coefficients (they were set to zero)."""
+
+
+def _missing_text(missing: list[tuple[int, int]], degree: int, order: int, required: int) -> str:
+    first = ", ".join(f"({n}, {m})" for n, m in missing[:3]) + (", ..." if len(missing) > 3 else "")
+    return (
+        f"{len(missing)} of the {required} coefficients of degrees 2..{degree} (order {order}) that the "
+        f"header announces are missing: {first}"
+    )
+
+
+def read_shadr(path: str | os.PathLike, *, allow_truncated: bool = False) -> HarmonicField:
     """Read a gravity field from a PDS SHADR-style text table.
 
     Format: a header line ``R (km), GM (km^3/s^2), sigma GM, degree, order, normalisation state
     (1 = fully normalised, 0 = unnormalised), reference longitude, reference latitude`` (the last two
     optional), then one row per coefficient ``n, m, C, S[, sigma C, sigma S]``, comma or whitespace
-    separated (Fortran ``D`` exponents accepted). Missing coefficients are zero; C_00 = 1 unless given.
-    Unnormalised tables are converted to fully normalised ones.
+    separated (Fortran ``D`` exponents accepted). Degrees 0 and 1 may be left out (C_00 = 1 and the
+    degree-1 terms zero unless given, as many published tables do); every other coefficient the header
+    announces, ``2 <= n <= degree``, ``m <= min(n, order)``, must be present: a table that lacks some
+    (a file cut short, most often) is refused unless ``allow_truncated``, and then they are zero and a
+    :class:`TruncatedTableWarning` says how many. Unnormalised tables are converted to fully normalised
+    ones.
+
+    Parameters
+    ----------
+    path : the table
+    allow_truncated : bool, keyword-only
+        Accept a table with missing coefficients (read as zero, with a warning).
 
     Returns
     -------
@@ -694,7 +720,8 @@ def read_shadr(path: str | os.PathLike) -> HarmonicField:
 
     Raises
     ------
-    InputFileError naming the file and line of a malformed header or row.
+    InputFileError naming the file and line of a malformed header or row, or naming the missing
+    coefficients of a truncated table.
     """
     path = str(path)
     try:
@@ -720,6 +747,10 @@ def read_shadr(path: str | os.PathLike) -> HarmonicField:
         raise InputFileError(path, f"reference radius must be positive, got {radius_km}", header_line + 1)
     if degree < 0 or order < 0 or order > degree:
         raise InputFileError(path, f"bad degree/order {degree}/{order}", header_line + 1)
+    if degree > MAX_TABLE_DEGREE:
+        raise InputFileError(
+            path, f"degree {degree} is above the {MAX_TABLE_DEGREE} that spcwarp reads", header_line + 1
+        )
     if state not in (0, 1):
         raise InputFileError(path, f"normalisation state must be 0 or 1, got {state}", header_line + 1)
     size = degree + 1
@@ -746,6 +777,16 @@ def read_shadr(path: str | os.PathLike) -> HarmonicField:
         c[n, m], s[n, m] = vals[2], vals[3]
         if len(vals) == 6:
             sc[n, m], ss[n, m] = vals[4], vals[5]
+    required = [(n, m) for n in range(2, size) for m in range(min(n, order) + 1)]
+    missing = [(n, m) for n, m in required if not seen[n, m]]
+    if missing:
+        text = _missing_text(missing, degree, order, len(required))
+        if not allow_truncated:
+            raise InputFileError(
+                path,
+                f"truncated table: {text}; pass --allow-truncated (allow_truncated=True) to read them as zero",
+            )
+        warnings.warn(f"{path}: truncated table: {text}; read as zero", TruncatedTableWarning, stacklevel=2)
     if not seen[0, 0]:
         c[0, 0] = 1.0
     if state == 0:
@@ -950,9 +991,11 @@ def write_anomaly_csv(path: str | os.PathLike, amap: AnomalyMap) -> None:
 __all__ = [
     "G",
     "MAX_DEGREE",
+    "MAX_TABLE_DEGREE",
     "MGAL",
     "AnomalyMap",
     "HarmonicField",
+    "TruncatedTableWarning",
     "anomaly_figure",
     "bouguer_anomaly",
     "evaluate_field",

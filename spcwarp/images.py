@@ -44,8 +44,9 @@ import OpenImageIO as oiio
 
 from spcwarp.atomic import atomic_path, write_text
 from spcwarp.camera import Camera
-from spcwarp.errors import InputFileError, SpcwarpError
+from spcwarp.errors import FieldError, InputFileError, SpcwarpError
 from spcwarp.photometry import model_id
+from spcwarp.validate import bounded, check_bounds
 
 SIDECAR_FORMAT = "spcwarp-image"
 """Value of the ``format`` key of every image sidecar."""
@@ -108,46 +109,57 @@ class SensorModel:
     shot noise (Poisson in electrons, on the whole expected signal), read noise (Gaussian, DN rms),
     rounding to integers (when ``bit_depth > 0``), clipping to ``[0, saturation]``.
 
+    Valid ranges are declared on the fields (:func:`spcwarp.validate.bounded`) and checked on
+    construction; the messages name the ``spcwarp scene make`` option that sets each field.
+
     Attributes
     ----------
-    gain : float, DN per unit (albedo x reflectance); default 3000.0
+    gain : float, DN per unit (albedo x reflectance), in [0, 1e9]; default 3000.0
         Lambda: the DN of a surface with a R = 1.
-    background : float, DN; default 20.0
+    background : float, DN, in [0, 1e9]; default 20.0
         Phi >= 0: a uniform offset added to every pixel (scattered light, bias).
-    read_noise : float, DN rms; default 1.0
+    read_noise : float, DN rms, in [0, 1e6]; default 1.0
         Standard deviation of the Gaussian read noise; 0 = none.
-    electrons_per_dn : float, electrons per DN; default 20.0
+    electrons_per_dn : float, electrons per DN, in [0, 1e6]; default 20.0
         Conversion gain for shot noise: a pixel of expected value x DN collects x * electrons_per_dn
         electrons, drawn from a Poisson law. 0 = no shot noise.
-    bit_depth : int; default 12
+    bit_depth : int in [0, 16]; default 12
         Integer output with values 0 .. 2**bit_depth - 1 (stored as uint16, so at most 16);
         0 = a float image (no rounding).
-    saturation : float, DN; default 0.0
+    saturation : float, DN, in [0, 1e12]; default 0.0
         Full-well / saturation level: values are clipped to ``[0, saturation]``. 0 means the default:
         ``2**bit_depth - 1`` for integer images, no upper clip for float images.
-    seed : int; default 0
+    seed : int in [-2**53, 2**53] (stored as a USD int64); default 0
         Seed of the noise generator (the renderer combines it with the image index), so the same
         seed gives identical images.
     """
 
-    gain: float = 3000.0
-    background: float = 20.0
-    read_noise: float = 1.0
-    electrons_per_dn: float = 20.0
-    bit_depth: int = 12
-    saturation: float = 0.0
-    seed: int = 0
+    gain: float = bounded(
+        3000.0, lo=0.0, hi=1e9, doc="DN per unit albedo x reflectance", option="--gain", unit="DN"
+    )
+    background: float = bounded(20.0, lo=0.0, hi=1e9, doc="uniform offset", option="--background", unit="DN")
+    read_noise: float = bounded(1.0, lo=0.0, hi=1e6, doc="read noise", option="--read-noise", unit="DN rms")
+    electrons_per_dn: float = bounded(
+        20.0, lo=0.0, hi=1e6, doc="electrons per DN for shot noise; 0 = none", option="--electrons-per-dn"
+    )
+    bit_depth: int = bounded(
+        12, lo=0, hi=16, integer=True, doc="bits per pixel; 0 = float images", option="--bit-depth"
+    )
+    saturation: float = bounded(
+        0.0, lo=0.0, hi=1e12, doc="clip level; 0 = 2**bit_depth - 1", option="--saturation", unit="DN"
+    )
+    seed: int = bounded(
+        0, lo=-(2**53), hi=2**53, integer=True, doc="sensor noise seed", option="--noise-seed"
+    )
 
     def __post_init__(self) -> None:
         for name in ("gain", "background", "read_noise", "electrons_per_dn", "saturation"):
-            v = float(getattr(self, name))
-            if not math.isfinite(v) or v < 0:
-                raise SpcwarpError(f"sensor field {name!r} must be finite and >= 0, got {v}")
-            object.__setattr__(self, name, v)
-        bd = int(self.bit_depth)
-        if bd != self.bit_depth or not 0 <= bd <= 16:
-            raise SpcwarpError(f"sensor field 'bit_depth' must be an integer 0..16, got {self.bit_depth}")
-        object.__setattr__(self, "bit_depth", bd)
+            if getattr(self, name) is None:
+                raise SpcwarpError(f"sensor field {name!r} must be a number, got None")
+        check_bounds(self)
+        for name in ("gain", "background", "read_noise", "electrons_per_dn", "saturation"):
+            object.__setattr__(self, name, float(getattr(self, name)))
+        object.__setattr__(self, "bit_depth", int(self.bit_depth))
         object.__setattr__(self, "seed", int(self.seed))
 
     @property
@@ -213,7 +225,7 @@ class SensorModel:
         names = {f.name for f in fields(cls)}
         unknown = set(d) - names
         if unknown:
-            raise SpcwarpError(f"unknown sensor field(s) {sorted(unknown)}")
+            raise FieldError(f"unknown sensor field(s) {sorted(unknown)}")
         return cls(**d)
 
 
@@ -297,7 +309,7 @@ class ImageMeta:
         """Inverse of :meth:`to_dict`; raises ``KeyError``/``ValueError`` naming the bad field."""
         for key in ("name", "time_s", "camera", "sun_direction"):
             if key not in d:
-                raise SpcwarpError(f"image metadata field {key!r} missing")
+                raise FieldError(f"image metadata field {key!r} missing")
         return cls(
             name=d["name"],
             time_s=d["time_s"],
@@ -324,6 +336,10 @@ def _oiio_write(path: Path, array: np.ndarray, *, compress: bool = True) -> None
         if out is None:
             raise OSError(f"{path}: OpenImageIO has no writer for this file type: {oiio.geterror()}")
         spec = oiio.ImageSpec(w, h, c, _OIIO_TYPE[arr.dtype])
+        # no timestamp: OpenImageIO writes the current time into TIFF/EXR headers (DateTime, XMP
+        # CreateDate) unless DateTime is set; an empty value omits it, so the same pixels give the
+        # same bytes (renders are reproducible file for file)
+        spec.attribute("DateTime", "")
         if path.suffix.lower() in (".tif", ".tiff", ".exr"):
             spec.attribute("compression", "zip" if compress else "none")
         ok = out.open(str(tmp), spec) and out.write_image(arr)
@@ -351,6 +367,27 @@ def _oiio_read(path: Path) -> np.ndarray:
     if data.ndim == 2:
         data = data[:, :, None]
     return data
+
+
+def is_plain_name(name: object) -> bool:
+    """True when ``name`` is a bare file name: a non-empty string without a folder part.
+
+    Sidecars name their image and truth files relative to their own folder; a name that is absolute
+    or holds a path separator, ``.`` or ``..`` (a path outside that folder) is never trusted.
+    """
+    if not isinstance(name, str) or name in ("", ".", "..") or "\x00" in name:
+        return False
+    if "/" in name or "\\" in name or os.sep in name or (os.altsep and os.altsep in name):
+        return False
+    return not os.path.isabs(name)
+
+
+def _plain(name: object, sidecar: Path, what: str) -> str:
+    if not is_plain_name(name):
+        raise InputFileError(
+            str(sidecar), f"{what} {name!r} is not a plain file name in the sidecar's folder; not reading it"
+        )
+    return str(name)
 
 
 def sidecar_path(image_path: str | os.PathLike) -> Path:
@@ -475,6 +512,12 @@ def _read_sidecar(path: Path) -> dict:
     for key in ("image", "dtype", "shape", "meta"):
         if key not in side:
             raise InputFileError(str(sp), f"field {key!r} missing")
+    _plain(side["image"], sp, "image file")
+    truth = side.get("truth", {})
+    if not isinstance(truth, dict):
+        raise InputFileError(str(sp), "field 'truth' must be an object")
+    for name, entry in truth.items():
+        _plain(entry.get("file") if isinstance(entry, dict) else None, sp, f"truth layer {name!r} file")
     return side
 
 

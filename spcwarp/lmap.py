@@ -46,6 +46,7 @@ from typing import Any
 import numpy as np
 import warp as wp
 
+from spcwarp import jsonsafe
 from spcwarp.atomic import atomic_path
 from spcwarp.errors import InputFileError, SpcwarpError
 from spcwarp.kernels import lmap as klmap
@@ -261,10 +262,16 @@ class LMap:
         }
 
     def save(self, path: str | os.PathLike) -> Path:
-        """Write the map to ``path`` (``.npz`` format above), atomically. Returns the path."""
+        """Write the map to ``path`` (``.npz`` format above), atomically. Returns the path.
+
+        The header is strict JSON: a non-finite number in the metadata (a residual of a failed
+        iteration) is written as ``null`` and its key listed under ``"nonfinite"``
+        (:func:`spcwarp.jsonsafe.dumps`). Commands write to the temporary of
+        :func:`spcwarp.atomic.output_file`, which checks and locks the user's path first.
+        """
         path = Path(path)
         arrays = {
-            "header": np.array(json.dumps(self.header())),
+            "header": np.array(jsonsafe.dumps(self.header())),
             "heights": self.heights,
             "albedo": self.albedo,
             "valid": self.valid,

@@ -34,6 +34,7 @@ from spcwarp.extract import (
 from spcwarp.integrate import integrate_heights
 from spcwarp.lmap import LMap, MapSurface, ShapeBVH, cast_heights
 from spcwarp.runtime import init, resolve_device
+from spcwarp.validate import bounded, check_bounds
 
 # ---------------------------------------------------------------------------------------------------
 # settings and history
@@ -44,9 +45,11 @@ from spcwarp.runtime import init, resolve_device
 class MappingSettings:
     """Settings of the outer L-map iteration.
 
+    Numeric fields carry their valid ranges (:func:`spcwarp.validate.bounded`, checked on creation).
+
     Attributes
     ----------
-    max_iterations : int
+    max_iterations : int, 1 .. 1000
         Upper bound on outer iterations (extract -> solve -> integrate).
     height_tolerance : float, map pixels
         Stop once the RMS height change of an iteration, sqrt(mean(dh^2)) / s over the map, is below
@@ -91,36 +94,34 @@ class MappingSettings:
         Extraction settings handed to :func:`spcwarp.extract.extract` (None: its defaults).
     """
 
-    max_iterations: int = 8
-    height_tolerance: float = 0.01
+    max_iterations: int = bounded(
+        8, lo=1, hi=1000, integer=True, doc="maximum outer iterations", option="--iterations"
+    )
+    height_tolerance: float = bounded(0.01, lo=0.0, lo_open=True, hi=1e6, doc="height tolerance", unit="s")
     integration: str = "multigrid"
-    integration_tolerance: float = 1e-4
-    integration_max_sweeps: int = 20000
-    constraint_weight: float = 1e-3
-    constraint_sigma: float | None = None
-    slope_sigma: float = 0.02
-    gain_rounds: int = 3
-    solve_iterations: int = 20
+    integration_tolerance: float = bounded(1e-4, lo=0.0, lo_open=True, hi=1.0)
+    integration_max_sweeps: int = bounded(20000, lo=1, hi=10_000_000, integer=True)
+    constraint_weight: float = bounded(1e-3, lo=0.0, hi=1e12)
+    constraint_sigma: float | None = bounded(
+        None,
+        lo=0.0,
+        lo_open=True,
+        hi=1e9,
+        doc="uncertainty of the constraining heights (sets w_c; default: w_c = 1e-3)",
+        unit="m",
+    )
+    slope_sigma: float = bounded(0.02, lo=0.0, lo_open=True, hi=1e3)
+    gain_rounds: int = bounded(3, lo=1, hi=1000, integer=True)
+    solve_iterations: int = bounded(20, lo=1, hi=10000, integer=True)
     fit_background: bool = False
-    sigma_floor: float = 1.0
+    sigma_floor: float = bounded(1.0, lo=0.0, lo_open=True, hi=1e12, unit="DN")
     selection: object | None = None
     extraction: object | None = None
 
     def __post_init__(self) -> None:
-        if int(self.max_iterations) < 1:
-            raise SpcwarpError(f"max_iterations must be >= 1 (got {self.max_iterations})")
-        if not self.height_tolerance > 0:
-            raise SpcwarpError(f"height_tolerance must be positive (got {self.height_tolerance})")
+        check_bounds(self)
         if self.integration not in ("multigrid", "jacobi"):
             raise SpcwarpError(f"integration must be 'multigrid' or 'jacobi' (got {self.integration!r})")
-        if not self.constraint_weight >= 0:
-            raise SpcwarpError(f"constraint_weight must be >= 0 (got {self.constraint_weight})")
-        if self.constraint_sigma is not None and not self.constraint_sigma > 0:
-            raise SpcwarpError(f"constraint_sigma must be positive metres (got {self.constraint_sigma})")
-        if not self.sigma_floor > 0:
-            raise SpcwarpError(f"sigma_floor must be positive DN (got {self.sigma_floor})")
-        if int(self.gain_rounds) < 1 or int(self.solve_iterations) < 1:
-            raise SpcwarpError("gain_rounds and solve_iterations must be >= 1")
 
     def w_c(self, scale: float) -> float:
         """The constraint weight w_c of Eq. 5 for a map of ``scale`` metres per pixel."""
@@ -711,6 +712,89 @@ def _initial_gain(
     return np.asarray(gain, np.float64)
 
 
+def read_campaign_images(
+    images_dir: str | os.PathLike,
+    *,
+    skip_bad: bool = False,
+    warn: Callable[[str], None] | None = None,
+) -> tuple[list[tuple[np.ndarray, Any]], list[str]]:
+    """Every image of a rendered folder with its sidecar, sorted by (time, name); bad sidecars are errors.
+
+    Each ``*.json`` in the folder is read: one that is not valid JSON (empty, truncated, binary) or a
+    spcwarp image sidecar (``"format": "spcwarp-image"``) whose image cannot be read is an error naming
+    the file, unless ``skip_bad``: then it is left out, reported through ``warn`` and counted. Valid
+    JSON files of another kind (the campaign's ``manifest.json``) and spcwarp temporaries are not
+    sidecars and are passed over.
+
+    Parameters
+    ----------
+    images_dir : folder written by the renderer
+    skip_bad : bool, keyword-only
+        Leave out bad sidecars instead of failing.
+    warn : callable, keyword-only
+        Receives one line per sidecar left out.
+
+    Returns
+    -------
+    images : list of (image (H, W) float64, ImageMeta)
+    skipped : list of str, the sidecars left out
+
+    Raises
+    ------
+    InputFileError
+        For a bad sidecar (without ``skip_bad``), a folder that is not one, or one without images.
+    """
+    import json
+    from pathlib import Path
+
+    from spcwarp.atomic import is_temporary
+    from spcwarp.errors import InputFileError
+    from spcwarp.images import SIDECAR_FORMAT, read_image
+
+    d = Path(images_dir)
+    if not d.is_dir():
+        raise InputFileError(str(d), "not a directory")
+    items: list[tuple[np.ndarray, Any]] = []
+    skipped: list[str] = []
+
+    def bad(path: Path, why: str) -> None:
+        if not skip_bad:
+            raise InputFileError(
+                str(path), f"{why}; fix or remove it, or give --skip-bad to leave bad sidecars out"
+            )
+        skipped.append(str(path))
+        if warn is not None:
+            warn(f"{path}: {why}; skipped (--skip-bad)")
+
+    for sp in sorted(d.glob("*.json")):
+        if is_temporary(sp.name) or not sp.is_file():
+            continue
+        try:
+            side = json.loads(sp.read_bytes().decode("utf-8"))
+        except UnicodeDecodeError:
+            bad(sp, "not a text (UTF-8) JSON file")
+            continue
+        except json.JSONDecodeError as exc:
+            bad(sp, f"not valid JSON ({exc.msg} at line {exc.lineno} column {exc.colno})")
+            continue
+        if not isinstance(side, dict) or side.get("format") != SIDECAR_FORMAT:
+            continue
+        try:
+            items.append(read_image(sp))
+        except SpcwarpError as exc:
+            if not skip_bad:
+                raise SpcwarpError(f"{exc}; give --skip-bad to leave bad sidecars out") from None
+            bad(sp, f"cannot read it or its image ({exc})")
+        except OSError as exc:
+            if not skip_bad:
+                raise
+            bad(sp, f"cannot read it or its image ({exc})")
+    if not items:
+        raise InputFileError(str(d), "no spcwarp images (NAME.EXT with a NAME.json sidecar) found")
+    items.sort(key=lambda im: (im[1].time_s, im[1].name))
+    return items, skipped
+
+
 def build_lmap_from_campaign(
     scene_path: str | os.PathLike,
     images_dir: str | os.PathLike,
@@ -722,6 +806,8 @@ def build_lmap_from_campaign(
     settings: MappingSettings | None = None,
     device: str | None = None,
     progress: bool = False,
+    skip_bad: bool = False,
+    warn: Callable[[str], None] | None = None,
 ) -> tuple[LMap, History, dict]:
     """One L-map from files: a scene (for its global shape) and a folder of rendered images.
 
@@ -729,7 +815,8 @@ def build_lmap_from_campaign(
     constraining shape (h_c by rays along -u3) and the occluder outside the map; the full-resolution
     body is not used. The map is created on the smoothed shape at the surface point closest to
     ``center`` (:func:`spcwarp.lmap.create_lmap`); the images and their geometry come from the
-    sidecars in ``images_dir`` (:func:`spcwarp.images.read_campaign`).
+    sidecars in ``images_dir`` (:func:`read_campaign_images`: a sidecar that cannot be read is an
+    error, or with ``skip_bad`` left out and counted).
 
     Parameters
     ----------
@@ -740,18 +827,20 @@ def build_lmap_from_campaign(
     half_size : int, Q
     smooth_resolution : float, metres (default 8 s)
     settings, device, progress : see :func:`build_lmap`
+    skip_bad, warn : see :func:`read_campaign_images`
 
     Returns
     -------
-    lmap, history, info (dict: ``scale_m``, ``smooth_resolution_m``, ``images`` total)
+    lmap, history, info (dict: ``scale_m``, ``smooth_resolution_m``, ``images`` total,
+    ``skipped_sidecars`` count and ``skipped_sidecar_files``); the map's metadata records the
+    skipped sidecars too.
     """
     from spcwarp.errors import SpcwarpError
-    from spcwarp.images import read_campaign
     from spcwarp.lmap import create_lmap
     from spcwarp.scenefile import BodyMesh, read_scene
 
     scene = read_scene(scene_path)
-    images = read_campaign(images_dir)
+    images, skipped = read_campaign_images(images_dir, skip_bad=skip_bad, warn=warn)
     center = np.asarray(center, dtype=np.float64).reshape(3)
     if scale is None:
         gsd = [np.linalg.norm(m.camera.position - center) * m.camera.ifov for _, m in images]
@@ -767,7 +856,21 @@ def build_lmap_from_campaign(
         raise SpcwarpError(f"--center {center.tolist()}: {exc}") from exc
     lmap, history = build_lmap(lm0, images, smooth, settings=settings, device=device, progress=progress)
     meta = dict(lmap.metadata)
-    meta.update({"scene": str(scene_path), "images_dir": str(images_dir), "smooth_resolution_m": res})
+    meta.update(
+        {
+            "scene": str(scene_path),
+            "images_dir": str(images_dir),
+            "smooth_resolution_m": res,
+            "skipped_sidecars": len(skipped),
+            "skipped_sidecar_files": skipped,
+        }
+    )
     lmap = lmap.replace(metadata=meta)
-    info = {"scale_m": float(scale), "smooth_resolution_m": res, "images": len(images)}
+    info = {
+        "scale_m": float(scale),
+        "smooth_resolution_m": res,
+        "images": len(images),
+        "skipped_sidecars": len(skipped),
+        "skipped_sidecar_files": skipped,
+    }
     return lmap, history, info

@@ -43,10 +43,14 @@ is that of the body's size (SPEC.md section 11), not of its distance from any ot
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
+import secrets
 import shutil
+import signal
+import threading
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -54,14 +58,23 @@ from pathlib import Path
 import numpy as np
 import warp as wp
 
-from spcwarp.atomic import write_text
+from spcwarp.atomic import (
+    PARTIAL_TAG,
+    OutputLock,
+    check_output,
+    read_marker,
+    remove_stray_temporaries,
+    replace_directory,
+    write_text,
+)
 from spcwarp.camera import Camera
-from spcwarp.errors import SpcwarpError
-from spcwarp.images import ImageMeta, SensorModel, sidecar_path, write_image
+from spcwarp.errors import OutputError, SpcwarpError
+from spcwarp.images import ImageMeta, SensorModel, is_plain_name, sidecar_path, write_image
 from spcwarp.kernels import render as krender
 from spcwarp.photometry import model_id
 from spcwarp.runtime import init, resolve_device
 from spcwarp.sensor import apply_sensor_device, image_seed
+from spcwarp.validate import bounded, check_bounds
 
 __all__ = [
     "DISK_TRUTH_LAYERS",
@@ -95,8 +108,15 @@ available in memory and can be requested with ``RenderSettings.truth_layers``)."
 MANIFEST_NAME = "manifest.json"
 """File written last into a campaign directory; its presence marks the directory as complete."""
 
+CAMPAIGN_FORMAT = "spcwarp-campaign"
+"""The ``format`` of a campaign's manifest: the marker that makes a folder an earlier spcwarp campaign,
+the only kind of folder ``render --overwrite`` replaces."""
+
 STATE_NAME = "render-state.json"
 """File written first into a campaign's partial directory: what is being rendered, checked by resume."""
+
+STATE_FORMAT = "spcwarp-render-state"
+"""The ``format`` of :data:`STATE_NAME`: marks a partial directory as spcwarp's own."""
 
 
 @dataclass(frozen=True)
@@ -105,16 +125,17 @@ class RenderSettings:
 
     Attributes
     ----------
-    samples : int >= 1; default 1
+    samples : int in [1, 16]; default 1
         Sub-pixel rays per pixel along each axis: ``samples**2`` stratified rays per pixel
-        (antialiasing); the truth layers always come from the pixel-centre ray.
+        (antialiasing); the truth layers always come from the pixel-centre ray. The bound keeps a
+        frame's work within ``256`` rays per pixel.
     shading : ``"flat"`` or ``"smooth"``; default ``"flat"``
         Shading normal: the hit facet's geometric normal (flat, the exact geometry of the mesh), or the
         barycentric interpolation of area-weighted vertex normals (smooth; visibility and shadow rays
         still use the facet geometry, so the terminator can show facet steps).
     shadows : bool; default True
         Cast shadow rays; False lights every point facing the Sun.
-    shadow_offset : float >= 0; default 1e-3
+    shadow_offset : float in [0, 1]; default 1e-3
         The shadow ray starts at the hit point lifted along the facet normal by
         ``shadow_offset * h + 32 eps |P|``, ``h = sqrt(2 area)`` of the hit triangle, ``eps`` the float32
         epsilon and ``|P|`` the distance from the model origin.
@@ -126,22 +147,27 @@ class RenderSettings:
         Truth layers :func:`render_campaign` writes to disk (names of the ``RenderedImage.truth`` keys).
     """
 
-    samples: int = 1
+    samples: int = bounded(
+        1, lo=1, hi=16, integer=True, doc="N x N stratified rays per pixel", option="--samples"
+    )
     shading: str = "flat"
     shadows: bool = True
-    shadow_offset: float = 1.0e-3
+    shadow_offset: float = bounded(
+        1.0e-3,
+        lo=0.0,
+        hi=1.0,
+        doc="shadow-ray start lift, in triangle sizes",
+        option="render setting 'shadow_offset'",
+    )
     noise: bool = True
     require_hit: bool = True
     truth_layers: tuple[str, ...] = DISK_TRUTH_LAYERS
 
     def __post_init__(self) -> None:
-        if int(self.samples) != self.samples or int(self.samples) < 1:
-            raise SpcwarpError(f"render setting 'samples' must be an integer >= 1, got {self.samples}")
+        check_bounds(self)
         object.__setattr__(self, "samples", int(self.samples))
         if self.shading not in ("flat", "smooth"):
             raise SpcwarpError(f"render setting 'shading' must be 'flat' or 'smooth', got {self.shading!r}")
-        if not (float(self.shadow_offset) >= 0.0):
-            raise SpcwarpError(f"render setting 'shadow_offset' must be >= 0, got {self.shadow_offset}")
         object.__setattr__(self, "shadow_offset", float(self.shadow_offset))
         layers = tuple(self.truth_layers)
         unknown = [n for n in layers if n not in _ALL_TRUTH]
@@ -475,11 +501,13 @@ def parse_frames(spec: str | Iterable[int] | None, n_views: int) -> list[int]:
     """Frame indices from ``"0,2,5-9"`` (inclusive ranges) or an iterable of ints; None = all.
 
     Raises ``ValueError`` naming a bad item or an index outside ``0 .. n_views - 1``. Duplicates are removed,
-    order is ascending.
+    order is ascending. A range's ends are checked against ``n_views`` before it is expanded, so
+    ``"0-999999999"`` is an error at once, not a billion-item list.
     """
     if spec is None:
         return list(range(n_views))
     items: list[int] = []
+    bad: list[int] = []
     if isinstance(spec, str):
         for part in spec.split(","):
             part = part.strip()
@@ -491,6 +519,10 @@ def parse_frames(spec: str | Iterable[int] | None, n_views: int) -> list[int]:
                     lo, hi = int(a), int(b)
                     if hi < lo:
                         raise ValueError
+                    ends = [v for v in (lo, hi) if not 0 <= v < n_views]
+                    if ends:  # never expand a range that leaves the scene
+                        bad.extend(ends)
+                        continue
                     items.extend(range(lo, hi + 1))
                 else:
                     items.append(int(part))
@@ -498,7 +530,7 @@ def parse_frames(spec: str | Iterable[int] | None, n_views: int) -> list[int]:
                 raise SpcwarpError(f"bad frame list item {part!r} in {spec!r} (use e.g. 0,2,5-9)") from None
     else:
         items = [int(i) for i in spec]
-    bad = [i for i in items if not 0 <= i < n_views]
+    bad += [i for i in items if not 0 <= i < n_views]
     if bad:
         raise SpcwarpError(
             f"frame(s) {sorted(set(bad))} out of range: the scene has {n_views} views (0..{n_views - 1})"
@@ -585,32 +617,69 @@ def _stored_image(r: RenderedImage, ext: str) -> np.ndarray:
     return r.dn
 
 
-def _frame_complete(directory: Path, name: str, ext: str) -> bool:
-    """True when image ``name`` in ``directory`` is completely written (sidecar last, all its files exist)."""
+def _read_json(path: Path) -> dict | None:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError, UnicodeDecodeError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
+def _frame_complete(
+    directory: Path,
+    name: str,
+    ext: str,
+    layers: Sequence[str] = (),
+    frame: int | None = None,
+) -> bool:
+    """True when image ``name`` in ``directory`` is completely written: its sidecar (written last) exists,
+    names this image, lists every truth layer in ``layers`` (and, given ``frame``, that frame index), and
+    every file it names exists *in* ``directory``.
+
+    A sidecar is not trusted with paths: a file name that is absolute or has a folder part (``/``,
+    ``..``) never counts as present, so such a frame is incomplete (and re-rendered by resume).
+    """
     img = directory / f"{name}{ext}"
     sp = sidecar_path(img)
-    if not (img.is_file() and sp.is_file()):
+    if not (img.is_file() and not img.is_symlink() and sp.is_file() and not sp.is_symlink()):
         return False
-    try:
-        side = json.loads(sp.read_text())
-    except (OSError, json.JSONDecodeError, UnicodeDecodeError):
+    side = _read_json(sp)
+    if side is None or side.get("image") != img.name:
         return False
-    if side.get("image") != img.name:
+    truth = side.get("truth", {})
+    if not isinstance(truth, dict) or any(k not in truth for k in layers):
         return False
-    return all((directory / e.get("file", "")).is_file() for e in side.get("truth", {}).values())
+    if frame is not None:
+        try:
+            if int(side["meta"]["extra"]["frame"]) != int(frame):
+                return False
+        except (KeyError, TypeError, ValueError):
+            return False
+    for entry in truth.values():
+        f = entry.get("file") if isinstance(entry, dict) else None
+        if not is_plain_name(f):
+            return False
+        p = directory / f
+        if not p.is_file() or p.is_symlink():
+            return False
+    return True
 
 
-def _complete_frames(directory: Path, ext: str) -> list[tuple[int, str]]:
+def _complete_frames(directory: Path, ext: str, layers: Sequence[str] = ()) -> list[tuple[int, str]]:
     """(frame index, image file name) of every complete image in ``directory``, by frame."""
     done = []
     for sp in directory.glob("*.json"):
+        side = _read_json(sp)
+        if side is None:
+            continue
         try:
-            side = json.loads(sp.read_text())
             frame = int(side["meta"]["extra"]["frame"])
             name = str(side["image"])
-        except (OSError, ValueError, KeyError, TypeError):
+        except (KeyError, TypeError, ValueError):
             continue
-        if name.endswith(ext) and _frame_complete(directory, name[: -len(ext)], ext):
+        if not is_plain_name(name) or not name.endswith(ext):
+            continue
+        if _frame_complete(directory, name[: -len(ext)], ext, layers, frame):
             done.append((frame, name))
     return sorted(done)
 
@@ -624,9 +693,100 @@ def _file_digest(path: Path) -> str:
 
 
 def partial_directory(out_dir: str | os.PathLike) -> Path:
-    """The hidden sibling ``.NAME.partial`` a campaign is rendered into before it is renamed to ``NAME``."""
-    p = Path(out_dir).resolve()
+    """The hidden sibling ``.NAME.partial`` a campaign is rendered into before it is renamed to ``NAME``.
+
+    The path is made absolute without following links (a linked output is refused anyway).
+    """
+    p = Path(os.path.abspath(os.fspath(out_dir)))
     return p.parent / f".{p.name}.partial"
+
+
+def _check_partial(part: Path, out: Path, scene_path: Path) -> None:
+    """Refuse a partial folder that spcwarp did not make (a link, a file, a folder without our state)."""
+    if os.path.islink(part):
+        raise OutputError(f"{part}: is a symbolic link; spcwarp does not render through links (--out {out})")
+    if not part.exists():
+        return
+    if not part.is_dir():
+        raise OutputError(f"{part}: exists and is not a folder; move it away to render --out {out}")
+    if any(part.iterdir()) and read_marker(part, STATE_NAME) != STATE_FORMAT:
+        raise OutputError(
+            f"{part}: exists and is not a spcwarp partial render (no {STATE_NAME}); "
+            f"move it away to render --out {out}"
+        )
+    real_part = Path(os.path.realpath(part))
+    real_scene = Path(os.path.realpath(scene_path))
+    if real_scene == real_part or real_part in real_scene.parents:
+        raise OutputError(f"{part}: holds the input {scene_path}; move the scene out of it (--out {out})")
+
+
+def _link_or_copy(src: str, dst: str) -> None:
+    """Hard-link ``src`` to ``dst`` (the original file is never modified: spcwarp replaces files by
+    rename), or copy it where the file system has no hard links."""
+    try:
+        os.link(src, dst, follow_symlinks=False)
+    except OSError:
+        shutil.copy2(src, dst, follow_symlinks=False)
+
+
+def _aside(path: Path) -> Path:
+    """A stray-temporary name beside ``path`` (``.NAME.XXXXXXXX.spcwarp-partial``): what a killed run
+    leaves under it is deleted by the next run on the same output."""
+    stem = path.name[1:-8] if path.name.startswith(".") and path.name.endswith(".partial") else path.name
+    return path.parent / f".{stem}.{secrets.token_hex(4)}{PARTIAL_TAG}"
+
+
+def _discard(part: Path) -> None:
+    """Delete the partial folder ``part`` (ours): renamed aside first, so a kill half-way leaves only a
+    stray temporary, never a half-deleted partial folder. Links inside are removed, not followed."""
+    if not part.is_dir() or part.is_symlink():
+        return
+    gone = _aside(part)
+    os.replace(part, gone)
+    shutil.rmtree(gone, ignore_errors=True)
+
+
+def _clone_campaign(out: Path, part: Path) -> None:
+    """Start a resume of the finished campaign ``out`` in ``part``; ``out`` itself stays untouched.
+
+    The copy (hard links) is made under a stray-temporary name and renamed to ``part`` when complete.
+    """
+    tmp = _aside(part)
+    try:
+        shutil.copytree(out, tmp, symlinks=True, copy_function=_link_or_copy)
+        (tmp / MANIFEST_NAME).unlink(missing_ok=True)
+        os.replace(tmp, part)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def _remove_frame_files(part: Path, names: Iterable[str], ext: str) -> None:
+    """Delete the files of frames ``names`` in ``part`` (``NAME.EXT``, ``NAME.json``, ``NAME.truth.*``):
+    what an incomplete attempt left. Only files named after those views are touched."""
+    names = {n for n in names if "." not in n}
+    if not names:
+        return
+    for entry in part.iterdir():
+        base, dot, rest = entry.name.partition(".")
+        if base not in names or not dot:
+            continue
+        if rest in (ext[1:], "json") or rest.startswith("truth."):
+            if entry.is_symlink() or entry.is_file():
+                entry.unlink(missing_ok=True)
+
+
+@contextlib.contextmanager
+def _signals_deferred() -> Iterator[None]:
+    """Hold SIGINT/SIGTERM back (delivered after the block) while a folder is being swapped into place."""
+    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def render_campaign(
@@ -644,18 +804,29 @@ def render_campaign(
     """Render a USD campaign to a directory of images, sidecars and truth layers.
 
     Output layout (:mod:`spcwarp.images`): per view ``NAME.EXT`` + ``NAME.json`` + ``NAME.truth.LAYER.*``,
-    and ``manifest.json`` (scene, its SHA-256, frames, images, settings) written last.
+    and ``manifest.json`` (``"format": "spcwarp-campaign"``, scene, its SHA-256, frames, images,
+    settings) written last.
+
+    Ownership (``docs/cli.md``): ``out_dir`` is checked before any work
+    (:func:`spcwarp.atomic.check_output`): it may not be a symbolic link, a file, ``.``, the working
+    directory or an ancestor of it, or a folder holding the scene; an existing non-empty folder is
+    replaced (``overwrite``) or continued (``resume``) only when it is an earlier campaign (its manifest
+    has ``"format": "spcwarp-campaign"``). An exclusive lock (:class:`spcwarp.atomic.OutputLock`) on
+    ``out_dir`` is held for the whole run, so a second render of the same output is refused.
 
     Completeness and resume: the campaign is rendered into the hidden sibling ``.OUT.partial`` (see
     :func:`partial_directory`), which starts with ``render-state.json`` (scene path and SHA-256, settings,
     format). Each frame's files are written atomically, its sidecar last, so a frame is complete exactly
-    when its sidecar and every file it names exist. When all frames are done the manifest is written and
-    the directory is renamed to ``OUT``: a directory named ``OUT`` is always complete. A failed run leaves
-    only ``.OUT.partial`` (never ``OUT``); an input error (bad frame, camera that sees nothing, unknown model)
-    removes it, any other interruption keeps it for ``resume=True``, which re-renders only the frames not
-    complete, after checking the state file matches (same scene contents, settings and format; the scene
-    file may have moved). Resuming
-    onto a complete ``OUT`` renders only frames it lacks.
+    when its sidecar and every file it names exist in the folder. When every *requested* frame is
+    complete, the manifest (the requested frames plus those completed by earlier runs) is written and the
+    directory is swapped into place with :func:`spcwarp.atomic.replace_directory` (an earlier ``OUT`` is
+    removed only after the new one is in place): a directory named ``OUT`` is always complete. A failed
+    run leaves at most ``.OUT.partial`` (never ``OUT``): an input error (bad frame, camera that sees
+    nothing, unknown model) removes it, any other interruption (SIGINT, SIGTERM) keeps its finished frames
+    for ``resume=True``, which re-renders only the frames not complete, after checking the state file
+    matches (same scene contents, settings and format; the scene file may have moved). Resume and the
+    final rename delete stray temporaries that a killed run left. Resuming onto a complete ``OUT``
+    renders only frames it lacks, in a hard-linked copy, so ``OUT`` is untouched until the end.
 
     Parameters
     ----------
@@ -666,22 +837,59 @@ def render_campaign(
     device : str, optional; Warp device
     format : ``"png"`` (16-bit DN), ``"tiff"`` (DN dtype), ``"exr"`` (float32 DN) or ``"fits"``
     resume : bool; continue an interrupted or extend a finished campaign (see above)
-    overwrite : bool; replace an existing ``out_dir`` (otherwise an existing one is an error unless resuming)
+    overwrite : bool; replace an existing campaign ``out_dir`` (otherwise an existing one is an error
+        unless resuming)
     progress : bool; tqdm progress bar
 
     Returns
     -------
     Path of the finished directory.
-    """
-    from spcwarp.scenefile import read_scene
 
+    Raises
+    ------
+    OutputError
+        For an output path it refuses (see above) or one that another process is rendering.
+    SpcwarpError
+        For bad input (scene, frames, format).
+    """
     settings = settings or RenderSettings()
     fmt = str(format).lower().lstrip(".")
     if fmt not in _FORMATS:
         raise SpcwarpError(f"unknown image format {format!r}; use one of png, tiff, exr, fits")
     ext = _FORMATS[fmt]
     scene_path = Path(scene_path)
-    out = Path(out_dir).resolve()
+    check = dict(
+        inputs=[scene_path],
+        overwrite=overwrite,
+        directory=True,
+        marker=MANIFEST_NAME,
+        kind=CAMPAIGN_FORMAT,
+        resume=resume,
+    )
+    out = check_output(out_dir, **check)
+    part = partial_directory(out)
+    with OutputLock(out):
+        # under the lock: what a killed run left beside the output, then the same checks again
+        remove_stray_temporaries(out.parent, stem=out.name)
+        check_output(out_dir, **check)
+        _check_partial(part, out, scene_path)
+        return _render_locked(scene_path, out, part, frames, settings, device, ext, resume, progress)
+
+
+def _render_locked(
+    scene_path: Path,
+    out: Path,
+    part: Path,
+    frames,
+    settings: RenderSettings,
+    device: str | None,
+    ext: str,
+    resume: bool,
+    progress: bool,
+) -> Path:
+    from spcwarp.scenefile import read_scene
+    from spcwarp.scenegen import MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE
+
     device = resolve_device(device)
     # -- validate everything that can be validated before anything is written -------------------
     scene = read_scene(scene_path)
@@ -695,54 +903,55 @@ def render_campaign(
                 f"frame {i}: png stores integer DN only and this sensor has bit_depth 0 (float DN): "
                 "use --format tiff, exr or fits"
             )
+        cam = views[i].camera
+        if max(cam.width, cam.height) > MAX_IMAGE_SIDE or cam.width * cam.height > MAX_IMAGE_PIXELS:
+            raise SpcwarpError(
+                f"frame {i}: image of {cam.width} x {cam.height} pixels is too large to render "
+                f"(at most {MAX_IMAGE_SIDE} per side and {MAX_IMAGE_PIXELS} pixels)"
+            )
     names = [_view_name(views[i], i) for i in idx]
+    unsafe = [n for n in names if not is_plain_name(f"{n}{ext}") or n.startswith(".")]
+    if unsafe:
+        raise SpcwarpError(
+            f"{scene_path}: view name {unsafe[0]!r} cannot be a file name in the output folder"
+        )
     if len(set(names)) != len(names):
         raise SpcwarpError(f"{scene_path}: views have duplicate names; cannot write them into one directory")
-    if out.exists() and not out.is_dir():
-        raise SpcwarpError(f"{out}: exists and is not a directory")
-    complete_out = out.is_dir() and (out / MANIFEST_NAME).is_file()
-    if out.exists() and any(out.iterdir()) and not (resume or overwrite):
-        raise SpcwarpError(
-            f"{out}: output directory exists; use --resume to continue it or --overwrite to replace it"
-        )
-    if out.exists() and resume and not complete_out and any(out.iterdir()):
-        raise SpcwarpError(
-            f"{out}: exists but is not a spcwarp campaign (no {MANIFEST_NAME}); not resuming into it"
-        )
+    layers = tuple(settings.truth_layers)
     state = {
-        "format": "spcwarp-render-state",
+        "format": STATE_FORMAT,
         "version": 1,
         "scene": str(scene_path.resolve()),
         "scene_sha256": _file_digest(scene_path),
         "image_format": ext,
         "settings": settings.to_dict(),
     }
-    part = partial_directory(out)
+    complete_out = out.is_dir() and read_marker(out, MANIFEST_NAME) == CAMPAIGN_FORMAT
+    if part.is_dir() and not part.is_symlink() and not any(part.iterdir()):
+        part.rmdir()  # killed between creating it and writing the state: nothing to keep
+    src = None
     if resume:
         src = part if part.is_dir() else (out if complete_out else None)
         if src is not None:
             st_path = src / STATE_NAME
-            try:
-                old = json.loads(st_path.read_text())
-            except (OSError, json.JSONDecodeError):
-                old = None
+            old = _read_json(st_path)
             same = isinstance(old, dict) and all(old.get(k) == v for k, v in state.items() if k != "scene")
             if not same:
                 raise SpcwarpError(
                     f"{src}: cannot resume: it was rendered from a different scene file, settings or format "
                     f"(compare {st_path}); rerun without --resume (with --overwrite)"
                 )
-            if src is out:
-                if part.exists():
-                    shutil.rmtree(part)
-                os.replace(out, part)
-                (part / MANIFEST_NAME).unlink(missing_ok=True)
     elif part.exists():
-        shutil.rmtree(part)
+        _discard(part)  # checked to be ours (_check_partial)
+    created = not part.exists()
+    if src is out:
+        _clone_campaign(out, part)
     part.mkdir(parents=True, exist_ok=True)
+    remove_stray_temporaries(part)
     write_text(part / STATE_NAME, json.dumps(state, indent=1) + "\n")
-    todo = [(i, n) for i, n in zip(idx, names, strict=True) if not (resume and _frame_complete(part, n, ext))]
+    todo = [(i, n) for i, n in zip(idx, names, strict=True) if not _frame_complete(part, n, ext, layers, i)]
     try:
+        _remove_frame_files(part, [n for _, n in todo], ext)  # what an earlier attempt left of them
         model = MeshModel.from_body(scene.body, device=device)
         bar = _progress(len(idx), progress, f"render {scene_path.name}")
         bar.update(len(idx) - len(todo))
@@ -756,23 +965,42 @@ def render_campaign(
                 bar.update(1)
         finally:
             bar.close()
-    except (SpcwarpError, ValueError):
-        if not resume:  # a resumed run keeps the frames it had (the directory is hidden and incomplete)
-            shutil.rmtree(part, ignore_errors=True)
+        # -- the final rename needs every requested frame --------------------------------------
+        missing = [n for i, n in zip(idx, names, strict=True) if not _frame_complete(part, n, ext, layers, i)]
+        if missing:
+            raise OutputError(
+                f"{part}: frame(s) {', '.join(missing)} incomplete after rendering (files removed meanwhile?); "
+                f"{out} not written; rerun with --resume"
+            )
+        final = dict(zip(idx, (f"{n}{ext}" for n in names), strict=True))
+        for f, img in _complete_frames(part, ext, layers):
+            if 0 <= f < len(views) and f not in final and img == f"{_view_name(views[f], f)}{ext}":
+                final[f] = img  # completed by an earlier run
+        keep = {img[: -len(ext)] for img in final.values()}
+        _remove_frame_files(part, {_view_name(v, i) for i, v in enumerate(views)} - keep, ext)
+        remove_stray_temporaries(part)
+        order = sorted(final)
+        manifest = {
+            "format": CAMPAIGN_FORMAT,
+            "version": 1,
+            "scene": str(scene_path.resolve()),
+            "scene_sha256": state["scene_sha256"],
+            "device": device,
+            "frames": order,
+            "images": [final[f] for f in order],
+            "settings": settings.to_dict(),
+        }
+        write_text(part / MANIFEST_NAME, json.dumps(manifest, indent=1) + "\n")
+        with _signals_deferred():
+            replace_directory(part, out)
+    except BaseException as exc:
+        # bad input (a camera that sees nothing...): a fresh run leaves nothing; a resumed run keeps the
+        # frames it had. Anything else (SIGINT/SIGTERM, a full disk, files removed): finished frames are
+        # kept for --resume; a partial folder with none is removed.
+        bad_input = isinstance(exc, ValueError) and not isinstance(exc, OutputError)
+        if part.is_dir() and (
+            (bad_input and not resume) or (created and not _complete_frames(part, ext, layers))
+        ):
+            _discard(part)
         raise
-    done = _complete_frames(part, ext)
-    manifest = {
-        "format": "spcwarp-campaign",
-        "version": 1,
-        "scene": str(scene_path.resolve()),
-        "scene_sha256": state["scene_sha256"],
-        "device": device,
-        "frames": [f for f, _ in done],
-        "images": [n for _, n in done],
-        "settings": settings.to_dict(),
-    }
-    write_text(part / MANIFEST_NAME, json.dumps(manifest, indent=1) + "\n")
-    if out.exists():
-        shutil.rmtree(out)
-    os.replace(part, out)
     return out

@@ -70,7 +70,7 @@ import numpy as np
 
 from spcwarp.atomic import atomic_path
 from spcwarp.camera import Camera
-from spcwarp.errors import InputFileError, SpcwarpError
+from spcwarp.errors import FieldError, InputFileError, SpcwarpError
 from spcwarp.images import ImageMeta, SensorModel
 from spcwarp.photometry import model_id
 
@@ -302,7 +302,7 @@ class Scene:
         for v in self.views:
             if v.name == name:
                 return v
-        raise SpcwarpError(f"no view {name!r}; views: {', '.join(v.name for v in self.views[:5])} ...")
+        raise FieldError(f"no view {name!r}; views: {', '.join(v.name for v in self.views[:5])} ...")
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -768,6 +768,10 @@ def _set_values(attr, by_time: list[tuple[float, object]]) -> None:
             attr.Set(v, t)
 
 
+SCENE_SUFFIXES = (".usda", ".usdc", ".usd")
+"""File name endings :func:`write_scene` accepts (text, binary, either)."""
+
+
 def write_scene(scene: Scene, path: str | os.PathLike) -> Path:
     """Write a :class:`Scene` as a USD stage (``.usda`` text or ``.usdc``/``.usd`` binary), atomically.
 
@@ -778,6 +782,11 @@ def write_scene(scene: Scene, path: str | os.PathLike) -> Path:
     ``UsdRender.Product`` per camera. Time codes are seconds (``timeCodesPerSecond = 1``); each view's
     time code is its ``time_s``. Views are placed in the stage frame with ``scene.spin`` (identity when
     None). Points are stored as float32 (USD's ``point3f[]``).
+
+    The file is written to a unique temporary beside ``path`` and renamed onto it only when the export
+    succeeded (:func:`spcwarp.atomic.atomic_path`); no checks and no lock here: a command claims its
+    output first with :func:`spcwarp.atomic.output_file` and passes the temporary it yields as
+    ``path`` (it keeps the suffix, which picks the USD format).
 
     Parameters
     ----------
@@ -790,8 +799,8 @@ def write_scene(scene: Scene, path: str | os.PathLike) -> Path:
     """
     Gf, Sdf, Tf, Usd, UsdGeom, UsdLux, UsdRender, Vt = _pxr()
     path = Path(path)
-    if path.suffix.lower() not in (".usda", ".usdc", ".usd"):
-        raise SpcwarpError(f"{path}: scene files must end in .usda, .usdc or .usd")
+    if path.suffix.lower() not in SCENE_SUFFIXES:
+        raise SpcwarpError(f"{path}: scene files must end in {', '.join(SCENE_SUFFIXES)}")
     if not scene.views:
         raise SpcwarpError("a scene needs at least one view")
     mpu = float(scene.meters_per_unit)

@@ -37,9 +37,56 @@ from spcwarp.errors import SpcwarpError
 from spcwarp.images import SensorModel
 from spcwarp.photometry import model_id
 from spcwarp.scenefile import BodyMesh, Scene, Spin, View
+from spcwarp.validate import bounded, check_bounds, check_value
 
 KINDS = ("rubble-pile", "elongated", "terrain")
 """Scene kinds :func:`make_scene` knows."""
+
+MAX_IMAGE_SIDE = 16384
+"""Largest image width or height a campaign may ask for (pixels)."""
+
+MAX_IMAGE_PIXELS = 2**26
+"""Largest image a campaign may ask for (pixels; 8192 x 8192). Rendering one frame holds ~200 bytes per
+pixel (device buffers, truth layers and their host copies), so this keeps a frame within ~13 GiB, inside
+a 24 GiB machine."""
+
+SEED_RANGE = dict(lo=0, hi=2**53, integer=True)
+"""Valid generator seeds (``--seed``): non-negative integers that a float represents exactly."""
+
+SIZE_RANGE = {"body": dict(lo=0.01, hi=1e6), "terrain": dict(lo=0.01, hi=1e4)}
+"""Valid ``size`` (``--size``), metres: body length, or terrain patch side (its boulder count grows as
+the area, so the side is kept to 10 km)."""
+
+RESOLUTION_RANGE = {
+    "body": dict(lo=0, hi=8, integer=True),
+    "terrain": dict(lo=1e-3, hi=1e4),
+}
+"""Valid ``resolution`` (``--resolution``): icosphere subdivisions for bodies (8: 655362 vertices), or
+vertex spacing in metres for terrain (the grid is further limited to 3 .. 4097 vertices per side)."""
+
+
+def check_seed(seed, option: str = "--seed") -> int:
+    """``seed`` as an int, or :class:`~spcwarp.errors.SpcwarpError` naming ``option`` (see :data:`SEED_RANGE`)."""
+    check_value(seed, SEED_RANGE, option)
+    return int(seed)
+
+
+def check_body_options(kind: str, size=None, resolution=None) -> None:
+    """Check ``size`` and ``resolution`` of a scene kind against :data:`SIZE_RANGE` and
+    :data:`RESOLUTION_RANGE`; the message names ``--size`` or ``--resolution``."""
+    group = "terrain" if kind == "terrain" else "body"
+    if size is not None:
+        check_value(size, {**SIZE_RANGE[group], "unit": "m"}, "--size")
+    if resolution is not None:
+        check_value(resolution, RESOLUTION_RANGE[group], "--resolution")
+        if group == "terrain":
+            n = int(round(float(size if size is not None else 256.0) / float(resolution))) + 1
+            if not 3 <= n <= 4097:
+                raise SpcwarpError(
+                    f"--size/--resolution: a terrain of side {size if size is not None else 256.0:g} m at "
+                    f"{float(resolution):g} m spacing has {n} vertices per side; need 3 .. 4097"
+                )
+
 
 _SHAPE, _CRATERS, _BOULDERS, _ROUGH, _ALBEDO, _CAMPAIGN = range(6)
 
@@ -59,7 +106,7 @@ def icosphere(subdivisions: int) -> tuple[np.ndarray, np.ndarray]:
     import trimesh
 
     if not 0 <= int(subdivisions) <= 8:
-        raise SpcwarpError(f"subdivisions must be 0..8, got {subdivisions}")
+        raise SpcwarpError(f"--resolution: subdivisions must be 0..8, got {subdivisions}")
     ico = trimesh.creation.icosphere(subdivisions=int(subdivisions), radius=1.0)
     v = np.asarray(ico.vertices, dtype=np.float64)
     return v / np.linalg.norm(v, axis=1, keepdims=True), np.asarray(ico.faces, dtype=np.int64)
@@ -227,6 +274,7 @@ def rubble_pile(
     -------
     BodyMesh, origin at the volume centroid, long axis along x.
     """
+    check_body_options("rubble-pile", length, subdivisions)
     dirs, faces = icosphere(subdivisions)
     rs = _rng(seed, _SHAPE)
     # Lobes in units of 535 m total length: body lobe and head; the star centre lies in both.
@@ -280,6 +328,7 @@ def elongated(
     roughness : float, rms relative radial roughness
     albedo_variation : float, maximum relative albedo deviation (mean 1)
     """
+    check_body_options("elongated", length, subdivisions)
     dirs, faces = icosphere(subdivisions)
     a = 0.5 * float(length)
     semi = np.array([a, a * axes_ratio[0], a * axes_ratio[1]])
@@ -344,11 +393,8 @@ def terrain(
     BodyMesh: vertices row-major over (y, x) (vertex ``iy * n + ix``), triangles counter-clockwise
     seen from +z (outward normal up), mean height 0.
     """
+    check_body_options("terrain", size, spacing)
     n = int(round(float(size) / float(spacing))) + 1
-    if n < 3:
-        raise SpcwarpError(f"terrain needs at least 3 vertices per side (size {size}, spacing {spacing})")
-    if n > 4097:
-        raise SpcwarpError(f"terrain of {n} x {n} vertices is too large (max 4097 per side)")
     spacing = float(size) / (n - 1)
     xs = np.linspace(-0.5 * size, 0.5 * size, n)
     X, Y = np.meshgrid(xs, xs)  # [iy, ix]
@@ -359,8 +405,10 @@ def terrain(
     dmin, dmax = crater_diameter or (max(4.0 * spacing, 3.0), float(size) / 3.0)
     area = float(size) ** 2
     rc = _rng(seed, _CRATERS)
-    n_cr = int(round(crater_density * area / dmin**2))
-    diam = power_law_sizes(rc, n_cr, dmin, dmax, 2.0)
+    # a patch too small for the smallest crater (default sizes) has none
+    craters_fit = dmin < dmax or crater_diameter is not None
+    n_cr = int(round(crater_density * area / dmin**2)) if craters_fit else 0
+    diam = power_law_sizes(rc, n_cr, dmin, dmax, 2.0) if craters_fit else np.zeros(0)
     cx = rc.uniform(-0.5 * size, 0.5 * size, n_cr)
     cy = rc.uniform(-0.5 * size, 0.5 * size, n_cr)
     fresh = rc.uniform(0.3, 1.0, n_cr)
@@ -435,87 +483,153 @@ class Campaign:
     Every image has a target point on the body; its Sun incidence, local Sun azimuth and emission
     are drawn (stratified over the images) from the ranges below.
 
+    Valid ranges are declared on the fields (:func:`spcwarp.validate.bounded`, shown below) and checked
+    on construction, before any generation; messages name the ``spcwarp scene make`` option. The upper
+    bounds keep a render within a 24 GiB machine (see :data:`MAX_IMAGE_PIXELS`).
+
     Attributes
     ----------
-    n_images : int; default 12
-    image_size : (width, height) pixels; default (256, 256)
-    focal_length : float, metres; default 0.12 (Hayabusa AMICA-like)
-    pixel_pitch : float, metres; default 12e-6
-    sun_azimuths_deg : tuple of float, degrees; default (45, 135, 225, 315)
+    n_images : int in [1, 100000]; default 12
+    image_size : (width, height) pixels, each in [1, 16384], at most :data:`MAX_IMAGE_PIXELS` in all;
+        default (256, 256)
+    focal_length : float, metres, in (0, 10]; default 0.12 (Hayabusa AMICA-like)
+    pixel_pitch : float, metres, in (0, 0.01]; default 12e-6
+    sun_azimuths_deg : tuple of float, degrees, each in [-360, 360]; default (45, 135, 225, 315)
         Local Sun azimuths at the target (from local east towards local north), cycled over the images
         so each region is lit from at least 4 directions.
-    azimuth_jitter_deg : float, degrees; default 10, uniform jitter added to each azimuth
-    incidence_deg : (min, max) degrees; default (30, 70), incidence at the target
-    emission_deg : (min, max) degrees; default (0, 40), emission at the target
+    azimuth_jitter_deg : float, degrees, in [0, 180]; default 10, uniform jitter added to each azimuth
+    incidence_deg : (min, max) degrees, 0 <= min <= max < 90; default (30, 70), incidence at the target
+    emission_deg : (min, max) degrees, 0 <= min <= max < 90; default (0, 40), emission at the target
     look_at : ``"center"`` or ``"target"``; default ``"center"``
         Closed bodies: aim at the body centre (global views) or at the target point (close-ups).
         The terrain patch always aims at the target.
-    range_m : (min, max) metres or None
+    range_m : (min, max) metres, 0 < min <= max <= 1e12, or None
         Camera distance (to the centre for ``"center"``, to the target otherwise). None: from
-        ``gsd_m`` if given, else from ``fill_fraction``.
-    gsd_m : float or None, metres per pixel at the target (sets the range: gsd * f / p)
-    fill_fraction : float; default 0.8
+        ``gsd_m`` if given, else from ``fill_fraction``. Cameras must end up outside the body: with
+        ``"center"`` the minimum must exceed the body's bounding radius (checked by
+        :func:`make_scene` once the body exists).
+    gsd_m : float in (0, 1e6] or None, metres per pixel at the target (sets the range: gsd * f / p)
+    fill_fraction : float in (0, 10]; default 0.8
         With neither range nor GSD: closed bodies fill this fraction of the smaller image side; the
         terrain image footprint is ``0.6 * patch size`` at nadir.
-    target_spread : float; default 0.15
+    target_spread : float in [0, 1]; default 0.15
         Terrain: targets lie within +- target_spread * size / 2 of the patch centre.
-    interval_s : float, seconds between images; default 3600
-    spin_period_s : float, seconds; default 12.132 h (Itokawa); ``inf`` = no spin. Ignored for terrain.
-    pole_ra_dec_deg : (RA, Dec) degrees of the spin pole in the stage frame; default (90, -67)
+    interval_s : float, seconds between images, in (0, 1e9]; default 3600
+    spin_period_s : float, seconds, in [1, inf]; default 12.132 h (Itokawa); ``inf`` = no spin. Ignored
+        for terrain.
+    pole_ra_dec_deg : (RA in [-360, 360], Dec in [-90, 90]) degrees of the spin pole in the stage frame;
+        default (90, -67)
     photometric_model : str; default ``"gaskell"``
     sensor : SensorModel; default ``SensorModel()``
-    exposure_s : float, seconds; default 0.1 (informational)
-    sun_distance_au : float or None; default 1.0
+    exposure_s : float, seconds, in (0, 1e6]; default 0.1 (informational)
+    sun_distance_au : float in (0, 1e6] or None; default 1.0
     """
 
-    n_images: int = 12
-    image_size: tuple[int, int] = (256, 256)
-    focal_length: float = 0.12
-    pixel_pitch: float = 12e-6
-    sun_azimuths_deg: tuple[float, ...] = (45.0, 135.0, 225.0, 315.0)
-    azimuth_jitter_deg: float = 10.0
-    incidence_deg: tuple[float, float] = (30.0, 70.0)
-    emission_deg: tuple[float, float] = (0.0, 40.0)
+    n_images: int = bounded(12, lo=1, hi=100_000, integer=True, doc="number of images", option="--images")
+    image_size: tuple[int, int] = bounded(
+        (256, 256),
+        lo=1,
+        hi=MAX_IMAGE_SIDE,
+        integer=True,
+        doc="image width and height",
+        option="--image-size",
+        unit="pixels",
+    )
+    focal_length: float = bounded(0.12, lo=0.0, lo_open=True, hi=10.0, doc="focal length", unit="m")
+    pixel_pitch: float = bounded(12e-6, lo=0.0, lo_open=True, hi=0.01, doc="pixel pitch", unit="m")
+    sun_azimuths_deg: tuple[float, ...] = bounded(
+        (45.0, 135.0, 225.0, 315.0), lo=-360.0, hi=360.0, option="--sun-azimuths", unit="degrees"
+    )
+    azimuth_jitter_deg: float = bounded(10.0, lo=0.0, hi=180.0, option="Campaign.azimuth_jitter_deg")
+    incidence_deg: tuple[float, float] = bounded(
+        (30.0, 70.0), lo=0.0, hi=90.0, hi_open=True, option="--incidence", unit="degrees"
+    )
+    emission_deg: tuple[float, float] = bounded(
+        (0.0, 40.0), lo=0.0, hi=90.0, hi_open=True, option="--emission", unit="degrees"
+    )
     look_at: str = "center"
-    range_m: tuple[float, float] | None = None
-    gsd_m: float | None = None
-    fill_fraction: float = 0.8
-    target_spread: float = 0.15
-    interval_s: float = 3600.0
+    range_m: tuple[float, float] | None = bounded(None, lo=0.0, lo_open=True, hi=1e12, option="--range")
+    gsd_m: float | None = bounded(
+        None,
+        lo=0.0,
+        lo_open=True,
+        hi=1e6,
+        doc="metres per pixel at the target (sets the camera range)",
+        option="--gsd",
+        unit="m",
+    )
+    fill_fraction: float = bounded(
+        0.8, lo=0.0, lo_open=True, hi=10.0, doc="image fill fraction of the body", option="--fill"
+    )
+    target_spread: float = bounded(0.15, lo=0.0, hi=1.0, option="Campaign.target_spread")
+    interval_s: float = bounded(
+        3600.0, lo=0.0, lo_open=True, hi=1e9, doc="time between images", option="--interval", unit="s"
+    )
     spin_period_s: float = 12.132 * 3600.0
-    pole_ra_dec_deg: tuple[float, float] = (90.0, -67.0)
+    pole_ra_dec_deg: tuple[float, float] = bounded((90.0, -67.0), lo=-360.0, hi=360.0, option="--pole")
     photometric_model: str = "gaskell"
     sensor: SensorModel = field(default_factory=SensorModel)
-    exposure_s: float = 0.1
-    sun_distance_au: float | None = 1.0
+    exposure_s: float = bounded(0.1, lo=0.0, lo_open=True, hi=1e6, option="Campaign.exposure_s")
+    sun_distance_au: float | None = bounded(
+        1.0, lo=0.0, lo_open=True, hi=1e6, option="Campaign.sun_distance_au"
+    )
 
     def __post_init__(self) -> None:
-        if int(self.n_images) < 1:
-            raise SpcwarpError("n_images must be >= 1")
+        pairs = {
+            "image_size": "--image-size",
+            "incidence_deg": "--incidence",
+            "emission_deg": "--emission",
+            "pole_ra_dec_deg": "--pole",
+            "range_m": "--range",
+        }
+        for name, opt in pairs.items():
+            v = getattr(self, name)
+            if v is not None and (isinstance(v, str) or not hasattr(v, "__len__") or len(v) != 2):
+                raise SpcwarpError(f"{opt}: expected 2 numbers, got {v!r}")
+        if isinstance(self.sun_azimuths_deg, str) or not len(self.sun_azimuths_deg):
+            raise SpcwarpError("--sun-azimuths: expected at least one number")
+        for name in ("range_m", "incidence_deg", "emission_deg", "sun_azimuths_deg", "pole_ra_dec_deg"):
+            v = getattr(self, name)
+            if v is not None:
+                object.__setattr__(self, name, tuple(v))
+        check_bounds(self)
+        object.__setattr__(self, "n_images", int(self.n_images))
         w, h = (int(v) for v in self.image_size)
-        if w < 1 or h < 1:
-            raise SpcwarpError(f"image_size must be positive, got {self.image_size}")
+        if w * h > MAX_IMAGE_PIXELS:
+            raise SpcwarpError(
+                f"--image-size: {w} x {h} = {w * h} pixels is too large to render; at most "
+                f"{MAX_IMAGE_PIXELS} (e.g. 8192x8192)"
+            )
         object.__setattr__(self, "image_size", (w, h))
         object.__setattr__(self, "sun_azimuths_deg", tuple(float(a) for a in self.sun_azimuths_deg))
-        if not self.sun_azimuths_deg:
-            raise SpcwarpError("sun_azimuths_deg must not be empty")
-        for name in ("incidence_deg", "emission_deg"):
+        for name, opt in (("incidence_deg", "--incidence"), ("emission_deg", "--emission")):
             lo, hi = (float(v) for v in getattr(self, name))
-            if not 0 <= lo <= hi < 90:
-                raise SpcwarpError(f"{name} must satisfy 0 <= min <= max < 90, got ({lo}, {hi})")
+            if not lo <= hi:
+                raise SpcwarpError(f"{opt}: must satisfy 0 <= min <= max < 90 degrees, got ({lo:g}, {hi:g})")
             object.__setattr__(self, name, (lo, hi))
         if self.look_at not in ("center", "target"):
-            raise SpcwarpError(f"look_at must be 'center' or 'target', got {self.look_at!r}")
+            raise SpcwarpError(f"--look-at must be 'center' or 'target', got {self.look_at!r}")
         if self.range_m is not None:
             lo, hi = (float(v) for v in self.range_m)
-            if not 0 < lo <= hi:
-                raise SpcwarpError(f"range_m must satisfy 0 < min <= max, got {self.range_m}")
+            if not lo <= hi:
+                raise SpcwarpError(f"--range: must satisfy 0 < min <= max metres, got ({lo:g}, {hi:g})")
             object.__setattr__(self, "range_m", (lo, hi))
-        if self.gsd_m is not None and not self.gsd_m > 0:
-            raise SpcwarpError("gsd_m must be positive")
-        if not (self.focal_length > 0 and self.pixel_pitch > 0):
-            raise SpcwarpError("focal_length and pixel_pitch must be positive")
-        model_id(self.photometric_model)
+        sp = self.spin_period_s
+        try:
+            ok = not isinstance(sp, (bool, str)) and 1.0 <= float(sp) <= math.inf
+        except (TypeError, ValueError):
+            ok = False
+        if not ok:
+            raise SpcwarpError(
+                f"--spin-period: must be a number of seconds in [1, inf] (inf = no spin), got {sp!r}"
+            )
+        dec = float(self.pole_ra_dec_deg[1])
+        if not -90.0 <= dec <= 90.0:
+            raise SpcwarpError(f"--pole: declination must lie in [-90, 90] degrees, got {dec:g}")
+        try:
+            model_id(self.photometric_model)
+        except SpcwarpError as exc:
+            raise SpcwarpError(f"--photometry: {exc}") from None
 
     def to_dict(self) -> dict:
         """JSON-ready dict (the sensor as a dict)."""
@@ -605,6 +719,11 @@ def design_views(
         tdirs = np.stack([np.sqrt(1 - zc**2) * np.cos(phi), np.sqrt(1 - zc**2) * np.sin(phi), zc], axis=1)
         tdirs = tdirs[rng.permutation(n)]
         rmax = float(np.linalg.norm(body.vertices, axis=1).max())
+        if c.look_at == "center" and c.range_m is not None and c.range_m[0] <= rmax:
+            raise SpcwarpError(
+                f"--range: a camera {c.range_m[0]:g} m from the body centre would be inside the body "
+                f"(bounding radius {rmax:.6g} m); use a range above {rmax:.6g} m"
+            )
         targets = _surface_points(body, tdirs)
         spin = Spin.from_ra_dec(*c.pole_ra_dec_deg, c.spin_period_s)
     for i in range(n):
@@ -634,13 +753,14 @@ def design_views(
             sun = _tilt(u, inc[i], az[i])
             view_dir = _tilt(u, emi[i], cam_az[i])
             if c.look_at == "center":
-                if c.range_m is not None:
+                if c.range_m is not None:  # checked above: outside the bounding sphere
                     rng_m = c.range_m[0] + ranges_u[i] * (c.range_m[1] - c.range_m[0])
-                elif c.gsd_m is not None:
-                    rng_m = c.gsd_m / ifov + float(np.linalg.norm(target))
                 else:
-                    rng_m = 2.0 * rmax / (c.fill_fraction * min(w, h) * ifov)
-                rng_m = max(rng_m, 1.2 * rmax)
+                    if c.gsd_m is not None:
+                        rng_m = c.gsd_m / ifov + float(np.linalg.norm(target))
+                    else:
+                        rng_m = 2.0 * rmax / (c.fill_fraction * min(w, h) * ifov)
+                    rng_m = max(rng_m, 1.2 * rmax)
                 pos = rng_m * view_dir
                 aim = np.zeros(3)
             else:
@@ -671,7 +791,40 @@ def design_views(
                 camera_name="Camera",
             )
         )
+    _check_cameras_outside(body, views, c, terrain_kind)
     return views, spin
+
+
+def _check_cameras_outside(body: BodyMesh, views: list[View], c: Campaign, terrain_kind: bool) -> None:
+    """Raise :class:`~spcwarp.errors.SpcwarpError` naming the option that set the range when a camera
+    is inside the closed body or below the terrain surface (it would see nothing, or the inside)."""
+    pos = np.array([v.camera.position for v in views], dtype=np.float64)
+    v = body.vertices
+    if terrain_kind:  # at or below the highest corner of the grid cell the camera is over
+        n = int(round(math.sqrt(len(v))))
+        if n * n != len(v) or n < 2:
+            inside = pos[:, 2] <= v[:, 2].max()
+        else:
+            xs, ys, z = v[:n, 0], v[::n, 1], v[:, 2].reshape(n, n)
+            over = (pos[:, 0] >= xs[0]) & (pos[:, 0] <= xs[-1]) & (pos[:, 1] >= ys[0]) & (pos[:, 1] <= ys[-1])
+            ix = np.clip(np.searchsorted(xs, pos[:, 0]), 1, n - 1)
+            iy = np.clip(np.searchsorted(ys, pos[:, 1]), 1, n - 1)
+            top = np.maximum.reduce([z[iy - 1, ix - 1], z[iy - 1, ix], z[iy, ix - 1], z[iy, ix]])
+            inside = over & (pos[:, 2] <= top)
+    else:  # only cameras within the bounding sphere can be inside; ray-test those
+        rmax = float(np.linalg.norm(v, axis=1).max())
+        near = np.linalg.norm(pos, axis=1) <= rmax
+        inside = np.zeros(len(pos), dtype=bool)
+        if near.any():
+            inside[near] = body.to_trimesh().contains(pos[near])
+    if inside.any():
+        k = int(np.argmax(inside))
+        opt = "--range" if c.range_m is not None else "--gsd" if c.gsd_m is not None else "--fill"
+        where = "below the terrain surface" if terrain_kind else "inside the body"
+        raise SpcwarpError(
+            f"{opt}: the camera of image {k} ({views[k].name}) would be {where}; "
+            f"choose a larger camera distance"
+        )
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -688,6 +841,8 @@ def make_body(kind: str, *, seed: int = 0, size: float | None = None, resolution
     kwargs : passed to the generator (:func:`rubble_pile`, :func:`elongated`, :func:`terrain`)
     """
     kind = kind.strip().lower().replace("_", "-")
+    if kind in KINDS:
+        check_body_options(kind, size, resolution)
     if kind == "terrain":
         if size is not None:
             kwargs["size"] = float(size)
@@ -731,6 +886,7 @@ def make_scene(
     Scene (write it with :func:`spcwarp.scenefile.write_scene`)
     """
     kind = kind.strip().lower().replace("_", "-")
+    seed = check_seed(seed)
     campaign = campaign or Campaign()
     body = make_body(kind, seed=seed, size=size, resolution=resolution, **body_kwargs)
     views, spin = design_views(body, campaign, kind=kind, seed=seed)

@@ -28,6 +28,7 @@ import numpy as np
 
 from spcwarp.atomic import atomic_path
 from spcwarp.errors import InputFileError, SpcwarpError
+from spcwarp.validate import bounded, check_bounds
 
 UNITS: dict[str, float] = {"m": 1.0, "km": 1000.0}
 """Length units an ICQ model may be stated in, with their size in metres."""
@@ -605,21 +606,77 @@ def is_mesh_path(path: str | os.PathLike) -> bool:
     return Path(path).suffix.lower() in MESH_SUFFIXES
 
 
+def _utf8(data: bytes) -> bytes:
+    """``data`` itself when it is valid UTF-8, else the same text with each undecodable byte as U+FFFD."""
+    try:
+        data.decode("utf-8")
+    except UnicodeDecodeError:
+        return data.decode("utf-8", errors="replace").encode("utf-8")
+    return data
+
+
+def _mesh_text_bytes(data: bytes, suffix: str) -> bytes:
+    """The bytes of a mesh file with the text parts (comments, headers) made valid UTF-8.
+
+    trimesh decodes text as UTF-8 and, when that fails, asks the optional ``charset_normalizer`` for
+    the encoding (or, for PLY headers, fails outright). Mesh geometry is ASCII in every text format,
+    so a byte that is not UTF-8 can only sit in a comment or a name: it is replaced by U+FFFD here and
+    the numbers are untouched. Binary parts (binary PLY bodies, binary STL triangles) are left as they
+    are; only the 80-byte header of a binary STL is text. Returns ``data`` itself when nothing changed.
+    """
+    if suffix == ".stl":
+        if len(data) >= 84:
+            count = int.from_bytes(data[80:84], "little")
+            if len(data) == 84 + 50 * count:  # binary STL: only the header is text
+                head = bytes(b if b < 0x80 else 0x20 for b in data[:80])
+                return data if head == data[:80] else head + data[80:]
+        return _utf8(data)
+    if suffix == ".ply":
+        end = data.find(b"end_header")
+        if end < 0:
+            return _utf8(data)
+        eol = data.find(b"\n", end)
+        eol = len(data) if eol < 0 else eol + 1
+        head = data[:eol]
+        if b"ascii" in head[:200].lower():
+            return _utf8(data)
+        clean = _utf8(head)
+        return data if clean is head else clean + data[eol:]
+    return _utf8(data)  # OBJ, OFF: text
+
+
 def read_mesh(path: str | os.PathLike):
     """Read a triangle mesh (OBJ, PLY, STL, OFF) as a ``trimesh.Trimesh``, vertices as stored.
+
+    Comments and headers may be in any encoding (bytes that are not UTF-8 are replaced, see
+    :func:`_mesh_text_bytes`); the geometry must be readable.
 
     Raises
     ------
     InputFileError
         When trimesh cannot read the file, it has no triangles, or it holds NaN/inf coordinates.
     """
+    import io
+
     import trimesh
 
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(2, "no such file", str(path))
+    data = path.read_bytes()
+    suffix = path.suffix.lower()
+    clean = _mesh_text_bytes(data, suffix)
     try:
-        mesh = trimesh.load(str(path), force="mesh", process=False)
+        if clean is data:
+            mesh = trimesh.load(str(path), force="mesh", process=False)
+        else:
+            mesh = trimesh.load(
+                io.BytesIO(clean),
+                file_type=suffix.lstrip("."),
+                force="mesh",
+                process=False,
+                resolver=trimesh.resolvers.FilePathResolver(str(path)),
+            )
     except Exception as exc:  # trimesh raises many types for bad files
         raise InputFileError(path, f"cannot read as a triangle mesh: {exc}") from None
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
@@ -681,10 +738,40 @@ class ImportReport:
     max_gap: float
 
 
+MAX_Q = 1024
+"""Highest ICQ resolution that mesh import makes: 6 (q + 1)^2 = 6.3 million vectors and 12.6 million
+triangles at q = 1024 (a few GiB while importing, a 480 MB ICQ file), within a 24 GiB machine."""
+
+
+@dataclass(frozen=True)
+class ImportSettings:
+    """The range of the resolution of :func:`import_mesh` (``spcwarp shape convert --q``).
+
+    Attributes
+    ----------
+    q : int, ICQ resolution, 1 .. :data:`MAX_Q`
+    """
+
+    q: int = bounded(
+        64,
+        lo=1,
+        hi=MAX_Q,
+        integer=True,
+        option="q",
+        doc="resample to this ICQ resolution (needed for mesh -> ICQ unless the mesh is an ICQ model "
+        "written as triangles, which is relabelled exactly)",
+    )
+
+    def __post_init__(self) -> None:
+        check_bounds(self)
+
+
 def _import_setup(mesh, q: int, center):
     """Shared set-up of :func:`import_mesh` and :func:`import_mesh_reference`."""
-    if int(q) != q or q <= 0:
-        raise SpcwarpError(f"q must be a positive integer, got {q}")
+    try:
+        ImportSettings(q=q)
+    except SpcwarpError:
+        raise SpcwarpError(f"q must be a positive integer, at most {MAX_Q}, got {q!r}") from None
     q = int(q)
     verts = np.asarray(mesh.vertices, dtype=np.float64)
     faces = np.asarray(mesh.faces, dtype=np.int64)

@@ -305,7 +305,7 @@ def test_bad_inputs():
         gravity_field_reference(shape, np.zeros((2, 2)), density=1.0)
     with pytest.raises(ValueError, match="angle"):
         GravitySettings(angle=-1.0)
-    with pytest.raises(ValueError, match="max_depth"):
+    with pytest.raises(ValueError, match="max.depth"):
         GravitySettings(max_depth=13)
     with pytest.raises(ValueError, match="period"):
         spin_vector(0.0)

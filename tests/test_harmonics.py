@@ -296,7 +296,9 @@ def test_shadr_round_trip(tmp_path):
 def test_shadr_whitespace_unnormalised_and_implicit_c00(tmp_path):
     path = tmp_path / "u.tab"
     c20, c22 = -0.02, 0.004
-    path.write_text(f"  0.25  1.2D-9  0.0  2  2  0\n\n2 0 {c20:.17g} 0.0\n2   2   {c22:.17g}  1.0D-3  \n")
+    path.write_text(
+        f"  0.25  1.2D-9  0.0  2  2  0\n\n2 0 {c20:.17g} 0.0\n2 1 0.0 0.0\n2   2   {c22:.17g}  1.0D-3  \n"
+    )
     g = h.read_shadr(path)
     assert g.C[0, 0] == 1.0 and g.gm == pytest.approx(1.2) and g.ref_radius == 250.0
     assert g.C[2, 0] == pytest.approx(c20 / math.sqrt(5), rel=1e-15)

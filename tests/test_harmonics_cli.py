@@ -94,7 +94,7 @@ def test_harmonics_text_and_mesh_input(run, shared_data):
         (["--degree", 19, "--ref-radius", 0.7], "too high"),  # 386 vertices: at most 18
         (["--degree", 4, "--ref-radius", 0], "--ref-radius must be positive"),
         (["--degree", 4, "--ref-radius", 0.7, "--out", "x.tab"], "give --density"),
-        (["--degree", -1, "--ref-radius", 0.7], "non-negative"),
+        (["--degree", -1, "--ref-radius", 0.7], "--degree: must be an integer in [0, 200], got -1"),
     ],
 )
 def test_harmonics_bad_input(run, icq_file, extra, match):

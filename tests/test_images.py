@@ -209,9 +209,9 @@ def test_meta_validation():
         ImageMeta("a", 0.0, _meta().camera, [0, 0, 1], photometric_model="hapke-ish")
     with pytest.raises(KeyError, match="unknown sensor"):
         SensorModel.from_dict({"gain": 1.0, "bogus": 2})
-    with pytest.raises(ValueError, match="bit_depth"):
+    with pytest.raises(ValueError, match=r"bit.depth.*\[0, 16\]"):
         SensorModel(bit_depth=17)
-    with pytest.raises(ValueError, match="read_noise"):
+    with pytest.raises(ValueError, match="read.noise"):
         SensorModel(read_noise=-1)
 
 

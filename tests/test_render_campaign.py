@@ -127,16 +127,26 @@ def test_resume_extends_finished_campaign(stage, tmp_path):
 
 
 def test_existing_output_needs_resume_or_overwrite(stage, tmp_path):
+    """A folder that is not an earlier campaign is never resumed into nor replaced (issue 8); a campaign
+    is replaced only with overwrite."""
     out = tmp_path / "out"
     out.mkdir()
     (out / "keep.txt").write_text("user data")
     with pytest.raises(ValueError, match="exists"):
         render_campaign(stage, out, device="cpu", progress=False)
     assert (out / "keep.txt").exists()
-    with pytest.raises(ValueError, match="not a spcwarp campaign"):
+    with pytest.raises(ValueError, match="not a spcwarp-campaign output"):
         render_campaign(stage, out, device="cpu", resume=True, progress=False)
-    render_campaign(stage, out, frames="0", device="cpu", overwrite=True, progress=False)
-    assert not (out / "keep.txt").exists() and (out / MANIFEST_NAME).exists()
+    with pytest.raises(ValueError, match="not a spcwarp-campaign output"):
+        render_campaign(stage, out, frames="0", device="cpu", overwrite=True, progress=False)
+    assert sorted(p.name for p in out.iterdir()) == ["keep.txt"]
+    assert (out / "keep.txt").read_text() == "user data"
+    camp = render_campaign(stage, tmp_path / "camp", frames="0", device="cpu", progress=False)
+    with pytest.raises(ValueError, match="--overwrite"):
+        render_campaign(stage, camp, frames="1", device="cpu", progress=False)
+    render_campaign(stage, camp, frames="1", device="cpu", overwrite=True, progress=False)
+    assert json.loads((camp / MANIFEST_NAME).read_text())["frames"] == [1]
+    assert not (camp / "Camera_0000.png").exists()
 
 
 def test_camera_that_sees_nothing_leaves_no_output(small_scene, tmp_path):

@@ -119,7 +119,7 @@ def test_convert_icq_resample(tmp_path, capsys):
         (["info", "{bad_obj}"], "bad.obj: no triangles found"),
         (["info", "{open_obj}"], "not closed"),
         (["convert", "{sphere}", "{out_icq}"], "give --q to resample"),
-        (["convert", "{obj}", "{out_icq}", "--q", "0"], "q must be a positive integer"),
+        (["convert", "{obj}", "{out_icq}", "--q", "0"], "--q: must be an integer in [1, 1024], got 0"),
     ],
 )
 def test_errors_exit_nonzero_with_one_line(tmp_path, capsys, argv_tail, match):

@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import json
 
-from spcwarp.atomic import write_text
-from spcwarp.bench import CASE_MODULES, run_benchmarks, to_json, to_markdown
-from spcwarp.errors import SpcwarpError
+from spcwarp.atomic import output_file
+from spcwarp.bench import CASE_MODULES, load_result, run_benchmarks, to_json, to_markdown
+from spcwarp.cli._outputs import user_paths
 from spcwarp.runtime import devices, resolve_device
 
 
@@ -17,7 +16,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("cases", nargs="*", help=f"case modules to run (default all: {', '.join(CASE_MODULES)})")
     p.add_argument("--device", action="append", help="Warp device (repeatable; default: every device)")
     p.add_argument("--quick", action="store_true", help="small sizes only (a smoke run)")
-    p.add_argument("--out", help="write the JSON here instead of standard output")
+    p.add_argument(
+        "--out",
+        help="write the JSON here instead of standard output (new, or --overwrite; checked before the run)",
+    )
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     p.add_argument(
         "--markdown", metavar="JSON", help="print an earlier run's JSON file as a Markdown table and exit"
     )
@@ -25,21 +28,15 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    if args.markdown:
-        try:
-            with open(args.markdown) as f:
-                result = json.load(f)
-        except json.JSONDecodeError as exc:
-            raise SpcwarpError(f"{args.markdown}: not a benchmark JSON file ({exc})") from exc
-        if "records" not in result:
-            raise SpcwarpError(f"{args.markdown}: not a benchmark JSON file (no 'records')")
-        print(to_markdown(result))
+    if args.markdown is not None:
+        print(to_markdown(load_result(args.markdown)))
         return 0
     devs = [resolve_device(d) for d in args.device] if args.device else devices()
-    result = run_benchmarks(devs, only=args.cases or None, quick=args.quick, progress=bool(args.out))
-    text = to_json(result)
-    if args.out:
-        write_text(args.out, text + "\n")
-    else:
-        print(text)
+    if args.out is None:
+        print(to_json(run_benchmarks(devs, only=args.cases or None, quick=args.quick, progress=False)))
+        return 0
+    # the output is checked and locked before the benchmarks run (they take minutes)
+    with user_paths(args.out), output_file(args.out, overwrite=args.overwrite) as tmp:
+        result = run_benchmarks(devs, only=args.cases or None, quick=args.quick, progress=True)
+        tmp.write_text(to_json(result) + "\n")
     return 0

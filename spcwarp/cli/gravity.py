@@ -10,15 +10,19 @@ from __future__ import annotations
 
 import argparse
 import csv
-import json
+import io
 import math
 import sys
 from pathlib import Path
 
 import numpy as np
 
+from spcwarp import jsonsafe
+from spcwarp.cli._outputs import user_paths
 from spcwarp.errors import InputFileError, SpcwarpError
+from spcwarp.gravity import GravitySettings
 from spcwarp.shape import UNITS, ShapeModel, is_mesh_path, read_icq, unit_scale
+from spcwarp.validate import add_option
 
 DEFAULT_UNIT = "km"
 """Unit assumed for shape and point files when ``--unit`` is not given."""
@@ -37,12 +41,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         q.add_argument("shape", help="ICQ shape model file" + (" or closed triangle mesh" if q is pf else ""))
         q.add_argument("--density", type=float, required=True, help="bulk density, kg/m^3")
         q.add_argument("--unit", choices=sorted(UNITS), default=DEFAULT_UNIT, help=unit_help)
-        q.add_argument(
-            "--angle", type=float, default=None, help="subdivision angle limit, radians (default 0.3)"
-        )
-        q.add_argument(
-            "--max-depth", type=int, default=None, help="deepest subdivision level, 0-12 (default 6)"
-        )
+        add_option(q, GravitySettings, "angle")
+        add_option(q, GravitySettings, "max_depth")
         q.add_argument("--device", default=None, help="Warp device (default: Warp's default)")
 
     pf = gsub.add_parser(
@@ -77,20 +77,46 @@ def register(sub: argparse._SubParsersAction) -> None:
         gravity_harmonics.register(gsub)
 
 
-def _settings(args: argparse.Namespace):
-    from spcwarp.gravity import GravitySettings
-
-    kw = {}
-    if args.angle is not None:
-        kw["angle"] = args.angle
-    if args.max_depth is not None:
-        kw["max_depth"] = args.max_depth
-    return GravitySettings(**kw)
+def _settings(args: argparse.Namespace) -> GravitySettings:
+    return GravitySettings(angle=args.angle, max_depth=args.max_depth)
 
 
 def _check_density(rho: float) -> None:
     if not (rho > 0 and math.isfinite(rho)):
         raise SpcwarpError(f"--density must be a positive number of kg/m^3, got {rho}")
+
+
+def _read_rows(path: Path, reader) -> tuple[list[int] | None, list[list[float]]]:
+    """(column indices of x, y, z or None when no header was found, points) of a points CSV reader."""
+    header = None
+    pts = []
+    for row in reader:
+        line = reader.line_num
+        if not row or all(not c.strip() for c in row) or row[0].lstrip().startswith("#"):
+            continue
+        if header is None:
+            names = [c.strip().lower() for c in row]
+            missing = [c for c in ("x", "y", "z") if c not in names]
+            if missing:
+                raise InputFileError(
+                    path,
+                    f"header must name columns x, y, z; missing {', '.join(missing)} (got {row})",
+                    line,
+                )
+            header = [names.index(c) for c in ("x", "y", "z")]
+            continue
+        if len(row) <= max(header):
+            raise InputFileError(path, f"expected at least {max(header) + 1} columns, got {len(row)}", line)
+        try:
+            p = [float(row[k]) for k in header]
+        except ValueError:
+            raise InputFileError(
+                path, f"x, y, z must be numbers, got {[row[k] for k in header]}", line
+            ) from None
+        if not all(math.isfinite(v) for v in p):
+            raise InputFileError(path, "x, y, z must be finite numbers", line)
+        pts.append(p)
+    return header, pts
 
 
 def read_points_csv(path: str | Path) -> np.ndarray:
@@ -107,38 +133,15 @@ def read_points_csv(path: str | Path) -> np.ndarray:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(2, "no such file", str(path))
-    with open(path, newline="") as fh:
-        reader = csv.reader(fh)
-        header = None
-        pts = []
-        for row in reader:
-            line = reader.line_num
-            if not row or all(not c.strip() for c in row) or row[0].lstrip().startswith("#"):
-                continue
-            if header is None:
-                names = [c.strip().lower() for c in row]
-                missing = [c for c in ("x", "y", "z") if c not in names]
-                if missing:
-                    raise InputFileError(
-                        path,
-                        f"header must name columns x, y, z; missing {', '.join(missing)} (got {row})",
-                        line,
-                    )
-                header = [names.index(c) for c in ("x", "y", "z")]
-                continue
-            if len(row) <= max(header):
-                raise InputFileError(
-                    path, f"expected at least {max(header) + 1} columns, got {len(row)}", line
-                )
-            try:
-                p = [float(row[k]) for k in header]
-            except ValueError:
-                raise InputFileError(
-                    path, f"x, y, z must be numbers, got {[row[k] for k in header]}", line
-                ) from None
-            if not all(math.isfinite(v) for v in p):
-                raise InputFileError(path, "x, y, z must be finite numbers", line)
-            pts.append(p)
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise InputFileError(path, f"not a text (UTF-8) CSV file (byte {exc.start})") from None
+    reader = csv.reader(io.StringIO(text, newline=""))
+    try:
+        header, pts = _read_rows(path, reader)
+    except csv.Error as exc:
+        raise InputFileError(path, f"not a CSV file ({exc})", reader.line_num) from None
     if header is None:
         raise InputFileError(path, "empty file: expected a header with columns x, y, z")
     if not pts:
@@ -200,7 +203,7 @@ def _field(args: argparse.Namespace) -> int:
             "potential": U.tolist(),
             "acceleration": g.tolist(),
         }
-        print(json.dumps(out, indent=2))
+        print(jsonsafe.dumps(out, indent=2))
     else:
         print(f"# {args.shape}: {method}; G = {G} m^3 kg^-1 s^-2, density {args.density} kg/m^3")
         print(f"# x_{args.unit} y_{args.unit} z_{args.unit}  potential_J/kg  ax ay az m/s^2")
@@ -235,14 +238,17 @@ def _surface(args: argparse.Namespace) -> int:
         raise SpcwarpError(f"--spin-period must be a positive number of hours, got {args.spin_period}")
     axis = _parse_axis(args.spin_axis)
     settings = _settings(args)
-    with output_directory(
-        args.out,
-        kind=SURFACE_FORMAT,
-        marker="summary.json",
-        inputs=[args.shape],
-        overwrite=args.overwrite,
-        expect=["vertices.csv", "potential.png", "slope.png"],
-    ) as tmp:
+    with (
+        user_paths(args.out),
+        output_directory(
+            args.out,
+            kind=SURFACE_FORMAT,
+            marker="summary.json",
+            inputs=[args.shape],
+            overwrite=args.overwrite,
+            expect=["vertices.csv", "potential.png", "slope.png"],
+        ) as tmp,
+    ):
         shape = _load_icq(args.shape, args.unit)
         w = spin_vector(args.spin_period, axis)
         surf = surface_gravity(shape, density=args.density, spin=w, settings=settings, device=args.device)

@@ -9,16 +9,21 @@ file an ICQ model; ``--unit`` states its length unit (files record none; default
 from __future__ import annotations
 
 import argparse
-import json
-from pathlib import Path
+import sys
+import warnings
+from dataclasses import dataclass
 
 import numpy as np
 
-from spcwarp.atomic import check_output, output_directory
+from spcwarp import jsonsafe
+from spcwarp.atomic import output_directory, output_file
+from spcwarp.cli._outputs import user_paths
 from spcwarp.errors import SpcwarpError
 from spcwarp.harmonics import (
+    MAX_DEGREE,
     G,
     HarmonicField,
+    TruncatedTableWarning,
     anomaly_figure,
     bouguer_anomaly,
     homogeneous_field,
@@ -30,14 +35,37 @@ from spcwarp.harmonics import (
     write_shadr,
 )
 from spcwarp.shape import UNITS, check_closed, is_mesh_path, read_icq, read_mesh, unit_scale
+from spcwarp.validate import add_option, bounded, check_bounds, check_value, field_info
 
 DEFAULT_UNIT = "km"
 """Unit assumed for shape files when ``--unit`` is not given (as ``spcwarp shape``)."""
 
 
+@dataclass(frozen=True)
+class HarmonicsOptions:
+    """Valid ranges of the numeric options of ``gravity harmonics`` and ``gravity bouguer``.
+
+    Attributes
+    ----------
+    degree : int, highest degree N, 0 .. :data:`spcwarp.harmonics.MAX_DEGREE` (the model's vertices
+        may allow less: (N + 1)^2 <= vertices)
+    rule_degree : int, polynomial degree of a fixed triangle rule, 0 .. MAX_DEGREE (a rule above the
+        series' degree adds nothing: ``exact`` is the degree itself)
+    step : float, degrees, spacing of the Bouguer map grid, 0.1 .. 90 (0.1 deg is 6.5 million cells,
+        about 2 GB while evaluating both series)
+    """
+
+    degree: int | None = bounded(None, lo=0, hi=MAX_DEGREE, integer=True, doc="highest degree N")
+    rule_degree: int | None = bounded(None, lo=0, hi=MAX_DEGREE, integer=True, option="--rule")
+    step: float = bounded(2.0, lo=0.1, hi=90.0, doc="grid spacing", unit="deg")
+
+    def __post_init__(self) -> None:
+        check_bounds(self)
+
+
 RULE_HELP = (
     "triangle rule: 'auto' (default; cheaper rules until converged to 1e-15), 'exact' (exact for the "
-    "polyhedron, slowest) or a polynomial degree"
+    f"polyhedron, slowest) or a polynomial degree 0..{MAX_DEGREE}"
 )
 
 
@@ -48,8 +76,10 @@ def _rule(text: str) -> str | int:
         value = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected 'auto', 'exact' or a degree, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"rule degree must be >= 0, got {value}")
+    try:
+        check_value(value, field_info(HarmonicsOptions, "rule_degree")[1], "--rule")
+    except SpcwarpError as exc:
+        raise argparse.ArgumentTypeError(str(exc).split(": ", 1)[1]) from None
     return value
 
 
@@ -70,11 +100,14 @@ def register(gsub: argparse._SubParsersAction) -> None:
         ),
     )
     ph.add_argument("shape", help="ICQ file or closed triangle mesh (.obj .ply .stl .off)")
-    ph.add_argument("--degree", type=int, required=True, help="highest degree N")
+    add_option(ph, HarmonicsOptions, "degree", required=True)
     ph.add_argument("--ref-radius", type=float, required=True, help="reference radius R, in --unit")
     ph.add_argument("--unit", choices=sorted(UNITS), default=DEFAULT_UNIT, help=unit_help)
     ph.add_argument("--density", type=float, default=None, help="bulk density, kg/m^3 (adds GM)")
-    ph.add_argument("--out", default=None, help="also write a SHADR table here (needs --density)")
+    ph.add_argument(
+        "--out", default=None, help="also write a SHADR table here (needs --density; new, or --overwrite)"
+    )
+    ph.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     ph.add_argument("--json", action="store_true", help="print JSON instead of text")
     ph.add_argument("--rule", type=_rule, default="auto", help=RULE_HELP)
     ph.add_argument("--device", default=None, help="Warp device (default: Warp's default)")
@@ -92,16 +125,21 @@ def register(gsub: argparse._SubParsersAction) -> None:
     pb.add_argument("shape", help="ICQ file or closed triangle mesh (.obj .ply .stl .off)")
     pb.add_argument("--density", type=float, required=True, help="bulk density of the model, kg/m^3")
     pb.add_argument("--field", required=True, help="measured field, SHADR text table")
+    pb.add_argument(
+        "--allow-truncated",
+        action="store_true",
+        help="accept a --field table that lacks coefficients its header announces (read as zero)",
+    )
     pb.add_argument("--radius", type=float, required=True, help="radius of the map sphere, in --unit")
     pb.add_argument(
         "--out", required=True, help="output folder (new, or an earlier bouguer output with --overwrite)"
     )
     pb.add_argument("--overwrite", action="store_true", help="replace an earlier gravity bouguer output")
     pb.add_argument("--unit", choices=sorted(UNITS), default=DEFAULT_UNIT, help=unit_help)
-    pb.add_argument(
-        "--degree",
-        type=int,
-        default=None,
+    add_option(
+        pb,
+        HarmonicsOptions,
+        "degree",
         help="degree of both series (default: the lower of the table's degree and the model's limit)",
     )
     pb.add_argument(
@@ -110,7 +148,7 @@ def register(gsub: argparse._SubParsersAction) -> None:
         default=None,
         help="model reference radius, in --unit (default the table's)",
     )
-    pb.add_argument("--step", type=float, default=2.0, help="grid spacing, degrees (default 2)")
+    add_option(pb, HarmonicsOptions, "step")
     pb.add_argument("--json", action="store_true", help="print the summary as JSON")
     pb.add_argument("--rule", type=_rule, default="auto", help=RULE_HELP)
     pb.add_argument("--device", default=None, help="Warp device (default: Warp's default)")
@@ -133,6 +171,20 @@ def _positive(value: float | None, name: str) -> None:
         raise SpcwarpError(f"{name} must be positive, got {value}")
 
 
+REF_RADIUS_FACTOR = 1e3
+"""``--ref-radius`` must lie within this factor of the shape's largest radius (coefficients of degree n
+scale as (r_max / R)^n: far outside, they over- or underflow)."""
+
+
+def _check_ref_radius(ref: float, vertices: np.ndarray, unit: str, option: str = "--ref-radius") -> None:
+    r_max = float(np.linalg.norm(vertices, axis=1).max())
+    if not (r_max / REF_RADIUS_FACTOR <= ref <= r_max * REF_RADIUS_FACTOR):
+        raise SpcwarpError(
+            f"{option} {ref:g} {unit} is not within a factor {REF_RADIUS_FACTOR:g} of the shape's largest "
+            f"radius {r_max:.6g} {unit} (check --unit)"
+        )
+
+
 def _ragged(a: np.ndarray) -> list[list[float]]:
     return [[float(a[n, m]) for m in range(n + 1)] for n in range(a.shape[0])]
 
@@ -142,10 +194,49 @@ def _harmonics(args: argparse.Namespace) -> int:
     _positive(args.density, "--density")
     if args.out is not None and args.density is None:
         raise SpcwarpError("--out writes a SHADR table, which records GM: give --density too")
+    with user_paths(args.out), _optional_output(args) as tmp:
+        out, c, s = _harmonics_compute(args)
+        if tmp is not None:
+            scale = unit_scale(args.unit)
+            write_shadr(tmp, HarmonicField(gm=out["GM"], ref_radius=args.ref_radius * scale, C=c, S=s))
+    if args.json:
+        print(jsonsafe.dumps(out, indent=2))
+        return 0
+    u = args.unit
+    volume, com = out["volume"], out["center_of_mass"]
+    lines = [
+        f"{args.shape}: degree {args.degree}, reference radius {args.ref_radius:g} {u}, "
+        "about the frame origin",
+        f"  volume {volume:.10g} {u}^3" + (f", GM {out['GM']:.10g} m^3/s^2" if "GM" in out else ""),
+    ]
+    if com is not None:
+        lines.append("  centre of mass (from degree 1) " + " ".join(f"{x:.6g}" for x in com) + f" {u}")
+    lines.append("      n     m                      C                      S")
+    for n in range(args.degree + 1):
+        for m in range(n + 1):
+            lines.append(f"  {n:5d} {m:5d} {c[n, m]: .15e} {s[n, m]: .15e}")
+    if args.out is not None:
+        lines.append(f"  wrote {args.out}")
+    print("\n".join(lines))
+    return 0
+
+
+def _optional_output(args: argparse.Namespace):
+    """``output_file`` for ``--out`` (checked and locked before the work), or a no-op yielding None."""
+    import contextlib
+
+    if args.out is None:
+        return contextlib.nullcontext(None)
+    return output_file(args.out, inputs=[args.shape], overwrite=args.overwrite)
+
+
+def _harmonics_compute(args: argparse.Namespace) -> tuple[dict, np.ndarray, np.ndarray]:
     vertices, triangles = _read_shape(args.shape, args.unit)
-    c, s = mesh_coefficients(
-        (vertices, triangles), args.degree, ref_radius=args.ref_radius, device=args.device, rule=args.rule
-    )
+    _check_ref_radius(args.ref_radius, vertices, args.unit)
+    with np.errstate(over="ignore", invalid="ignore"):  # overflow shows as non-finite coefficients
+        c, s = mesh_coefficients(
+            (vertices, triangles), args.degree, ref_radius=args.ref_radius, device=args.device, rule=args.rule
+        )
     volume = mesh_volume(vertices, triangles)
     r3 = np.sqrt(3.0) * args.ref_radius
     com = [float(r3 * c[1, 1]), float(r3 * s[1, 1]), float(r3 * c[1, 0])] if args.degree >= 1 else None
@@ -164,47 +255,57 @@ def _harmonics(args: argparse.Namespace) -> int:
     }
     if args.density is not None:
         scale = unit_scale(args.unit)
-        gm = G * args.density * volume * scale**3
-        out["GM"] = gm
+        out["GM"] = G * args.density * volume * scale**3
         out["density"] = args.density
-        if args.out is not None:
-            write_shadr(args.out, HarmonicField(gm=gm, ref_radius=args.ref_radius * scale, C=c, S=s))
-    if args.json:
-        print(json.dumps(out, indent=2))
-        return 0
-    u = args.unit
-    lines = [
-        f"{args.shape}: degree {args.degree}, reference radius {args.ref_radius:g} {u}, "
-        "about the frame origin",
-        f"  volume {volume:.10g} {u}^3" + (f", GM {out['GM']:.10g} m^3/s^2" if "GM" in out else ""),
-    ]
-    if com is not None:
-        lines.append("  centre of mass (from degree 1) " + " ".join(f"{x:.6g}" for x in com) + f" {u}")
-    lines.append("      n     m                      C                      S")
-    for n in range(args.degree + 1):
-        for m in range(n + 1):
-            lines.append(f"  {n:5d} {m:5d} {c[n, m]: .15e} {s[n, m]: .15e}")
-    if args.out is not None:
-        lines.append(f"  wrote {args.out}")
-    print("\n".join(lines))
-    return 0
+    return out, c, s
+
+
+def _read_field(args: argparse.Namespace) -> HarmonicField:
+    """The --field table; a truncated one only with --allow-truncated, and then one warning line."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", TruncatedTableWarning)
+        field = read_shadr(args.field, allow_truncated=args.allow_truncated)
+    for w in caught:
+        if issubclass(w.category, TruncatedTableWarning):
+            print(f"spcwarp: warning: {w.message} (--allow-truncated)", file=sys.stderr)
+    return field
 
 
 def _bouguer(args: argparse.Namespace) -> int:
     _positive(args.density, "--density")
     _positive(args.radius, "--radius")
     _positive(args.ref_radius, "--ref-radius")
-    _positive(args.step, "--step")
-    check_output(
-        args.out,
-        inputs=[args.shape, args.field],
-        overwrite=args.overwrite,
-        directory=True,
-        marker="summary.json",
-        kind=BOUGUER_FORMAT,
-    )
+    with (
+        user_paths(args.out),
+        output_directory(
+            args.out,
+            kind=BOUGUER_FORMAT,
+            marker="summary.json",
+            inputs=[args.shape, args.field],
+            overwrite=args.overwrite,
+            expect=["anomaly.png", "anomaly.csv"],
+        ) as tmp,
+    ):
+        summary = _bouguer_compute(args)
+        amap = summary.pop("_map")
+        anomaly_figure(tmp / "anomaly.png", amap)
+        write_anomaly_csv(tmp / "anomaly.csv", amap)
+        (tmp / "summary.json").write_text(jsonsafe.dumps(summary, indent=2) + "\n")
+    if args.json:
+        print(jsonsafe.dumps(summary, indent=2))
+    else:
+        print(
+            f"{args.out}: Bouguer anomaly at r = {args.radius:g} {args.unit}, degree {summary['degree']}: "
+            f"{summary['anomaly_min_mgal']:.6g} .. {summary['anomaly_max_mgal']:.6g} mGal "
+            f"(rms {summary['anomaly_rms_mgal']:.6g}); wrote anomaly.png, anomaly.csv, summary.json"
+        )
+    return 0
+
+
+def _bouguer_compute(args: argparse.Namespace) -> dict:
+    """The summary of the Bouguer map (the map itself under ``"_map"``)."""
     scale = unit_scale(args.unit)
-    measured = read_shadr(args.field)
+    measured = _read_field(args)
     vertices, triangles = _read_shape(args.shape, args.unit)
     brillouin = float(np.linalg.norm(vertices, axis=1).max())
     if args.radius <= brillouin:
@@ -217,6 +318,9 @@ def _bouguer(args: argparse.Namespace) -> int:
     if degree > measured.degree:
         raise SpcwarpError(f"--degree {degree} exceeds the table's degree {measured.degree} ({args.field})")
     ref = measured.ref_radius / scale if args.ref_radius is None else args.ref_radius
+    _check_ref_radius(
+        ref, vertices, args.unit, "--ref-radius" if args.ref_radius is not None else "the table's R"
+    )
     model = homogeneous_field(
         (vertices, triangles),
         degree,
@@ -229,7 +333,7 @@ def _bouguer(args: argparse.Namespace) -> int:
     amap = bouguer_anomaly(
         measured, model, radius=args.radius * scale, step_deg=args.step, device=args.device
     )
-    summary = {
+    return {
         "format": BOUGUER_FORMAT,
         "shape": str(args.shape),
         "field": str(args.field),
@@ -240,28 +344,8 @@ def _bouguer(args: argparse.Namespace) -> int:
         "unit": args.unit,
         "step_deg": args.step,
         **amap.summary(),
+        "_map": amap,
     }
-    out = Path(args.out)
-    with output_directory(
-        out,
-        kind=BOUGUER_FORMAT,
-        marker="summary.json",
-        inputs=[args.shape, args.field],
-        overwrite=args.overwrite,
-        expect=["anomaly.png", "anomaly.csv"],
-    ) as tmp:
-        anomaly_figure(tmp / "anomaly.png", amap)
-        write_anomaly_csv(tmp / "anomaly.csv", amap)
-        (tmp / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    if args.json:
-        print(json.dumps(summary, indent=2))
-    else:
-        print(
-            f"{out}: Bouguer anomaly at r = {args.radius:g} {args.unit}, degree {degree}: "
-            f"{summary['anomaly_min_mgal']:.6g} .. {summary['anomaly_max_mgal']:.6g} mGal "
-            f"(rms {summary['anomaly_rms_mgal']:.6g}); wrote anomaly.png, anomaly.csv, summary.json"
-        )
-    return 0
 
 
-__all__ = ["BOUGUER_FORMAT", "DEFAULT_UNIT", "register"]
+__all__ = ["BOUGUER_FORMAT", "DEFAULT_UNIT", "HarmonicsOptions", "register"]

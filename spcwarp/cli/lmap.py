@@ -10,16 +10,50 @@ and writes the L-map atomically. ``score`` compares a saved L-map with the scene
 from __future__ import annotations
 
 import argparse
-import json
 import sys
+from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
+from spcwarp import jsonsafe
 from spcwarp.errors import SpcwarpError
+from spcwarp.validate import add_option, bounded, check_bounds
+
+
+@dataclass(frozen=True)
+class BuildOptions:
+    """Valid ranges of the map geometry options of ``lmap build`` (the iteration's are on
+    :class:`spcwarp.mapping.MappingSettings`).
+
+    Attributes
+    ----------
+    half_size : int, Q, 2 .. 500: the map has (2 Q + 1)^2 pixels (at Q = 500 a million, and every
+        image's samples of them are held at once: about 25 MB per image)
+    scale : float or None, metres per map pixel, (0, 1e6]; None: the median image GSD
+    smooth_resolution : float or None, metres, (0, 1e7]; None: 8 scale
+    """
+
+    half_size: int = bounded(49, lo=2, hi=500, integer=True, doc="Q: the map has (2Q+1)^2 pixels")
+    scale: float | None = bounded(
+        None, lo=0.0, lo_open=True, hi=1e6, doc="map scale s, m/pixel (default: median image GSD)"
+    )
+    smooth_resolution: float | None = bounded(
+        None,
+        lo=0.0,
+        lo_open=True,
+        hi=1e7,
+        doc="smoothing length of the global shape, metres (default: 8 s)",
+    )
+
+    def __post_init__(self) -> None:
+        check_bounds(self)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``lmap`` command group (``build``, ``score``)."""
+    from spcwarp.mapping import MappingSettings
+
     p = sub.add_parser("lmap", help="build and score landmark maps (L-maps)")
     lsub = p.add_subparsers(dest="lmap_command", metavar="SUBCOMMAND")
 
@@ -27,26 +61,21 @@ def register(sub: argparse._SubParsersAction) -> None:
     b.add_argument("--scene", required=True, help="USD scene (its body mesh, smoothed, is the global shape)")
     b.add_argument("--images", required=True, help="folder of images with JSON sidecars")
     b.add_argument("--center", required=True, help="X,Y,Z body-frame point near the map centre, metres")
-    b.add_argument(
-        "--scale", type=float, default=None, help="map scale s, m/pixel (default: median image GSD)"
-    )
-    b.add_argument("--half-size", type=int, default=49, help="Q: the map has (2Q+1)^2 pixels (default 49)")
-    b.add_argument(
-        "--constraint-sigma",
-        type=float,
-        default=None,
-        help="uncertainty of the constraining heights, metres (sets w_c; default: w_c = 1e-3)",
-    )
-    b.add_argument(
-        "--smooth-resolution",
-        type=float,
-        default=None,
-        help="smoothing length of the global shape, metres (default: 8 s)",
-    )
-    b.add_argument("--iterations", type=int, default=8, help="maximum outer iterations (default 8)")
+    add_option(b, BuildOptions, "scale")
+    add_option(b, BuildOptions, "half_size")
+    add_option(b, MappingSettings, "constraint_sigma")
+    add_option(b, BuildOptions, "smooth_resolution")
+    add_option(b, MappingSettings, "max_iterations", "--iterations")
     b.add_argument("--integration", choices=["multigrid", "jacobi"], default="multigrid")
     b.add_argument("--device", default=None, help="Warp device (default: Warp's default)")
-    b.add_argument("--out", required=True, help="L-map file to write")
+    b.add_argument("--out", required=True, help="L-map file to write (new, or --overwrite; never an input)")
+    b.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
+    b.add_argument(
+        "--skip-bad",
+        action="store_true",
+        help="leave out sidecars that cannot be read (a warning each; the count is recorded in the map) "
+        "instead of failing",
+    )
     b.add_argument("--json", action="store_true", help="print the iteration history as JSON")
     b.add_argument("--no-progress", action="store_true", help="no progress bar")
     b.set_defaults(func=_build)
@@ -71,45 +100,75 @@ def parse_vector(text: str, *, name: str) -> np.ndarray:
     return np.array(vals, dtype=np.float64)
 
 
+def _inputs(args: argparse.Namespace) -> list[str]:
+    """The scene, the images folder and every file in it: ``--out`` may be none of them."""
+    found = [args.scene, args.images]
+    folder = Path(args.images)
+    if folder.is_dir():
+        found += [str(p) for p in folder.iterdir()]
+    return found
+
+
+def _load_usd() -> None:
+    """Import USD's Python modules now, before the output block.
+
+    USD loads its library modules lazily, while a stage is opened, and swallows a Python exception
+    raised during that import (``Tf_PyPostProcessModule``, ``_LoadLibModules``): a SIGINT or SIGTERM
+    arriving then would be lost and the build would run on to completion. With the modules loaded
+    beforehand, an interruption during the work unwinds through the output block as it must.
+    """
+    from pxr import Gf, Sdf, Sdr, Tf, Usd, UsdGeom, UsdLux, UsdRender, UsdShade, Vt  # noqa: F401
+
+    Usd.Stage.CreateInMemory()
+
+
 def _build(args: argparse.Namespace) -> int:
+    from spcwarp.atomic import output_file
+    from spcwarp.cli._outputs import user_paths
     from spcwarp.mapping import MappingSettings, build_lmap_from_campaign
 
+    _load_usd()
+
     center = parse_vector(args.center, name="--center")
-    if args.scale is not None and not args.scale > 0:
-        raise SpcwarpError(f"--scale must be positive metres per pixel (got {args.scale})")
-    if args.half_size < 2:
-        raise SpcwarpError(f"--half-size must be >= 2 (got {args.half_size})")
-    if args.smooth_resolution is not None and not args.smooth_resolution > 0:
-        raise SpcwarpError(f"--smooth-resolution must be positive metres (got {args.smooth_resolution})")
-    if args.iterations < 1:
-        raise SpcwarpError(f"--iterations must be >= 1 (got {args.iterations})")
     settings = MappingSettings(
         max_iterations=args.iterations,
         integration=args.integration,
         constraint_sigma=args.constraint_sigma,
     )
-    lmap, history, info = build_lmap_from_campaign(
-        args.scene,
-        args.images,
-        center,
-        scale=args.scale,
-        half_size=args.half_size,
-        smooth_resolution=args.smooth_resolution,
-        settings=settings,
-        device=args.device,
-        progress=not args.no_progress,
-    )
-    lmap.save(args.out)
+
+    def warn(line: str) -> None:
+        print(f"spcwarp: warning: {line}", file=sys.stderr, flush=True)
+
+    with (
+        user_paths(args.out),
+        output_file(args.out, inputs=_inputs(args), overwrite=args.overwrite) as tmp,
+    ):
+        lmap, history, info = build_lmap_from_campaign(
+            args.scene,
+            args.images,
+            center,
+            scale=args.scale,
+            half_size=args.half_size,
+            smooth_resolution=args.smooth_resolution,
+            settings=settings,
+            device=args.device,
+            progress=not args.no_progress,
+            skip_bad=args.skip_bad,
+            warn=warn,
+        )
+        lmap.save(tmp)
     summary = {"out": str(args.out), **info, "history": history.to_dict()}
     if args.json:
-        print(json.dumps(summary, indent=2))
+        print(jsonsafe.dumps(summary, indent=2))
     else:
         last = history.iterations[-1]
+        skipped = info["skipped_sidecars"]
         print(
             f"wrote {args.out}: {2 * args.half_size + 1}^2 pixels at {info['scale_m']:.4g} m, "
             f"{len(history.selected)} images, {len(history.iterations)} iterations "
             f"({'converged' if history.converged else 'not converged'}), residual {last.residual_rms:.3g} sigma, "
-            f"constraint smoothed to {info['smooth_resolution_m']:.4g} m",
+            f"constraint smoothed to {info['smooth_resolution_m']:.4g} m"
+            + (f"; {skipped} bad sidecar{'s' if skipped != 1 else ''} skipped" if skipped else ""),
             file=sys.stdout,
         )
     return 0
@@ -124,7 +183,7 @@ def _score(args: argparse.Namespace) -> int:
     scene = read_scene(args.scene)
     score = score_lmap(lmap, scene.body).to_dict()
     if args.json:
-        print(json.dumps(score, indent=2))
+        print(jsonsafe.dumps(score, indent=2))
     else:
         print(
             f"{args.file}: height RMS {score['height_rms_gsd']:.3f} s ({score['height_rms_m']:.4g} m), "

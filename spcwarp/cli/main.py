@@ -60,6 +60,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _os_message(exc: OSError) -> str:
     what = exc.strerror or str(exc)
+    if isinstance(exc, FileNotFoundError):
+        what = "no such file or folder"
     if exc.filename is not None and exc.filename2 is not None:
         return f"{exc.filename} -> {exc.filename2}: {what}"
     if exc.filename is not None:

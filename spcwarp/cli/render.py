@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import sys
 
 from spcwarp.render import RenderSettings, partial_directory, render_campaign
+from spcwarp.validate import add_option
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -17,20 +17,18 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Render a USD scene (body mesh, DistantLight Sun, cameras; one image per time code) "
         "with Warp ray casting. Writes DIR/NAME.EXT (DN), NAME.json (metadata sidecar), "
         "NAME.truth.LAYER.* (range, incidence, emission, phase, normal, point, shadow, visible, albedo, "
-        "radiance) and manifest.json. DIR appears only when every frame is done; an interrupted run "
-        "leaves the hidden .DIR.partial, which --resume continues.",
+        "radiance) and manifest.json. DIR appears only when every requested frame is done; an "
+        "interrupted run leaves the hidden .DIR.partial, which --resume continues. An existing DIR is "
+        "replaced (--overwrite) or extended (--resume) only when it is an earlier spcwarp campaign; one "
+        "render at a time may write DIR.",
     )
     p.add_argument("scene", metavar="SCENE", help="USD stage (.usda/.usdc/.usd)")
-    p.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    p.add_argument(
+        "--out", required=True, metavar="DIR", help="output directory (a new folder or a campaign)"
+    )
     p.add_argument("--device", help="Warp device (cpu, cuda, cuda:0 ...; default Warp's default)")
     p.add_argument("--frames", help="views to render, e.g. 0,2,5-9 (default all)")
-    p.add_argument(
-        "--samples",
-        type=int,
-        default=d.samples,
-        metavar="N",
-        help=f"N x N stratified rays per pixel (default {d.samples})",
-    )
+    add_option(p, RenderSettings, "samples", metavar="N")
     p.add_argument(
         "--format",
         default="png",
@@ -38,12 +36,17 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="image format: png/tiff 16-bit DN, exr float32 DN, fits (default png)",
     )
     p.add_argument(
-        "--shading", default=d.shading, choices=["flat", "smooth"], help="shading normals (default flat)"
+        "--shading",
+        default=d.shading,
+        choices=["flat", "smooth"],
+        help=f"shading normals (default {d.shading})",
     )
     p.add_argument("--no-noise", action="store_true", help="expected DN (no shot or read noise)")
     p.add_argument("--no-shadows", action="store_true", help="do not cast shadow rays")
     p.add_argument("--resume", action="store_true", help="continue an interrupted (or extend a finished) run")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing output directory")
+    p.add_argument(
+        "--overwrite", action="store_true", help="replace an existing output directory (an earlier campaign)"
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_run)
 
@@ -67,12 +70,10 @@ def _run(args: argparse.Namespace) -> int:
             overwrite=args.overwrite,
             progress=not args.quiet,
         )
-    except KeyboardInterrupt:
-        part = partial_directory(args.out)
-        if part.exists():
-            print(
-                f"spcwarp: interrupted; finished frames kept in {part} (rerun with --resume)", file=sys.stderr
-            )
+    except KeyboardInterrupt as exc:  # SIGINT / SIGTERM: main() prints the one "interrupted" line
+        part = partial_directory(args.out) if args.out else None
+        if part is not None and part.is_dir() and not part.is_symlink():
+            exc.note = f"finished frames kept in {part} (rerun with --resume)"
         raise
     if not args.quiet:
         print(f"rendered {out}")

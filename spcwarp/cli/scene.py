@@ -3,15 +3,17 @@
 from __future__ import annotations
 
 import argparse
-import json
 import math
 
 import numpy as np
 
+from spcwarp.atomic import output_file
 from spcwarp.errors import SpcwarpError
 from spcwarp.images import SensorModel
-from spcwarp.scenefile import read_scene, write_scene
-from spcwarp.scenegen import KINDS, Campaign, make_scene
+from spcwarp.jsonsafe import dumps
+from spcwarp.scenefile import SCENE_SUFFIXES, read_scene, write_scene
+from spcwarp.scenegen import KINDS, Campaign, check_body_options, check_seed, make_scene
+from spcwarp.validate import add_option
 
 
 def _floats(text: str, n: int | None = None, what: str = "value") -> tuple[float, ...]:
@@ -34,9 +36,16 @@ def _pair(what: str):
 
 def _size(text: str) -> tuple[int, int]:
     v = _floats(text, 2, "--image-size")
-    if any(int(x) != x or x <= 0 for x in v):
+    if any(not math.isfinite(x) or int(x) != x or x <= 0 for x in v):
         raise argparse.ArgumentTypeError(f"--image-size: expected W or WxH positive integers, got {text!r}")
     return (int(v[0]), int(v[-1]))
+
+
+def _period(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds or inf, got {text!r}") from None
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -44,7 +53,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("scene", help="synthetic USD scenes: make one, or describe a stage")
     ss = p.add_subparsers(dest="scene_command", metavar="SUBCOMMAND")
     d = Campaign()
-    s0 = SensorModel()
     m = ss.add_parser(
         "make",
         help="generate a seeded synthetic body and observation campaign as a USD stage",
@@ -53,53 +61,85 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     m.add_argument("kind", choices=KINDS)
     m.add_argument("--out", required=True, help="output stage (.usda text or .usdc binary)")
-    m.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    m.add_argument("--images", type=int, default=d.n_images, help=f"number of images (default {d.n_images})")
+    m.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
+    m.add_argument("--seed", type=int, default=0, help="random seed, 0 .. 2**53 (default 0)")
+    add_option(m, Campaign, "n_images", "--images")
     m.add_argument(
-        "--size", type=float, help="metres: body length (default 535 / 2000) or patch side (default 256)"
+        "--size",
+        type=float,
+        help="metres: body length (default 535 / 2000; valid [0.01, 1e6]) or patch side "
+        "(default 256; valid [0.01, 1e4])",
     )
     m.add_argument(
         "--resolution",
         type=float,
-        help="icosphere subdivisions for bodies (default 5: 10242 vertices) or vertex spacing in metres "
-        "for terrain (default 0.5)",
+        help="icosphere subdivisions for bodies (0 .. 8; default 5: 10242 vertices) or vertex spacing in "
+        "metres for terrain (default 0.5; 3 .. 4097 vertices per side)",
     )
-    m.add_argument("--image-size", type=_size, default=d.image_size, help="W or WxH pixels (default 256x256)")
-    m.add_argument("--focal-length", type=float, default=d.focal_length, help="metres (default 0.12)")
-    m.add_argument("--pixel-pitch", type=float, default=d.pixel_pitch, help="metres (default 12e-6)")
-    m.add_argument("--gsd", type=float, help="metres per pixel at the target (sets the camera range)")
-    m.add_argument("--range", type=_pair("--range"), help="camera distance MIN[,MAX] metres")
+    m.add_argument(
+        "--image-size",
+        type=_size,
+        default=d.image_size,
+        help="W or WxH pixels, each 1 .. 16384, at most 8192x8192 in all (default "
+        f"{d.image_size[0]}x{d.image_size[1]})",
+    )
+    add_option(m, Campaign, "focal_length")
+    add_option(m, Campaign, "pixel_pitch")
+    add_option(m, Campaign, "gsd_m", "--gsd")
+    m.add_argument(
+        "--range",
+        type=_pair("--range"),
+        help="camera distance MIN[,MAX] metres (to the centre with --look-at center: above the body's "
+        "bounding radius)",
+    )
     m.add_argument(
         "--sun-azimuths",
         type=lambda t: _floats(t, None, "--sun-azimuths"),
         default=d.sun_azimuths_deg,
-        help="local Sun azimuths, degrees, cycled over the images (default 45,135,225,315)",
+        help="local Sun azimuths, degrees, cycled over the images (default "
+        + ",".join(f"{a:g}" for a in d.sun_azimuths_deg)
+        + ")",
     )
     m.add_argument(
-        "--incidence", type=_pair("--incidence"), default=d.incidence_deg, help="MIN,MAX degrees (30,70)"
+        "--incidence",
+        type=_pair("--incidence"),
+        default=d.incidence_deg,
+        help="MIN,MAX degrees, 0 <= MIN <= MAX < 90 (default {:g},{:g})".format(*d.incidence_deg),
     )
     m.add_argument(
-        "--emission", type=_pair("--emission"), default=d.emission_deg, help="MIN,MAX degrees (0,40)"
+        "--emission",
+        type=_pair("--emission"),
+        default=d.emission_deg,
+        help="MIN,MAX degrees, 0 <= MIN <= MAX < 90 (default {:g},{:g})".format(*d.emission_deg),
     )
     m.add_argument(
-        "--look-at", choices=("center", "target"), default=d.look_at, help="closed bodies: aim point (center)"
+        "--look-at",
+        choices=("center", "target"),
+        default=d.look_at,
+        help=f"closed bodies: aim point (default {d.look_at})",
     )
-    m.add_argument("--fill", type=float, default=d.fill_fraction, help="image fill fraction (default 0.8)")
-    m.add_argument("--interval", type=float, default=d.interval_s, help="seconds between images (3600)")
+    add_option(m, Campaign, "fill_fraction", "--fill")
+    add_option(m, Campaign, "interval_s", "--interval")
     m.add_argument(
-        "--spin-period", type=float, default=d.spin_period_s, help="seconds (12.132 h; inf = none)"
+        "--spin-period",
+        type=_period,
+        default=d.spin_period_s,
+        help=f"seconds, in [1, inf]; inf = no spin (default {d.spin_period_s:g} = 12.132 h)",
     )
-    m.add_argument("--pole", type=_pair("--pole"), default=d.pole_ra_dec_deg, help="RA,DEC degrees (90,-67)")
-    m.add_argument("--photometry", default=d.photometric_model, help="photometric model (gaskell)")
     m.add_argument(
-        "--gain", type=float, default=s0.gain, help=f"DN per unit albedo x reflectance ({s0.gain})"
+        "--pole",
+        type=_pair("--pole"),
+        default=d.pole_ra_dec_deg,
+        help="RA,DEC degrees (default {:g},{:g})".format(*d.pole_ra_dec_deg),
     )
-    m.add_argument("--background", type=float, default=s0.background, help=f"DN ({s0.background})")
-    m.add_argument("--read-noise", type=float, default=s0.read_noise, help=f"DN rms ({s0.read_noise})")
     m.add_argument(
-        "--electrons-per-dn", type=float, default=s0.electrons_per_dn, help="shot noise; 0 = none (20)"
+        "--photometry", default=d.photometric_model, help=f"photometric model (default {d.photometric_model})"
     )
-    m.add_argument("--bit-depth", type=int, default=s0.bit_depth, help="bits; 0 = float images (12)")
+    add_option(m, SensorModel, "gain")
+    add_option(m, SensorModel, "background")
+    add_option(m, SensorModel, "read_noise")
+    add_option(m, SensorModel, "electrons_per_dn")
+    add_option(m, SensorModel, "bit_depth")
     m.add_argument("--noise-seed", type=int, help="sensor noise seed (default: --seed)")
     m.set_defaults(func=_make)
 
@@ -111,13 +151,16 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _make(args: argparse.Namespace) -> int:
+    # every option is checked before the output is claimed, and the output before any generation
+    seed = check_seed(args.seed)
+    noise_seed = seed if args.noise_seed is None else args.noise_seed
     sensor = SensorModel(
         gain=args.gain,
         background=args.background,
         read_noise=args.read_noise,
         electrons_per_dn=args.electrons_per_dn,
         bit_depth=args.bit_depth,
-        seed=args.seed if args.noise_seed is None else args.noise_seed,
+        seed=noise_seed,
     )
     campaign = Campaign(
         n_images=args.images,
@@ -137,16 +180,18 @@ def _make(args: argparse.Namespace) -> int:
         photometric_model=args.photometry,
         sensor=sensor,
     )
+    check_body_options(args.kind, args.size, args.resolution)
     res = args.resolution
     if res is not None and args.kind != "terrain":
-        if res != int(res):
-            raise SpcwarpError(f"--resolution for {args.kind} is an integer subdivision level, got {res}")
         res = int(res)
-    scene = make_scene(args.kind, seed=args.seed, campaign=campaign, size=args.size, resolution=res)
-    path = write_scene(scene, args.out)
+    with output_file(args.out, overwrite=args.overwrite) as tmp:  # checked and locked before the work
+        if tmp.suffix.lower() not in SCENE_SUFFIXES:
+            raise SpcwarpError(f"{args.out}: scene files must end in {', '.join(SCENE_SUFFIXES)} (--out)")
+        scene = make_scene(args.kind, seed=seed, campaign=campaign, size=args.size, resolution=res)
+        write_scene(scene, tmp)
     b = scene.body
     print(
-        f"{path}: {args.kind} seed {args.seed}, {b.n_vertices} vertices, {b.n_triangles} triangles, "
+        f"{args.out}: {args.kind} seed {seed}, {b.n_vertices} vertices, {b.n_triangles} triangles, "
         f"{len(scene.views)} images of {campaign.image_size[0]}x{campaign.image_size[1]}"
     )
     return 0
@@ -196,7 +241,7 @@ def describe(path: str) -> dict:
 def _info(args: argparse.Namespace) -> int:
     d = describe(args.scene)
     if args.json:
-        print(json.dumps(d, indent=1))
+        print(dumps(d, indent=1))
         return 0
     print(f"{d['file']}: metersPerUnit {d['meters_per_unit']}, up axis {d['up_axis']}")
     kind = d["metadata"].get("kind", "?")

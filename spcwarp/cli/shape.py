@@ -8,15 +8,18 @@ models and of most small-body meshes); every printed number is in that unit.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 
 import numpy as np
 
+from spcwarp import jsonsafe
+from spcwarp.atomic import output_file
+from spcwarp.cli._outputs import user_paths
 from spcwarp.errors import SpcwarpError
 from spcwarp.properties import Properties, mesh_properties, properties
 from spcwarp.shape import (
     UNITS,
+    ImportSettings,
     ShapeModel,
     check_closed,
     import_mesh,
@@ -27,6 +30,7 @@ from spcwarp.shape import (
     write_icq,
     write_mesh,
 )
+from spcwarp.validate import add_option
 
 DEFAULT_UNIT = "km"
 """Unit assumed for shape files when ``--unit`` is not given."""
@@ -53,14 +57,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="ICQ <-> OBJ/PLY/STL/OFF; --q resamples by radial ray casting",
     )
     pc.add_argument("input", help="ICQ file or closed triangle mesh")
-    pc.add_argument("output", help="output file: .obj/.ply/.stl/.off writes a triangle mesh, else ICQ")
     pc.add_argument(
-        "--q",
-        type=int,
-        default=None,
-        help="resample to this ICQ resolution (needed for mesh -> ICQ unless the mesh is an ICQ model "
-        "written as triangles, which is relabelled exactly)",
+        "output",
+        help="output file: .obj/.ply/.stl/.off writes a triangle mesh, else ICQ (new, or --overwrite); "
+        "never the input",
     )
+    pc.add_argument("--overwrite", action="store_true", help="replace an existing output file")
+    add_option(pc, ImportSettings, "q", default=None)
     pc.add_argument("--unit", choices=sorted(UNITS), default=DEFAULT_UNIT, help=unit_help)
     pc.add_argument(
         "--out-unit", choices=sorted(UNITS), default=None, help="unit of the output (default --unit)"
@@ -116,7 +119,7 @@ def _info(args: argparse.Namespace) -> int:
         if seams is not None:
             out["seam_mismatches"] = len(seams.mismatches)
             out["seam_max_difference"] = seams.max_difference
-        print(json.dumps(out, indent=2))
+        print(jsonsafe.dumps(out, indent=2))
         return 0
     print(_info_text(path, fmt, counts, props, seams))
     return 0
@@ -149,6 +152,14 @@ def _info_text(path, fmt: str, counts: dict, p: Properties, seams) -> str:
 
 def _convert(args: argparse.Namespace) -> int:
     src, dst = args.input, args.output
+    with user_paths(dst), output_file(dst, inputs=[src], overwrite=args.overwrite, option="OUTPUT") as tmp:
+        what, note = _convert_into(args, src, dst, tmp)
+    print(f"wrote {dst}: {what}, unit {args.out_unit or args.unit}{note}")
+    return 0
+
+
+def _convert_into(args: argparse.Namespace, src: str, dst: str, tmp) -> tuple[str, str]:
+    """Read ``src``, convert, write the result to ``tmp`` (format from ``dst``); (description, note)."""
     out_unit = args.out_unit or args.unit
     note = ""
     if is_mesh_path(src):
@@ -187,20 +198,19 @@ def _convert(args: argparse.Namespace) -> int:
     if isinstance(shape, ShapeModel):
         shape = shape.in_unit(out_unit)
         if is_mesh_path(dst):
-            write_mesh(shape, dst)
+            write_mesh(shape, tmp)
             what = f"triangle mesh of ICQ q = {shape.q} ({shape.n_vertices} vertices, {shape.n_triangles} triangles)"
         else:
-            write_icq(shape, dst)
+            write_icq(shape, tmp)
             what = f"ICQ q = {shape.q} ({6 * (shape.q + 1) ** 2} vectors)"
     else:
         if not is_mesh_path(dst):
             raise SpcwarpError(
                 f"{src}: not an ICQ model written as triangles; give --q to resample it into ICQ form"
             )
-        write_mesh(shape, dst)
+        write_mesh(shape, tmp)
         what = f"triangle mesh ({len(shape.vertices)} vertices, {len(shape.faces)} triangles)"
-    print(f"wrote {dst}: {what}, unit {out_unit}{note}")
-    return 0
+    return what, note
 
 
 def _import_note(rep) -> str:
