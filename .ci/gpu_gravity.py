@@ -7,8 +7,8 @@ import sys
 
 import warp as wp
 
-from spcwarp.benchmarks import gravity as g
-from spcwarp.runtime import init
+from spcwarp.bench import gravity as g
+from spcwarp.core.runtime import init
 
 out = sys.argv[1]
 surface_qs = [int(a) for a in sys.argv[2:]] or [256, 512]

@@ -1,11 +1,11 @@
 """``spcwarp demo``: render an embedded terrain scene, build several L-maps, score them, draw figures.
 
-Nothing is downloaded: the scene is generated on the fly by :func:`spcwarp.scenegen.make_scene`
+Nothing is downloaded: the scene is generated on the fly by :func:`spcwarp.scene.generate.make_scene`
 (a 200 m lunar-style terrain patch with craters, boulders and fractal roughness, 0.5 m mesh), 12
 images are rendered (Sun from 4 azimuths, incidence 30-70 deg, emission 0-40 deg, GSD 1 m, shot and
 read noise of the default sensor), and L-maps of 1 m scale are built on a grid of centres with the
 truth mesh smoothed to 8 m as the constraining shape. Each map is scored against the full-resolution
-truth (:func:`spcwarp.truth.score_lmap`: the same numbers and keys as ``spcwarp lmap score``).
+truth (:func:`spcwarp.lmap.truth.score_lmap`: the same numbers and keys as ``spcwarp lmap score``).
 
 Figures (PNG, into the output folder): per map ``lmap_NN.png`` (heights, truth heights, relief,
 albedo, height error, as the paper's Fig. 4) and ``images_NN.png`` (extracted image patches above
@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from spcwarp.errors import SpcwarpError
+from spcwarp.core.errors import SpcwarpError
 
 
 @dataclass(frozen=True)
@@ -78,17 +78,17 @@ def run_demo(
     progress : tqdm bars for rendering and iterations
     log : callable for progress lines (``None``: silent)
     """
-    from spcwarp.atomic import write_text
-    from spcwarp.extract import extract
-    from spcwarp.figures import comparison_figure, history_figure, lmap_figure
-    from spcwarp.lmap import create_lmap
-    from spcwarp.mapping import MappingSettings, build_lmaps, smooth_mesh
-    from spcwarp.render import RenderSettings, render_scene
-    from spcwarp.runtime import resolve_device
-    from spcwarp.scenefile import BodyMesh
-    from spcwarp.scenegen import Campaign, make_scene
-    from spcwarp.slopes import predict_brightness
-    from spcwarp.truth import score_lmap
+    from spcwarp.core.atomic import write_text
+    from spcwarp.core.runtime import resolve_device
+    from spcwarp.io.usd import BodyMesh
+    from spcwarp.lmap.extract import extract
+    from spcwarp.lmap.grid import create_lmap
+    from spcwarp.lmap.mapping import MappingSettings, build_lmaps, smooth_mesh
+    from spcwarp.lmap.slopes import predict_brightness
+    from spcwarp.lmap.truth import score_lmap
+    from spcwarp.render.raycast import RenderSettings, render_scene
+    from spcwarp.scene.generate import Campaign, make_scene
+    from spcwarp.viz.figures import comparison_figure, history_figure, lmap_figure
 
     cfg = settings or DemoSettings()
     if cfg.maps < 1:

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from spcwarp.runtime import devices, init
+from spcwarp.core.runtime import devices, init
 
 init()
 

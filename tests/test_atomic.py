@@ -6,7 +6,7 @@ import os
 
 import pytest
 
-from spcwarp.atomic import atomic_directory, atomic_path, write_text
+from spcwarp.core.atomic import atomic_directory, atomic_path, write_text
 
 
 def test_atomic_path_success_and_mode(tmp_path):

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from spcwarp.bench import Timing, record, run_benchmarks, time_call, to_markdown
+from spcwarp.bench.runner import Timing, record, run_benchmarks, time_call, to_markdown
 from spcwarp.cli.main import main
 
 

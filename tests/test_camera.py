@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import warp as wp
 
-from spcwarp.camera import Camera, pixel_rays, project_points
+from spcwarp.core.camera import Camera, pixel_rays, project_points
 
 
 def _camera(rng: np.random.Generator) -> Camera:

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from spcwarp.cli.main import main
-from spcwarp.lmap import LMap
-from spcwarp.render import RenderSettings, render_campaign
-from spcwarp.scenefile import write_scene
-from spcwarp.scenegen import Campaign, make_scene
+from spcwarp.io.usd import write_scene
+from spcwarp.lmap.grid import LMap
+from spcwarp.render.raycast import RenderSettings, render_campaign
+from spcwarp.scene.generate import Campaign, make_scene
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,7 @@ import pytest
 
 from spcwarp.cli.main import main
 from spcwarp.demo import map_centres
-from spcwarp.figures import comparison_figure, lmap_figure
+from spcwarp.viz.figures import comparison_figure, lmap_figure
 
 
 def test_demo_json_and_figures(tmp_path, capsys):

@@ -8,8 +8,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from spcwarp.camera import Camera
-from spcwarp.extract import (
+from spcwarp.core.camera import Camera
+from spcwarp.core.photometry import reflectance_reference
+from spcwarp.io.images import ImageMeta, SensorModel
+from spcwarp.lmap.extract import (
     FLAG_HIDDEN,
     FLAG_OUT_OF_FRAME,
     FLAG_SATURATED,
@@ -26,9 +28,7 @@ from spcwarp.extract import (
     predict_brightness_reference,
     select_images,
 )
-from spcwarp.images import ImageMeta, SensorModel
-from spcwarp.lmap import LMap, MapSurface, ShapeBVH, map_axes
-from spcwarp.photometry import reflectance_reference
+from spcwarp.lmap.grid import LMap, MapSurface, ShapeBVH, map_axes
 
 GAIN, BG = 1000.0, 10.0
 

@@ -9,14 +9,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from spcwarp.camera import Camera
-from spcwarp.extract import FLAG_SHADOWED, FLAG_UNLIT, extract, predict_brightness, select_images
-from spcwarp.images import ImageMeta, SensorModel
-from spcwarp.lmap import ShapeBVH, create_lmap
-from spcwarp.truth import truth_for_lmap
+from spcwarp.core.camera import Camera
+from spcwarp.io.images import ImageMeta, SensorModel
+from spcwarp.lmap.extract import FLAG_SHADOWED, FLAG_UNLIT, extract, predict_brightness, select_images
+from spcwarp.lmap.grid import ShapeBVH, create_lmap
+from spcwarp.lmap.truth import truth_for_lmap
 
-render = pytest.importorskip("spcwarp.render")
-scenegen = pytest.importorskip("spcwarp.scenegen")
+render = pytest.importorskip("spcwarp.render.raycast")
+scenegen = pytest.importorskip("spcwarp.scene.generate")
 
 GAIN, BG = 2000.0, 15.0
 

@@ -7,7 +7,7 @@ import pytest
 from scipy.integrate import quad
 from scipy.optimize import brentq
 
-from spcwarp.gravity import (
+from spcwarp.gravity.cells import (
     G,
     GravityCellModel,
     GravitySettings,
@@ -19,8 +19,8 @@ from spcwarp.gravity import (
     spin_vector,
     surface_gravity,
 )
-from spcwarp.polyhedron import polyhedron_field, prism_potential
-from spcwarp.shape import ShapeModel
+from spcwarp.gravity.polyhedron import polyhedron_field, prism_potential
+from spcwarp.shape.icq import ShapeModel
 
 RHO = 2000.0
 
@@ -86,7 +86,7 @@ def _test_points(shape, cells, rng, n=4):
 
 def test_cell_area_vector_is_eq13_and_outward(shared_data):
     """The integral of Eq. 17 da over a cell equals the Eq. 13 dA computed from the corners, outward."""
-    from spcwarp.shape import import_mesh, read_mesh
+    from spcwarp.shape.icq import import_mesh, read_mesh
 
     ell = ShapeModel.ellipsoid(8, 1000.0, 800.0, 600.0)
     ito = import_mesh(read_mesh(shared_data / "itokawa" / "sbgat_itokawa_16.obj"), 8, unit="km", device="cpu")
@@ -108,7 +108,7 @@ def test_cell_area_vector_is_eq13_and_outward(shared_data):
 
 def test_bilinear_volume_matches_refined_triangulation():
     cells = GravityCellModel.from_shape(ShapeModel.ellipsoid(4, 1000.0, 800.0, 600.0))
-    from spcwarp.polyhedron import polyhedron_volume
+    from spcwarp.gravity.polyhedron import polyhedron_volume
 
     vols = [polyhedron_volume(*bilinear_triangulation(cells, m)) for m in (1, 2, 4, 8)]
     # the triangulation's volume error is exactly c / m^2 (see gravity.py), so Richardson is exact

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from spcwarp.cli.main import main
-from spcwarp.gravity import G, gravity_field_reference
-from spcwarp.polyhedron import polyhedron_field
-from spcwarp.shape import ShapeModel, write_icq, write_mesh
+from spcwarp.gravity.cells import G, gravity_field_reference
+from spcwarp.gravity.polyhedron import polyhedron_field
+from spcwarp.shape.icq import ShapeModel, write_icq, write_mesh
 
 RHO = 1900.0
 

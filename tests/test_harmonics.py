@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from scipy.special import factorial, lpmv
 
-from spcwarp import harmonics as h
-from spcwarp.errors import InputFileError
-from spcwarp.polyhedron import G, polyhedron_field
-from spcwarp.shape import ShapeModel, cube_points
+from spcwarp.core.errors import InputFileError
+from spcwarp.gravity import harmonics as h
+from spcwarp.gravity.polyhedron import G, polyhedron_field
+from spcwarp.shape.icq import ShapeModel, cube_points
 
 
 def _mesh(shape):

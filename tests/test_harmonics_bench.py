@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from spcwarp.benchmarks import harmonics as bench_harmonics
+from spcwarp.bench import harmonics as bench_harmonics
 
 
 def test_quick_benchmark_records(device):

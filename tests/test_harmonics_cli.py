@@ -9,10 +9,10 @@ import json
 import numpy as np
 import pytest
 
-from spcwarp import harmonics as h
 from spcwarp.cli import main as cli_main
-from spcwarp.polyhedron import G
-from spcwarp.shape import ShapeModel, read_icq, write_icq
+from spcwarp.gravity import harmonics as h
+from spcwarp.gravity.polyhedron import G
+from spcwarp.shape.icq import ShapeModel, read_icq, write_icq
 
 
 @pytest.fixture

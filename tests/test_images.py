@@ -8,9 +8,9 @@ from dataclasses import fields, replace
 import numpy as np
 import pytest
 
-from spcwarp.camera import Camera
-from spcwarp.errors import InputFileError
-from spcwarp.images import (
+from spcwarp.core.camera import Camera
+from spcwarp.core.errors import InputFileError
+from spcwarp.io.images import (
     ImageMeta,
     SensorModel,
     read_campaign,

@@ -6,9 +6,9 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from spcwarp.camera import Camera
-from spcwarp.photometry import MODELS, reflectance_reference
-from spcwarp.shape import ShapeModel, densify, distinct_index, read_icq, write_icq
+from spcwarp.core.camera import Camera
+from spcwarp.core.photometry import MODELS, reflectance_reference
+from spcwarp.shape.icq import ShapeModel, densify, distinct_index, read_icq, write_icq
 
 FAST = settings(max_examples=25, deadline=None)
 

@@ -1,17 +1,25 @@
-"""The layout rule: host code defines no kernels, kernels import no host code, stages know no CLI,
-and the solver never depends on the renderer."""
+"""The layout rules: one subpackage per domain with kernels mirrored under ``kernels/``, host code
+defines no kernels, kernels import no host code, file formats live in ``io`` alone, stages know no CLI,
+and the solver never depends on the renderer or on USD. The import-linter contracts in
+``pyproject.toml`` (run by ``.ci/run``) check the layers; these tests check what they cannot."""
 
 from __future__ import annotations
 
 import ast
+import importlib
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-HOST = sorted((ROOT / "spcwarp").rglob("*.py"))
-KERNELS = sorted((ROOT / "kernels").glob("*.py"))
-SOLVER = ["extract", "slopes", "integrate", "lmap", "mapping", "truth"]
+PKG = ROOT / "spcwarp"
+HOST = sorted(PKG.rglob("*.py"))
+KERNELS = sorted((ROOT / "kernels").rglob("*.py"))
+DOMAINS = ["core", "io", "shape", "scene", "render", "lmap", "gravity", "viz", "bench", "cli"]
+FORMAT_LIBRARIES = ("pxr", "OpenImageIO", "astropy", "rasterio", "spiceypy")
+"""Packages that read or write files in a format: only ``spcwarp.io`` may import them."""
 
 
 def _imports(path: Path) -> set[str]:
@@ -39,12 +47,32 @@ def _decorators(path: Path) -> set[str]:
     return found
 
 
-@pytest.mark.parametrize("path", HOST, ids=lambda p: str(p.relative_to(ROOT)))
+def _rel(p: Path) -> str:
+    return str(p.relative_to(ROOT))
+
+
+@pytest.mark.parametrize("name", DOMAINS)
+def test_every_domain_is_a_subpackage_with_a_public_api(name):
+    init = PKG / name / "__init__.py"
+    assert init.is_file(), f"{init} missing"
+    mod = importlib.import_module(f"spcwarp.{name}")
+    assert mod.__doc__ and len(mod.__doc__.strip()) > 20, f"spcwarp.{name} has no docstring"
+    if name != "cli":
+        for attr in getattr(mod, "__all__", []):
+            assert getattr(mod, attr) is not None, f"spcwarp.{name}.{attr} does not resolve"
+
+
+def test_no_flat_modules_left():
+    flat = sorted(p.name for p in PKG.glob("*.py") if p.name not in {"__init__.py", "demo.py"})
+    assert not flat, f"modules outside the domain subpackages: {flat}"
+
+
+@pytest.mark.parametrize("path", HOST, ids=_rel)
 def test_host_defines_no_kernels(path):
     assert not _decorators(path), f"{path} defines Warp device code; move it to kernels/"
 
 
-@pytest.mark.parametrize("path", KERNELS, ids=lambda p: p.name)
+@pytest.mark.parametrize("path", KERNELS, ids=_rel)
 def test_kernels_import_no_host_code(path):
     bad = {
         n
@@ -54,21 +82,41 @@ def test_kernels_import_no_host_code(path):
     assert not bad, f"{path} imports host code {sorted(bad)}"
 
 
-@pytest.mark.parametrize("path", [p for p in HOST if "cli" not in p.parts], ids=lambda p: p.name)
+@pytest.mark.parametrize("path", [p for p in KERNELS if p.name != "__init__.py"], ids=_rel)
+def test_kernel_modules_mirror_host_modules(path):
+    host = PKG / path.relative_to(ROOT / "kernels")
+    assert host.is_file(), f"{_rel(path)} has no host module {_rel(host)}"
+
+
+@pytest.mark.parametrize("path", [p for p in HOST if "cli" not in p.parts], ids=_rel)
 def test_stages_know_nothing_of_the_cli(path):
     assert not {n for n in _imports(path) if n.startswith("spcwarp.cli")}, f"{path} imports the CLI"
 
 
-@pytest.mark.parametrize("name", SOLVER)
-def test_solver_never_imports_the_renderer(name):
-    path = ROOT / "spcwarp" / f"{name}.py"
-    if not path.exists():
-        pytest.fail(f"solver module {path} missing")
-    bad = {n for n in _imports(path) if n.startswith(("spcwarp.render", "spcwarp.kernels.render"))}
-    assert not bad, f"{path} imports the renderer: {sorted(bad)}"
+@pytest.mark.parametrize("path", [p for p in HOST if "io" not in p.relative_to(PKG).parts[:1]], ids=_rel)
+def test_file_formats_live_in_io(path):
+    bad = {n for n in _imports(path) if n.split(".")[0] in FORMAT_LIBRARIES}
+    assert not bad, f"{_rel(path)} imports a file-format library {sorted(bad)}; formats live in spcwarp.io"
 
 
-def test_every_kernel_module_has_a_host_module():
-    host = {p.stem for p in (ROOT / "spcwarp").glob("*.py")}
-    orphans = [p.stem for p in KERNELS if p.stem != "__init__" and p.stem not in host]
-    assert not orphans, f"kernel modules without a host module of the same name: {orphans}"
+@pytest.mark.parametrize("path", sorted((PKG / "lmap").glob("*.py")), ids=_rel)
+def test_solver_never_imports_the_renderer(path):
+    bad = {n for n in _imports(path) if n.startswith(("spcwarp.render", "spcwarp.kernels.render", "pxr"))}
+    assert not bad, f"{path} imports the renderer or USD: {sorted(bad)}"
+
+
+def test_kernels_import_from_a_source_checkout(tmp_path):
+    code = "import spcwarp.kernels, spcwarp.kernels.lmap.extract as k; print(k.__file__)"
+    out = subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True
+    ).stdout
+    assert Path(out.strip()).resolve().is_relative_to((ROOT / "kernels").resolve()) or "site-packages" in out
+
+
+def test_docstrings_point_inside_the_repository():
+    bad = []
+    for path in [*HOST, *KERNELS]:
+        text = path.read_text()
+        if "SPEC.md" in text or "../shared" in text:
+            bad.append(_rel(path))
+    assert not bad, f"docstrings pointing outside the repository: {bad}"

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import warp as wp
 
-from spcwarp.errors import InputFileError
-from spcwarp.lmap import (
+from spcwarp.core.errors import InputFileError
+from spcwarp.lmap.grid import (
     LMap,
     MapSurface,
     ShapeBVH,
@@ -231,7 +231,7 @@ def test_map_surface_refit(device):
 
 def test_create_lmap_on_coarse_icq_ellipsoid(device):
     """A shape much coarser than the map: u3 is the smooth (vertex-interpolated) normal."""
-    from spcwarp.shape import ShapeModel
+    from spcwarp.shape.icq import ShapeModel
 
     shape = ShapeModel.ellipsoid(16, 1.0, 0.8, 0.6, unit="km")  # facets ~100 m; read in metres
     m = create_lmap(shape, np.array([1100.0, 0.0, 0.0]), scale=5.0, half_size=10, device=device)

@@ -1,11 +1,11 @@
-"""Tests of spcwarp.mapping pieces that need no images: settings, constraint weights, mesh smoothing."""
+"""Tests of spcwarp.lmap.mapping pieces that need no images: settings, constraint weights, mesh smoothing."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from spcwarp.mapping import History, IterationRecord, MappingSettings, constraint_weight_map, smooth_mesh
+from spcwarp.lmap.mapping import History, IterationRecord, MappingSettings, constraint_weight_map, smooth_mesh
 
 
 def _grid_mesh(n: int, spacing: float, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -83,7 +83,7 @@ def test_history_to_dict_round_trips_json():
 
 def test_lmap_benchmark_quick_records():
     """The quick L-map benchmark runs every stage and reports throughput, baselines and bandwidth."""
-    from spcwarp.benchmarks.lmap import memory_limit, run
+    from spcwarp.bench.lmap import memory_limit, run
 
     recs = run("cpu", quick=True)
     names = {r["name"] for r in recs}

@@ -1,6 +1,6 @@
 """Issue 4 acceptance: L-maps built from rendered images, scored against the scene's synthetic truth.
 
-Lunar-style terrain (spcwarp.scenegen), 12 images (Sun from 4 azimuths, incidence 30-70 deg,
+Lunar-style terrain (spcwarp.scene.generate), 12 images (Sun from 4 azimuths, incidence 30-70 deg,
 emission 0-40 deg, image GSD = map scale s = 1 m), exact geometry, constraining heights from the
 truth mesh smoothed to 8 m (``smooth_mesh``): a 99 x 99 map must reach height RMS <= 0.3 s and
 albedo RMS <= 3 % without noise, height RMS <= 0.5 s with shot and read noise at SNR ~ 50; and an
@@ -14,14 +14,14 @@ import math
 import numpy as np
 import pytest
 
-from spcwarp.camera import Camera
-from spcwarp.images import SensorModel
-from spcwarp.lmap import create_lmap
-from spcwarp.mapping import MappingSettings, build_lmap, build_lmaps, smooth_mesh
-from spcwarp.render import RenderSettings, render_scene
-from spcwarp.scenefile import BodyMesh, Scene, View
-from spcwarp.scenegen import Campaign, make_body, make_scene
-from spcwarp.truth import score_lmap
+from spcwarp.core.camera import Camera
+from spcwarp.io.images import SensorModel
+from spcwarp.io.usd import BodyMesh, Scene, View
+from spcwarp.lmap.grid import create_lmap
+from spcwarp.lmap.mapping import MappingSettings, build_lmap, build_lmaps, smooth_mesh
+from spcwarp.lmap.truth import score_lmap
+from spcwarp.render.raycast import RenderSettings, render_scene
+from spcwarp.scene.generate import Campaign, make_body, make_scene
 
 NOISY = SensorModel(electrons_per_dn=2.0, read_noise=10.0)
 """SNR ~ 50 at the terrain's ~1500 DN: sqrt(1500 / 2 + 10^2) ~ 29 DN."""
@@ -158,7 +158,7 @@ def test_batched_maps_match_single_maps(terrain_scene):
 def test_pixels_without_samples_keep_nominal_values_never_nan(terrain_scene, device):
     """Saturate a patch of every image: the map pixels there have no usable sample, get flagged
     (valid False), keep the nominal albedo, and their heights come from the integration (finite)."""
-    from spcwarp.extract import FLAG_SATURATED, extract
+    from spcwarp.lmap.extract import FLAG_SATURATED, extract
 
     scene, smooth, images = terrain_scene
     lm0 = create_lmap(smooth, np.zeros(3), scale=1.0, half_size=12)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import warp as wp
 
-from spcwarp.photometry import MODELS, model_id, reflectance, reflectance_reference
+from spcwarp.core.photometry import MODELS, model_id, reflectance, reflectance_reference
 
 
 def _samples(n: int, seed: int):

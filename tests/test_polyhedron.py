@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from spcwarp.polyhedron import G, face_integrals, polyhedron_field, polyhedron_volume, prism_potential
+from spcwarp.gravity.polyhedron import G, face_integrals, polyhedron_field, polyhedron_volume, prism_potential
 
 RHO = 2500.0
 

@@ -7,14 +7,14 @@ import pytest
 from scipy.spatial.transform import Rotation
 from scipy.special import ellipeinc, ellipkinc
 
-from spcwarp.properties import (
+from spcwarp.shape.icq import ShapeModel, read_mesh
+from spcwarp.shape.properties import (
     cell_geometry,
     cell_geometry_reference,
     mesh_properties,
     properties,
     properties_reference,
 )
-from spcwarp.shape import ShapeModel, read_mesh
 
 A, B, C = 3.0, 2.0, 1.5
 
@@ -66,7 +66,7 @@ def test_kernel_matches_float64_reference(device):
 def test_kernel_grid_stride_rows_do_not_change_sums(device):
     import warp as wp
 
-    from spcwarp.properties import property_sums
+    from spcwarp.shape.properties import property_sums
 
     m = _bumpy(6)
     verts, _ = m.distinct_vertices()

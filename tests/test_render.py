@@ -11,12 +11,12 @@ import numpy as np
 import pytest
 import trimesh
 
-from spcwarp.camera import Camera
-from spcwarp.errors import SpcwarpError
-from spcwarp.images import SensorModel
-from spcwarp.photometry import MODELS, reflectance_reference
-from spcwarp.render import MeshModel, RenderSettings, render_radiance, render_scene, render_view
-from spcwarp.scenefile import BodyMesh, Scene, View
+from spcwarp.core.camera import Camera
+from spcwarp.core.errors import SpcwarpError
+from spcwarp.core.photometry import MODELS, reflectance_reference
+from spcwarp.io.images import SensorModel
+from spcwarp.io.usd import BodyMesh, Scene, View
+from spcwarp.render.raycast import MeshModel, RenderSettings, render_radiance, render_scene, render_view
 
 R_SPHERE = 1000.0
 
@@ -433,7 +433,7 @@ def test_frames_are_seeded_differently(device):
 
 def test_generated_terrain_scene_renders(device):
     """The library path the L-map stages use: scenegen terrain -> render_scene -> images with metadata."""
-    from spcwarp import scenegen
+    from spcwarp.scene import generate as scenegen
 
     scene = scenegen.make_scene(
         "terrain",
@@ -493,7 +493,7 @@ def test_bad_inputs():
 
 
 def test_benchmark_body_is_closed_and_outward():
-    from spcwarp.benchmarks.render import bumpy_sphere
+    from spcwarp.bench.render import bumpy_sphere
 
     v, t = bumpy_sphere(10**4)
     m = trimesh.Trimesh(v, t, process=True)
@@ -503,7 +503,7 @@ def test_benchmark_body_is_closed_and_outward():
 
 
 def test_parse_frames():
-    from spcwarp.render import parse_frames
+    from spcwarp.render.raycast import parse_frames
 
     assert parse_frames(None, 3) == [0, 1, 2]
     assert parse_frames("0,2,5-7", 10) == [0, 2, 5, 6, 7]

@@ -8,20 +8,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from spcwarp import render as render_mod
-from spcwarp import scenegen
 from spcwarp.cli.main import main
-from spcwarp.errors import InputFileError, SpcwarpError
-from spcwarp.images import read_campaign, read_image_raw, read_truth
-from spcwarp.render import (
+from spcwarp.core.errors import InputFileError, SpcwarpError
+from spcwarp.io.images import read_campaign, read_image_raw, read_truth
+from spcwarp.io.usd import read_scene, with_views, write_scene
+from spcwarp.render import raycast as render_mod
+from spcwarp.render.raycast import (
     MANIFEST_NAME,
     RenderSettings,
     partial_directory,
     render_campaign,
     render_scene,
 )
-from spcwarp.scenefile import read_scene, with_views, write_scene
-from spcwarp.scenegen import Campaign
+from spcwarp.scene import generate as scenegen
+from spcwarp.scene.generate import Campaign
 
 
 @pytest.fixture(scope="module")
@@ -231,7 +231,7 @@ def test_read_scene_errors_are_input_errors(tmp_path):
 
 def test_committed_example_scene_renders(tmp_path):
     """scenes/tiny_rubble.usda (committed) renders through the CLI; DN match the sensor model of each view."""
-    from spcwarp.photometry import MODELS, reflectance_reference
+    from spcwarp.core.photometry import MODELS, reflectance_reference
 
     stage = Path(__file__).resolve().parents[1] / "scenes" / "tiny_rubble.usda"
     out = tmp_path / "tiny"

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdLux, UsdRender, Vt
 
-from spcwarp.camera import Camera
-from spcwarp.errors import InputFileError
-from spcwarp.images import SensorModel
-from spcwarp.scenefile import BodyMesh, Scene, Spin, View, read_scene, write_scene
-from spcwarp.scenegen import icosphere
+from spcwarp.core.camera import Camera
+from spcwarp.core.errors import InputFileError
+from spcwarp.io.images import SensorModel
+from spcwarp.io.usd import BodyMesh, Scene, Spin, View, read_scene, write_scene
+from spcwarp.scene.generate import icosphere
 
 
 def _body(subdiv: int = 2, radius: float = 100.0) -> BodyMesh:

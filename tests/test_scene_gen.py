@@ -11,8 +11,8 @@ import pytest
 import trimesh
 
 from spcwarp.cli.main import main
-from spcwarp.scenefile import read_scene, write_scene
-from spcwarp.scenegen import (
+from spcwarp.io.usd import read_scene, write_scene
+from spcwarp.scene.generate import (
     Campaign,
     crater_profile,
     design_views,

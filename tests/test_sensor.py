@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 import warp as wp
 
-from spcwarp.images import SensorModel
-from spcwarp.runtime import devices
-from spcwarp.sensor import apply_sensor, apply_sensor_device, image_seed
+from spcwarp.core.runtime import devices
+from spcwarp.io.images import SensorModel
+from spcwarp.render.sensor import apply_sensor, apply_sensor_device, image_seed
 
 N = 256  # 65536 pixels per level: the sample mean has sigma ~ sqrt(var / 65536)
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from spcwarp.benchmarks import shape as bench_shape
+from spcwarp.bench import shape as bench_shape
 
 
 def test_quick_benchmark_records(device):

@@ -8,9 +8,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from spcwarp.errors import SpcwarpError
-from spcwarp.properties import mesh_properties, properties
-from spcwarp.shape import (
+from spcwarp.core.errors import SpcwarpError
+from spcwarp.shape.icq import (
     ShapeModel,
     check_closed,
     icq_directions,
@@ -19,6 +18,7 @@ from spcwarp.shape import (
     read_mesh,
     write_mesh,
 )
+from spcwarp.shape.properties import mesh_properties, properties
 
 DATA = Path(__file__).parent / "data"
 ITOKAWA8 = DATA / "itokawa_q8_sbgat.obj"
@@ -138,7 +138,7 @@ def test_itokawa_import_at_own_q(shared_data):
 
 
 def test_recover_icq_from_shuffled_mesh():
-    from spcwarp.shape import recover_icq
+    from spcwarp.shape.icq import recover_icq
 
     m = ShapeModel.ellipsoid(7, 3.0, 2.0, 1.5)
     t = m.to_trimesh()
@@ -152,7 +152,7 @@ def test_recover_icq_from_shuffled_mesh():
 
 
 def test_recover_icq_rejects_other_meshes(shared_data):
-    from spcwarp.shape import recover_icq
+    from spcwarp.shape.icq import recover_icq
 
     assert recover_icq(read_mesh(shared_data / "bennu/sbg_bennu_nolan2013.obj"), unit="km") is None
     assert recover_icq(trimesh.creation.icosphere(subdivisions=2), unit="m") is None
@@ -185,7 +185,7 @@ def test_recover_icq_rejects_other_meshes(shared_data):
 
 
 def test_itokawa_recovered_at_own_q_within_quad_triangle_difference(shared_data):
-    from spcwarp.shape import recover_icq
+    from spcwarp.shape.icq import recover_icq
 
     for q in (8, 16, 32):
         mesh = read_mesh(shared_data / f"itokawa/sbgat_itokawa_{q}.obj")

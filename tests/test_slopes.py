@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 import warp as wp
 
-from spcwarp import slopes as S
-from spcwarp.photometry import MODELS, reflectance_reference
+from spcwarp.core.photometry import MODELS, reflectance_reference
+from spcwarp.lmap import slopes as S
 
 
 def unit(v):

@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from spcwarp import slopes as S
-from spcwarp.integrate import integrate_heights
-from spcwarp.photometry import reflectance_reference
+from spcwarp.core.photometry import reflectance_reference
+from spcwarp.lmap import slopes as S
+from spcwarp.lmap.integrate import integrate_heights
 
 
 def surface(q: int, s: float):

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from spcwarp.lmap import LMap, map_axes
-from spcwarp.truth import TruthBVH, score_arrays, score_lmap, truth_for_lmap
+from spcwarp.lmap.grid import LMap, map_axes
+from spcwarp.lmap.truth import TruthBVH, score_arrays, score_lmap, truth_for_lmap
 
 
 def grid_mesh(half, n, height_fn, albedo_fn):

@@ -5,10 +5,10 @@ from __future__ import annotations
 import argparse
 import json
 
-from spcwarp.atomic import write_text
-from spcwarp.bench import CASE_MODULES, run_benchmarks, to_json, to_markdown
-from spcwarp.errors import SpcwarpError
-from spcwarp.runtime import devices, resolve_device
+from spcwarp.bench.runner import CASE_MODULES, run_benchmarks, to_json, to_markdown
+from spcwarp.core.atomic import write_text
+from spcwarp.core.errors import SpcwarpError
+from spcwarp.core.runtime import devices, resolve_device
 
 
 def register(sub: argparse._SubParsersAction) -> None:

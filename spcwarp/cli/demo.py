@@ -6,7 +6,7 @@ import argparse
 import json
 import sys
 
-from spcwarp.errors import SpcwarpError
+from spcwarp.core.errors import SpcwarpError
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from spcwarp.errors import InputFileError, SpcwarpError
-from spcwarp.shape import UNITS, ShapeModel, is_mesh_path, read_icq, unit_scale
+from spcwarp.core.errors import InputFileError, SpcwarpError
+from spcwarp.shape.icq import UNITS, ShapeModel, is_mesh_path, read_icq, unit_scale
 
 DEFAULT_UNIT = "km"
 """Unit assumed for shape and point files when ``--unit`` is not given."""
@@ -78,7 +78,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _settings(args: argparse.Namespace):
-    from spcwarp.gravity import GravitySettings
+    from spcwarp.gravity.cells import GravitySettings
 
     kw = {}
     if args.angle is not None:
@@ -161,7 +161,7 @@ def _load_icq(path: str, unit: str) -> ShapeModel:
 
 
 def _field(args: argparse.Namespace) -> int:
-    from spcwarp.gravity import G, gravity_field
+    from spcwarp.gravity.cells import G, gravity_field
 
     _check_density(args.density)
     settings = _settings(args)
@@ -170,8 +170,8 @@ def _field(args: argparse.Namespace) -> int:
     pts = read_points_csv(args.points)
     s = unit_scale(args.unit)
     if is_mesh_path(args.shape):
-        from spcwarp.polyhedron import polyhedron_field
-        from spcwarp.shape import check_closed, read_mesh
+        from spcwarp.gravity.polyhedron import polyhedron_field
+        from spcwarp.shape.icq import check_closed, read_mesh
 
         mesh = read_mesh(args.shape)
         check_closed(mesh, name=args.shape)
@@ -220,8 +220,8 @@ def _parse_axis(text: str) -> np.ndarray:
 
 
 def _surface(args: argparse.Namespace) -> int:
-    from spcwarp.atomic import output_directory
-    from spcwarp.gravity import (
+    from spcwarp.core.atomic import output_directory
+    from spcwarp.gravity.cells import (
         SURFACE_FORMAT,
         G,
         spin_vector,

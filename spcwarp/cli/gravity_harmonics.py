@@ -14,9 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-from spcwarp.atomic import check_output, output_directory
-from spcwarp.errors import SpcwarpError
-from spcwarp.harmonics import (
+from spcwarp.core.atomic import check_output, output_directory
+from spcwarp.core.errors import SpcwarpError
+from spcwarp.gravity.harmonics import (
     G,
     HarmonicField,
     anomaly_figure,
@@ -29,7 +29,7 @@ from spcwarp.harmonics import (
     write_anomaly_csv,
     write_shadr,
 )
-from spcwarp.shape import UNITS, check_closed, is_mesh_path, read_icq, read_mesh, unit_scale
+from spcwarp.shape.icq import UNITS, check_closed, is_mesh_path, read_icq, read_mesh, unit_scale
 
 DEFAULT_UNIT = "km"
 """Unit assumed for shape files when ``--unit`` is not given (as ``spcwarp shape``)."""

@@ -15,7 +15,7 @@ import sys
 
 import numpy as np
 
-from spcwarp.errors import SpcwarpError
+from spcwarp.core.errors import SpcwarpError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -72,7 +72,7 @@ def parse_vector(text: str, *, name: str) -> np.ndarray:
 
 
 def _build(args: argparse.Namespace) -> int:
-    from spcwarp.mapping import MappingSettings, build_lmap_from_campaign
+    from spcwarp.lmap.mapping import MappingSettings, build_lmap_from_campaign
 
     center = parse_vector(args.center, name="--center")
     if args.scale is not None and not args.scale > 0:
@@ -116,9 +116,9 @@ def _build(args: argparse.Namespace) -> int:
 
 
 def _score(args: argparse.Namespace) -> int:
-    from spcwarp.lmap import LMap
-    from spcwarp.scenefile import read_scene
-    from spcwarp.truth import score_lmap
+    from spcwarp.io.usd import read_scene
+    from spcwarp.lmap.grid import LMap
+    from spcwarp.lmap.truth import score_lmap
 
     lmap = LMap.load(args.file)
     scene = read_scene(args.scene)

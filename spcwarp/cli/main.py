@@ -3,7 +3,7 @@
 Each command-group module in :mod:`spcwarp.cli` has ``register(subparsers)``, which adds its parser(s)
 and sets ``func`` (taking the parsed ``argparse.Namespace``, returning an exit code).
 
-Errors (``docs/cli.md``): bad input (:class:`spcwarp.errors.SpcwarpError`, an :class:`OSError` on a
+Errors (``docs/cli.md``): bad input (:class:`spcwarp.core.errors.SpcwarpError`, an :class:`OSError` on a
 user's path, a bad option) prints one line ``spcwarp: error: ...`` and exits with status 2; any other
 exception is a bug: one line saying so and exit status 1, the traceback with ``--debug`` or
 ``SPCWARP_DEBUG=1``. SIGINT and SIGTERM run the same clean-up as an error and exit 130 / 143.
@@ -19,7 +19,7 @@ import traceback
 from typing import NoReturn
 
 from spcwarp import __version__
-from spcwarp.errors import Interrupted, SpcwarpError
+from spcwarp.core.errors import Interrupted, SpcwarpError
 
 COMMAND_GROUPS = ["shape", "scene", "render", "lmap", "gravity", "demo", "bench"]
 """Modules of :mod:`spcwarp.cli` that register sub-commands, in the order of ``--help``."""
@@ -73,7 +73,7 @@ def _error(msg: str) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the CLI; returns the process exit code (0 success, 2 bad input, 1 internal failure, 130/143 signal)."""
-    from spcwarp.atomic import install_signal_handlers
+    from spcwarp.core.atomic import install_signal_handlers
 
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = os.environ.get("SPCWARP_DEBUG", "") not in ("", "0") or "--debug" in argv

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from spcwarp.render import RenderSettings, partial_directory, render_campaign
+from spcwarp.render.raycast import RenderSettings, partial_directory, render_campaign
 
 
 def register(sub: argparse._SubParsersAction) -> None:

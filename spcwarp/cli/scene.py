@@ -8,10 +8,10 @@ import math
 
 import numpy as np
 
-from spcwarp.errors import SpcwarpError
-from spcwarp.images import SensorModel
-from spcwarp.scenefile import read_scene, write_scene
-from spcwarp.scenegen import KINDS, Campaign, make_scene
+from spcwarp.core.errors import SpcwarpError
+from spcwarp.io.images import SensorModel
+from spcwarp.io.usd import read_scene, write_scene
+from spcwarp.scene.generate import KINDS, Campaign, make_scene
 
 
 def _floats(text: str, n: int | None = None, what: str = "value") -> tuple[float, ...]:

@@ -13,9 +13,8 @@ import sys
 
 import numpy as np
 
-from spcwarp.errors import SpcwarpError
-from spcwarp.properties import Properties, mesh_properties, properties
-from spcwarp.shape import (
+from spcwarp.core.errors import SpcwarpError
+from spcwarp.shape.icq import (
     UNITS,
     ShapeModel,
     check_closed,
@@ -27,6 +26,7 @@ from spcwarp.shape import (
     write_icq,
     write_mesh,
 )
+from spcwarp.shape.properties import Properties, mesh_properties, properties
 
 DEFAULT_UNIT = "km"
 """Unit assumed for shape files when ``--unit`` is not given."""

@@ -1,1 +1,0 @@
-"""Benchmark cases run by ``spcwarp bench``, one module per stage."""

@@ -1,0 +1,252 @@
+"""The camera model (SPEC.md section 1, Eq. 1): one :class:`Camera` type for every stage.
+
+The pixel convention is pinned in :mod:`spcwarp.kernels.core.camera`: ``sample = s0 + X1 / p``,
+``line = l0 + X2 / p``, pixel ``[row, col]`` centred at ``(col + 0.5, row + 0.5)``, ``c1`` along
+increasing sample, ``c2`` along increasing line, ``c3`` the boresight (``c1 x c2 = c3``).
+The float64 numpy methods here are the reference; the Warp functions are what kernels use.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import warp as wp
+
+from spcwarp.core.errors import SpcwarpError
+from spcwarp.core.runtime import init
+from spcwarp.kernels.core import camera as kcam
+
+
+@dataclass(frozen=True)
+class Camera:
+    """A pinhole camera on a spacecraft, in the body-fixed frame.
+
+    Attributes
+    ----------
+    position : (3,) float64, metres
+        Spacecraft position W in the body frame.
+    axes : (3, 3) float64
+        Rows c1, c2, c3: the body-to-camera rotation; c3 is the boresight.
+    focal_length : float, metres
+    pixel_pitch : float, metres per pixel (square pixels)
+    width, height : int, pixels
+    principal_point : (2,) float, pixels
+        (s0, l0) in continuous pixel coordinates; defaults to the image centre.
+    """
+
+    position: np.ndarray
+    axes: np.ndarray
+    focal_length: float
+    pixel_pitch: float
+    width: int
+    height: int
+    principal_point: tuple[float, float] = field(default=(math.nan, math.nan))
+
+    def __post_init__(self) -> None:
+        pos = np.asarray(self.position, dtype=np.float64).reshape(3)
+        axes = np.asarray(self.axes, dtype=np.float64).reshape(3, 3)
+        if not np.all(np.isfinite(pos)) or not np.all(np.isfinite(axes)):
+            raise SpcwarpError("camera position and axes must be finite")
+        if abs(np.linalg.det(axes) - 1.0) > 1e-6 or np.abs(axes @ axes.T - np.eye(3)).max() > 1e-6:
+            raise SpcwarpError("camera axes must be a proper rotation (orthonormal rows, det +1)")
+        if not (self.focal_length > 0 and self.pixel_pitch > 0):
+            raise SpcwarpError("focal_length and pixel_pitch must be positive")
+        if int(self.width) <= 0 or int(self.height) <= 0:
+            raise SpcwarpError("image width and height must be positive")
+        pp = tuple(float(v) for v in self.principal_point)
+        if math.isnan(pp[0]) or math.isnan(pp[1]):
+            pp = (0.5 * int(self.width), 0.5 * int(self.height))
+        object.__setattr__(self, "position", pos)
+        object.__setattr__(self, "axes", axes)
+        object.__setattr__(self, "width", int(self.width))
+        object.__setattr__(self, "height", int(self.height))
+        object.__setattr__(self, "focal_length", float(self.focal_length))
+        object.__setattr__(self, "pixel_pitch", float(self.pixel_pitch))
+        object.__setattr__(self, "principal_point", pp)
+
+    # -- construction -------------------------------------------------------------------------
+    @classmethod
+    def look_at(
+        cls,
+        position: np.ndarray,
+        target: np.ndarray,
+        *,
+        up: np.ndarray = (0.0, 0.0, 1.0),
+        focal_length: float,
+        pixel_pitch: float,
+        width: int,
+        height: int,
+        principal_point: tuple[float, float] = (math.nan, math.nan),
+    ) -> Camera:
+        """Camera at ``position`` (metres) looking at ``target`` with image "up" (-c2) near ``up``."""
+        position = np.asarray(position, dtype=np.float64)
+        c3 = np.asarray(target, dtype=np.float64) - position
+        n = np.linalg.norm(c3)
+        if n == 0:
+            raise SpcwarpError("camera position and target coincide")
+        c3 /= n
+        up = np.asarray(up, dtype=np.float64)
+        if abs(np.dot(up, c3)) > 0.999 * np.linalg.norm(up):
+            up = np.array([1.0, 0.0, 0.0]) if abs(c3[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+        c2 = -(up - np.dot(up, c3) * c3)
+        c2 /= np.linalg.norm(c2)
+        c1 = np.cross(c2, c3)
+        return cls(
+            position,
+            np.stack([c1, c2, c3]),
+            focal_length,
+            pixel_pitch,
+            width,
+            height,
+            principal_point,
+        )
+
+    # -- properties ---------------------------------------------------------------------------
+    @property
+    def ifov(self) -> float:
+        """Instantaneous field of view of one pixel, radians."""
+        return self.pixel_pitch / self.focal_length
+
+    def gsd(self, distance: float) -> float:
+        """Ground sample distance (metres per pixel) at ``distance`` metres along the boresight."""
+        return distance * self.ifov
+
+    # -- float64 reference --------------------------------------------------------------------
+    def project(self, points: np.ndarray) -> np.ndarray:
+        """Project body-frame points (Eq. 1).
+
+        Parameters
+        ----------
+        points : (n, 3) float, metres
+
+        Returns
+        -------
+        (n, 3) float64
+            (sample, line, depth); depth is (P - W) . c3 in metres, sample/line are NaN where
+            depth <= 0 (behind the camera).
+        """
+        d = np.atleast_2d(np.asarray(points, dtype=np.float64)) - self.position
+        z = d @ self.axes[2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x1 = self.focal_length * (d @ self.axes[0]) / z
+            x2 = self.focal_length * (d @ self.axes[1]) / z
+        s = self.principal_point[0] + x1 / self.pixel_pitch
+        l = self.principal_point[1] + x2 / self.pixel_pitch
+        s[z <= 0] = np.nan
+        l[z <= 0] = np.nan
+        return np.stack([s, l, z], axis=-1)
+
+    def rays(self, pixels: np.ndarray) -> np.ndarray:
+        """Unit ray directions (body frame) through continuous pixel coordinates.
+
+        Parameters
+        ----------
+        pixels : (n, 2) float, (sample, line) pixels
+
+        Returns
+        -------
+        (n, 3) float64 unit vectors
+        """
+        px = np.atleast_2d(np.asarray(pixels, dtype=np.float64))
+        x1 = (px[:, 0] - self.principal_point[0]) * self.pixel_pitch
+        x2 = (px[:, 1] - self.principal_point[1]) * self.pixel_pitch
+        d = x1[:, None] * self.axes[0] + x2[:, None] * self.axes[1] + self.focal_length * self.axes[2]
+        return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+    def pixel_centers(self) -> np.ndarray:
+        """(height, width, 2) float64 continuous coordinates (sample, line) of every pixel centre."""
+        s, l = np.meshgrid(np.arange(self.width) + 0.5, np.arange(self.height) + 0.5)
+        return np.stack([s, l], axis=-1)
+
+    # -- Warp view ----------------------------------------------------------------------------
+    def to_warp(self, origin: np.ndarray | None = None) -> kcam.CameraView:
+        """The kernel view: float32 with positions relative to ``origin`` (metres, default 0)."""
+        init()
+        origin = np.zeros(3) if origin is None else np.asarray(origin, dtype=np.float64)
+        v = kcam.CameraView()
+        v.position = wp.vec3(*(self.position - origin).astype(np.float32))
+        v.c1 = wp.vec3(*self.axes[0].astype(np.float32))
+        v.c2 = wp.vec3(*self.axes[1].astype(np.float32))
+        v.c3 = wp.vec3(*self.axes[2].astype(np.float32))
+        v.focal_length = float(self.focal_length)
+        v.pixel_pitch = float(self.pixel_pitch)
+        v.s0 = float(self.principal_point[0])
+        v.l0 = float(self.principal_point[1])
+        v.width = int(self.width)
+        v.height = int(self.height)
+        return v
+
+    # -- serialisation -------------------------------------------------------------------------
+    def to_dict(self) -> dict:
+        """JSON-ready dict (lossless: floats are written with full precision by ``json``)."""
+        return {
+            "position_m": [float(v) for v in self.position],
+            "axes": [[float(v) for v in row] for row in self.axes],
+            "focal_length_m": self.focal_length,
+            "pixel_pitch_m": self.pixel_pitch,
+            "width": self.width,
+            "height": self.height,
+            "principal_point": list(self.principal_point),
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Camera:
+        """Inverse of :meth:`to_dict`; raises ``KeyError``/``ValueError`` naming a bad field."""
+        for key in ("position_m", "axes", "focal_length_m", "pixel_pitch_m", "width", "height"):
+            if key not in d:
+                raise SpcwarpError(f"camera field {key!r} missing")
+        return cls(
+            np.array(d["position_m"], dtype=np.float64),
+            np.array(d["axes"], dtype=np.float64),
+            float(d["focal_length_m"]),
+            float(d["pixel_pitch_m"]),
+            int(d["width"]),
+            int(d["height"]),
+            tuple(d.get("principal_point", (math.nan, math.nan))),
+        )
+
+
+def project_points(camera: Camera, points: wp.array, *, origin: np.ndarray | None = None) -> wp.array:
+    """Project points with the Warp kernel (float32) on the device of ``points``.
+
+    Parameters
+    ----------
+    camera : Camera
+    points : wp.array of vec3, (n,), metres relative to ``origin``
+    origin : (3,) float, metres; the origin the points are relative to (default 0)
+
+    Returns
+    -------
+    wp.array of vec3, (n,): (sample, line, depth)
+    """
+    out = wp.empty(points.shape[0], dtype=wp.vec3, device=points.device)
+    wp.launch(
+        kcam.project_points_kernel,
+        dim=points.shape[0],
+        inputs=[camera.to_warp(origin), points, out],
+        device=points.device,
+    )
+    return out
+
+
+def pixel_rays(camera: Camera, pixels: wp.array) -> wp.array:
+    """Ray directions through pixels with the Warp kernel, on the device of ``pixels``.
+
+    Parameters
+    ----------
+    pixels : wp.array of vec2, (n,), continuous (sample, line) pixel coordinates
+
+    Returns
+    -------
+    wp.array of vec3, (n,), unit directions in the body frame
+    """
+    out = wp.empty(pixels.shape[0], dtype=wp.vec3, device=pixels.device)
+    wp.launch(
+        kcam.pixel_rays_kernel,
+        dim=pixels.shape[0],
+        inputs=[camera.to_warp(), pixels, out],
+        device=pixels.device,
+    )
+    return out

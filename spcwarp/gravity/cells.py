@@ -1,0 +1,664 @@
+"""Gravity of a homogeneous ICQ body: potential, acceleration and surface slopes (SPEC.md section 8, Eq. 15-17).
+
+What surface the sum represents
+-------------------------------
+Every ICQ cell is taken as the bilinear patch through its four corners (Eq. 16),
+V(x, y) = V0 + V1 x + V2 y + V3 x y with V0 = V(i, j), V1 = V(i+1, j) - V0, V2 = V(i, j+1) - V0,
+V3 = V(i+1, j+1) - V(i+1, j) - V(i, j+1) + V0, and area element (Eq. 17)
+da = dV/dy x dV/dx dx dy = (A0 + A1 x + A2 y) dx dy with A0 = V2 x V1, A1 = V3 x V1, A2 = V2 x V3.
+Sign check: the integral of da over the cell is A0 + (A1 + A2) / 2, which equals the Eq. 13 area
+vector dA = (V(i+1, j+1) - V(i, j)) x (V(i+1, j) - V(i, j+1)) / 2 identically, and with the ICQ labels it
+points outward (face 1, z = +1, gives +z; ``tests/test_gravity.py`` checks this on an ellipsoid and on
+Itokawa). Neighbouring patches share their straight edges, so the patches form a closed surface and
+the divergence-theorem sums of Eq. 15 are the exact field of the homogeneous *bilinear-patch body*,
+up to quadrature error. That body differs from the planar triangulation of the same vectors
+(``ShapeModel.triangles``) by O(cell curvature); the exact polyhedron of a finely refined
+triangulation of the patches (:func:`bilinear_triangulation`) converges to it as O(m^-2).
+
+The sums (U(R) = -(G rho / 2) sum integral da . (V - R) / |V - R|, g(R) = -G rho sum integral da / |V - R|)
+are evaluated with a 2 x 2 Gauss rule per cell, which integrates the terms of the expansion of the
+integrand up to third order exactly (the one-point rule of Eq. 15 leaves an O(h^2) relative bias even
+far away); cells seen under more than ``GravitySettings.angle`` (longer diagonal / distance) are split
+recursively into four by bilinear interpolation (Eq. 16) and each piece is integrated the same way;
+pieces at ``max_depth`` still too close are integrated exactly as two flat triangles (Werner & Scheeres
+face terms), which takes care of the integrable singularity at points on the surface. Valid outside,
+inside and on the surface.
+
+Units: SI throughout (metres, kg/m^3, J/kg, m/s^2); a model in km is converted with
+:func:`spcwarp.shape.icq.unit_scale`. Sign convention: U < 0 (U -> -GM/r far away), g = -grad U points
+towards the body, rotational potential -|omega x R|^2 / 2.
+
+Precision: the float64 host model is rounded to float32 relative to the body centre (mean of the
+distinct vertices) for the kernel; per-(sub)cell Gauss terms are float32, the sums over cells float64.
+:func:`gravity_field_reference` is the same formula in float64 numpy; the two agree to <= 5e-8 relative
+in U and <= 2.5e-7 in g (far, near and on-surface points, q = 8-32), well inside the 1e-6 target, so the
+kernel stays float32 where the work is (float64 throughout would halve the H100 rate and cost far more
+on consumer GPUs).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+
+import numpy as np
+import warp as wp
+
+from spcwarp.core.errors import SpcwarpError
+from spcwarp.core.runtime import init, resolve_device
+from spcwarp.gravity.polyhedron import G, face_integrals
+from spcwarp.kernels.gravity import cells as kern
+from spcwarp.shape import icq as shape_module
+from spcwarp.shape.icq import ShapeModel, unit_scale
+
+__all__ = [
+    "G",
+    "GravitySettings",
+    "GravityCellModel",
+    "GravityField",
+    "SurfaceGravity",
+    "gravity_field",
+    "gravity_field_reference",
+    "rotational_potential",
+    "centrifugal_acceleration",
+    "spin_vector",
+    "surface_gravity",
+    "bilinear_triangulation",
+    "surface_summary",
+    "write_surface_products",
+]
+
+_GAUSS = (0.21132486540518713, 0.78867513459481287)
+
+
+@dataclass(frozen=True)
+class GravitySettings:
+    """Accuracy settings of the cell sum.
+
+    angle : float
+        Subdivision limit, radians: a (sub)cell whose longer diagonal exceeds ``angle`` times the
+        distance from the field point to its centre is split into four. Smaller is more accurate and
+        slower near the surface (the error falls roughly as angle^4). Measured with the defaults against
+        the exact bilinear-patch body (ellipsoid, q = 8 and 16): far field (3 radii) <= 2e-7 relative in
+        U and 4e-7 in g; a third of a cell outside or half a cell inside the surface <= 4e-7 (U) and
+        1.4e-6 (g); on the surface (vertices) <= 4e-7 (U) and 3e-6 (g).
+    max_depth : int
+        Deepest subdivision level (a level-d piece has edge 2^-d of its cell), 0 .. 12. A piece at this
+        level that still fails the angle test (those around a point on the surface) is integrated
+        exactly as two flat triangles, so depth 5-6 already reaches ~1e-6 on the surface. 0 disables
+        subdivision (every cell by the 2 x 2 Gauss rule).
+    """
+
+    angle: float = 0.3
+    max_depth: int = 6
+
+    def __post_init__(self) -> None:
+        if not (self.angle > 0 and math.isfinite(self.angle)):
+            raise SpcwarpError(f"subdivision angle must be positive, got {self.angle}")
+        if not (0 <= int(self.max_depth) <= kern.MAX_DEPTH):
+            raise SpcwarpError(f"max_depth must be in 0..{kern.MAX_DEPTH}, got {self.max_depth}")
+
+
+@dataclass(frozen=True, eq=False)
+class GravityCellModel:
+    """Per-cell coefficients of an ICQ model for the gravity sums: an unchanging object, built once.
+
+    Attributes
+    ----------
+    v : (n, 4, 3) float64, metres, relative to ``origin``
+        V0, V1, V2, V3 of Eq. 16 for each of the n = 6 q^2 cells (order: face, j, i).
+    a : (n, 3, 3) float64, m^2
+        A0, A1, A2 of Eq. 17.
+    origin : (3,) float64, metres
+        Body centre (mean of the distinct vertices) in the model's frame; the cells are stored relative to it.
+    q : int
+    """
+
+    v: np.ndarray
+    a: np.ndarray
+    origin: np.ndarray
+    q: int
+    _views: dict = field(default_factory=dict, repr=False, compare=False)
+
+    @classmethod
+    def from_shape(cls, shape: ShapeModel) -> GravityCellModel:
+        """Cells of ``shape`` (seam duplicates replaced by their mean, so the patches close exactly)."""
+        verts, index = shape.distinct_vertices()
+        verts = verts * unit_scale(shape.unit)
+        origin = verts.mean(axis=0)
+        grid = (verts - origin)[index]  # (6, q+1, q+1, 3): grid[f, j, i] = V(i, j)
+        p00 = grid[:, :-1, :-1]
+        p10 = grid[:, :-1, 1:]
+        p01 = grid[:, 1:, :-1]
+        p11 = grid[:, 1:, 1:]
+        v0 = p00
+        v1 = p10 - p00
+        v2 = p01 - p00
+        v3 = p11 - p10 - p01 + p00
+        v = np.stack([v0, v1, v2, v3], axis=-2).reshape(-1, 4, 3)
+        a0 = np.cross(v2, v1)
+        a1 = np.cross(v3, v1)
+        a2 = np.cross(v2, v3)
+        a = np.stack([a0, a1, a2], axis=-2).reshape(-1, 3, 3)
+        return cls(v, a, origin, shape.q)
+
+    @property
+    def n(self) -> int:
+        """Number of cells, 6 q^2."""
+        return len(self.v)
+
+    @property
+    def area_vector(self) -> np.ndarray:
+        """(n, 3) float64, m^2: Eq. 13 dA of each cell (= integral of Eq. 17 da over the cell), outward."""
+        return self.a[:, 0] + 0.5 * (self.a[:, 1] + self.a[:, 2])
+
+    @property
+    def centre(self) -> np.ndarray:
+        """(n, 3) float64, metres relative to ``origin``: V(1/2, 1/2), the mean of the four corners."""
+        v = self.v
+        return v[:, 0] + 0.5 * (v[:, 1] + v[:, 2]) + 0.25 * v[:, 3]
+
+    @property
+    def size(self) -> np.ndarray:
+        """(n,) float64, metres: the longer diagonal of each cell."""
+        v = self.v
+        d1 = v[:, 1] + v[:, 2] + v[:, 3]  # V11 - V00
+        d2 = v[:, 1] - v[:, 2]  # V10 - V01
+        return np.maximum(np.linalg.norm(d1, axis=1), np.linalg.norm(d2, axis=1))
+
+    def volume(self) -> float:
+        """Exact volume of the bilinear-patch body, m^3.
+
+        One third of the flux of V: per cell integral V . da = V0 . dA + [V1, V2, V3] / 4 (closed form),
+        which is also V(1/2, 1/2) . dA, so it equals the Eq. 14 volume of the vertex-mean rule.
+        """
+        v = self.v
+        trip = np.einsum("ij,ij->i", v[:, 1], np.cross(v[:, 2], v[:, 3]))
+        return float((np.einsum("ij,ij->i", v[:, 0], self.area_vector) + 0.25 * trip).sum() / 3.0)
+
+    def gauss_nodes(self) -> tuple[np.ndarray, np.ndarray]:
+        """2 x 2 Gauss rule of every whole cell: nodes ``(n, 4, 3)`` metres (relative to ``origin``) and
+        weighted area elements ``(n, 4, 3)`` m^2 (da at the node times 1/4); used where a cell needs no split."""
+        nodes, weights = [], []
+        v, a = self.v, self.a
+        for gy in _GAUSS:
+            for gx in _GAUSS:
+                nodes.append(v[:, 0] + v[:, 1] * gx + v[:, 2] * gy + v[:, 3] * (gx * gy))
+                weights.append(0.25 * (a[:, 0] + a[:, 1] * gx + a[:, 2] * gy))
+        return np.stack(nodes, axis=1), np.stack(weights, axis=1)
+
+    def view(self, device: str) -> kern.GravityCells:
+        """The float32 device arrays of the cells as a :class:`spcwarp.kernels.gravity.cells.GravityCells` (cached)."""
+        device = resolve_device(device)
+        if device not in self._views:
+            s = kern.GravityCells()
+            f32 = np.float32
+            for k, name in enumerate(("v0", "v1", "v2", "v3")):
+                setattr(s, name, wp.array(self.v[:, k].astype(f32), dtype=wp.vec3, device=device))
+            for k, name in enumerate(("a0", "a1", "a2")):
+                setattr(s, name, wp.array(self.a[:, k].astype(f32), dtype=wp.vec3, device=device))
+            s.centre = wp.array(self.centre.astype(f32), dtype=wp.vec3, device=device)
+            s.size = wp.array(self.size.astype(f32), dtype=wp.float32, device=device)
+            node, weight = self.gauss_nodes()
+            s.node = wp.array(node.reshape(-1, 3).astype(f32), dtype=wp.vec3, device=device)
+            s.weight = wp.array(weight.reshape(-1, 3).astype(f32), dtype=wp.vec3, device=device)
+            s.n = self.n
+            self._views[device] = s
+        return self._views[device]
+
+
+@dataclass(frozen=True)
+class GravityField:
+    """Field at a set of points.
+
+    potential : (n,) float64, J/kg (negative; -GM/r far away)
+    acceleration : (n, 3) float64, m/s^2 (towards the body)
+    """
+
+    potential: np.ndarray
+    acceleration: np.ndarray
+
+
+def _as_model(model: GravityCellModel | ShapeModel) -> GravityCellModel:
+    if isinstance(model, ShapeModel):
+        return GravityCellModel.from_shape(model)
+    if isinstance(model, GravityCellModel):
+        return model
+    raise TypeError(f"expected a ShapeModel or GravityCellModel, got {type(model).__name__}")
+
+
+def _check_inputs(points: np.ndarray, density: float) -> np.ndarray:
+    if not (density > 0 and math.isfinite(density)):
+        raise SpcwarpError(f"density must be positive (kg/m^3), got {density}")
+    pts = np.atleast_2d(np.asarray(points, dtype=np.float64))
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise SpcwarpError(f"points must have shape (n, 3), got {pts.shape}")
+    if not np.all(np.isfinite(pts)):
+        raise SpcwarpError("points contain NaN or infinite values")
+    return pts
+
+
+def gravity_field(
+    model: GravityCellModel | ShapeModel,
+    points: np.ndarray,
+    *,
+    density: float,
+    settings: GravitySettings = GravitySettings(),
+    device: str | None = None,
+    threads: int | None = None,
+) -> GravityField:
+    """Potential and acceleration of the homogeneous body at ``points`` (Warp kernel, points x cells).
+
+    Parameters
+    ----------
+    model : GravityCellModel or ShapeModel (built into cells on the fly; build once to reuse)
+    points : (n, 3) float, metres, in the model's frame
+    density : float, kg/m^3
+    settings : GravitySettings
+    device : str or None, Warp device
+    threads : int or None, CPU only: the cells are split over this many concurrent launches (default
+        ``os.cpu_count()``); on CUDA one launch of (points x blocks of cells) threads
+
+    Returns
+    -------
+    GravityField
+    """
+    init()
+    cells = _as_model(model)
+    pts = _check_inputs(points, density)
+    device = resolve_device(device)
+    view = cells.view(device)
+    n = len(pts)
+    if n == 0:
+        return GravityField(np.zeros(0), np.zeros((0, 3)))
+    rel = wp.array((pts - cells.origin).astype(np.float32), dtype=wp.vec3, device=device)
+    angle, depth = float(settings.angle), int(settings.max_depth)
+
+    def launch(c0: int, c1: int, blocks: int) -> tuple[np.ndarray, np.ndarray]:
+        out_u = wp.zeros(n, dtype=wp.float64, device=device)
+        out_w = wp.zeros(n, dtype=wp.vec3d, device=device)
+        chunk = -(-(c1 - c0) // blocks)
+        wp.launch(
+            kern.gravity_sum,
+            dim=(blocks, n),
+            inputs=[view, rel, c0, c1, chunk, angle, depth],
+            outputs=[out_u, out_w],
+            device=device,
+        )
+        return out_u.numpy(), out_w.numpy()
+
+    if wp.get_device(device).is_cuda:
+        blocks = max(1, min(-(-cells.n // 64), -(-(1 << 18) // n)))
+        u, w = launch(0, cells.n, blocks)
+    else:
+        # Warp runs a CPU launch on one thread; launches release the GIL, so split the cells over threads
+        nt = max(1, min(int(threads or os.cpu_count() or 1), cells.n // 256 + 1))
+        if nt == 1:
+            u, w = launch(0, cells.n, 1)
+        else:
+            edges = np.linspace(0, cells.n, nt + 1).astype(int)
+            with ThreadPoolExecutor(nt) as ex:
+                parts = list(ex.map(lambda k: launch(edges[k], edges[k + 1], 1), range(nt)))
+            u = np.sum([p[0] for p in parts], axis=0)
+            w = np.sum([p[1] for p in parts], axis=0)
+    gr = G * density
+    return GravityField(-0.5 * gr * u, -gr * w)
+
+
+# ---------------------------------------------------------------------------------------------
+# float64 numpy reference of the same cell formula
+
+
+def _gauss_np(v, a, x0, y0, w, r):
+    """2 x 2 Gauss sums over sub-cells (broadcasting): (u (...), w (..., 3)); v (..., 4, 3), a (..., 3, 3)."""
+    u = 0.0
+    acc = 0.0
+    x0 = np.asarray(x0, dtype=np.float64)[..., None]
+    y0 = np.asarray(y0, dtype=np.float64)[..., None]
+    w = np.asarray(w, dtype=np.float64)[..., None]
+    for gx in _GAUSS:
+        for gy in _GAUSS:
+            x = x0 + w * gx
+            y = y0 + w * gy
+            p = v[..., 0, :] + v[..., 1, :] * x + v[..., 2, :] * y + v[..., 3, :] * (x * y) - r
+            da = a[..., 0, :] + a[..., 1, :] * x + a[..., 2, :] * y
+            inv = 1.0 / np.linalg.norm(p, axis=-1)
+            u = u + np.einsum("...k,...k->...", da, p) * inv
+            acc = acc + da * inv[..., None]
+    wt = 0.25 * w[..., 0] ** 2
+    return u * wt, acc * wt[..., None]
+
+
+def gravity_field_reference(
+    model: GravityCellModel | ShapeModel,
+    points: np.ndarray,
+    *,
+    density: float,
+    settings: GravitySettings = GravitySettings(),
+    max_pairs: int = 1_000_000,
+) -> GravityField:
+    """The same sum as :func:`gravity_field` (2 x 2 Gauss, same subdivision test) in float64 numpy.
+
+    Cell-level pairs are vectorised in chunks of ``max_pairs``; pairs that need subdivision are refined
+    breadth-first, all pieces of one level at once. Same parameters and result as :func:`gravity_field`.
+    """
+    cells = _as_model(model)
+    pts = _check_inputs(points, density)
+    R = pts - cells.origin
+    centre, size = cells.centre, cells.size
+    ang2 = settings.angle**2
+    u_sum = np.zeros(len(R))
+    w_sum = np.zeros((len(R), 3))
+    step = max(1, max_pairs // cells.n)
+    v, a = cells.v, cells.a
+    for s in range(0, len(R), step):
+        r = R[s : s + step, None, :]
+        dc = centre[None] - r
+        far = (size[None] ** 2 <= ang2 * np.einsum("pck,pck->pc", dc, dc)) | (settings.max_depth == 0)
+        u, w = _gauss_np(v[None], a[None], 0.0, 0.0, 1.0, r)
+        u_sum[s : s + step] += np.where(far, u, 0.0).sum(axis=1)
+        w_sum[s : s + step] += np.where(far[..., None], w, 0.0).sum(axis=1)
+        pi, ci = np.nonzero(~far)
+        pi = pi + s
+        # level-1 children of every near pair
+        ix = np.tile([0, 1, 0, 1], len(pi))
+        iy = np.tile([0, 0, 1, 1], len(pi))
+        pi, ci = np.repeat(pi, 4), np.repeat(ci, 4)
+        dep = 1
+        while len(pi):
+            wl = 0.5**dep
+            x0, y0 = ix * wl, iy * wl
+            vv, aa, rr = v[ci], a[ci], R[pi]
+
+            def at(x, y, vv=vv):
+                return vv[:, 0] + vv[:, 1] * x[:, None] + vv[:, 2] * y[:, None] + vv[:, 3] * (x * y)[:, None]
+
+            c00, c10, c01, c11 = at(x0, y0), at(x0 + wl, y0), at(x0, y0 + wl), at(x0 + wl, y0 + wl)
+            s2 = np.maximum(((c11 - c00) ** 2).sum(1), ((c10 - c01) ** 2).sum(1))
+            dc = 0.25 * (c00 + c10 + c01 + c11) - rr
+            near = s2 > ang2 * (dc**2).sum(1)
+            split = near & (dep < settings.max_depth)
+            leaf = ~near
+            u, w = _gauss_np(vv[leaf], aa[leaf], x0[leaf], y0[leaf], np.full(leaf.sum(), wl), rr[leaf])
+            np.add.at(u_sum, pi[leaf], u)
+            np.add.at(w_sum, pi[leaf], w)
+            flat = near & ~split  # deepest level and still close: two flat triangles, exactly
+            if flat.any():
+                r_ = rr[flat][:, None, :]
+                tri_a = np.stack([c00[flat], c00[flat]], 1) - r_
+                tri_b = np.stack([c01[flat], c11[flat]], 1) - r_
+                tri_c = np.stack([c11[flat], c10[flat]], 1) - r_
+                u, w = face_integrals(tri_a, tri_b, tri_c)
+                np.add.at(u_sum, pi[flat], u.sum(1))
+                np.add.at(w_sum, pi[flat], w.sum(1))
+            k = np.nonzero(split)[0]
+            pi, ci = np.repeat(pi[k], 4), np.repeat(ci[k], 4)
+            ix = np.repeat(2 * ix[k], 4) + np.tile([0, 1, 0, 1], len(k))
+            iy = np.repeat(2 * iy[k], 4) + np.tile([0, 0, 1, 1], len(k))
+            dep += 1
+    gr = G * density
+    return GravityField(-0.5 * gr * u_sum, -gr * w_sum)
+
+
+def bilinear_triangulation(model: GravityCellModel | ShapeModel, m: int) -> tuple[np.ndarray, np.ndarray]:
+    """Triangle mesh of the bilinear patches, each cell refined m x m by Eq. 16 (metres, model frame).
+
+    The exact polyhedron of this mesh (:func:`spcwarp.gravity.polyhedron.polyhedron_field`) tends to the
+    bilinear-patch body of :func:`gravity_field` as O(m^-2); it is the oracle of the tests.
+
+    Returns
+    -------
+    vertices : (12 q^2 m^2 * 3 / ..., 3) float64, metres; faces : (12 q^2 m^2, 3) int64 (outward).
+    Vertices are not shared between triangles (3 per face), which the per-face oracle does not need.
+    """
+    cells = _as_model(model)
+    t = np.linspace(0.0, 1.0, m + 1)
+    y, x = np.meshgrid(t, t, indexing="ij")  # [jy, ix]
+    v = cells.v
+    grid = (
+        v[:, None, None, 0]
+        + v[:, None, None, 1] * x[None, ..., None]
+        + v[:, None, None, 2] * y[None, ..., None]
+        + v[:, None, None, 3] * (x * y)[None, ..., None]
+    ) + cells.origin  # (n, m+1, m+1, 3): [cell, jy, ix]
+    p00 = grid[:, :-1, :-1].reshape(-1, 3)
+    p10 = grid[:, :-1, 1:].reshape(-1, 3)
+    p01 = grid[:, 1:, :-1].reshape(-1, 3)
+    p11 = grid[:, 1:, 1:].reshape(-1, 3)
+    # outward order follows da = dV/dy x dV/dx: (p00, p01, p11) and (p00, p11, p10)
+    tri = np.stack([np.stack([p00, p01, p11], 1), np.stack([p00, p11, p10], 1)], 1).reshape(-1, 3, 3)
+    return tri.reshape(-1, 3), np.arange(3 * len(tri)).reshape(-1, 3)
+
+
+# ---------------------------------------------------------------------------------------------
+# rotation and surface products
+
+
+def spin_vector(period_hours: float, axis: np.ndarray | tuple = (0.0, 0.0, 1.0)) -> np.ndarray:
+    """Spin vector omega, rad/s: 2 pi / (period in seconds) along the unit ``axis`` (body frame)."""
+    if not (period_hours > 0 and math.isfinite(period_hours)):
+        raise SpcwarpError(f"spin period must be positive (hours), got {period_hours}")
+    ax = np.asarray(axis, dtype=np.float64).reshape(3)
+    nrm = np.linalg.norm(ax)
+    if not nrm > 0:
+        raise SpcwarpError("spin axis must be a non-zero vector")
+    return 2.0 * np.pi / (period_hours * 3600.0) * ax / nrm
+
+
+def rotational_potential(points: np.ndarray, spin: np.ndarray) -> np.ndarray:
+    """(n,) float64, J/kg: -|omega x R|^2 / 2 at ``points`` (n, 3) metres, ``spin`` (3,) rad/s."""
+    c = np.cross(np.asarray(spin, dtype=np.float64), np.atleast_2d(points))
+    return -0.5 * np.einsum("ij,ij->i", c, c)
+
+
+def centrifugal_acceleration(points: np.ndarray, spin: np.ndarray) -> np.ndarray:
+    """(n, 3) float64, m/s^2: -grad of the rotational potential, -omega x (omega x R), away from the axis."""
+    w = np.asarray(spin, dtype=np.float64)
+    p = np.atleast_2d(points)
+    return -np.cross(w, np.cross(w, p))
+
+
+def _vertex_normals(shape: ShapeModel, index: np.ndarray, n_vertices: int) -> np.ndarray:
+    """Outward unit normal per distinct vertex: ICQ normals of ``spcwarp.shape.icq`` where available,
+    else the normalised sum of the Eq. 13 area vectors of the cells around the vertex."""
+    fn = getattr(shape_module, "vertex_normals", None)
+    if fn is not None:
+        per_label = np.asarray(fn(shape), dtype=np.float64).reshape(-1, 3)
+        out = np.zeros((n_vertices, 3))
+        np.add.at(out, index.reshape(-1), per_label)
+    else:
+        cells = GravityCellModel.from_shape(shape)
+        dA = cells.area_vector.reshape(6, shape.q, shape.q, 3)
+        out = np.zeros((n_vertices, 3))
+        for dj in (0, 1):
+            for di in (0, 1):
+                ids = index[:, dj : dj + shape.q, di : di + shape.q].reshape(-1)
+                np.add.at(out, ids, dA.reshape(-1, 3))
+    return out / np.linalg.norm(out, axis=1, keepdims=True)
+
+
+@dataclass(frozen=True)
+class SurfaceGravity:
+    """Gravity and rotation on the distinct vertices of a model (SI units, body frame).
+
+    vertices : (n, 3) float64, metres (distinct vertices, 6 q^2 + 2)
+    normals : (n, 3) float64, outward unit normals
+    gravity_potential : (n,) float64, J/kg, gravitational part (Eq. 15)
+    potential : (n,) float64, J/kg, gravitational + rotational (-|omega x R|^2 / 2)
+    gravity_acceleration : (n, 3) float64, m/s^2, gravitational part
+    acceleration : (n, 3) float64, m/s^2, total (gravity + centrifugal)
+    slope : (n,) float64, degrees: angle between the total acceleration and the inward normal
+        (0 = level ground, 90 = wall, > 90 = overhang with respect to local "down")
+    spin : (3,) float64, rad/s
+    """
+
+    vertices: np.ndarray
+    normals: np.ndarray
+    gravity_potential: np.ndarray
+    potential: np.ndarray
+    gravity_acceleration: np.ndarray
+    acceleration: np.ndarray
+    slope: np.ndarray
+    spin: np.ndarray
+
+
+def surface_gravity(
+    shape: ShapeModel,
+    *,
+    density: float,
+    spin: np.ndarray | tuple = (0.0, 0.0, 0.0),
+    settings: GravitySettings = GravitySettings(),
+    device: str | None = None,
+    cells: GravityCellModel | None = None,
+    threads: int | None = None,
+) -> SurfaceGravity:
+    """Potential, acceleration and gravity-relative slope at every distinct vertex of ``shape``.
+
+    Parameters
+    ----------
+    shape : ShapeModel
+    density : float, kg/m^3
+    spin : (3,) float, rad/s (see :func:`spin_vector`)
+    settings : GravitySettings (the vertices lie on the surface: subdivision runs to ``max_depth``)
+    device : str or None, Warp device
+    cells : GravityCellModel of ``shape`` if already built
+    threads : int or None, CPU launches run concurrently (see :func:`gravity_field`)
+
+    Returns
+    -------
+    SurfaceGravity
+    """
+    w = np.asarray(spin, dtype=np.float64).reshape(3)
+    verts, index = shape.distinct_vertices()
+    verts = verts * unit_scale(shape.unit)
+    normals = _vertex_normals(shape, index, len(verts))
+    f = gravity_field(
+        cells if cells is not None else shape,
+        verts,
+        density=density,
+        settings=settings,
+        device=device,
+        threads=threads,
+    )
+    acc = f.acceleration + centrifugal_acceleration(verts, w)
+    pot = f.potential + rotational_potential(verts, w)
+    cosang = -np.einsum("ij,ij->i", acc, normals) / np.linalg.norm(acc, axis=1)
+    slope = np.degrees(np.arccos(np.clip(cosang, -1.0, 1.0)))
+    return SurfaceGravity(verts, normals, f.potential, pot, f.acceleration, acc, slope, w)
+
+
+# ---------------------------------------------------------------------------------------------
+# surface products (files)
+
+
+def _lonlat(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    r = np.linalg.norm(p, axis=1)
+    return np.degrees(np.arctan2(p[:, 1], p[:, 0])), np.degrees(np.arcsin(np.clip(p[:, 2] / r, -1, 1)))
+
+
+def surface_summary(surface: SurfaceGravity) -> dict:
+    """Min / mean / max of the surface products (potential J/kg, slope degrees, |g| m/s^2), JSON-ready."""
+
+    def stats(a: np.ndarray) -> dict:
+        return {"min": float(a.min()), "mean": float(a.mean()), "max": float(a.max())}
+
+    return {
+        "vertices": int(len(surface.vertices)),
+        "spin_rad_per_s": surface.spin.tolist(),
+        "potential_J_per_kg": stats(surface.potential),
+        "gravity_potential_J_per_kg": stats(surface.gravity_potential),
+        "acceleration_m_per_s2": stats(np.linalg.norm(surface.acceleration, axis=1)),
+        "slope_deg": stats(surface.slope),
+    }
+
+
+SURFACE_FORMAT = "spcwarp-gravity-surface"
+"""``format`` of the ``summary.json`` that marks a ``gravity surface`` output folder."""
+
+
+def write_surface_products(
+    surface: SurfaceGravity,
+    directory,
+    *,
+    unit: str = "m",
+    title: str = "",
+    meta: dict | None = None,
+) -> list[str]:
+    """Write ``vertices.csv``, ``summary.json``, ``potential.png`` and ``slope.png`` into ``directory``.
+
+    The maps (like Gaskell et al. 2008 Fig. 11-12) colour longitude and latitude of the vertex
+    directions from the body centre (mean of the vertices), interpolating linearly between vertices. ``vertices.csv`` has one row per distinct vertex: position in ``unit``, longitude and latitude
+    (degrees), total and gravitational potential (J/kg), total acceleration (m/s^2) and slope (degrees).
+    The caller provides atomicity (e.g. :func:`spcwarp.core.atomic.atomic_directory`).
+
+    Parameters
+    ----------
+    surface : SurfaceGravity
+    directory : path of an existing directory
+    unit : str, length unit of the positions written to the CSV
+    title : str, figure title prefix
+    meta : dict, extra entries for ``summary.json`` (density, settings, ...)
+
+    Returns
+    -------
+    list of str, the file names written
+    """
+    import json
+    from pathlib import Path
+
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+    from matplotlib.tri import Triangulation
+
+    d = Path(directory)
+    s = unit_scale(unit)
+    centre = surface.vertices.mean(axis=0)
+    lon, lat = _lonlat(surface.vertices - centre)
+    pos = surface.vertices / s
+    rows = np.column_stack(
+        [pos, lon, lat, surface.potential, surface.gravity_potential, surface.acceleration, surface.slope]
+    )
+    header = (
+        f"x_{unit},y_{unit},z_{unit},lon_deg,lat_deg,potential_J_per_kg,gravity_potential_J_per_kg,"
+        "ax_m_per_s2,ay_m_per_s2,az_m_per_s2,slope_deg"
+    )
+    np.savetxt(d / "vertices.csv", rows, delimiter=",", header=header, comments="", fmt="%.10g")
+    summary = {"format": SURFACE_FORMAT, **(meta or {}), **surface_summary(surface)}
+    (d / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    # Delaunay over (lon, lat) with the points near longitude +-180 repeated one turn over, so the map has
+    # no gap at the date line; a vertex at a pole is repeated along the pole's edge of the map
+    near = np.abs(lon) > 150.0
+    plon = np.concatenate([lon, lon[near] - 360.0 * np.sign(lon[near])])
+    plat = np.concatenate([lat, lat[near]])
+    idx = np.concatenate([np.arange(len(lon)), np.nonzero(near)[0]])
+    for pole in (90.0, -90.0):
+        k = np.nonzero(np.abs(lat - pole) < 1e-9)[0]
+        if len(k):
+            extra = np.linspace(-200.0, 200.0, 21)
+            plon = np.concatenate([plon, extra])
+            plat = np.concatenate([plat, np.full(extra.size, pole)])
+            idx = np.concatenate([idx, np.full(extra.size, k[0])])
+    t = Triangulation(plon, plat)
+    files = ["vertices.csv", "summary.json"]
+    for name, values, label, cmap in (
+        ("potential.png", surface.potential, "total potential (gravity + rotation), J/kg", "viridis"),
+        ("slope.png", surface.slope, "slope relative to local gravity, degrees", "magma"),
+    ):
+        fig, ax = plt.subplots(figsize=(9, 4.8), dpi=110)
+        im = ax.tripcolor(t, values[idx], shading="gouraud", cmap=cmap)
+        ax.set_xlim(-180, 180)
+        ax.set_ylim(-90, 90)
+        ax.set_xlabel("longitude of vertex direction, degrees")
+        ax.set_ylabel("latitude, degrees")
+        ax.set_title(f"{title}{label}")
+        ax.set_aspect("equal")
+        fig.colorbar(im, ax=ax, shrink=0.8, label=label.split(",")[-1].strip())
+        fig.tight_layout()
+        fig.savefig(d / name)
+        plt.close(fig)
+        files.append(name)
+    return files

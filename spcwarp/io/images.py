@@ -1,0 +1,589 @@
+"""Images on disk: per-image metadata, the sensor model, image and truth-layer files (OpenImageIO).
+
+Layout of one image ``DIR/NAME.EXT`` (EXT one of ``png``, ``tif``/``tiff``, ``exr``, ``fits``):
+
+- ``DIR/NAME.EXT``: the image, one channel, ``[line, sample]`` = ``[row, col]`` order (row 0 at the top,
+  the pixel convention of :mod:`spcwarp.core.camera`), values in DN.
+- ``DIR/NAME.json``: the JSON sidecar: ``{"format": "spcwarp-image", "version": 1, "image": file name,
+  "dtype", "shape", "meta": ImageMeta.to_dict(), "truth": {layer: {"file", "dtype", "channels"}}}``.
+  It is the authority for the metadata and lists the truth layers; floats are written by ``json`` with
+  full (round-trip) precision, so :func:`read_image` gives back exactly the :class:`ImageMeta` written.
+- ``DIR/NAME.truth.LAYER.exr`` (float16/float32 layers) or ``DIR/NAME.truth.LAYER.tif`` (float64, bool,
+  uint8, uint16 layers): one file per truth layer, written losslessly in the dtype given; see
+  :data:`TRUTH_LAYERS` for the standard names and units.
+
+Which image dtypes each format stores losslessly (anything else raises ``ValueError``):
+
+========== ============================================================================
+``png``    uint16 (and uint8) DN images
+``tif``    uint16, uint8, float32, float64
+``exr``    float16, float32
+``fits``   float32, float64; uint16/uint8 DN images are stored as float32 (exact: OpenImageIO's
+           FITS writer turns uint16 into int16 with an offset that is not lossless). Rows are
+           stored in the FITS convention (the first stored row is the bottom line), so FITS viewers
+           show the image upright; ``astropy.io.fits.getdata`` returns ``np.flipud`` of the spcwarp
+           ``[line, sample]`` array.
+========== ============================================================================
+
+All files are written atomically (temporary file, then rename); the sidecar is written last, so an
+image without its sidecar is an incomplete write and :func:`read_campaign` ignores it.
+Note for OpenImageIO users: a 2-D numpy array handed to ``ImageOutput.write_image`` is not read as
+(height, width); this module always passes ``(height, width, channels)``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+import OpenImageIO as oiio
+
+from spcwarp.core.atomic import atomic_path, write_text
+from spcwarp.core.camera import Camera
+from spcwarp.core.errors import InputFileError, SpcwarpError
+from spcwarp.core.photometry import model_id
+
+SIDECAR_FORMAT = "spcwarp-image"
+"""Value of the ``format`` key of every image sidecar."""
+
+SIDECAR_VERSION = 1
+"""Version of the sidecar layout written by :func:`write_image`."""
+
+IMAGE_EXTENSIONS = (".png", ".tif", ".tiff", ".exr", ".fits")
+"""File extensions :func:`write_image` and :func:`read_image` accept."""
+
+TRUTH_LAYERS: dict[str, tuple[int, str]] = {
+    "range": (1, "metres from the camera centre W to the surface point; NaN where no surface"),
+    "incidence": (1, "incidence angle i at the surface point, radians (angle between normal and Sun)"),
+    "emission": (1, "emission angle e, radians (angle between normal and the direction to the camera)"),
+    "phase": (1, "phase angle alpha, radians (angle between the Sun and camera directions)"),
+    "normal": (3, "unit outward surface normal, body frame (x, y, z)"),
+    "point": (3, "body-frame surface point, metres (x, y, z); float64 recommended"),
+    "shadow": (1, "True where the surface point is not lit: cast shadow or facing away from the Sun"),
+    "visible": (1, "True where the pixel sees the body surface"),
+    "albedo": (1, "interpolated relative albedo at the surface point"),
+}
+"""Standard truth-layer names: name -> (channels, meaning and unit). Other names are allowed too."""
+
+_TRUTH_EXT = {
+    np.dtype(np.float16): ".exr",
+    np.dtype(np.float32): ".exr",
+    np.dtype(np.float64): ".tif",
+    np.dtype(np.bool_): ".tif",
+    np.dtype(np.uint8): ".tif",
+    np.dtype(np.uint16): ".tif",
+}
+
+_OIIO_TYPE = {
+    np.dtype(np.uint8): "uint8",
+    np.dtype(np.uint16): "uint16",
+    np.dtype(np.float16): "half",
+    np.dtype(np.float32): "float",
+    np.dtype(np.float64): "double",
+}
+
+_FORMAT_DTYPES = {
+    ".png": {np.dtype(np.uint8), np.dtype(np.uint16)},
+    ".tif": {np.dtype(np.uint8), np.dtype(np.uint16), np.dtype(np.float32), np.dtype(np.float64)},
+    ".tiff": {np.dtype(np.uint8), np.dtype(np.uint16), np.dtype(np.float32), np.dtype(np.float64)},
+    ".exr": {np.dtype(np.float16), np.dtype(np.float32)},
+    ".fits": {np.dtype(np.float32), np.dtype(np.float64)},
+}
+
+
+# ---------------------------------------------------------------------------------------------------
+# Sensor model
+# ---------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class SensorModel:
+    """How scene brightness becomes DN (SPEC.md section 3: I = Lambda a R + Phi, plus noise).
+
+    The expected signal of a pixel is ``gain * a * R + background`` DN, with ``a`` the surface albedo
+    and ``R`` the reflectance of the photometric model (``gain`` already includes the exposure time,
+    the solar flux and the optics). Noise and quantisation are then applied in this order:
+    shot noise (Poisson in electrons, on the whole expected signal), read noise (Gaussian, DN rms),
+    rounding to integers (when ``bit_depth > 0``), clipping to ``[0, saturation]``.
+
+    Attributes
+    ----------
+    gain : float, DN per unit (albedo x reflectance); default 3000.0
+        Lambda: the DN of a surface with a R = 1.
+    background : float, DN; default 20.0
+        Phi >= 0: a uniform offset added to every pixel (scattered light, bias).
+    read_noise : float, DN rms; default 1.0
+        Standard deviation of the Gaussian read noise; 0 = none.
+    electrons_per_dn : float, electrons per DN; default 20.0
+        Conversion gain for shot noise: a pixel of expected value x DN collects x * electrons_per_dn
+        electrons, drawn from a Poisson law. 0 = no shot noise.
+    bit_depth : int; default 12
+        Integer output with values 0 .. 2**bit_depth - 1 (stored as uint16, so at most 16);
+        0 = a float image (no rounding).
+    saturation : float, DN; default 0.0
+        Full-well / saturation level: values are clipped to ``[0, saturation]``. 0 means the default:
+        ``2**bit_depth - 1`` for integer images, no upper clip for float images.
+    seed : int; default 0
+        Seed of the noise generator (the renderer combines it with the image index), so the same
+        seed gives identical images.
+    """
+
+    gain: float = 3000.0
+    background: float = 20.0
+    read_noise: float = 1.0
+    electrons_per_dn: float = 20.0
+    bit_depth: int = 12
+    saturation: float = 0.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("gain", "background", "read_noise", "electrons_per_dn", "saturation"):
+            v = float(getattr(self, name))
+            if not math.isfinite(v) or v < 0:
+                raise SpcwarpError(f"sensor field {name!r} must be finite and >= 0, got {v}")
+            object.__setattr__(self, name, v)
+        bd = int(self.bit_depth)
+        if bd != self.bit_depth or not 0 <= bd <= 16:
+            raise SpcwarpError(f"sensor field 'bit_depth' must be an integer 0..16, got {self.bit_depth}")
+        object.__setattr__(self, "bit_depth", bd)
+        object.__setattr__(self, "seed", int(self.seed))
+
+    @property
+    def max_dn(self) -> float:
+        """The upper clip level in DN (``inf`` for a float image without saturation)."""
+        if self.saturation > 0:
+            return self.saturation
+        return float(2**self.bit_depth - 1) if self.bit_depth > 0 else math.inf
+
+    @property
+    def dtype(self) -> np.dtype:
+        """The image dtype this sensor produces: uint16 for ``bit_depth > 0``, else float32."""
+        return np.dtype(np.uint16) if self.bit_depth > 0 else np.dtype(np.float32)
+
+    def expected_dn(self, signal: np.ndarray) -> np.ndarray:
+        """Noise-free DN ``gain * signal + background`` for ``signal`` = albedo x reflectance (float64)."""
+        return self.gain * np.asarray(signal, dtype=np.float64) + self.background
+
+    def sigma(self, expected_dn: np.ndarray) -> np.ndarray:
+        """Noise standard deviation (DN) of a pixel whose expected value is ``expected_dn`` (any shape).
+
+        sqrt(read_noise^2 + max(x, 0) / electrons_per_dn + q^2 / 12), q = 1 DN for integer images
+        (quantisation), 0 for float images; the shot-noise term is absent when electrons_per_dn = 0.
+        """
+        x = np.maximum(np.asarray(expected_dn, dtype=np.float64), 0.0)
+        var = np.full_like(x, self.read_noise**2)
+        if self.electrons_per_dn > 0:
+            var = var + x / self.electrons_per_dn
+        if self.bit_depth > 0:
+            var = var + 1.0 / 12.0
+        return np.sqrt(var)
+
+    def apply_reference(self, signal: np.ndarray, *, seed: int | None = None) -> np.ndarray:
+        """Float64 numpy reference of the sensor: signal (albedo x reflectance) -> DN image.
+
+        Parameters
+        ----------
+        signal : (H, W) float, albedo x reflectance (0 off the body)
+        seed : int, optional; the noise seed (default ``self.seed``)
+
+        Returns
+        -------
+        (H, W) ``self.dtype``: uint16 DN for integer sensors, float32 DN otherwise.
+        """
+        rng = np.random.default_rng(self.seed if seed is None else int(seed))
+        x = self.expected_dn(signal)
+        if self.electrons_per_dn > 0:
+            x = rng.poisson(np.maximum(x, 0.0) * self.electrons_per_dn) / self.electrons_per_dn
+        if self.read_noise > 0:
+            x = x + rng.normal(0.0, self.read_noise, size=x.shape)
+        if self.bit_depth > 0:
+            x = np.rint(x)
+        x = np.clip(x, 0.0, self.max_dn)
+        return x.astype(self.dtype)
+
+    def to_dict(self) -> dict:
+        """JSON-ready dict of every field."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> SensorModel:
+        """Inverse of :meth:`to_dict`; missing fields take their defaults, unknown ones raise ``KeyError``."""
+        names = {f.name for f in fields(cls)}
+        unknown = set(d) - names
+        if unknown:
+            raise SpcwarpError(f"unknown sensor field(s) {sorted(unknown)}")
+        return cls(**d)
+
+
+# ---------------------------------------------------------------------------------------------------
+# Image metadata
+# ---------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ImageMeta:
+    """Everything known about one image (SPEC.md section 1), all geometry in the body frame.
+
+    Attributes
+    ----------
+    name : str
+        Image name (the file stem by default), e.g. ``"Camera_0003"``.
+    time_s : float, seconds
+        Observation time (seconds from the scene epoch: USD time code / timeCodesPerSecond).
+    camera : spcwarp.core.camera.Camera
+        Pose (W, c1..c3 in the body frame), focal length, pixel pitch, principal point, size.
+    sun_direction : (3,) float64
+        Unit vector from the body towards the Sun, body frame.
+    exposure_s : float, seconds; default 1.0
+        Exposure time (informational: ``sensor.gain`` already includes it).
+    photometric_model : str; default ``"gaskell"``
+        A name of :data:`spcwarp.core.photometry.MODELS`.
+    sensor : SensorModel
+        The sensor that produced the DN.
+    time_code : float or None
+        The USD time code the image came from (None for a static stage / not from USD).
+    sun_distance_au : float or None
+        Sun-body distance in astronomical units, if known.
+    extra : dict
+        Free JSON-serialisable extras (renderer settings, scene path, ...).
+    """
+
+    name: str
+    time_s: float
+    camera: Camera
+    sun_direction: np.ndarray
+    exposure_s: float = 1.0
+    photometric_model: str = "gaskell"
+    sensor: SensorModel = field(default_factory=SensorModel)
+    time_code: float | None = None
+    sun_distance_au: float | None = None
+    extra: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        s = np.asarray(self.sun_direction, dtype=np.float64).reshape(3)
+        n = float(np.linalg.norm(s))
+        if not math.isfinite(n) or abs(n - 1.0) > 1e-9:
+            raise SpcwarpError(f"sun_direction must be a unit vector, got {s.tolist()} (norm {n})")
+        object.__setattr__(self, "sun_direction", s)
+        if not isinstance(self.camera, Camera):
+            raise SpcwarpError("camera must be a spcwarp.core.camera.Camera")
+        model_id(self.photometric_model)
+        object.__setattr__(self, "time_s", float(self.time_s))
+        object.__setattr__(self, "exposure_s", float(self.exposure_s))
+        if self.time_code is not None:
+            object.__setattr__(self, "time_code", float(self.time_code))
+        if self.sun_distance_au is not None:
+            object.__setattr__(self, "sun_distance_au", float(self.sun_distance_au))
+        object.__setattr__(self, "name", str(self.name))
+        object.__setattr__(self, "extra", dict(self.extra))
+
+    def to_dict(self) -> dict:
+        """JSON-ready dict (lossless with ``json``)."""
+        return {
+            "name": self.name,
+            "time_s": self.time_s,
+            "time_code": self.time_code,
+            "camera": self.camera.to_dict(),
+            "sun_direction": [float(v) for v in self.sun_direction],
+            "sun_distance_au": self.sun_distance_au,
+            "exposure_s": self.exposure_s,
+            "photometric_model": self.photometric_model,
+            "sensor": self.sensor.to_dict(),
+            "extra": self.extra,
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> ImageMeta:
+        """Inverse of :meth:`to_dict`; raises ``KeyError``/``ValueError`` naming the bad field."""
+        for key in ("name", "time_s", "camera", "sun_direction"):
+            if key not in d:
+                raise SpcwarpError(f"image metadata field {key!r} missing")
+        return cls(
+            name=d["name"],
+            time_s=d["time_s"],
+            camera=Camera.from_dict(d["camera"]),
+            sun_direction=np.array(d["sun_direction"], dtype=np.float64),
+            exposure_s=d.get("exposure_s", 1.0),
+            photometric_model=d.get("photometric_model", "gaskell"),
+            sensor=SensorModel.from_dict(d.get("sensor", {})),
+            time_code=d.get("time_code"),
+            sun_distance_au=d.get("sun_distance_au"),
+            extra=d.get("extra", {}),
+        )
+
+
+# ---------------------------------------------------------------------------------------------------
+# Low-level OpenImageIO helpers
+# ---------------------------------------------------------------------------------------------------
+def _oiio_write(path: Path, array: np.ndarray, *, compress: bool = True) -> None:
+    """Write (H, W) or (H, W, C) ``array`` to ``path`` (atomically) in its own dtype (zip-compressed TIFF/EXR)."""
+    arr = np.ascontiguousarray(array if array.ndim == 3 else array[:, :, None])
+    h, w, c = arr.shape
+    with atomic_path(path) as tmp:
+        out = oiio.ImageOutput.create(str(tmp))
+        if out is None:
+            raise OSError(f"{path}: OpenImageIO has no writer for this file type: {oiio.geterror()}")
+        spec = oiio.ImageSpec(w, h, c, _OIIO_TYPE[arr.dtype])
+        if path.suffix.lower() in (".tif", ".tiff", ".exr"):
+            spec.attribute("compression", "zip" if compress else "none")
+        ok = out.open(str(tmp), spec) and out.write_image(arr)
+        err = out.geterror()
+        out.close()
+        if not ok:
+            raise OSError(f"{path}: OpenImageIO write failed: {err}")
+
+
+def _oiio_read(path: Path) -> np.ndarray:
+    """Read an image file in its stored dtype as (H, W, C); raises InputFileError on failure."""
+    if not path.is_file():
+        raise InputFileError(str(path), "no such file")
+    inp = oiio.ImageInput.open(str(path))
+    if inp is None:
+        raise InputFileError(str(path), f"cannot open as an image: {oiio.geterror()}")
+    try:
+        spec = inp.spec()
+        data = inp.read_image(spec.format)
+        if data is None:
+            raise InputFileError(str(path), f"cannot read pixels: {inp.geterror()}")
+    finally:
+        inp.close()
+    data = np.asarray(data)
+    if data.ndim == 2:
+        data = data[:, :, None]
+    return data
+
+
+def sidecar_path(image_path: str | os.PathLike) -> Path:
+    """The JSON sidecar of an image: ``DIR/NAME.EXT`` -> ``DIR/NAME.json``."""
+    p = Path(image_path)
+    return p.with_suffix(".json")
+
+
+def truth_path(image_path: str | os.PathLike, layer: str, dtype: np.dtype) -> Path:
+    """File of truth layer ``layer`` of an image: ``DIR/NAME.truth.LAYER.exr`` or ``.tif`` by dtype."""
+    p = Path(image_path)
+    return p.with_name(f"{p.stem}.truth.{layer}{_TRUTH_EXT[np.dtype(dtype)]}")
+
+
+# ---------------------------------------------------------------------------------------------------
+# Public API
+# ---------------------------------------------------------------------------------------------------
+def write_image(
+    path: str | os.PathLike,
+    image: np.ndarray,
+    meta: ImageMeta,
+    *,
+    truth: dict[str, np.ndarray] | None = None,
+    compress: bool = True,
+) -> Path:
+    """Write an image, its truth layers and its JSON sidecar (all atomically, sidecar last).
+
+    Parameters
+    ----------
+    path : str or Path
+        ``DIR/NAME.png|tif|tiff|exr|fits``; the format follows the extension.
+    image : (H, W) uint8/uint16/float16/float32/float64, DN
+        Must match ``meta.camera`` (H = height, W = width); the dtype must be one the format stores
+        losslessly (see the module docstring).
+    meta : ImageMeta
+    truth : dict of name -> (H, W) or (H, W, C) array, optional
+        Truth layers (see :data:`TRUTH_LAYERS`), each written in its own dtype (float16/float32 ->
+        EXR, float64/bool/uint8/uint16 -> TIFF).
+    compress : bool, default True
+        Zip (deflate) compression of TIFF and EXR files (lossless). Smooth truth layers shrink ~4x, but
+        zip on a 1024 x 1024 x 3 float64 TIFF costs ~2.5 s on one CPU core; pass False for speed.
+
+    Returns
+    -------
+    Path of the sidecar.
+    """
+    path = Path(path)
+    ext = path.suffix.lower()
+    if ext not in IMAGE_EXTENSIONS:
+        raise SpcwarpError(f"{path}: unsupported image extension {ext!r}; use one of {IMAGE_EXTENSIONS}")
+    image = np.asarray(image)
+    if image.ndim != 2:
+        raise SpcwarpError(f"{path}: image must be 2-D (H, W), got shape {image.shape}")
+    if image.shape != (meta.camera.height, meta.camera.width):
+        raise SpcwarpError(
+            f"{path}: image shape {image.shape} does not match the camera "
+            f"({meta.camera.height}, {meta.camera.width})"
+        )
+    dtype = image.dtype
+    stored = image
+    if ext == ".fits" and dtype in (np.dtype(np.uint8), np.dtype(np.uint16)):
+        stored = image.astype(np.float32)
+    if stored.dtype not in _FORMAT_DTYPES[ext]:
+        raise SpcwarpError(
+            f"{path}: {ext} cannot store {dtype} images losslessly; "
+            f"allowed: {sorted(str(d) for d in _FORMAT_DTYPES[ext])}"
+        )
+    # validate everything and serialise the sidecar before writing any file
+    truth_table: dict[str, dict] = {}
+    layers: list[tuple[Path, np.ndarray]] = []
+    for name, layer in (truth or {}).items():
+        if not name or not all(ch.isalnum() or ch in "_-" for ch in name):
+            raise SpcwarpError(f"truth layer name {name!r} must be letters, digits, '_' or '-'")
+        arr = np.asarray(layer)
+        if arr.ndim not in (2, 3) or arr.shape[:2] != image.shape:
+            raise SpcwarpError(f"truth layer {name!r}: shape {arr.shape} does not match image {image.shape}")
+        if arr.dtype not in _TRUTH_EXT:
+            raise SpcwarpError(
+                f"truth layer {name!r}: dtype {arr.dtype} not supported (float16/32/64, bool, uint8, uint16)"
+            )
+        tp = truth_path(path, name, arr.dtype)
+        layers.append((tp, arr.astype(np.uint8) if arr.dtype == np.bool_ else arr))
+        truth_table[name] = {
+            "file": tp.name,
+            "dtype": str(arr.dtype),
+            "channels": 1 if arr.ndim == 2 else int(arr.shape[2]),
+        }
+    side = {
+        "format": SIDECAR_FORMAT,
+        "version": SIDECAR_VERSION,
+        "image": path.name,
+        "dtype": str(dtype),
+        "shape": list(image.shape),
+        "meta": meta.to_dict(),
+        "truth": truth_table,
+    }
+    try:
+        text = json.dumps(side, indent=1, allow_nan=False) + "\n"
+    except (TypeError, ValueError) as exc:
+        raise SpcwarpError(
+            f"{path}: image metadata is not JSON-serialisable (NaN/inf or objects in 'extra'?): {exc}"
+        ) from None
+    for tp, arr in layers:
+        _oiio_write(tp, arr, compress=compress)
+    _oiio_write(path, stored, compress=compress)
+    sp = sidecar_path(path)
+    write_text(sp, text)
+    return sp
+
+
+def _read_sidecar(path: Path) -> dict:
+    sp = sidecar_path(path) if path.suffix.lower() != ".json" else path
+    if not sp.is_file():
+        raise InputFileError(str(sp), "image sidecar missing (every spcwarp image has NAME.json beside it)")
+    try:
+        side = json.loads(sp.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        line = getattr(exc, "lineno", None)
+        raise InputFileError(str(sp), f"not valid JSON: {exc}", line) from None
+    if not isinstance(side, dict) or side.get("format") != SIDECAR_FORMAT:
+        raise InputFileError(str(sp), f"not a spcwarp image sidecar (field 'format' != {SIDECAR_FORMAT!r})")
+    for key in ("image", "dtype", "shape", "meta"):
+        if key not in side:
+            raise InputFileError(str(sp), f"field {key!r} missing")
+    return side
+
+
+def _image_of(path: Path, side: dict) -> Path:
+    return path.with_name(side["image"]) if path.suffix.lower() == ".json" else path
+
+
+def read_meta(path: str | os.PathLike) -> ImageMeta:
+    """The :class:`ImageMeta` of an image (``path`` is the image or its sidecar), without the pixels."""
+    path = Path(path)
+    side = _read_sidecar(path)
+    try:
+        return ImageMeta.from_dict(side["meta"])
+    except (KeyError, ValueError, TypeError) as exc:
+        raise InputFileError(str(sidecar_path(path)), f"bad field in 'meta': {exc}") from None
+
+
+def read_image(path: str | os.PathLike) -> tuple[np.ndarray, ImageMeta]:
+    """Read an image written by :func:`write_image`.
+
+    Parameters
+    ----------
+    path : the image file (or its ``.json`` sidecar)
+
+    Returns
+    -------
+    image : (H, W) float64, DN (exactly the values written)
+    meta : ImageMeta
+    """
+    path = Path(path)
+    side = _read_sidecar(path)
+    meta = read_meta(path)
+    ipath = _image_of(path, side)
+    data = _oiio_read(ipath)
+    if data.shape[2] != 1:
+        raise InputFileError(str(ipath), f"expected a single-channel image, found {data.shape[2]} channels")
+    img = data[:, :, 0].astype(np.float64)
+    if list(img.shape) != list(side["shape"]) or img.shape != (meta.camera.height, meta.camera.width):
+        raise InputFileError(
+            str(ipath),
+            f"image size {img.shape} disagrees with its sidecar "
+            f"(shape {side['shape']}, camera {meta.camera.height}x{meta.camera.width})",
+        )
+    return img, meta
+
+
+def read_image_raw(path: str | os.PathLike) -> np.ndarray:
+    """The pixels in the dtype they were written with (e.g. uint16), shape (H, W)."""
+    path = Path(path)
+    side = _read_sidecar(path)
+    ipath = _image_of(path, side)
+    data = _oiio_read(ipath)[:, :, 0]
+    return data.astype(np.dtype(side["dtype"]))
+
+
+def read_truth(path: str | os.PathLike) -> dict[str, np.ndarray]:
+    """The truth layers of an image: name -> (H, W) or (H, W, C) array in the dtype written.
+
+    Parameters
+    ----------
+    path : the image file (or its ``.json`` sidecar)
+    """
+    path = Path(path)
+    side = _read_sidecar(path)
+    out: dict[str, np.ndarray] = {}
+    for name, entry in side.get("truth", {}).items():
+        try:
+            tp = path.with_name(entry["file"])
+            dtype = np.dtype(entry["dtype"])
+            ch = int(entry["channels"])
+        except (KeyError, TypeError) as exc:
+            raise InputFileError(
+                str(sidecar_path(path)), f"truth layer {name!r}: bad entry ({exc})"
+            ) from None
+        data = _oiio_read(tp)
+        if data.shape[2] != ch or list(data.shape[:2]) != list(side["shape"]):
+            raise InputFileError(
+                str(tp), f"truth layer {name!r} has shape {data.shape}, sidecar says {side['shape']}x{ch}"
+            )
+        arr = data.astype(dtype) if dtype != np.bool_ else data != 0
+        out[name] = arr[:, :, 0] if ch == 1 else arr
+    return out
+
+
+def read_campaign(directory: str | os.PathLike) -> list[tuple[np.ndarray, ImageMeta]]:
+    """Every image of a directory with a spcwarp sidecar, sorted by (time, name).
+
+    Parameters
+    ----------
+    directory : folder written by the renderer (``NAME.EXT`` + ``NAME.json`` per image)
+
+    Returns
+    -------
+    list of (image (H, W) float64 DN, ImageMeta)
+    """
+    d = Path(directory)
+    if not d.is_dir():
+        raise InputFileError(str(d), "not a directory")
+    items = []
+    for sp in sorted(d.glob("*.json")):
+        try:
+            side = json.loads(sp.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            continue
+        if not isinstance(side, dict) or side.get("format") != SIDECAR_FORMAT:
+            continue
+        img, meta = read_image(sp)
+        items.append((img, meta))
+    if not items:
+        raise InputFileError(str(d), "no spcwarp images (NAME.EXT with a NAME.json sidecar) found")
+    items.sort(key=lambda im: (im[1].time_s, im[1].name))
+    return items

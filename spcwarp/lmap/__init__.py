@@ -1,0 +1,98 @@
+"""L-maps: the map type, image selection, extraction, the photometric solve, height integration (Eq. 5), the outer SPC iteration and scoring against truth.
+
+Public API (loaded on first use, so importing the package is cheap and free of cycles):
+
+- ``extract``: ``FLAG_OUT_OF_FRAME``, ``FLAG_HIDDEN``, ``FLAG_SHADOWED``, ``FLAG_UNLIT``, ``FLAG_UNSEEN``, ``FLAG_SATURATED``, ``FLAG_NAMES``, ``SelectionSettings``, ``ImageSelection``, ``select_images``, ``accepted_indices``, ``ExtractionSettings``, ``ImageStack``, ``Extraction``, ``footprint_geometry``, ``extract_many``, ``extract_reference``, ``predict_brightness_reference``, ``predict_brightness``
+- ``grid``: ``FORMAT_NAME``, ``FORMAT_VERSION``, ``LMap``, ``shape_triangles``, ``ShapeBVH``, ``vertex_normals``, ``closest_surface_point``, ``surface_normal``, ``map_axes``, ``cast_heights``, ``create_lmap``, ``heightfield_triangles``, ``MapSurface``
+- ``integrate``: ``METHODS``, ``IntegrationResult``, ``integrate_heights``, ``assemble_system``, ``solve_direct``
+- ``mapping``: ``MappingSettings``, ``IterationRecord``, ``History``, ``smooth_mesh``, ``constraint_weight_map``, ``constraint_heights``, ``build_lmaps``, ``build_lmap``, ``build_lmap_from_campaign``
+- ``slopes``: ``FLAG_FEW_SAMPLES``, ``FLAG_ILL_CONDITIONED``, ``FLAG_NOT_CONVERGED``, ``SlopeSolution``, ``PhotometrySolution``, ``solve_slopes_albedo``, ``estimate_gain_background``, ``normalize_albedo``, ``solve_photometry``, ``sample_pass_bytes``, ``solve_slopes_albedo_reference``
+- ``truth``: ``TruthBVH``, ``TruthMap``, ``truth_subsamples``, ``truth_for_lmap``, ``Score``, ``score_arrays``, ``score_lmap``
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+_API = {
+    "FLAG_OUT_OF_FRAME": "extract",
+    "FLAG_HIDDEN": "extract",
+    "FLAG_SHADOWED": "extract",
+    "FLAG_UNLIT": "extract",
+    "FLAG_UNSEEN": "extract",
+    "FLAG_SATURATED": "extract",
+    "FLAG_NAMES": "extract",
+    "SelectionSettings": "extract",
+    "ImageSelection": "extract",
+    "select_images": "extract",
+    "accepted_indices": "extract",
+    "ExtractionSettings": "extract",
+    "ImageStack": "extract",
+    "Extraction": "extract",
+    "footprint_geometry": "extract",
+    "extract_many": "extract",
+    "extract_reference": "extract",
+    "predict_brightness_reference": "extract",
+    "predict_brightness": "extract",
+    "FORMAT_NAME": "grid",
+    "FORMAT_VERSION": "grid",
+    "LMap": "grid",
+    "shape_triangles": "grid",
+    "ShapeBVH": "grid",
+    "vertex_normals": "grid",
+    "closest_surface_point": "grid",
+    "surface_normal": "grid",
+    "map_axes": "grid",
+    "cast_heights": "grid",
+    "create_lmap": "grid",
+    "heightfield_triangles": "grid",
+    "MapSurface": "grid",
+    "METHODS": "integrate",
+    "IntegrationResult": "integrate",
+    "integrate_heights": "integrate",
+    "assemble_system": "integrate",
+    "solve_direct": "integrate",
+    "MappingSettings": "mapping",
+    "IterationRecord": "mapping",
+    "History": "mapping",
+    "smooth_mesh": "mapping",
+    "constraint_weight_map": "mapping",
+    "constraint_heights": "mapping",
+    "build_lmaps": "mapping",
+    "build_lmap": "mapping",
+    "build_lmap_from_campaign": "mapping",
+    "FLAG_FEW_SAMPLES": "slopes",
+    "FLAG_ILL_CONDITIONED": "slopes",
+    "FLAG_NOT_CONVERGED": "slopes",
+    "SlopeSolution": "slopes",
+    "PhotometrySolution": "slopes",
+    "solve_slopes_albedo": "slopes",
+    "estimate_gain_background": "slopes",
+    "normalize_albedo": "slopes",
+    "solve_photometry": "slopes",
+    "sample_pass_bytes": "slopes",
+    "solve_slopes_albedo_reference": "slopes",
+    "TruthBVH": "truth",
+    "TruthMap": "truth",
+    "truth_subsamples": "truth",
+    "truth_for_lmap": "truth",
+    "Score": "truth",
+    "score_arrays": "truth",
+    "score_lmap": "truth",
+}
+
+__all__ = sorted(_API)
+
+
+def __getattr__(name: str) -> Any:
+    module = _API.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

@@ -1,0 +1,740 @@
+"""Landmark maps (L-maps, SPEC.md section 1): the data type, its file format, and creation on a shape.
+
+Conventions (pinned for every L-map stage)
+-----------------------------------------
+- An L-map has a centre **V** (body frame, metres, float64), orthonormal axes **u1, u2, u3** (rows of
+  ``axes``; **u3** is the local "up"), a scale ``s`` (metres per map pixel) and a half-size ``Q``; it has
+  ``N = 2 Q + 1`` pixels along each axis.
+- Map pixel ``(i, j)``, ``i, j`` in ``-Q..Q``, is array element ``[j + Q, i + Q]`` (rows run along u2,
+  columns along u1). Its map coordinates are ``x = (i s, j s)`` and its surface point is
+  ``P = V + x1 u1 + x2 u2 + h u3`` with ``h = heights[j + Q, i + Q]`` in metres along u3.
+- Slopes are ``t1 = dh/dx1`` (along array axis 1) and ``t2 = dh/dx2`` (along array axis 0); when stored,
+  ``slopes`` is ``(2, N, N)`` with ``slopes[0] = t1`` and ``slopes[1] = t2``.
+- Many maps: a leading map axis (``(M, N, N)``).
+- Orientation made by :func:`create_lmap`: ``u3`` is the area-weighted mean normal of the shape's
+  triangles whose centroids lie within the map's footprint radius ``(Q + 1/2) s sqrt(2)`` of the
+  surface point (when fewer than 8 do, the shape is coarser than the map and the smooth normal at the
+  closest surface point is used: vertex normals interpolated barycentrically); ``u1 = normalize(z_body x u3)`` points east
+  (increasing longitude), falling back to ``normalize(x_body - (x_body . u3) u3)`` within 1e-6 of the
+  poles; ``u2 = u3 x u1`` points north; ``u1 x u2 = u3``.
+- Precision: geometry (V, axes) is float64 on the host; kernels receive map-local float32 positions
+  ``P - V`` in body-frame components (SPEC.md section 11).
+
+File format (``.npz``, version 1)
+---------------------------------
+A NumPy ``.npz`` archive (written atomically, read with ``allow_pickle=False``) holding
+
+- ``header``: a 0-d unicode array with a JSON object ``{"format": "spcwarp-lmap", "version": 1,
+  "name": str, "center_m": [3 floats], "axes": [[3 floats] x 3], "scale_m": float, "half_size": int,
+  "metadata": {...}}``. Floats are written by ``json`` with full round-trip precision (repr), so the
+  float64 geometry is lossless.
+- ``heights`` (N, N) float64 metres, ``albedo`` (N, N) float64 (mean 1 over valid pixels),
+  ``valid`` (N, N) bool, ``sigma_h`` (N, N) float64 metres (formal height uncertainty; ``inf`` where
+  unknown), and optionally ``slopes`` (2, N, N) float64.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import warp as wp
+
+from spcwarp.core.atomic import atomic_path
+from spcwarp.core.errors import InputFileError, SpcwarpError
+from spcwarp.core.runtime import init
+from spcwarp.kernels.lmap import grid as klmap
+
+FORMAT_NAME = "spcwarp-lmap"
+FORMAT_VERSION = 1
+
+
+def _array(value: Any, shape: tuple[int, ...], dtype, name: str) -> np.ndarray:
+    arr = np.array(value, dtype=dtype, copy=True)
+    if arr.shape != shape:
+        raise SpcwarpError(f"LMap field {name!r} must have shape {shape}, got {arr.shape}")
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True)
+class LMap:
+    """A landmark map: fixed geometry plus the per-iteration state (heights, albedo, ...).
+
+    The dataclass is frozen and its arrays are read-only; an iteration makes a new map with
+    :meth:`replace` (``lmap.replace(heights=new_h)``), which re-validates shapes.
+
+    Attributes
+    ----------
+    center : (3,) float64, metres
+        Map centre V in the body frame.
+    axes : (3, 3) float64
+        Rows u1, u2, u3 (orthonormal, right-handed, u3 "up").
+    scale : float, metres per map pixel (s)
+    half_size : int (Q); the map has N = 2 Q + 1 pixels along each axis
+    heights : (N, N) float64, metres along u3 above the plane through V
+    albedo : (N, N) float64, relative albedo (mean 1 over valid pixels)
+    valid : (N, N) bool, pixels whose heights/albedo were determined
+    sigma_h : (N, N) float64, metres, formal height uncertainty (``inf`` where unknown)
+    slopes : (2, N, N) float64 or None; ``slopes[0] = t1 = dh/dx1``, ``slopes[1] = t2 = dh/dx2``
+    name : str, a label (e.g. a landmark id)
+    metadata : dict, JSON-serialisable provenance (iteration count, residuals, ...)
+    """
+
+    center: np.ndarray
+    axes: np.ndarray
+    scale: float
+    half_size: int
+    heights: np.ndarray | None = None
+    albedo: np.ndarray | None = None
+    valid: np.ndarray | None = None
+    sigma_h: np.ndarray | None = None
+    slopes: np.ndarray | None = None
+    name: str = ""
+    metadata: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        center = _array(self.center, (3,), np.float64, "center")
+        axes = _array(self.axes, (3, 3), np.float64, "axes")
+        if not (np.all(np.isfinite(center)) and np.all(np.isfinite(axes))):
+            raise SpcwarpError("LMap center and axes must be finite")
+        if np.abs(axes @ axes.T - np.eye(3)).max() > 1e-9 or np.linalg.det(axes) < 0:
+            raise SpcwarpError("LMap axes must be orthonormal rows u1, u2, u3 with u1 x u2 = u3")
+        scale = float(self.scale)
+        if not (math.isfinite(scale) and scale > 0):
+            raise SpcwarpError(
+                f"LMap scale must be a positive number of metres per pixel, got {self.scale!r}"
+            )
+        if int(self.half_size) != self.half_size or int(self.half_size) < 1:
+            raise SpcwarpError(f"LMap half_size must be an integer >= 1, got {self.half_size!r}")
+        q = int(self.half_size)
+        n = 2 * q + 1
+        heights = np.zeros((n, n)) if self.heights is None else self.heights
+        albedo = np.ones((n, n)) if self.albedo is None else self.albedo
+        valid = np.ones((n, n), bool) if self.valid is None else self.valid
+        sigma = np.full((n, n), np.inf) if self.sigma_h is None else self.sigma_h
+        heights = _array(heights, (n, n), np.float64, "heights")
+        albedo = _array(albedo, (n, n), np.float64, "albedo")
+        valid = _array(valid, (n, n), bool, "valid")
+        sigma = _array(sigma, (n, n), np.float64, "sigma_h")
+        if not np.all(np.isfinite(heights)):
+            raise SpcwarpError("LMap heights must be finite (mark undetermined pixels with valid=False)")
+        if not np.all(np.isfinite(albedo)):
+            raise SpcwarpError("LMap albedo must be finite")
+        if np.any(np.isnan(sigma)):
+            raise SpcwarpError("LMap sigma_h must not be NaN (use inf for unknown)")
+        slopes = None
+        if self.slopes is not None:
+            slopes = _array(self.slopes, (2, n, n), np.float64, "slopes")
+            if not np.all(np.isfinite(slopes)):
+                raise SpcwarpError("LMap slopes must be finite")
+        for key, value in (
+            ("center", center),
+            ("axes", axes),
+            ("scale", scale),
+            ("half_size", q),
+            ("heights", heights),
+            ("albedo", albedo),
+            ("valid", valid),
+            ("sigma_h", sigma),
+            ("slopes", slopes),
+            ("name", str(self.name)),
+            ("metadata", dict(self.metadata)),
+        ):
+            object.__setattr__(self, key, value)
+
+    # -- geometry ------------------------------------------------------------------------------
+    @property
+    def size(self) -> int:
+        """N = 2 Q + 1, pixels along each axis."""
+        return 2 * self.half_size + 1
+
+    @property
+    def u1(self) -> np.ndarray:
+        """(3,) float64, map axis 1 (columns) in the body frame."""
+        return self.axes[0]
+
+    @property
+    def u2(self) -> np.ndarray:
+        """(3,) float64, map axis 2 (rows) in the body frame."""
+        return self.axes[1]
+
+    @property
+    def u3(self) -> np.ndarray:
+        """(3,) float64, map "up" in the body frame."""
+        return self.axes[2]
+
+    @property
+    def extent(self) -> float:
+        """Half-width of the map footprint, metres: (Q + 1/2) s (to the outer edge of border pixels)."""
+        return (self.half_size + 0.5) * self.scale
+
+    def coordinates(self) -> tuple[np.ndarray, np.ndarray]:
+        """Map coordinates of every pixel.
+
+        Returns
+        -------
+        x1, x2 : (N, N) float64, metres; ``x1[j + Q, i + Q] = i s``, ``x2[j + Q, i + Q] = j s``
+        """
+        k = np.arange(-self.half_size, self.half_size + 1, dtype=np.float64) * self.scale
+        x1, x2 = np.meshgrid(k, k)
+        return x1, x2
+
+    def local_points(self, heights: np.ndarray | None = None) -> np.ndarray:
+        """Surface points relative to the centre, ``P - V``, in body-frame components (float64).
+
+        Parameters
+        ----------
+        heights : (N, N) float, metres, optional; defaults to the map's heights
+
+        Returns
+        -------
+        (N, N, 3) float64, metres
+        """
+        h = self.heights if heights is None else np.asarray(heights, dtype=np.float64)
+        x1, x2 = self.coordinates()
+        return x1[..., None] * self.u1 + x2[..., None] * self.u2 + h[..., None] * self.u3
+
+    def heights_to_points(self, heights: np.ndarray | None = None) -> np.ndarray:
+        """Body-frame surface points ``P = V + x1 u1 + x2 u2 + h u3``, float64.
+
+        Parameters
+        ----------
+        heights : (N, N) float, metres, optional; defaults to the map's heights
+
+        Returns
+        -------
+        (N, N, 3) float64, metres
+        """
+        return self.center + self.local_points(heights)
+
+    def local_points_f32(self, heights: np.ndarray | None = None) -> np.ndarray:
+        """``P - V`` as float32 (N, N, 3), metres: the map-local positions kernels receive."""
+        return self.local_points(heights).astype(np.float32)
+
+    def to_map_frame(self, points: np.ndarray) -> np.ndarray:
+        """Body-frame points to map coordinates (x1, x2, h), float64.
+
+        Parameters
+        ----------
+        points : (..., 3) float, metres, body frame
+
+        Returns
+        -------
+        (..., 3) float64, metres: components of ``points - V`` along u1, u2, u3
+        """
+        return (np.asarray(points, dtype=np.float64) - self.center) @ self.axes.T
+
+    def finite_difference_slopes(self, heights: np.ndarray | None = None) -> np.ndarray:
+        """Slopes from heights by central differences (one-sided at the border), float64.
+
+        Returns
+        -------
+        (2, N, N) float64: ``[t1 = dh/dx1, t2 = dh/dx2]``
+        """
+        h = self.heights if heights is None else np.asarray(heights, dtype=np.float64)
+        t2, t1 = np.gradient(h, self.scale)
+        return np.stack([t1, t2])
+
+    def replace(self, **changes: Any) -> LMap:
+        """A copy with some fields replaced (validated again); ``slopes=None`` drops stored slopes."""
+        return dataclasses.replace(self, **changes)
+
+    # -- I/O -----------------------------------------------------------------------------------
+    def header(self) -> dict:
+        """The JSON header of the file format (geometry, name, metadata)."""
+        return {
+            "format": FORMAT_NAME,
+            "version": FORMAT_VERSION,
+            "name": self.name,
+            "center_m": [float(v) for v in self.center],
+            "axes": [[float(v) for v in row] for row in self.axes],
+            "scale_m": self.scale,
+            "half_size": self.half_size,
+            "metadata": self.metadata,
+        }
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write the map to ``path`` (``.npz`` format above), atomically. Returns the path."""
+        path = Path(path)
+        arrays = {
+            "header": np.array(json.dumps(self.header())),
+            "heights": self.heights,
+            "albedo": self.albedo,
+            "valid": self.valid,
+            "sigma_h": self.sigma_h,
+        }
+        if self.slopes is not None:
+            arrays["slopes"] = self.slopes
+        with atomic_path(path) as tmp, open(tmp, "wb") as f:
+            np.savez(f, **arrays)
+        return path
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> LMap:
+        """Read a map written by :meth:`save`.
+
+        Raises
+        ------
+        InputFileError
+            When the file is missing, not an npz archive, of another format/version, or has a
+            missing or malformed field (the message names the field).
+        """
+        path = Path(path)
+        if not path.is_file():
+            raise InputFileError(str(path), "no such L-map file")
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                data = {k: z[k] for k in z.files}
+        except Exception as exc:  # zipfile.BadZipFile, ValueError, OSError ...
+            raise InputFileError(str(path), f"not an L-map .npz archive ({exc})") from exc
+        if "header" not in data:
+            raise InputFileError(str(path), "field 'header' missing (not an spcwarp L-map file)")
+        try:
+            header = json.loads(str(data["header"]))
+        except (json.JSONDecodeError, TypeError) as exc:
+            raise InputFileError(str(path), f"field 'header' is not valid JSON ({exc})") from exc
+        if not isinstance(header, dict) or header.get("format") != FORMAT_NAME:
+            raise InputFileError(str(path), f"field 'header.format' is not {FORMAT_NAME!r}")
+        if header.get("version") != FORMAT_VERSION:
+            raise InputFileError(
+                str(path),
+                f"unsupported L-map format version {header.get('version')!r} (reads {FORMAT_VERSION})",
+            )
+        for key in ("center_m", "axes", "scale_m", "half_size"):
+            if key not in header:
+                raise InputFileError(str(path), f"field 'header.{key}' missing")
+        for key in ("heights", "albedo", "valid", "sigma_h"):
+            if key not in data:
+                raise InputFileError(str(path), f"field {key!r} missing")
+        try:
+            return cls(
+                center=np.array(header["center_m"], dtype=np.float64),
+                axes=np.array(header["axes"], dtype=np.float64),
+                scale=float(header["scale_m"]),
+                half_size=int(header["half_size"]),
+                heights=data["heights"],
+                albedo=data["albedo"],
+                valid=data["valid"],
+                sigma_h=data["sigma_h"],
+                slopes=data.get("slopes"),
+                name=str(header.get("name", "")),
+                metadata=dict(header.get("metadata", {})),
+            )
+        except (ValueError, TypeError) as exc:
+            raise InputFileError(str(path), str(exc)) from exc
+
+
+# -- shapes -----------------------------------------------------------------------------------
+def shape_triangles(shape: Any) -> tuple[np.ndarray, np.ndarray]:
+    """The triangles of a shape, whatever it is given as.
+
+    Parameters
+    ----------
+    shape : a ``(vertices, triangles)`` pair, an object with ``vertices`` and ``triangles``
+        (a scene's ``BodyMesh``) or ``faces`` (a ``trimesh.Trimesh``), or an object with
+        ``to_trimesh()`` (an ICQ ``ShapeModel``, converted to metres first when it has ``in_unit``).
+
+    Returns
+    -------
+    vertices : (n, 3) float64, metres
+    triangles : (m, 3) int32, counter-clockwise seen from outside
+    """
+    if isinstance(shape, tuple) and len(shape) == 2:
+        vertices, triangles = shape
+    elif hasattr(shape, "vertices") and hasattr(shape, "faces"):  # trimesh (its .triangles are corners)
+        vertices, triangles = shape.vertices, shape.faces
+    elif hasattr(shape, "vertices") and hasattr(shape, "triangles") and not callable(shape.triangles):
+        vertices, triangles = shape.vertices, shape.triangles
+    elif hasattr(shape, "to_trimesh"):
+        if hasattr(shape, "in_unit"):
+            shape = shape.in_unit("m")
+        tm = shape.to_trimesh()
+        vertices, triangles = tm.vertices, tm.faces
+    else:
+        raise TypeError(f"cannot read triangles from a {type(shape).__name__}")
+    vertices = np.asarray(vertices, dtype=np.float64)
+    triangles = np.asarray(triangles)
+    if vertices.ndim != 2 or vertices.shape[1] != 3 or triangles.ndim != 2 or triangles.shape[1] != 3:
+        raise SpcwarpError("a shape needs vertices (n, 3) and triangles (m, 3)")
+    if len(triangles) == 0:
+        raise SpcwarpError("a shape needs at least one triangle")
+    if triangles.min() < 0 or triangles.max() >= len(vertices):
+        raise SpcwarpError("shape triangle indices out of range")
+    if not np.all(np.isfinite(vertices)):
+        raise SpcwarpError("shape vertices must be finite")
+    return vertices, triangles.astype(np.int32)
+
+
+class ShapeBVH:
+    """A Warp BVH (``wp.Mesh``) of a triangle shape, with float32 vertices relative to ``origin``.
+
+    Parameters
+    ----------
+    shape : anything :func:`shape_triangles` accepts
+    origin : (3,) float, metres, optional
+        The point the float32 vertices are relative to (default: the mean of the vertices). Choose
+        one near the maps queried against it (SPEC.md section 11) for full float32 precision.
+    device : str, optional (Warp's default)
+
+    Attributes
+    ----------
+    mesh : wp.Mesh
+    origin : (3,) float64
+    vertices : (n, 3) float64; triangles : (m, 3) int32
+    """
+
+    def __init__(self, shape: Any, *, origin: np.ndarray | None = None, device: str | None = None) -> None:
+        init()
+        self.vertices, self.triangles = shape_triangles(shape)
+        self.origin = (
+            self.vertices.mean(axis=0) if origin is None else np.asarray(origin, dtype=np.float64).reshape(3)
+        )
+        self.device = str(wp.get_device(device))
+        pts = (self.vertices - self.origin).astype(np.float32)
+        self._points = wp.array(pts, dtype=wp.vec3, device=self.device)
+        self._indices = wp.array(self.triangles.reshape(-1), dtype=wp.int32, device=self.device)
+        self.mesh = wp.Mesh(points=self._points, indices=self._indices)
+
+    @property
+    def id(self) -> int:
+        """The ``wp.Mesh`` id kernels query."""
+        return self.mesh.id
+
+    def mean_edge_length(self, center: np.ndarray | None = None, radius: float | None = None) -> float:
+        """Mean triangle edge length (metres) of the whole shape, or of triangles within ``radius`` of ``center``."""
+        tri = self.vertices[self.triangles]
+        if center is not None and radius is not None:
+            c = tri.mean(axis=1)
+            near = np.linalg.norm(c - np.asarray(center, dtype=np.float64), axis=1) <= radius
+            if near.any():
+                tri = tri[near]
+        e = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2)
+        return float(e.mean())
+
+
+def vertex_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """Unit area-weighted vertex normals (float64, (n, 3)); zero for unused vertices."""
+    tri = vertices[triangles]
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    vn = np.zeros_like(vertices)
+    for c in range(3):
+        np.add.at(vn, triangles[:, c], cross)
+    norm = np.linalg.norm(vn, axis=1, keepdims=True)
+    return np.divide(vn, norm, out=np.zeros_like(vn), where=norm > 0)
+
+
+def closest_surface_point(bvh: ShapeBVH, point: np.ndarray) -> tuple[np.ndarray, int, tuple[float, float]]:
+    """The closest point of the shape to ``point`` (Warp BVH query).
+
+    Returns
+    -------
+    surface_point : (3,) float64, metres (float32 precision relative to the BVH origin)
+    face : int, the triangle it lies on
+    bary : (u, v), barycentric weights of the triangle's first and second vertices
+    """
+    init()
+    p = wp.array(
+        (np.asarray(point, np.float64) - bvh.origin).astype(np.float32)[None],
+        dtype=wp.vec3,
+        device=bvh.device,
+    )
+    face = wp.zeros(1, dtype=wp.int32, device=bvh.device)
+    bary = wp.zeros(1, dtype=wp.vec2, device=bvh.device)
+    wp.launch(
+        klmap.closest_point_kernel, dim=1, inputs=[bvh.id, p, 1.0e30], outputs=[face, bary], device=bvh.device
+    )
+    f = int(face.numpy()[0])
+    if f < 0:
+        raise SpcwarpError("no closest point on the shape")
+    u, v = (float(x) for x in bary.numpy()[0])
+    t = bvh.vertices[bvh.triangles[f]]
+    return u * t[0] + v * t[1] + (1.0 - u - v) * t[2], f, (u, v)
+
+
+def surface_normal(
+    vertices: np.ndarray,
+    triangles: np.ndarray,
+    point: np.ndarray,
+    radius: float,
+    *,
+    min_triangles: int = 8,
+    bvh: ShapeBVH | None = None,
+) -> np.ndarray:
+    """The shape's outward normal around a point, float64.
+
+    The area-weighted mean normal of the triangles whose centroids lie within ``radius`` of
+    ``point``; when fewer than ``min_triangles`` do (a shape coarser than the map), the smooth normal
+    at the closest surface point instead: the area-weighted vertex normals interpolated
+    barycentrically (needs ``bvh``; without it, the ``min_triangles`` nearest triangles are averaged).
+
+    Parameters
+    ----------
+    vertices : (n, 3) float, metres; triangles : (m, 3) int
+    point : (3,) float, metres
+    radius : float, metres
+    min_triangles : int
+    bvh : ShapeBVH of the same shape, optional
+
+    Returns
+    -------
+    (3,) float64 unit vector
+    """
+    tri = vertices[triangles]
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])  # 2 * area * normal
+    dist = np.linalg.norm(tri.mean(axis=1) - point, axis=1)
+    near = dist <= radius
+    if near.sum() >= min_triangles:
+        n = cross[near].sum(axis=0)
+    elif bvh is not None:
+        _, f, (u, v) = closest_surface_point(bvh, point)
+        vn = vertex_normals(bvh.vertices, bvh.triangles)[bvh.triangles[f]]
+        n = u * vn[0] + v * vn[1] + (1.0 - u - v) * vn[2]
+    else:
+        n = cross[np.argsort(dist)[:min_triangles]].sum(axis=0)
+    norm = np.linalg.norm(n)
+    if norm == 0 or not np.isfinite(norm):
+        raise SpcwarpError("the shape's triangles near the point have no defined mean normal")
+    return n / norm
+
+
+def map_axes(u3: np.ndarray) -> np.ndarray:
+    """Map axes from the up vector: u1 east (``z x u3``, or ``x`` projected near the poles), u2 north.
+
+    Parameters
+    ----------
+    u3 : (3,) float
+
+    Returns
+    -------
+    (3, 3) float64, rows u1, u2, u3
+    """
+    u3 = np.asarray(u3, dtype=np.float64)
+    u3 = u3 / np.linalg.norm(u3)
+    u1 = np.cross([0.0, 0.0, 1.0], u3)
+    if np.linalg.norm(u1) < 1e-6:
+        x = np.array([1.0, 0.0, 0.0])
+        u1 = x - np.dot(x, u3) * u3
+    u1 /= np.linalg.norm(u1)
+    u2 = np.cross(u3, u1)
+    return np.stack([u1, u2, u3])
+
+
+def cast_heights(
+    bvh: ShapeBVH,
+    center: np.ndarray,
+    axes: np.ndarray,
+    scale: float,
+    half_size: int,
+    *,
+    ray_height: float | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Heights of a shape over a map grid, by rays cast along -u3 from ``V + x + H u3`` (Warp kernel).
+
+    Parameters
+    ----------
+    bvh : ShapeBVH
+    center : (3,) float, metres (V); axes : (3, 3) float, rows u1, u2, u3
+    scale : float, metres per pixel; half_size : int (Q)
+    ray_height : float, metres, optional
+        H, where the rays start above the map plane (default ``4 Q s``); rays run ``2 H``.
+
+    Returns
+    -------
+    heights : (N, N) float64, metres along u3 (0 where no hit)
+    hit : (N, N) bool
+    """
+    init()
+    q = int(half_size)
+    n = 2 * q + 1
+    h_start = 4.0 * q * scale if ray_height is None else float(ray_height)
+    axes = np.asarray(axes, dtype=np.float64)
+    offset = (np.asarray(center, dtype=np.float64) - bvh.origin).astype(np.float32)
+    heights = wp.zeros(n * n, dtype=wp.float32, device=bvh.device)
+    hit = wp.zeros(n * n, dtype=wp.int32, device=bvh.device)
+    wp.launch(
+        klmap.cast_heights_kernel,
+        dim=n * n,
+        inputs=[
+            bvh.id,
+            wp.vec3(*offset),
+            wp.vec3(*axes[0].astype(np.float32)),
+            wp.vec3(*axes[1].astype(np.float32)),
+            wp.vec3(*axes[2].astype(np.float32)),
+            float(scale),
+            q,
+            float(h_start),
+        ],
+        outputs=[heights, hit],
+        device=bvh.device,
+    )
+    h = heights.numpy().astype(np.float64).reshape(n, n)
+    ok = hit.numpy().reshape(n, n).astype(bool)
+    return np.where(ok, h, 0.0), ok
+
+
+def create_lmap(
+    shape: Any,
+    point: np.ndarray,
+    *,
+    scale: float,
+    half_size: int = 49,
+    normal_radius: float | None = None,
+    ray_height: float | None = None,
+    name: str = "",
+    device: str | None = None,
+) -> LMap:
+    """Create an L-map at a surface point of the current shape (SPEC.md section 1).
+
+    ``u3`` is the area-weighted normal of the shape's triangles within ``normal_radius`` of
+    the surface point below ``point`` (default: the footprint radius ``(Q + 1/2) s sqrt(2)``); u1/u2
+    follow :func:`map_axes` (see :func:`surface_normal` for shapes coarser than the map). The map is
+    placed at the shape's closest point to ``point``; two passes: the normal there gives a ray along
+    -u3 to the surface, the normal around that surface point gives the final axes. Heights come from rays cast along -u3 onto the shape's BVH; the
+    centre V is on the surface (the centre pixel has height 0). Pixels whose rays miss the shape are
+    ``valid = False`` with height 0. Albedo starts at 1 and ``sigma_h`` at ``inf``.
+
+    Parameters
+    ----------
+    shape : ShapeBVH or anything :func:`shape_triangles` accepts (e.g. a ``BodyMesh``)
+    point : (3,) float, metres, body frame; the map goes to the closest surface point
+    scale : float, metres per pixel (s)
+    half_size : int (Q), default 49 (99 x 99 pixels)
+    normal_radius : float, metres, optional
+    ray_height : float, metres, optional (see :func:`cast_heights`)
+    name : str
+    device : str, optional
+
+    Returns
+    -------
+    LMap
+
+    Raises
+    ------
+    ValueError
+        When the ray through the centre misses the shape.
+    """
+    point = np.asarray(point, dtype=np.float64).reshape(3)
+    bvh = shape if isinstance(shape, ShapeBVH) else ShapeBVH(shape, origin=point, device=device)
+    q = int(half_size)
+    radius = (q + 0.5) * scale * math.sqrt(2.0) if normal_radius is None else float(normal_radius)
+    # start at the closest surface point; two passes: the normal there gives a ray along -u3 to the
+    # surface, the normal around that surface point gives the final axes
+    base = closest_surface_point(bvh, point)[0]
+    for _ in range(2):
+        axes = map_axes(surface_normal(bvh.vertices, bvh.triangles, base, radius, bvh=bvh))
+        heights, hit = cast_heights(bvh, base, axes, scale, q, ray_height=ray_height)
+        if not hit[q, q]:
+            raise SpcwarpError(f"the ray along -u3 through point {point.tolist()} misses the shape")
+        base = base + heights[q, q] * axes[2]
+    center = base
+    heights = np.where(hit, heights - heights[q, q], 0.0)
+    return LMap(
+        center=center,
+        axes=axes,
+        scale=float(scale),
+        half_size=q,
+        heights=heights,
+        albedo=np.ones_like(heights),
+        valid=hit,
+        sigma_h=np.full_like(heights, np.inf),
+        name=name,
+        metadata={"created_from": "shape ray cast along -u3"},
+    )
+
+
+def heightfield_triangles(half_size: int) -> np.ndarray:
+    """Triangles of the map grid, two per cell, counter-clockwise seen from +u3.
+
+    Vertex ``(j + Q) * N + (i + Q)`` is map pixel ``(i, j)``. Cell ``(a, b)`` (column a, row b) gives
+    ``(v00, v10, v11)`` and ``(v00, v11, v01)`` with ``v10`` one step along u1 and ``v01`` along u2.
+
+    Returns
+    -------
+    (2 (N-1)^2, 3) int32
+    """
+    n = 2 * int(half_size) + 1
+    r, c = np.meshgrid(np.arange(n - 1), np.arange(n - 1), indexing="ij")
+    v00 = (r * n + c).ravel()
+    v10 = v00 + 1
+    v01 = v00 + n
+    v11 = v01 + 1
+    return np.concatenate([np.stack([v00, v10, v11], 1), np.stack([v00, v11, v01], 1)]).astype(np.int32)
+
+
+class MapSurface:
+    """The BVH of an L-map's own height field (float32 vertices ``P - V``), for visibility and shadow rays.
+
+    Built once per map; :meth:`update` writes new heights and refits the BVH (same triangles), as
+    SPEC.md section 11 asks.
+
+    Parameters
+    ----------
+    lmap : LMap (its geometry and current heights)
+    device : str, optional
+    """
+
+    def __init__(self, lmap: LMap, *, device: str | None = None) -> None:
+        init()
+        self.device = str(wp.get_device(device))
+        self.axes = lmap.axes.copy()
+        self.scale = lmap.scale
+        self.half_size = lmap.half_size
+        n = lmap.size
+        self._heights = wp.array(
+            lmap.heights.astype(np.float32).ravel(), dtype=wp.float32, device=self.device
+        )
+        self._points = wp.zeros(n * n, dtype=wp.vec3, device=self.device)
+        self._indices = wp.array(
+            heightfield_triangles(lmap.half_size).ravel(), dtype=wp.int32, device=self.device
+        )
+        self._fill()
+        self.mesh = wp.Mesh(points=self._points, indices=self._indices)
+
+    def _fill(self) -> None:
+        a = self.axes.astype(np.float32)
+        wp.launch(
+            klmap.heightfield_points_kernel,
+            dim=self._points.shape[0],
+            inputs=[
+                self._heights,
+                wp.vec3(*a[0]),
+                wp.vec3(*a[1]),
+                wp.vec3(*a[2]),
+                float(self.scale),
+                int(self.half_size),
+            ],
+            outputs=[self._points],
+            device=self.device,
+        )
+
+    @property
+    def id(self) -> int:
+        """The ``wp.Mesh`` id kernels query."""
+        return self.mesh.id
+
+    @property
+    def points(self) -> np.ndarray:
+        """(N*N, 3) float32 current vertex positions P - V (a host copy)."""
+        return self._points.numpy()
+
+    def update(self, heights: np.ndarray | wp.array) -> None:
+        """Set new heights ((N, N) metres, numpy or a flat float32 Warp array) and refit the BVH."""
+        n = 2 * self.half_size + 1
+        if isinstance(heights, wp.array):
+            if heights.size != n * n:
+                raise SpcwarpError(f"heights must have {n * n} elements")
+            wp.copy(self._heights, heights.flatten() if heights.ndim > 1 else heights)
+        else:
+            h = np.asarray(heights, dtype=np.float32)
+            if h.shape != (n, n):
+                raise SpcwarpError(f"heights must have shape {(n, n)}, got {h.shape}")
+            self._heights.assign(h.ravel())
+        self._fill()
+        self.mesh.refit()

@@ -1,0 +1,453 @@
+"""Height integration of L-map slopes (SPEC.md section 5, Eq. 5): red-black Jacobi, multigrid, direct.
+
+Eq. 5 relaxes every map pixel towards
+
+    h(x) = [ sum_k ( h(x + d_k) - d_k . (t(x) + t(x + d_k)) / 2 ) + w_c h_c(x) ] / (w_c + n)
+
+where the sum runs over the n <= 4 neighbours x + d_k that exist (n = 3 on an edge, 2 at a corner),
+d_k are the neighbour offsets in metres (scale s), t = (t1, t2) = (dh/dx1, dh/dx2) the slopes and
+h_c, w_c the constraining heights and their weight (w_c = 0 where there is no constraint). Its fixed
+point is the solution of the sparse symmetric linear system A h = b with
+
+    A_pp = w_c(p) + n_p,   A_pq = -1 for each existing neighbour q,
+    b_p  = sum_q -d_pq . (t_p + t_q) / 2 + w_c(p) h_c(p),
+
+which :func:`assemble_system` builds (scipy) and :func:`solve_direct` solves (``spsolve``). Two
+iterative Warp solvers reach the same answer:
+
+- ``"jacobi"``: red-black relaxation of Eq. 5 (all pixels with i + j even, then all odd) -- the
+  reference solver; it needs O(N^2) sweeps.
+- ``"multigrid"``: V-cycles with the same red-black smoother, cell-centred coarsening
+  N -> ceil(N/2) (any N, odd or even, e.g. SPC's 99), mean-of-children restriction of the residual,
+  bilinear prolongation of the correction between cell centres, and coarse operators
+  rediscretised as finite volumes (edge coefficient = face length / centre distance, so partial
+  cells of odd sizes are exact; w_c and the residual summed over the children, which keeps the
+  coarse problems consistent in the singular case), down to a grid of at most ``coarsest`` pixels
+  a side (default 1: the coarsest problem, the map mean, is then solved exactly where w_c > 0),
+  relaxed there by ``coarse_sweeps`` sweeps.
+
+Singular case: where w_c = 0 over a whole map, A is singular up to a constant (b always sums to
+zero, so the system is consistent); the solvers then return the solution whose mean equals the
+mean of ``h0`` (0 when ``h0`` is not given).
+
+Precision: heights, right-hand sides and residual norms are float64 on the device (slopes arrive as
+float32). The Neumann operator has condition number ~N^2 (~1e4 at N = 99), which can amplify
+float32 rounding (6e-8) of the heights towards the 1e-5 agreement asked of the solvers; float64
+keeps multigrid within ~1e-7 of the height range of the direct solve (measured at N = 99, 199). Convergence is measured by the relative residual ||b - A h|| / ||b|| per map (RMS over the
+map, float64), or relative to the initial residual where b = 0.
+
+Array convention (all L-map code): map pixel (i, j), i, j in -Q..Q, is element ``[j + Q, i + Q]``;
+slopes ``[..., 0]`` = t1 = dh/dx1 (along columns), ``[..., 1]`` = t2 = dh/dx2 (along rows); heights
+in metres along u3. A leading axis ``(M, N, N)`` holds many maps, solved by the same launches.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+import warp as wp
+
+from spcwarp.core.errors import SpcwarpError
+from spcwarp.core.runtime import init
+from spcwarp.kernels.lmap import integrate as kint
+
+METHODS = ("jacobi", "multigrid")
+"""Iterative solvers of :func:`integrate_heights`."""
+
+
+@dataclass(frozen=True)
+class IntegrationResult:
+    """Result of :func:`integrate_heights`.
+
+    heights : (N, N) or (M, N, N) float64, metres along u3 (numpy, or a float64 ``wp.array`` on the
+        slopes' device when the slopes were a ``wp.array``); same leading shape as the slopes
+    sweeps : int, red-black sweeps (one red plus one black half-sweep) done on the map grid
+    cycles : int, multigrid V-cycles (0 for ``"jacobi"``)
+    residual_history : (n_checks, M) float64, relative residual ||b - A h|| / ||b|| of every map at
+        every convergence check (first row: the initial guess)
+    converged : (M,) bool, relative residual <= tol at the end
+    """
+
+    heights: np.ndarray | wp.array
+    sweeps: int
+    cycles: int
+    residual_history: np.ndarray
+    converged: np.ndarray
+
+
+# --------------------------------------------------------------------------------------------------
+# input handling
+
+
+def _maps_shape(slopes) -> tuple[int, int, int, bool]:
+    """(M, rows, cols, had_map_axis) of a slopes array (numpy (.., N, N, 2) or wp vec2 (.., N, N))."""
+    if isinstance(slopes, wp.array):
+        if slopes.dtype != wp.vec2:
+            raise SpcwarpError(f"slopes: wp.array must have dtype wp.vec2, got {slopes.dtype}")
+        shape = slopes.shape
+    else:
+        a = np.asarray(slopes)
+        if a.ndim not in (3, 4) or a.shape[-1] != 2:
+            raise SpcwarpError(f"slopes: expected shape (N, N, 2) or (M, N, N, 2), got {a.shape}")
+        shape = a.shape[:-1]
+    if len(shape) == 2:
+        return 1, shape[0], shape[1], False
+    if len(shape) == 3:
+        return shape[0], shape[1], shape[2], True
+    raise SpcwarpError(f"slopes: expected 2 or 3 map dimensions, got shape {shape}")
+
+
+def _slopes_to_wp(slopes, m: int, nr: int, nc: int, device: str) -> wp.array:
+    if isinstance(slopes, wp.array):
+        return slopes.reshape((m, nr, nc))
+    a = np.asarray(slopes, dtype=np.float32).reshape(m, nr, nc, 2)
+    if not np.all(np.isfinite(a)):
+        raise SpcwarpError(f"slopes: {int(np.sum(~np.isfinite(a)))} non-finite values")
+    return wp.array(np.ascontiguousarray(a), dtype=wp.vec2, device=device)
+
+
+def _field_to_wp(x, name: str, m: int, nr: int, nc: int, device: str, default: float = 0.0) -> wp.array:
+    """A per-pixel float64 field (scalar, (N, N), (M, N, N), numpy or float64 wp.array) as (M, N, N)."""
+    if x is None:
+        x = default
+    if isinstance(x, wp.array):
+        if x.dtype != wp.float64:
+            raise SpcwarpError(f"{name}: wp.array must be float64, got {x.dtype}")
+        if x.size != m * nr * nc:
+            raise SpcwarpError(f"{name}: wp.array of shape {x.shape} does not match maps ({m}, {nr}, {nc})")
+        if str(x.device) != device:
+            raise SpcwarpError(f"{name}: on {x.device}, expected {device}")
+        return x.reshape((m, nr, nc))
+    a = np.asarray(x, dtype=np.float64)
+    try:
+        a = np.broadcast_to(a, (m, nr, nc))
+    except ValueError:
+        raise SpcwarpError(f"{name}: shape {a.shape} does not broadcast to maps ({m}, {nr}, {nc})") from None
+    if not np.all(np.isfinite(a)):
+        raise SpcwarpError(f"{name}: {int(np.sum(~np.isfinite(a)))} non-finite values")
+    return wp.array(np.ascontiguousarray(a), dtype=wp.float64, device=device)
+
+
+def _scale_to_wp(scale, m: int, device: str) -> wp.array:
+    s = np.broadcast_to(np.asarray(scale, dtype=np.float64), (m,))
+    if not np.all(np.isfinite(s)) or np.any(s <= 0):
+        raise SpcwarpError(f"scale: must be positive and finite (m/pixel), got {scale!r}")
+    return wp.array(np.ascontiguousarray(s), dtype=wp.float64, device=device)
+
+
+def _map_sums(x: wp.array) -> np.ndarray:
+    sums = wp.zeros(x.shape[0], dtype=wp.float64, device=x.device)
+    wp.launch(kint.map_sum_kernel, dim=x.shape, inputs=[x, sums], device=x.device)
+    return sums.numpy()
+
+
+# --------------------------------------------------------------------------------------------------
+# levels
+
+
+class _Axis:
+    """Cell widths and centres along one axis of a level, in map pixels (float64, host and device)."""
+
+    def __init__(self, widths: np.ndarray, centres: np.ndarray, device: str):
+        self.widths = widths
+        self.centres = centres
+        dist = np.diff(centres)
+        self.d_widths = wp.array(widths, dtype=wp.float64, device=device)
+        self.d_centres = wp.array(centres, dtype=wp.float64, device=device)
+        # inverse centre distances of the n - 1 edges (one dummy entry when n == 1)
+        self.d_inv_dist = wp.array(1.0 / dist if dist.size else np.ones(1), dtype=wp.float64, device=device)
+
+    @staticmethod
+    def fine(n: int, device: str) -> _Axis:
+        return _Axis(np.ones(n), np.arange(n, dtype=np.float64), device)
+
+    def coarsen(self, device: str) -> _Axis:
+        n = self.widths.size
+        nc = (n + 1) // 2
+        w = np.zeros(nc)
+        wx = np.zeros(nc)
+        np.add.at(w, np.arange(n) // 2, self.widths)
+        np.add.at(wx, np.arange(n) // 2, self.widths * self.centres)
+        return _Axis(w, wx / w, device)
+
+
+class _Level:
+    """Arrays of one grid level: solution/correction h, rhs b, weight w, residual scratch, geometry."""
+
+    def __init__(self, m: int, ax: _Axis, ay: _Axis, device: str, w: wp.array | None = None):
+        self.shape = (m, ay.widths.size, ax.widths.size)
+        self.ax, self.ay = ax, ay
+        self.h = wp.zeros(self.shape, dtype=wp.float64, device=device)
+        self.b = wp.zeros(self.shape, dtype=wp.float64, device=device)
+        self.w = w if w is not None else wp.zeros(self.shape, dtype=wp.float64, device=device)
+        self.res = wp.zeros(self.shape, dtype=wp.float64, device=device)
+        self.norms = wp.zeros((m, 2), dtype=wp.float64, device=device)
+        self.device = device
+
+    def _geometry(self) -> list:
+        return [self.ax.d_widths, self.ax.d_inv_dist, self.ay.d_widths, self.ay.d_inv_dist]
+
+    def sweep(self, n: int = 1, order: tuple[int, int] = (0, 1)) -> None:
+        m, nr, nc = self.shape
+        dim = (m, nr, (nc + 1) // 2)
+        geo = self._geometry()
+        for _ in range(n):
+            for color in order:
+                wp.launch(
+                    kint.rb_sweep_kernel,
+                    dim=dim,
+                    inputs=[self.h, self.b, self.w, *geo, color],
+                    device=self.device,
+                )
+
+    def residual(self) -> None:
+        self.norms.zero_()
+        wp.launch(
+            kint.residual_kernel,
+            dim=self.shape,
+            inputs=[self.h, self.b, self.w, *self._geometry(), self.res, self.norms],
+            device=self.device,
+        )
+
+
+def _build_levels(fine: _Level, coarsest: int) -> list[_Level]:
+    levels = [fine]
+    m = fine.shape[0]
+    while max(levels[-1].shape[1], levels[-1].shape[2]) > coarsest:
+        prev = levels[-1]
+        lev = _Level(m, prev.ax.coarsen(fine.device), prev.ay.coarsen(fine.device), fine.device)
+        wp.launch(kint.restrict_kernel, dim=lev.shape, inputs=[prev.w, lev.w], device=fine.device)
+        levels.append(lev)
+    return levels
+
+
+def _vcycle(levels: list[_Level], li: int, pre: int, post: int, coarse_sweeps: int) -> None:
+    lev = levels[li]
+    if li == len(levels) - 1:
+        lev.sweep(coarse_sweeps)
+        return
+    lev.sweep(pre, (0, 1))
+    lev.residual()
+    nxt = levels[li + 1]
+    wp.launch(kint.restrict_kernel, dim=nxt.shape, inputs=[lev.res, nxt.b], device=lev.device)
+    nxt.h.zero_()
+    _vcycle(levels, li + 1, pre, post, coarse_sweeps)
+    wp.launch(
+        kint.prolong_add_kernel,
+        dim=lev.shape,
+        inputs=[nxt.h, lev.h, lev.ax.d_centres, nxt.ax.d_centres, lev.ay.d_centres, nxt.ay.d_centres],
+        device=lev.device,
+    )
+    lev.sweep(post, (1, 0))
+
+
+# --------------------------------------------------------------------------------------------------
+# public API
+
+
+def integrate_heights(
+    slopes,
+    *,
+    scale,
+    h_c=None,
+    w_c=0.0,
+    h0=None,
+    method: str = "multigrid",
+    tol: float = 1e-9,
+    max_sweeps: int = 200_000,
+    max_cycles: int = 60,
+    check_every: int = 25,
+    pre_sweeps: int = 2,
+    post_sweeps: int = 2,
+    coarsest: int = 1,
+    coarse_sweeps: int = 4,
+    device: str | None = None,
+) -> IntegrationResult:
+    """Integrate slopes into heights by Eq. 5 with red-black Jacobi or multigrid (Warp kernels).
+
+    Parameters
+    ----------
+    slopes : (N, N, 2) or (M, N, N, 2) float (numpy), or ``wp.array`` of ``wp.vec2`` (N, N) / (M, N, N)
+        (t1, t2) = (dh/dx1, dh/dx2), dimensionless; element ``[j + Q, i + Q]`` is map pixel (i, j)
+    scale : float or (M,) float, metres per pixel (s)
+    h_c : None, float, (N, N) or (M, N, N) float, metres
+        Constraining heights; None means none (then ``w_c`` must be 0).
+    w_c : float, (N, N) or (M, N, N) float, dimensionless, >= 0
+        Weight of the constraint per pixel (0 where there is none); relative to the weight 1 of each
+        neighbour in Eq. 5.
+    h0 : None, float, (N, N) or (M, N, N) float, metres
+        Initial heights (default 0). Where w_c = 0 over a whole map the solution keeps h0's mean.
+    method : "jacobi" or "multigrid"
+    tol : float, stop when every map's relative residual ||b - A h|| / ||b|| <= tol
+    max_sweeps : int, most red-black sweeps of ``"jacobi"``
+    max_cycles : int, most V-cycles of ``"multigrid"``
+    check_every : int, ``"jacobi"`` sweeps between residual checks (each check synchronises)
+    pre_sweeps, post_sweeps : int, smoothing sweeps before/after the coarse correction per level
+    coarsest : int, coarsening stops at a grid of at most this many pixels a side
+    coarse_sweeps : int, red-black sweeps on the coarsest grid
+    device : str, Warp device when the slopes are numpy (default: Warp's default device); a
+        ``wp.array`` input runs on its own device. Other ``wp.array`` inputs must be float64.
+
+    Returns
+    -------
+    IntegrationResult
+    """
+    init()
+    if method not in METHODS:
+        raise SpcwarpError(f"method: unknown {method!r}; known: {', '.join(METHODS)}")
+    m, nr, nc, had_m = _maps_shape(slopes)
+    if isinstance(slopes, wp.array):
+        dev = str(slopes.device)
+    else:
+        dev = str(wp.get_device(device))
+    if h_c is None and not (np.isscalar(w_c) and float(w_c) == 0.0):
+        raise SpcwarpError("w_c: a non-zero constraint weight needs constraining heights h_c")
+    if np.isscalar(w_c) and float(w_c) < 0:
+        raise SpcwarpError(f"w_c: must be >= 0, got {w_c}")
+    if not isinstance(w_c, wp.array) and np.any(np.asarray(w_c, dtype=np.float64) < 0):
+        raise SpcwarpError("w_c: must be >= 0 everywhere")
+
+    t = _slopes_to_wp(slopes, m, nr, nc, dev)
+    s = _scale_to_wp(scale, m, dev)
+    w = _field_to_wp(w_c, "w_c", m, nr, nc, dev)
+    hc = _field_to_wp(h_c, "h_c", m, nr, nc, dev)
+    fine = _Level(m, _Axis.fine(nc, dev), _Axis.fine(nr, dev), dev, w=w)
+    if h0 is not None:
+        wp.copy(fine.h, _field_to_wp(h0, "h0", m, nr, nc, dev))
+    wp.launch(kint.rhs_kernel, dim=fine.shape, inputs=[t, s, w, hc, fine.b], device=dev)
+
+    npix = float(nr * nc)
+    singular = _map_sums(w) <= 0.0
+    target_mean = _map_sums(fine.h) / npix if np.any(singular) else None
+
+    def rel_residual() -> np.ndarray:
+        fine.residual()
+        n = fine.norms.numpy()
+        return np.sqrt(n[:, 0]), np.sqrt(n[:, 1])
+
+    r0, bnorm = rel_residual()
+    denom = np.where(bnorm > 0, bnorm, np.where(r0 > 0, r0, 1.0))
+    history = [r0 / denom]
+    sweeps = cycles = 0
+    if method == "jacobi":
+        while np.any(history[-1] > tol) and sweeps < max_sweeps:
+            n = min(check_every, max_sweeps - sweeps)
+            fine.sweep(n)
+            sweeps += n
+            history.append(rel_residual()[0] / denom)
+    else:
+        levels = _build_levels(fine, max(1, coarsest))
+        while np.any(history[-1] > tol) and cycles < max_cycles:
+            _vcycle(levels, 0, pre_sweeps, post_sweeps, coarse_sweeps)
+            cycles += 1
+            sweeps += pre_sweeps + post_sweeps
+            history.append(rel_residual()[0] / denom)
+
+    if target_mean is not None:
+        offset = np.where(singular, target_mean - _map_sums(fine.h) / npix, 0.0)
+        wp.launch(
+            kint.shift_kernel,
+            dim=fine.shape,
+            inputs=[fine.h, wp.array(offset, dtype=wp.float64, device=dev)],
+            device=dev,
+        )
+    hist = np.array(history)
+    converged = hist[-1] <= tol
+    if isinstance(slopes, wp.array):
+        heights = fine.h if had_m else fine.h.reshape((nr, nc))
+    else:
+        heights = fine.h.numpy()
+        if not had_m:
+            heights = heights[0]
+    return IntegrationResult(heights, sweeps, cycles, hist, converged)
+
+
+def assemble_system(
+    slopes: np.ndarray, *, scale: float, h_c=None, w_c=0.0
+) -> tuple[sp.csr_matrix, np.ndarray]:
+    """Eq. 5 of one map as the sparse linear system A h = b (float64 numpy/scipy reference).
+
+    Parameters
+    ----------
+    slopes : (N, N, 2) float, (t1, t2), element ``[j + Q, i + Q]``
+    scale : float, metres per pixel
+    h_c : None, float or (N, N) float, metres
+    w_c : float or (N, N) float, >= 0
+
+    Returns
+    -------
+    A : (N*N, N*N) scipy.sparse.csr_matrix, row/column index ``row * N + col``
+    b : (N*N,) float64, metres
+    """
+    t = np.asarray(slopes, dtype=np.float64)
+    if t.ndim != 3 or t.shape[-1] != 2:
+        raise SpcwarpError(f"slopes: expected shape (N, N, 2), got {t.shape}")
+    nr, nc = t.shape[:2]
+    w = np.broadcast_to(np.asarray(w_c, dtype=np.float64), (nr, nc))
+    hc = np.broadcast_to(np.asarray(0.0 if h_c is None else h_c, dtype=np.float64), (nr, nc))
+    idx = np.arange(nr * nc).reshape(nr, nc)
+    diag = w.copy()
+    b = w * hc
+    rows, cols = [], []
+    # neighbour (dr, dc) and offset d = (dc * s, dr * s); the slope component along d
+    for dr, dc, comp in ((0, 1, 0), (0, -1, 0), (1, 0, 1), (-1, 0, 1)):
+        rs = slice(max(0, -dr), nr - max(0, dr))
+        cs = slice(max(0, -dc), nc - max(0, dc))
+        rq = slice(max(0, dr), nr - max(0, -dr))
+        cq = slice(max(0, dc), nc - max(0, -dc))
+        diag[rs, cs] += 1.0
+        d = scale * (dc if comp == 0 else dr)
+        b[rs, cs] -= d * 0.5 * (t[rs, cs, comp] + t[rq, cq, comp])
+        rows.append(idx[rs, cs].ravel())
+        cols.append(idx[rq, cq].ravel())
+    rows = np.concatenate(rows)
+    cols = np.concatenate(cols)
+    n = nr * nc
+    a = sp.coo_matrix((-np.ones(rows.size), (rows, cols)), shape=(n, n)) + sp.diags(diag.ravel())
+    return a.tocsr(), b.ravel()
+
+
+def solve_direct(slopes: np.ndarray, *, scale, h_c=None, w_c=0.0, h0=None) -> np.ndarray:
+    """Direct sparse solve (``scipy.sparse.linalg.spsolve``) of Eq. 5 for one map or many.
+
+    Where w_c = 0 over a whole map, one pixel is pinned and the solution then shifted so that its
+    mean equals the mean of ``h0`` (0 when not given), as :func:`integrate_heights` does.
+
+    Parameters
+    ----------
+    slopes : (N, N, 2) or (M, N, N, 2) float
+    scale : float or (M,) float, metres per pixel
+    h_c, w_c, h0 : as in :func:`integrate_heights` (numpy or scalars)
+
+    Returns
+    -------
+    (N, N) or (M, N, N) float64 heights, metres
+    """
+    t = np.asarray(slopes, dtype=np.float64)
+    one = t.ndim == 3
+    if one:
+        t = t[None]
+    m, nr, nc = t.shape[:3]
+    sc = np.broadcast_to(np.asarray(scale, dtype=np.float64), (m,))
+    w = np.broadcast_to(np.asarray(w_c, dtype=np.float64), (m, nr, nc))
+    hc = np.broadcast_to(np.asarray(0.0 if h_c is None else h_c, dtype=np.float64), (m, nr, nc))
+    h0a = np.broadcast_to(np.asarray(0.0 if h0 is None else h0, dtype=np.float64), (m, nr, nc))
+    out = np.empty((m, nr, nc))
+    for k in range(m):
+        a, b = assemble_system(t[k], scale=float(sc[k]), h_c=hc[k], w_c=w[k])
+        singular = not np.any(w[k] > 0)
+        if singular:
+            a = a.tolil()
+            a[0, :] = 0.0
+            a[0, 0] = 1.0
+            a = a.tocsr()
+            b = b.copy()
+            b[0] = 0.0
+        h = spla.spsolve(a.tocsc(), b).reshape(nr, nc)
+        if singular:
+            h += h0a[k].mean() - h.mean()
+        out[k] = h
+    return out[0] if one else out

@@ -1,0 +1,778 @@
+"""The renderer (issue 3): ray-cast synthetic images of a body mesh with exact truth layers.
+
+Pipeline per image (kernels in :mod:`spcwarp.kernels.render.raycast` and :mod:`spcwarp.kernels.render.sensor`):
+
+1. :class:`MeshModel`: the body as a ``wp.Mesh`` (BVH) on one device, float32 vertices relative to the
+   model ``origin`` (the centre of the vertices' bounding box, float64 on the host) plus per-vertex albedo
+   and normals. It never changes, so one object serves every frame of a campaign.
+2. Ray casting: ``samples x samples`` stratified rays per pixel (sub-pixel grid
+   ``(col + (a + 0.5) / n, row + (b + 0.5) / n)``), closest hit, shading normal (flat geometric by
+   default), barycentric albedo, one shadow ray per lit hit (start lifted along the facet normal by a
+   fraction of the local triangle size), radiance ``albedo * R(cos i, cos e, alpha)`` with the view's
+   photometric model (:mod:`spcwarp.kernels.core.photometry`), averaged over the samples.
+3. Sensor (:mod:`spcwarp.render.sensor`): DN = gain * radiance + background, shot and read noise seeded per image
+   (:func:`spcwarp.render.sensor.image_seed` of the sensor seed and the frame index), quantisation, saturation.
+
+Truth layers (``RenderedImage.truth``) come from the ray through each pixel centre (not averaged over the
+sub-samples), so they describe one exact surface point per pixel:
+
+============== ========================= ===============================================================
+name           dtype, shape              meaning
+============== ========================= ===============================================================
+range          float32 (H, W)            metres from W to the surface point; NaN where no hit
+incidence      float32 (H, W)            i, radians, from the shading normal (> pi/2 facing away)
+emission       float32 (H, W)            e, radians
+phase          float32 (H, W)            alpha, radians
+normal         float32 (H, W, 3)         unit shading normal, body frame
+point          float64 (H, W, 3)         body-frame surface point, metres (float32 offset + float64 origin)
+shadow         bool (H, W)               hit but not lit: cast shadow or facing away from the Sun
+visible        bool (H, W)               the pixel-centre ray hits the body
+albedo         float32 (H, W)            interpolated vertex albedo; NaN where no hit
+radiance       float32 (H, W)            noise-free albedo * R averaged over the samples (0 off the body)
+coverage       float32 (H, W)            fraction of the sub-pixel rays that hit the body
+shadow_code    uint8 (H, W)              0 lit or no hit, 1 cast shadow, 2 facing away from the Sun
+face           int32 (H, W)              index of the hit triangle, -1 where none (on disk only on request)
+============== ========================= ===============================================================
+
+Off the body the float geometry layers are NaN (never silently: ``visible`` says where), masks False.
+``render_campaign`` writes :data:`DISK_TRUTH_LAYERS` by default (``RenderSettings.truth_layers``).
+
+All device arithmetic is float32; positions are relative to the model origin, so the float32 resolution
+is that of the body's size (SPEC.md section 11), not of its distance from any other origin.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+from collections.abc import Iterable, Iterator, Sequence
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+import warp as wp
+
+from spcwarp.core.atomic import write_text
+from spcwarp.core.camera import Camera
+from spcwarp.core.errors import SpcwarpError
+from spcwarp.core.photometry import model_id
+from spcwarp.core.runtime import init, resolve_device
+from spcwarp.io.images import ImageMeta, SensorModel, sidecar_path, write_image
+from spcwarp.kernels.render import raycast as krender
+from spcwarp.render.sensor import apply_sensor_device, image_seed
+
+__all__ = [
+    "DISK_TRUTH_LAYERS",
+    "MANIFEST_NAME",
+    "MeshModel",
+    "RenderSettings",
+    "RenderedImage",
+    "parse_frames",
+    "render_campaign",
+    "render_radiance",
+    "render_scene",
+    "iter_render_scene",
+    "render_view",
+]
+
+DISK_TRUTH_LAYERS: tuple[str, ...] = (
+    "range",
+    "incidence",
+    "emission",
+    "phase",
+    "normal",
+    "point",
+    "shadow",
+    "visible",
+    "albedo",
+    "radiance",
+)
+"""Truth layers :func:`render_campaign` writes by default (``face``, ``coverage`` and ``shadow_code`` are
+available in memory and can be requested with ``RenderSettings.truth_layers``)."""
+
+MANIFEST_NAME = "manifest.json"
+"""File written last into a campaign directory; its presence marks the directory as complete."""
+
+STATE_NAME = "render-state.json"
+"""File written first into a campaign's partial directory: what is being rendered, checked by resume."""
+
+
+@dataclass(frozen=True)
+class RenderSettings:
+    """How images are rendered (everything not in the scene).
+
+    Attributes
+    ----------
+    samples : int >= 1; default 1
+        Sub-pixel rays per pixel along each axis: ``samples**2`` stratified rays per pixel
+        (antialiasing); the truth layers always come from the pixel-centre ray.
+    shading : ``"flat"`` or ``"smooth"``; default ``"flat"``
+        Shading normal: the hit facet's geometric normal (flat, the exact geometry of the mesh), or the
+        barycentric interpolation of area-weighted vertex normals (smooth; visibility and shadow rays
+        still use the facet geometry, so the terminator can show facet steps).
+    shadows : bool; default True
+        Cast shadow rays; False lights every point facing the Sun.
+    shadow_offset : float >= 0; default 1e-3
+        The shadow ray starts at the hit point lifted along the facet normal by
+        ``shadow_offset * h + 32 eps |P|``, ``h = sqrt(2 area)`` of the hit triangle, ``eps`` the float32
+        epsilon and ``|P|`` the distance from the model origin.
+    noise : bool; default True
+        Apply the sensor's shot and read noise; False gives the expected DN (rounded and clipped).
+    require_hit : bool; default True
+        Raise :class:`~spcwarp.core.errors.SpcwarpError` naming the frame when a camera sees no part of the body.
+    truth_layers : tuple of str; default :data:`DISK_TRUTH_LAYERS`
+        Truth layers :func:`render_campaign` writes to disk (names of the ``RenderedImage.truth`` keys).
+    """
+
+    samples: int = 1
+    shading: str = "flat"
+    shadows: bool = True
+    shadow_offset: float = 1.0e-3
+    noise: bool = True
+    require_hit: bool = True
+    truth_layers: tuple[str, ...] = DISK_TRUTH_LAYERS
+
+    def __post_init__(self) -> None:
+        if int(self.samples) != self.samples or int(self.samples) < 1:
+            raise SpcwarpError(f"render setting 'samples' must be an integer >= 1, got {self.samples}")
+        object.__setattr__(self, "samples", int(self.samples))
+        if self.shading not in ("flat", "smooth"):
+            raise SpcwarpError(f"render setting 'shading' must be 'flat' or 'smooth', got {self.shading!r}")
+        if not (float(self.shadow_offset) >= 0.0):
+            raise SpcwarpError(f"render setting 'shadow_offset' must be >= 0, got {self.shadow_offset}")
+        object.__setattr__(self, "shadow_offset", float(self.shadow_offset))
+        layers = tuple(self.truth_layers)
+        unknown = [n for n in layers if n not in _ALL_TRUTH]
+        if unknown:
+            raise SpcwarpError(f"unknown truth layer(s) {unknown}; known: {', '.join(_ALL_TRUTH)}")
+        object.__setattr__(self, "truth_layers", layers)
+
+    def to_dict(self) -> dict:
+        """JSON-ready dict of every field."""
+        d = asdict(self)
+        d["truth_layers"] = list(self.truth_layers)
+        return d
+
+
+_ALL_TRUTH = DISK_TRUTH_LAYERS + ("coverage", "shadow_code", "face")
+
+
+class MeshModel:
+    """A body mesh on one device, ready for ray casting: the unchanging part of every frame.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float, metres, body frame
+    triangles : (m, 3) int, vertex indices, counter-clockwise seen from outside (outward normals)
+    albedo : (n,) float, optional; per-vertex relative albedo (default 1)
+    device : str, optional; Warp device (default Warp's default device)
+    bvh_constructor : str, optional
+        ``wp.Mesh`` BVH builder: ``"sah"`` (best queries, built on the CPU), ``"lbvh"`` (fast GPU build),
+        ``"median"``; None = Warp's default (SAH for CPU meshes, LBVH for CUDA meshes).
+
+    Attributes
+    ----------
+    origin : (3,) float64, metres
+        Centre of the vertices' bounding box; device positions are float32 relative to it.
+    radius : float, metres
+        Largest distance of a vertex from ``origin``.
+    device : str
+    n_vertices, n_triangles : int
+    mesh : wp.Mesh
+        The BVH (``mesh.id`` goes to kernels).
+    points, indices, albedo, vertex_normals : wp.array
+        Device arrays: float32 vertices relative to ``origin`` (vec3), flat int32 indices, float32 albedo,
+        unit area-weighted vertex normals (vec3).
+    """
+
+    def __init__(
+        self,
+        vertices: np.ndarray,
+        triangles: np.ndarray,
+        albedo: np.ndarray | None = None,
+        *,
+        device: str | None = None,
+        bvh_constructor: str | None = None,
+    ) -> None:
+        init()
+        v = np.asarray(vertices, dtype=np.float64)
+        t = np.asarray(triangles)
+        if v.ndim != 2 or v.shape[1] != 3 or v.shape[0] < 3:
+            raise SpcwarpError(f"mesh vertices must be (n >= 3, 3), got shape {v.shape}")
+        if not np.all(np.isfinite(v)):
+            raise SpcwarpError("mesh vertices contain NaN or inf")
+        if t.ndim != 2 or t.shape[1] != 3 or t.shape[0] < 1 or not np.issubdtype(t.dtype, np.integer):
+            raise SpcwarpError(f"mesh triangles must be (m >= 1, 3) integers, got shape {t.shape} {t.dtype}")
+        if t.min() < 0 or t.max() >= v.shape[0]:
+            raise SpcwarpError(f"mesh triangle indices must lie in 0..{v.shape[0] - 1}")
+        if albedo is None:
+            a = np.ones(v.shape[0], dtype=np.float32)
+        else:
+            a = np.asarray(albedo, dtype=np.float64).reshape(-1)
+            if a.shape[0] != v.shape[0]:
+                raise SpcwarpError(f"mesh albedo has {a.shape[0]} values for {v.shape[0]} vertices")
+            if not np.all(np.isfinite(a)) or a.min() < 0:
+                raise SpcwarpError("mesh albedo must be finite and >= 0")
+            a = a.astype(np.float32)
+        self.device = resolve_device(device)
+        self.origin = 0.5 * (v.min(axis=0) + v.max(axis=0))
+        rel = v - self.origin
+        self.radius = float(np.sqrt((rel * rel).sum(axis=1).max()))
+        self.n_vertices = int(v.shape[0])
+        self.n_triangles = int(t.shape[0])
+        self.points = wp.array(rel.astype(np.float32), dtype=wp.vec3, device=self.device)
+        self.indices = wp.array(t.astype(np.int32).reshape(-1), dtype=wp.int32, device=self.device)
+        self.albedo = wp.array(a, dtype=wp.float32, device=self.device)
+        self.mesh = wp.Mesh(points=self.points, indices=self.indices, bvh_constructor=bvh_constructor)
+        self.vertex_normals = wp.zeros(self.n_vertices, dtype=wp.vec3, device=self.device)
+        wp.launch(
+            krender.vertex_normals_kernel,
+            dim=self.n_triangles,
+            inputs=[self.points, self.indices, self.vertex_normals],
+            device=self.device,
+        )
+        wp.launch(
+            krender.normalize_kernel, dim=self.n_vertices, inputs=[self.vertex_normals], device=self.device
+        )
+
+    @classmethod
+    def from_body(cls, body, *, device: str | None = None, bvh_constructor: str | None = None) -> MeshModel:
+        """Model of a :class:`spcwarp.io.usd.BodyMesh` (``vertices``, ``triangles``, ``albedo``)."""
+        return cls(
+            body.vertices,
+            body.triangles,
+            getattr(body, "albedo", None),
+            device=device,
+            bvh_constructor=bvh_constructor,
+        )
+
+    def __repr__(self) -> str:
+        return (
+            f"MeshModel({self.n_triangles} triangles, {self.n_vertices} vertices, radius {self.radius:.6g} m, "
+            f"device {self.device!r})"
+        )
+
+
+@dataclass
+class RenderedImage:
+    """One rendered image with its truth and metadata.
+
+    Attributes
+    ----------
+    image : (H, W) float32, DN
+        The sensor output (noisy, quantised unless the sensor is a float sensor), as the solver reads it.
+    dn : (H, W) ``meta.sensor.dtype``
+        The same values in the sensor's storage dtype (uint16 for integer sensors, float32 otherwise):
+        what is written to disk.
+    truth : dict of str -> array
+        Truth layers (see the module docstring), from the pixel-centre ray.
+    meta : ImageMeta
+        Camera, Sun, sensor, photometric model, time; ``meta.extra`` holds ``frame`` (index in the scene),
+        ``noise_seed`` (the per-image seed used) and ``render`` (the :class:`RenderSettings`).
+    """
+
+    image: np.ndarray
+    dn: np.ndarray
+    truth: dict[str, np.ndarray]
+    meta: ImageMeta = field(repr=False)
+
+    @property
+    def radiance(self) -> np.ndarray:
+        """(H, W) float32 noise-free albedo * R (the ``radiance`` truth layer)."""
+        return self.truth["radiance"]
+
+
+# ---------------------------------------------------------------------------------------------------
+# One view
+# ---------------------------------------------------------------------------------------------------
+def _view_field(view, *names, default=None):
+    for n in names:
+        if hasattr(view, n):
+            return getattr(view, n)
+    return default
+
+
+def render_radiance(
+    model: MeshModel,
+    camera: Camera,
+    sun_direction: np.ndarray,
+    *,
+    photometric_model: str | int = "gaskell",
+    settings: RenderSettings | None = None,
+) -> dict[str, wp.array]:
+    """Ray-cast one view on the model's device; returns device arrays (no sensor, no host copies).
+
+    Parameters
+    ----------
+    model : MeshModel
+    camera : Camera, body frame
+    sun_direction : (3,) float, unit vector towards the Sun, body frame
+    photometric_model : str or int; a name of :data:`spcwarp.core.photometry.MODELS` (or its id)
+    settings : RenderSettings, optional
+
+    Returns
+    -------
+    dict of wp.array2d on ``model.device``: ``radiance``, ``coverage`` (float32), ``visible``,
+    ``shadow_code`` (uint8), ``face`` (int32), ``range``, ``incidence``, ``emission``, ``phase``,
+    ``albedo`` (float32), ``normal``, ``point`` (vec3, metres relative to ``model.origin``).
+    """
+    init()
+    settings = settings or RenderSettings()
+    mid = model_id(photometric_model) if isinstance(photometric_model, str) else int(photometric_model)
+    sun = np.asarray(sun_direction, dtype=np.float64).reshape(3)
+    ns = float(np.linalg.norm(sun))
+    if not np.isfinite(ns) or ns == 0.0:
+        raise SpcwarpError(f"sun direction must be a non-zero finite vector, got {sun.tolist()}")
+    sun = sun / ns
+    dev = model.device
+    h, w = camera.height, camera.width
+    dist = float(np.linalg.norm(camera.position - model.origin))
+    max_t = dist + 2.0 * model.radius + 1.0
+    shadow_max_t = 2.0 * model.radius * 1.001 + 1.0 if settings.shadows else 0.0
+
+    def z(dtype):
+        return wp.empty((h, w), dtype=dtype, device=dev)
+
+    out = {
+        "radiance": z(wp.float32),
+        "coverage": z(wp.float32),
+        "visible": z(wp.uint8),
+        "shadow_code": z(wp.uint8),
+        "face": z(wp.int32),
+        "range": z(wp.float32),
+        "incidence": z(wp.float32),
+        "emission": z(wp.float32),
+        "phase": z(wp.float32),
+        "albedo": z(wp.float32),
+        "normal": z(wp.vec3),
+        "point": z(wp.vec3),
+    }
+    wp.launch(
+        krender.render_kernel,
+        dim=(h, w),
+        inputs=[
+            model.mesh.id,
+            model.points,
+            model.indices,
+            model.vertex_normals,
+            model.albedo,
+            camera.to_warp(model.origin),
+            wp.vec3(*sun.astype(np.float32)),
+            mid,
+            settings.samples,
+            1 if settings.shading == "smooth" else 0,
+            settings.shadow_offset,
+            max_t,
+            shadow_max_t,
+        ],
+        outputs=[out[k] for k in out],
+        device=dev,
+    )
+    return out
+
+
+def render_view(
+    model: MeshModel,
+    view,
+    *,
+    settings: RenderSettings | None = None,
+    index: int = 0,
+    name: str | None = None,
+) -> RenderedImage:
+    """Render one view of a scene: ray casting, sensor model, truth layers, metadata.
+
+    Parameters
+    ----------
+    model : MeshModel (its device is where the work runs)
+    view : spcwarp.io.usd.View
+        Needs ``camera`` (body frame), ``sun_direction``, ``sensor`` (SensorModel), the photometric model
+        name (``photometric_model``), ``time_s`` and ``time_code``.
+    settings : RenderSettings, optional
+    index : int; the frame index in the campaign (seeds the noise with
+        :func:`spcwarp.render.sensor.image_seed`)
+    name : str, optional; image name (default the view's ``name`` or ``image_{index:04d}``)
+
+    Returns
+    -------
+    RenderedImage
+
+    Raises
+    ------
+    SpcwarpError
+        When the camera sees no part of the body (and ``settings.require_hit``), naming the frame.
+    ValueError
+        For an unknown photometric model name.
+    """
+    settings = settings or RenderSettings()
+    camera: Camera = view.camera
+    sun = np.asarray(view.sun_direction, dtype=np.float64)
+    pmodel = str(_view_field(view, "photometric_model", "photometry", "model", default="gaskell"))
+    model_id(pmodel)
+    sensor: SensorModel = _view_field(view, "sensor", default=None) or SensorModel()
+    name = name or _view_field(view, "name", default=None) or f"image_{index:04d}"
+    dev_out = render_radiance(model, camera, sun, photometric_model=pmodel, settings=settings)
+    visible = dev_out["visible"].numpy().astype(bool)
+    if settings.require_hit and not visible.any() and not (dev_out["coverage"].numpy() > 0).any():
+        raise SpcwarpError(
+            f"frame {index} ({name}): the camera sees no part of the body "
+            f"(camera at {np.round(camera.position, 3).tolist()} m, boresight {np.round(camera.axes[2], 4).tolist()})"
+        )
+    seed = image_seed(sensor.seed, index)
+    dn_dev = apply_sensor_device(dev_out["radiance"], sensor, seed=seed, noise=settings.noise)
+    image = dn_dev.numpy()
+    dn = image.astype(sensor.dtype)
+    truth: dict[str, np.ndarray] = {}
+    for key in ("range", "incidence", "emission", "phase", "albedo", "radiance", "coverage"):
+        truth[key] = dev_out[key].numpy()
+    truth["normal"] = dev_out["normal"].numpy().reshape(camera.height, camera.width, 3)
+    truth["point"] = (
+        dev_out["point"].numpy().reshape(camera.height, camera.width, 3).astype(np.float64) + model.origin
+    )
+    code = dev_out["shadow_code"].numpy()
+    truth["shadow_code"] = code
+    truth["shadow"] = code != 0
+    truth["visible"] = visible
+    truth["face"] = dev_out["face"].numpy()
+    extra = {"frame": int(index), "noise_seed": seed, "render": settings.to_dict()}
+    if hasattr(view, "to_image_meta"):
+        meta = view.to_image_meta(extra=extra)
+        if meta.name != name:
+            meta = replace(meta, name=name)
+    else:
+        time_code = _view_field(view, "time_code", default=None)
+        meta = ImageMeta(
+            name=name,
+            time_s=float(_view_field(view, "time_s", default=0.0) or 0.0),
+            camera=camera,
+            sun_direction=sun / np.linalg.norm(sun),
+            exposure_s=float(_view_field(view, "exposure_s", default=1.0) or 1.0),
+            photometric_model=pmodel,
+            sensor=sensor,
+            time_code=None if time_code is None else float(time_code),
+            sun_distance_au=_view_field(view, "sun_distance_au", default=None),
+            extra=extra,
+        )
+    return RenderedImage(image=image, dn=dn, truth=truth, meta=meta)
+
+
+# ---------------------------------------------------------------------------------------------------
+# Scenes and campaigns
+# ---------------------------------------------------------------------------------------------------
+def _scene_views(scene) -> list:
+    views = _view_field(scene, "views", "frames", default=None)
+    if views is None:
+        raise SpcwarpError("scene has no 'views'")
+    return list(views)
+
+
+def _view_name(view, index: int) -> str:
+    return str(_view_field(view, "name", default=None) or f"image_{index:04d}")
+
+
+def parse_frames(spec: str | Iterable[int] | None, n_views: int) -> list[int]:
+    """Frame indices from ``"0,2,5-9"`` (inclusive ranges) or an iterable of ints; None = all.
+
+    Raises ``ValueError`` naming a bad item or an index outside ``0 .. n_views - 1``. Duplicates are removed,
+    order is ascending.
+    """
+    if spec is None:
+        return list(range(n_views))
+    items: list[int] = []
+    if isinstance(spec, str):
+        for part in spec.split(","):
+            part = part.strip()
+            if not part:
+                continue
+            try:
+                if "-" in part[1:]:
+                    a, b = part.split("-", 1) if part[0] != "-" else (part, "")
+                    lo, hi = int(a), int(b)
+                    if hi < lo:
+                        raise ValueError
+                    items.extend(range(lo, hi + 1))
+                else:
+                    items.append(int(part))
+            except ValueError:
+                raise SpcwarpError(f"bad frame list item {part!r} in {spec!r} (use e.g. 0,2,5-9)") from None
+    else:
+        items = [int(i) for i in spec]
+    bad = [i for i in items if not 0 <= i < n_views]
+    if bad:
+        raise SpcwarpError(
+            f"frame(s) {sorted(set(bad))} out of range: the scene has {n_views} views (0..{n_views - 1})"
+        )
+    if not items:
+        raise SpcwarpError("no frames selected")
+    return sorted(set(items))
+
+
+def iter_render_scene(
+    scene,
+    *,
+    frames: str | Sequence[int] | None = None,
+    settings: RenderSettings | None = None,
+    device: str | None = None,
+    progress: bool = False,
+    model: MeshModel | None = None,
+) -> Iterator[RenderedImage]:
+    """Yield the rendered images of a scene's views one by one (see :func:`render_scene`)."""
+    views = _scene_views(scene)
+    idx = parse_frames(frames, len(views))
+    settings = settings or RenderSettings()
+    for i in idx:
+        model_id(str(_view_field(views[i], "photometric_model", "photometry", "model", default="gaskell")))
+    model = model or MeshModel.from_body(scene.body, device=device)
+    bar = _progress(len(idx), progress, "render")
+    try:
+        for i in idx:
+            yield render_view(model, views[i], settings=settings, index=i, name=_view_name(views[i], i))
+            bar.update(1)
+    finally:
+        bar.close()
+
+
+def render_scene(
+    scene,
+    *,
+    frames: str | Sequence[int] | None = None,
+    settings: RenderSettings | None = None,
+    device: str | None = None,
+    progress: bool = True,
+    model: MeshModel | None = None,
+) -> list[RenderedImage]:
+    """Render the views of an in-memory scene (e.g. from :func:`spcwarp.scene.generate.make_scene`).
+
+    Parameters
+    ----------
+    scene : spcwarp.io.usd.Scene (``body`` BodyMesh and ``views``)
+    frames : ``"0,2,5-9"`` or a sequence of view indices; None = all views
+    settings : RenderSettings, optional
+    device : str, optional; Warp device (default Warp's default); ignored when ``model`` is given
+    progress : bool; show a tqdm progress bar (stderr)
+    model : MeshModel, optional; a prepared model of ``scene.body`` to reuse (e.g. across calls)
+
+    Returns
+    -------
+    list of RenderedImage, in frame order; ``meta.extra["frame"]`` is each image's view index.
+    """
+    return list(
+        iter_render_scene(
+            scene, frames=frames, settings=settings, device=device, progress=progress, model=model
+        )
+    )
+
+
+def _progress(total: int, enabled: bool, desc: str):
+    from tqdm import tqdm
+
+    return tqdm(total=total, disable=not enabled, desc=desc, unit="image", leave=False)
+
+
+_FORMATS = {"png": ".png", "tif": ".tif", "tiff": ".tif", "exr": ".exr", "fits": ".fits"}
+
+
+def _stored_image(r: RenderedImage, ext: str) -> np.ndarray:
+    if ext == ".png":
+        if r.dn.dtype != np.uint16 and r.dn.dtype != np.uint8:
+            raise SpcwarpError(
+                "png stores integer DN only; this sensor has bit_depth 0 (float DN): use tiff, exr or fits"
+            )
+        return r.dn
+    if ext == ".exr":
+        return r.image.astype(np.float32)
+    return r.dn
+
+
+def _frame_complete(directory: Path, name: str, ext: str) -> bool:
+    """True when image ``name`` in ``directory`` is completely written (sidecar last, all its files exist)."""
+    img = directory / f"{name}{ext}"
+    sp = sidecar_path(img)
+    if not (img.is_file() and sp.is_file()):
+        return False
+    try:
+        side = json.loads(sp.read_text())
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError):
+        return False
+    if side.get("image") != img.name:
+        return False
+    return all((directory / e.get("file", "")).is_file() for e in side.get("truth", {}).values())
+
+
+def _complete_frames(directory: Path, ext: str) -> list[tuple[int, str]]:
+    """(frame index, image file name) of every complete image in ``directory``, by frame."""
+    done = []
+    for sp in directory.glob("*.json"):
+        try:
+            side = json.loads(sp.read_text())
+            frame = int(side["meta"]["extra"]["frame"])
+            name = str(side["image"])
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+        if name.endswith(ext) and _frame_complete(directory, name[: -len(ext)], ext):
+            done.append((frame, name))
+    return sorted(done)
+
+
+def _file_digest(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def partial_directory(out_dir: str | os.PathLike) -> Path:
+    """The hidden sibling ``.NAME.partial`` a campaign is rendered into before it is renamed to ``NAME``."""
+    p = Path(out_dir).resolve()
+    return p.parent / f".{p.name}.partial"
+
+
+def render_campaign(
+    scene_path: str | os.PathLike,
+    out_dir: str | os.PathLike,
+    *,
+    frames: str | Sequence[int] | None = None,
+    settings: RenderSettings | None = None,
+    device: str | None = None,
+    format: str = "png",
+    resume: bool = False,
+    overwrite: bool = False,
+    progress: bool = True,
+) -> Path:
+    """Render a USD campaign to a directory of images, sidecars and truth layers.
+
+    Output layout (:mod:`spcwarp.io.images`): per view ``NAME.EXT`` + ``NAME.json`` + ``NAME.truth.LAYER.*``,
+    and ``manifest.json`` (scene, its SHA-256, frames, images, settings) written last.
+
+    Completeness and resume: the campaign is rendered into the hidden sibling ``.OUT.partial`` (see
+    :func:`partial_directory`), which starts with ``render-state.json`` (scene path and SHA-256, settings,
+    format). Each frame's files are written atomically, its sidecar last, so a frame is complete exactly
+    when its sidecar and every file it names exist. When all frames are done the manifest is written and
+    the directory is renamed to ``OUT``: a directory named ``OUT`` is always complete. A failed run leaves
+    only ``.OUT.partial`` (never ``OUT``); an input error (bad frame, camera that sees nothing, unknown model)
+    removes it, any other interruption keeps it for ``resume=True``, which re-renders only the frames not
+    complete, after checking the state file matches (same scene contents, settings and format; the scene
+    file may have moved). Resuming
+    onto a complete ``OUT`` renders only frames it lacks.
+
+    Parameters
+    ----------
+    scene_path : USD stage (read with :func:`spcwarp.io.usd.read_scene`)
+    out_dir : output directory
+    frames : ``"0,2,5-9"`` or a sequence of view indices; None = all
+    settings : RenderSettings, optional
+    device : str, optional; Warp device
+    format : ``"png"`` (16-bit DN), ``"tiff"`` (DN dtype), ``"exr"`` (float32 DN) or ``"fits"``
+    resume : bool; continue an interrupted or extend a finished campaign (see above)
+    overwrite : bool; replace an existing ``out_dir`` (otherwise an existing one is an error unless resuming)
+    progress : bool; tqdm progress bar
+
+    Returns
+    -------
+    Path of the finished directory.
+    """
+    from spcwarp.io.usd import read_scene
+
+    settings = settings or RenderSettings()
+    fmt = str(format).lower().lstrip(".")
+    if fmt not in _FORMATS:
+        raise SpcwarpError(f"unknown image format {format!r}; use one of png, tiff, exr, fits")
+    ext = _FORMATS[fmt]
+    scene_path = Path(scene_path)
+    out = Path(out_dir).resolve()
+    device = resolve_device(device)
+    # -- validate everything that can be validated before anything is written -------------------
+    scene = read_scene(scene_path)
+    views = _scene_views(scene)
+    idx = parse_frames(frames, len(views))
+    for i in idx:
+        model_id(str(_view_field(views[i], "photometric_model", "photometry", "model", default="gaskell")))
+        sensor = _view_field(views[i], "sensor", default=None) or SensorModel()
+        if ext == ".png" and sensor.bit_depth == 0:
+            raise SpcwarpError(
+                f"frame {i}: png stores integer DN only and this sensor has bit_depth 0 (float DN): "
+                "use --format tiff, exr or fits"
+            )
+    names = [_view_name(views[i], i) for i in idx]
+    if len(set(names)) != len(names):
+        raise SpcwarpError(f"{scene_path}: views have duplicate names; cannot write them into one directory")
+    if out.exists() and not out.is_dir():
+        raise SpcwarpError(f"{out}: exists and is not a directory")
+    complete_out = out.is_dir() and (out / MANIFEST_NAME).is_file()
+    if out.exists() and any(out.iterdir()) and not (resume or overwrite):
+        raise SpcwarpError(
+            f"{out}: output directory exists; use --resume to continue it or --overwrite to replace it"
+        )
+    if out.exists() and resume and not complete_out and any(out.iterdir()):
+        raise SpcwarpError(
+            f"{out}: exists but is not a spcwarp campaign (no {MANIFEST_NAME}); not resuming into it"
+        )
+    state = {
+        "format": "spcwarp-render-state",
+        "version": 1,
+        "scene": str(scene_path.resolve()),
+        "scene_sha256": _file_digest(scene_path),
+        "image_format": ext,
+        "settings": settings.to_dict(),
+    }
+    part = partial_directory(out)
+    if resume:
+        src = part if part.is_dir() else (out if complete_out else None)
+        if src is not None:
+            st_path = src / STATE_NAME
+            try:
+                old = json.loads(st_path.read_text())
+            except (OSError, json.JSONDecodeError):
+                old = None
+            same = isinstance(old, dict) and all(old.get(k) == v for k, v in state.items() if k != "scene")
+            if not same:
+                raise SpcwarpError(
+                    f"{src}: cannot resume: it was rendered from a different scene file, settings or format "
+                    f"(compare {st_path}); rerun without --resume (with --overwrite)"
+                )
+            if src is out:
+                if part.exists():
+                    shutil.rmtree(part)
+                os.replace(out, part)
+                (part / MANIFEST_NAME).unlink(missing_ok=True)
+    elif part.exists():
+        shutil.rmtree(part)
+    part.mkdir(parents=True, exist_ok=True)
+    write_text(part / STATE_NAME, json.dumps(state, indent=1) + "\n")
+    todo = [(i, n) for i, n in zip(idx, names, strict=True) if not (resume and _frame_complete(part, n, ext))]
+    try:
+        model = MeshModel.from_body(scene.body, device=device)
+        bar = _progress(len(idx), progress, f"render {scene_path.name}")
+        bar.update(len(idx) - len(todo))
+        try:
+            for i, n in todo:
+                r = render_view(model, views[i], settings=settings, index=i, name=n)
+                truth = {k: r.truth[k] for k in settings.truth_layers if k != "face"}
+                if "face" in settings.truth_layers:
+                    truth["face"] = r.truth["face"].astype(np.float64)
+                write_image(part / f"{n}{ext}", _stored_image(r, ext), r.meta, truth=truth)
+                bar.update(1)
+        finally:
+            bar.close()
+    except (SpcwarpError, ValueError):
+        if not resume:  # a resumed run keeps the frames it had (the directory is hidden and incomplete)
+            shutil.rmtree(part, ignore_errors=True)
+        raise
+    done = _complete_frames(part, ext)
+    manifest = {
+        "format": "spcwarp-campaign",
+        "version": 1,
+        "scene": str(scene_path.resolve()),
+        "scene_sha256": state["scene_sha256"],
+        "device": device,
+        "frames": [f for f, _ in done],
+        "images": [n for _, n in done],
+        "settings": settings.to_dict(),
+    }
+    write_text(part / MANIFEST_NAME, json.dumps(manifest, indent=1) + "\n")
+    if out.exists():
+        shutil.rmtree(out)
+    os.replace(part, out)
+    return out

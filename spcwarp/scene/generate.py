@@ -1,0 +1,748 @@
+"""Procedural bodies and observation campaigns: seeded, deterministic synthetic SPC scenes.
+
+Bodies (all in metres, body frame, outward-facing triangles, per-vertex albedo with mean 1):
+
+- :func:`rubble_pile`: Itokawa-like: a smooth union of two ellipsoidal lobes (body and head), boulders
+  (half-buried caps with a power-law size distribution) and fractal roughness; ~535 m long by default.
+- :func:`elongated`: Eros-like: an elongated ellipsoid with a large saddle depression and a power-law
+  population of craters with raised rims; 2 km long by default.
+- :func:`terrain`: a lunar-style square patch (height field, z up, seen from +z): craters with raised
+  rims and ejecta, boulders, FFT fractal roughness. Defaults (256 m at 0.5 m spacing) suit the L-map
+  tests: 99 x 99 maps at ~1 m/pixel resolve craters of 4-80 m and boulders of 1-6 m.
+
+Closed bodies are icospheres displaced radially by a star-shaped radius function, so they stay closed
+and outward (checked in the tests with trimesh); the body frame origin is the volume centroid.
+Vertices are rounded to float32 values, so writing them to USD (``point3f[]``) and reading back is exact.
+
+Every random draw comes from ``numpy.random.default_rng([seed, component])`` with a fixed component id
+per ingredient (shape, craters, boulders, roughness, albedo, campaign), so the same seed gives
+identical arrays and changing e.g. the boulder count leaves the craters alone.
+
+Campaigns (:class:`Campaign`, :func:`design_views`) are designed in the body frame, the way SPC wants
+illumination: each image has a target point whose incidence, emission and local Sun azimuth are set
+(azimuth measured in the target's local horizon from local east towards local north; for the terrain
+patch east = +x and north = +y). The stage frame follows from the body's spin; the result is a
+consistent set of images, not an orbit simulation.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from spcwarp.core.camera import Camera
+from spcwarp.core.errors import SpcwarpError
+from spcwarp.core.photometry import model_id
+from spcwarp.io.images import SensorModel
+from spcwarp.io.usd import BodyMesh, Scene, Spin, View
+
+KINDS = ("rubble-pile", "elongated", "terrain")
+"""Scene kinds :func:`make_scene` knows."""
+
+_SHAPE, _CRATERS, _BOULDERS, _ROUGH, _ALBEDO, _CAMPAIGN = range(6)
+
+
+def _rng(seed: int, component: int) -> np.random.Generator:
+    return np.random.default_rng([int(seed), component])
+
+
+# ---------------------------------------------------------------------------------------------------
+# Building blocks
+# ---------------------------------------------------------------------------------------------------
+def icosphere(subdivisions: int) -> tuple[np.ndarray, np.ndarray]:
+    """Unit icosphere: ``(vertices (n, 3) float64, triangles (m, 3) int64)``, outward, closed.
+
+    n = 10 * 4**subdivisions + 2 vertices, m = 20 * 4**subdivisions triangles.
+    """
+    import trimesh
+
+    if not 0 <= int(subdivisions) <= 8:
+        raise SpcwarpError(f"subdivisions must be 0..8, got {subdivisions}")
+    ico = trimesh.creation.icosphere(subdivisions=int(subdivisions), radius=1.0)
+    v = np.asarray(ico.vertices, dtype=np.float64)
+    return v / np.linalg.norm(v, axis=1, keepdims=True), np.asarray(ico.faces, dtype=np.int64)
+
+
+def power_law_sizes(rng: np.random.Generator, n: int, lo: float, hi: float, slope: float) -> np.ndarray:
+    """``n`` sizes in [lo, hi] with cumulative distribution N(>D) proportional to D**-slope."""
+    if not 0 < lo < hi:
+        raise SpcwarpError(f"size range must satisfy 0 < lo < hi, got ({lo}, {hi})")
+    u = rng.random(int(n))
+    a, c = lo**-slope, hi**-slope
+    return (a - u * (a - c)) ** (-1.0 / slope)
+
+
+def crater_profile(x: np.ndarray, depth: float | np.ndarray, rim: float | np.ndarray) -> np.ndarray:
+    """Height of a simple crater at radial distance ``x`` = r / R (crater radius R).
+
+    Parabolic bowl inside (``rim - depth (1 - x^2)``, floor at ``rim - depth``), ejecta blanket outside
+    falling as ``x^-3`` and tapered to exactly 0 at x = 3. Continuous at the rim (x = 1, height ``rim``).
+    """
+    x = np.asarray(x, dtype=np.float64)
+    inside = rim - depth * (1.0 - x**2)
+    c3 = 3.0**-3
+    outside = rim * np.clip((np.maximum(x, 1.0) ** -3 - c3) / (1.0 - c3), 0.0, None)
+    return np.where(x < 1.0, inside, outside)
+
+
+def sphere_noise(
+    directions: np.ndarray,
+    rng: np.random.Generator,
+    *,
+    base_frequency: float = 2.0,
+    octaves: int = 5,
+    hurst: float = 0.8,
+    waves_per_octave: int = 24,
+) -> np.ndarray:
+    """Smooth fractal noise on the unit sphere (sum of random plane waves), zero mean, unit std.
+
+    Parameters
+    ----------
+    directions : (n, 3) float, unit vectors
+    base_frequency : waves per unit-sphere radius of the first octave (doubles per octave)
+    hurst : amplitude falls as 2**(-hurst * octave)
+    """
+    d = np.asarray(directions, dtype=np.float64)
+    total = np.zeros(len(d))
+    for o in range(int(octaves)):
+        k = base_frequency * 2.0**o
+        dirs = rng.normal(size=(waves_per_octave, 3))
+        dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+        phase = rng.uniform(0.0, 2.0 * math.pi, waves_per_octave)
+        total += 2.0 ** (-hurst * o) * np.cos(k * (d @ dirs.T) + phase).sum(axis=1)
+    total -= total.mean()
+    sd = total.std()
+    return total / sd if sd > 0 else total
+
+
+def grid_noise(
+    n: int, spacing: float, rng: np.random.Generator, *, beta: float, wavelength_range
+) -> np.ndarray:
+    """Periodic fractal noise on an n x n grid by FFT: power spectrum ~ k**-beta between wavelengths.
+
+    Returns a (n, n) float64 field with zero mean and unit standard deviation.
+    """
+    kx = np.fft.fftfreq(n, d=spacing)
+    k = np.sqrt(kx[:, None] ** 2 + kx[None, :] ** 2)
+    lmin, lmax = wavelength_range
+    with np.errstate(divide="ignore"):
+        amp = np.where((k >= 1.0 / lmax) & (k <= 1.0 / lmin), k ** (-beta / 2.0), 0.0)
+    amp[0, 0] = 0.0
+    white = rng.normal(size=(n, n)) + 1j * rng.normal(size=(n, n))
+    f = np.fft.ifft2(white * amp).real
+    f -= f.mean()
+    sd = f.std()
+    return f / sd if sd > 0 else f
+
+
+def _albedo_from_noise(noise: np.ndarray, variation: float) -> np.ndarray:
+    """Albedo with mean exactly 1 and max deviation ``variation`` (relative) from smooth noise."""
+    if not 0 <= variation < 1:
+        raise SpcwarpError(f"albedo_variation must be in [0, 1), got {variation}")
+    m = np.abs(noise).max()
+    a = 1.0 + variation * (noise / m if m > 0 else noise)
+    return a / a.mean()
+
+
+def _finish_closed(dirs: np.ndarray, radius: np.ndarray, faces: np.ndarray, center: np.ndarray, albedo):
+    """Radially displaced sphere -> BodyMesh with origin at the volume centroid, float32-exact vertices."""
+    import trimesh
+
+    v = dirs * radius[:, None] + center
+    tm = trimesh.Trimesh(v, faces, process=False)
+    v = v - tm.center_mass
+    v = v.astype(np.float32).astype(np.float64)
+    return BodyMesh(v, faces, albedo)
+
+
+def _ellipsoid_exit(origin: np.ndarray, dirs: np.ndarray, center, semi) -> np.ndarray:
+    """Distance from ``origin`` (inside the ellipsoid) along unit ``dirs`` to the ellipsoid surface."""
+    semi = np.asarray(semi, dtype=np.float64)
+    q = (origin - np.asarray(center, dtype=np.float64)) / semi
+    v = dirs / semi
+    a = (v * v).sum(axis=1)
+    b = 2.0 * (v @ q)
+    c = float(q @ q) - 1.0
+    if c >= 0:
+        raise SpcwarpError("ellipsoid does not contain the star centre")
+    return (-b + np.sqrt(b * b - 4.0 * a * c)) / (2.0 * a)
+
+
+def _add_caps(radius, dirs, centers, heights, ang_radius):
+    """Add ellipsoidal caps (boulders) of height h and angular radius th around unit ``centers``."""
+    for c, h, th in zip(centers, heights, ang_radius, strict=True):
+        cosang = dirs @ c
+        near = cosang > math.cos(th)
+        if not near.any():
+            continue
+        ang = np.arccos(np.clip(cosang[near], -1.0, 1.0))
+        radius[near] += h * np.sqrt(np.clip(1.0 - (ang / th) ** 2, 0.0, None))
+    return radius
+
+
+def _add_craters(radius, dirs, centers, ang_radius, depth, rim):
+    for c, th, d, r in zip(centers, ang_radius, depth, rim, strict=True):
+        cosang = dirs @ c
+        near = cosang > math.cos(min(3.0 * th, math.pi))
+        if not near.any():
+            continue
+        ang = np.arccos(np.clip(cosang[near], -1.0, 1.0))
+        radius[near] += crater_profile(ang / th, d, r)
+    return radius
+
+
+def _random_dirs(rng: np.random.Generator, n: int) -> np.ndarray:
+    d = rng.normal(size=(int(n), 3))
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+# ---------------------------------------------------------------------------------------------------
+# Bodies
+# ---------------------------------------------------------------------------------------------------
+def rubble_pile(
+    *,
+    seed: int = 0,
+    length: float = 535.0,
+    subdivisions: int = 5,
+    n_boulders: int = 150,
+    boulder_diameter: tuple[float, float] = (6.0, 40.0),
+    roughness: float = 0.02,
+    albedo_variation: float = 0.15,
+) -> BodyMesh:
+    """Itokawa-like rubble pile: two lobes, boulders, rough surface.
+
+    Parameters
+    ----------
+    seed : int
+    length : float, metres, the long (x) extent of the body
+    subdivisions : int, icosphere level (n vertices = 10 * 4**s + 2; 5 -> 10242, edge ~ length / 120)
+    n_boulders : int, number of boulders
+    boulder_diameter : (min, max) metres, power-law (N(>D) ~ D^-2.5) diameters
+    roughness : float, rms relative radial roughness (fraction of the local radius)
+    albedo_variation : float, maximum relative albedo deviation (mean 1)
+
+    Returns
+    -------
+    BodyMesh, origin at the volume centroid, long axis along x.
+    """
+    dirs, faces = icosphere(subdivisions)
+    rs = _rng(seed, _SHAPE)
+    # Lobes in units of 535 m total length: body lobe and head; the star centre lies in both.
+    j = 1.0 + 0.06 * rs.uniform(-1, 1, 6)
+    body_c, body_s = np.array([-80.0, 0.0, 0.0]), np.array([185.0, 145.0, 105.0]) * j[:3]
+    head_c, head_s = np.array([150.0, 0.0, 0.0]), np.array([120.0, 105.0, 90.0]) * j[3:]
+    star = np.array([60.0, 0.0, 0.0])
+    r1 = _ellipsoid_exit(star, dirs, body_c, body_s)
+    r2 = _ellipsoid_exit(star, dirs, head_c, head_s)
+    p = 10.0
+    radius = (r1**p + r2**p) ** (1.0 / p)
+    radius *= 1.0 + roughness * sphere_noise(dirs, _rng(seed, _ROUGH), base_frequency=3.0, octaves=5)
+    # boulders: in model units (535 m long), rescaled below with the whole body
+    scale0 = 535.0 / float(length)
+    rb = _rng(seed, _BOULDERS)
+    centers = _random_dirs(rb, n_boulders)
+    diam = power_law_sizes(rb, n_boulders, *boulder_diameter, 2.5) * scale0
+    heights = 0.5 * diam * rb.uniform(0.5, 1.0, n_boulders)
+    local_r = radius[np.argmax(dirs @ centers.T, axis=0)]
+    radius = _add_caps(radius, dirs, centers, heights, 0.5 * diam / local_r)
+    albedo = _albedo_from_noise(
+        sphere_noise(dirs, _rng(seed, _ALBEDO), base_frequency=2.0, octaves=4, hurst=0.6), albedo_variation
+    )
+    mesh = _finish_closed(dirs, radius, faces, star, albedo)
+    ext = np.ptp(mesh.vertices[:, 0])
+    v = (mesh.vertices * (float(length) / ext)).astype(np.float32).astype(np.float64)
+    return BodyMesh(v, mesh.triangles, mesh.albedo)
+
+
+def elongated(
+    *,
+    seed: int = 0,
+    length: float = 2000.0,
+    subdivisions: int = 5,
+    axes_ratio: tuple[float, float] = (0.36, 0.33),
+    n_craters: int = 150,
+    crater_diameter: tuple[float, float] | None = None,
+    roughness: float = 0.004,
+    albedo_variation: float = 0.12,
+) -> BodyMesh:
+    """Eros-like elongated, cratered body.
+
+    Parameters
+    ----------
+    seed : int
+    length : float, metres, the long (x) extent
+    subdivisions : int, icosphere level (5 -> 10242 vertices)
+    axes_ratio : (b/a, c/a) of the base ellipsoid
+    n_craters : int
+    crater_diameter : (min, max) metres; default (3 mesh edges, 0.25 length)
+    roughness : float, rms relative radial roughness
+    albedo_variation : float, maximum relative albedo deviation (mean 1)
+    """
+    dirs, faces = icosphere(subdivisions)
+    a = 0.5 * float(length)
+    semi = np.array([a, a * axes_ratio[0], a * axes_ratio[1]])
+    rs = _rng(seed, _SHAPE)
+    radius = _ellipsoid_exit(np.zeros(3), dirs, np.zeros(3), semi)
+    # a banana bend: pull the +y side in around the middle (Himeros-like saddle)
+    saddle_dir = np.array([rs.uniform(-0.15, 0.15), 1.0, rs.uniform(-0.2, 0.2)])
+    saddle_dir /= np.linalg.norm(saddle_dir)
+    ang = np.arccos(np.clip(dirs @ saddle_dir, -1, 1))
+    radius -= 0.12 * semi[1] * np.exp(-((ang / 0.55) ** 2))
+    radius *= 1.0 + roughness * sphere_noise(dirs, _rng(seed, _ROUGH), base_frequency=4.0, octaves=5)
+    edge = float(np.prod(semi)) ** (1.0 / 3.0) * 1.1 / 2**subdivisions  # mean icosphere edge, metres
+    dmax_default = 0.25 * float(length)
+    dmin, dmax = crater_diameter or (min(3.0 * edge, 0.2 * dmax_default), dmax_default)
+    rc = _rng(seed, _CRATERS)
+    centers = _random_dirs(rc, n_craters)
+    diam = power_law_sizes(rc, n_craters, dmin, dmax, 2.0)
+    fresh = rc.uniform(0.3, 1.0, n_craters)
+    local_r = radius[np.argmax(dirs @ centers.T, axis=0)]
+    radius = _add_craters(
+        radius, dirs, centers, 0.5 * diam / local_r, 0.2 * diam * fresh, 0.04 * diam * fresh
+    )
+    albedo = _albedo_from_noise(
+        sphere_noise(dirs, _rng(seed, _ALBEDO), base_frequency=2.0, octaves=4, hurst=0.6), albedo_variation
+    )
+    return _finish_closed(dirs, radius, faces, np.zeros(3), albedo)
+
+
+def terrain(
+    *,
+    seed: int = 0,
+    size: float = 256.0,
+    spacing: float = 0.5,
+    crater_density: float = 0.05,
+    crater_diameter: tuple[float, float] | None = None,
+    boulder_density: float = 2e-3,
+    boulder_diameter: tuple[float, float] = (1.0, 6.0),
+    roughness_rms: float = 0.25,
+    hurst: float = 0.8,
+    albedo_variation: float = 0.15,
+    albedo_wavelength: tuple[float, float] = (5.0, 80.0),
+) -> BodyMesh:
+    """Lunar-style square terrain patch: a height field z(x, y) seen from +z.
+
+    Parameters
+    ----------
+    seed : int
+    size : float, metres, side of the square patch, centred on the origin (x, y in [-size/2, size/2])
+    spacing : float, metres between grid vertices (n = round(size / spacing) + 1 per side)
+    crater_density : float, the number of craters is ``crater_density * area / D_min^2`` (about half
+        of the empirical saturation density N(>D) = 0.1 D^-2 per m^2)
+    crater_diameter : (min, max) metres, power law N(>D) ~ D^-2; default (max(4 spacing, 3), size / 3)
+    boulder_density : float, boulders of D > D_min per m^2, power law N(>D) ~ D^-3
+    boulder_diameter : (min, max) metres
+    roughness_rms : float, metres, rms of the fractal roughness (FFT, spectrum ~ k^-(2 hurst + 2))
+    hurst : float, Hurst exponent of the roughness
+    albedo_variation : float, maximum relative albedo deviation (mean 1)
+    albedo_wavelength : (min, max) metres, the wavelengths of the albedo noise
+
+    Returns
+    -------
+    BodyMesh: vertices row-major over (y, x) (vertex ``iy * n + ix``), triangles counter-clockwise
+    seen from +z (outward normal up), mean height 0.
+    """
+    n = int(round(float(size) / float(spacing))) + 1
+    if n < 3:
+        raise SpcwarpError(f"terrain needs at least 3 vertices per side (size {size}, spacing {spacing})")
+    if n > 4097:
+        raise SpcwarpError(f"terrain of {n} x {n} vertices is too large (max 4097 per side)")
+    spacing = float(size) / (n - 1)
+    xs = np.linspace(-0.5 * size, 0.5 * size, n)
+    X, Y = np.meshgrid(xs, xs)  # [iy, ix]
+    beta = 2.0 * hurst + 2.0
+    z = roughness_rms * grid_noise(
+        n, spacing, _rng(seed, _ROUGH), beta=beta, wavelength_range=(2 * spacing, size)
+    )
+    dmin, dmax = crater_diameter or (max(4.0 * spacing, 3.0), float(size) / 3.0)
+    area = float(size) ** 2
+    rc = _rng(seed, _CRATERS)
+    n_cr = int(round(crater_density * area / dmin**2))
+    diam = power_law_sizes(rc, n_cr, dmin, dmax, 2.0)
+    cx = rc.uniform(-0.5 * size, 0.5 * size, n_cr)
+    cy = rc.uniform(-0.5 * size, 0.5 * size, n_cr)
+    fresh = rc.uniform(0.3, 1.0, n_cr)
+    order = np.argsort(-diam)  # big (old) craters first, small ones on top
+    for k in order:
+        R = 0.5 * diam[k]
+        _stamp(
+            z,
+            xs,
+            cx[k],
+            cy[k],
+            3.0 * R,
+            lambda r, R=R, k=k: crater_profile(r / R, 0.2 * diam[k] * fresh[k], 0.04 * diam[k] * fresh[k]),
+        )
+    rb = _rng(seed, _BOULDERS)
+    n_b = int(round(boulder_density * area))
+    bd = power_law_sizes(rb, n_b, *boulder_diameter, 3.0)
+    bx = rb.uniform(-0.5 * size, 0.5 * size, n_b)
+    by = rb.uniform(-0.5 * size, 0.5 * size, n_b)
+    bh = 0.5 * bd * rb.uniform(0.5, 1.0, n_b)
+    for k in range(n_b):
+        R = 0.5 * bd[k]
+        _stamp(
+            z,
+            xs,
+            bx[k],
+            by[k],
+            R,
+            lambda r, R=R, k=k: bh[k] * np.sqrt(np.clip(1.0 - (r / R) ** 2, 0.0, None)),
+        )
+    z -= z.mean()
+    noise = grid_noise(n, spacing, _rng(seed, _ALBEDO), beta=2.0, wavelength_range=albedo_wavelength)
+    albedo = _albedo_from_noise(noise, albedo_variation).reshape(-1)
+    verts = np.stack([X.reshape(-1), Y.reshape(-1), z.reshape(-1)], axis=1)
+    verts = verts.astype(np.float32).astype(np.float64)
+    return BodyMesh(verts, grid_triangles(n), albedo)
+
+
+def grid_triangles(n: int) -> np.ndarray:
+    """Triangles of an n x n vertex grid (vertex ``iy * n + ix``), counter-clockwise seen from +z."""
+    iy, ix = np.meshgrid(np.arange(n - 1), np.arange(n - 1), indexing="ij")
+    v00 = (iy * n + ix).reshape(-1)
+    v10 = v00 + 1
+    v01 = v00 + n
+    v11 = v01 + 1
+    t1 = np.stack([v00, v10, v11], axis=1)
+    t2 = np.stack([v00, v11, v01], axis=1)
+    return np.concatenate([t1, t2]).astype(np.int64)
+
+
+def _stamp(z: np.ndarray, xs: np.ndarray, cx: float, cy: float, reach: float, profile) -> None:
+    """Add ``profile(r)`` (r = distance to (cx, cy), metres) to the grid ``z`` within ``reach``."""
+    i0 = max(int(np.searchsorted(xs, cx - reach)), 0)
+    i1 = min(int(np.searchsorted(xs, cx + reach)) + 1, len(xs))
+    j0 = max(int(np.searchsorted(xs, cy - reach)), 0)
+    j1 = min(int(np.searchsorted(xs, cy + reach)) + 1, len(xs))
+    if i0 >= i1 or j0 >= j1:
+        return
+    dx = xs[i0:i1][None, :] - cx
+    dy = xs[j0:j1][:, None] - cy
+    r = np.sqrt(dx * dx + dy * dy)
+    z[j0:j1, i0:i1] += np.where(r < reach, profile(r), 0.0)
+
+
+# ---------------------------------------------------------------------------------------------------
+# Campaigns
+# ---------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Campaign:
+    """An observation campaign: how many images, and the illumination and viewing geometry.
+
+    Every image has a target point on the body; its Sun incidence, local Sun azimuth and emission
+    are drawn (stratified over the images) from the ranges below.
+
+    Attributes
+    ----------
+    n_images : int; default 12
+    image_size : (width, height) pixels; default (256, 256)
+    focal_length : float, metres; default 0.12 (Hayabusa AMICA-like)
+    pixel_pitch : float, metres; default 12e-6
+    sun_azimuths_deg : tuple of float, degrees; default (45, 135, 225, 315)
+        Local Sun azimuths at the target (from local east towards local north), cycled over the images
+        so each region is lit from at least 4 directions.
+    azimuth_jitter_deg : float, degrees; default 10, uniform jitter added to each azimuth
+    incidence_deg : (min, max) degrees; default (30, 70), incidence at the target
+    emission_deg : (min, max) degrees; default (0, 40), emission at the target
+    look_at : ``"center"`` or ``"target"``; default ``"center"``
+        Closed bodies: aim at the body centre (global views) or at the target point (close-ups).
+        The terrain patch always aims at the target.
+    range_m : (min, max) metres or None
+        Camera distance (to the centre for ``"center"``, to the target otherwise). None: from
+        ``gsd_m`` if given, else from ``fill_fraction``.
+    gsd_m : float or None, metres per pixel at the target (sets the range: gsd * f / p)
+    fill_fraction : float; default 0.8
+        With neither range nor GSD: closed bodies fill this fraction of the smaller image side; the
+        terrain image footprint is ``0.6 * patch size`` at nadir.
+    target_spread : float; default 0.15
+        Terrain: targets lie within +- target_spread * size / 2 of the patch centre.
+    interval_s : float, seconds between images; default 3600
+    spin_period_s : float, seconds; default 12.132 h (Itokawa); ``inf`` = no spin. Ignored for terrain.
+    pole_ra_dec_deg : (RA, Dec) degrees of the spin pole in the stage frame; default (90, -67)
+    photometric_model : str; default ``"gaskell"``
+    sensor : SensorModel; default ``SensorModel()``
+    exposure_s : float, seconds; default 0.1 (informational)
+    sun_distance_au : float or None; default 1.0
+    """
+
+    n_images: int = 12
+    image_size: tuple[int, int] = (256, 256)
+    focal_length: float = 0.12
+    pixel_pitch: float = 12e-6
+    sun_azimuths_deg: tuple[float, ...] = (45.0, 135.0, 225.0, 315.0)
+    azimuth_jitter_deg: float = 10.0
+    incidence_deg: tuple[float, float] = (30.0, 70.0)
+    emission_deg: tuple[float, float] = (0.0, 40.0)
+    look_at: str = "center"
+    range_m: tuple[float, float] | None = None
+    gsd_m: float | None = None
+    fill_fraction: float = 0.8
+    target_spread: float = 0.15
+    interval_s: float = 3600.0
+    spin_period_s: float = 12.132 * 3600.0
+    pole_ra_dec_deg: tuple[float, float] = (90.0, -67.0)
+    photometric_model: str = "gaskell"
+    sensor: SensorModel = field(default_factory=SensorModel)
+    exposure_s: float = 0.1
+    sun_distance_au: float | None = 1.0
+
+    def __post_init__(self) -> None:
+        if int(self.n_images) < 1:
+            raise SpcwarpError("n_images must be >= 1")
+        w, h = (int(v) for v in self.image_size)
+        if w < 1 or h < 1:
+            raise SpcwarpError(f"image_size must be positive, got {self.image_size}")
+        object.__setattr__(self, "image_size", (w, h))
+        object.__setattr__(self, "sun_azimuths_deg", tuple(float(a) for a in self.sun_azimuths_deg))
+        if not self.sun_azimuths_deg:
+            raise SpcwarpError("sun_azimuths_deg must not be empty")
+        for name in ("incidence_deg", "emission_deg"):
+            lo, hi = (float(v) for v in getattr(self, name))
+            if not 0 <= lo <= hi < 90:
+                raise SpcwarpError(f"{name} must satisfy 0 <= min <= max < 90, got ({lo}, {hi})")
+            object.__setattr__(self, name, (lo, hi))
+        if self.look_at not in ("center", "target"):
+            raise SpcwarpError(f"look_at must be 'center' or 'target', got {self.look_at!r}")
+        if self.range_m is not None:
+            lo, hi = (float(v) for v in self.range_m)
+            if not 0 < lo <= hi:
+                raise SpcwarpError(f"range_m must satisfy 0 < min <= max, got {self.range_m}")
+            object.__setattr__(self, "range_m", (lo, hi))
+        if self.gsd_m is not None and not self.gsd_m > 0:
+            raise SpcwarpError("gsd_m must be positive")
+        if not (self.focal_length > 0 and self.pixel_pitch > 0):
+            raise SpcwarpError("focal_length and pixel_pitch must be positive")
+        model_id(self.photometric_model)
+
+    def to_dict(self) -> dict:
+        """JSON-ready dict (the sensor as a dict)."""
+        d = asdict(self)
+        d["sensor"] = self.sensor.to_dict()
+        d["spin_period_s"] = self.spin_period_s if math.isfinite(self.spin_period_s) else None
+        return d
+
+
+def _stratified(rng: np.random.Generator, n: int, lo: float, hi: float) -> np.ndarray:
+    """n values in [lo, hi], one per stratum, in random order."""
+    return lo + (hi - lo) * (rng.permutation(n) + rng.random(n)) / n
+
+
+def _local_frame(normal: np.ndarray, north_hint=(0.0, 0.0, 1.0)) -> tuple[np.ndarray, np.ndarray]:
+    """(east, north) unit vectors of the horizon at ``normal``: east = hint x n, north = n x east."""
+    n = normal / np.linalg.norm(normal)
+    east = np.cross(north_hint, n)
+    if np.linalg.norm(east) < 1e-9:
+        east = np.cross([0.0, 1.0, 0.0], n)
+    east /= np.linalg.norm(east)
+    return east, np.cross(n, east)
+
+
+def _tilt(normal: np.ndarray, angle: float, azimuth: float, north_hint=(0.0, 0.0, 1.0)) -> np.ndarray:
+    """Unit vector at ``angle`` (rad) from ``normal`` towards local azimuth ``azimuth`` (rad, from east to north)."""
+    east, north = _local_frame(normal, north_hint)
+    n = normal / np.linalg.norm(normal)
+    h = math.cos(azimuth) * east + math.sin(azimuth) * north
+    return math.cos(angle) * n + math.sin(angle) * h
+
+
+def _surface_points(body: BodyMesh, directions: np.ndarray) -> np.ndarray:
+    """Farthest intersections of the rays from the origin along ``directions`` (n, 3) with the body."""
+    tm = body.to_trimesh()
+    d = np.asarray(directions, dtype=np.float64)
+    locs, ray, _ = tm.ray.intersects_location(np.zeros_like(d), d, multiple_hits=True)
+    rmax = float(np.linalg.norm(body.vertices, axis=1).max())
+    out = d * rmax  # fallback for a ray that misses (cannot happen for a closed body around the origin)
+    dist = np.einsum("ij,ij->i", locs, d[ray]) if len(ray) else np.zeros(0)
+    for k in np.argsort(dist):  # increasing distance: the last write per ray is the farthest
+        out[ray[k]] = locs[k]
+    return out
+
+
+def design_views(
+    body: BodyMesh, campaign: Campaign, *, kind: str, seed: int = 0
+) -> tuple[list[View], Spin | None]:
+    """Views (body frame) and the spin for a campaign over ``body``.
+
+    Parameters
+    ----------
+    body : BodyMesh
+    campaign : Campaign
+    kind : ``"terrain"`` (a patch seen from +z, no spin) or any closed-body kind
+    seed : int
+
+    Returns
+    -------
+    (views sorted by time, spin or None for terrain)
+    """
+    c = campaign
+    n = int(c.n_images)
+    rng = _rng(seed, _CAMPAIGN)
+    inc = np.radians(_stratified(rng, n, *c.incidence_deg))
+    emi = np.radians(_stratified(rng, n, *c.emission_deg))
+    az = np.radians(
+        np.array([c.sun_azimuths_deg[k % len(c.sun_azimuths_deg)] for k in range(n)])
+        + rng.uniform(-1.0, 1.0, n) * c.azimuth_jitter_deg
+    )
+    cam_az = rng.uniform(0.0, 2.0 * math.pi, n)
+    ranges_u = rng.random(n)
+    w, h = c.image_size
+    ifov = c.pixel_pitch / c.focal_length
+    views: list[View] = []
+    terrain_kind = kind == "terrain"
+    if terrain_kind:
+        half = 0.5 * np.ptp(body.vertices[:, 0])
+        tx = rng.uniform(-1, 1, n) * c.target_spread * half
+        ty = rng.uniform(-1, 1, n) * c.target_spread * half
+        spin = None
+    else:
+        # targets spread over the sphere: a randomly rotated Fibonacci lattice, in random order
+        k = np.arange(n) + 0.5
+        zc = 1.0 - 2.0 * k / n
+        phi = math.pi * (1.0 + 5**0.5) * k + rng.uniform(0, 2 * math.pi)
+        tdirs = np.stack([np.sqrt(1 - zc**2) * np.cos(phi), np.sqrt(1 - zc**2) * np.sin(phi), zc], axis=1)
+        tdirs = tdirs[rng.permutation(n)]
+        rmax = float(np.linalg.norm(body.vertices, axis=1).max())
+        targets = _surface_points(body, tdirs)
+        spin = Spin.from_ra_dec(*c.pole_ra_dec_deg, c.spin_period_s)
+    for i in range(n):
+        if terrain_kind:
+            # target on the surface: nearest vertex height at (tx, ty)
+            d2 = (body.vertices[:, 0] - tx[i]) ** 2 + (body.vertices[:, 1] - ty[i]) ** 2
+            target = np.array([tx[i], ty[i], body.vertices[np.argmin(d2), 2]])
+            normal = np.array([0.0, 0.0, 1.0])
+            east, north = np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
+            sun = math.cos(inc[i]) * normal + math.sin(inc[i]) * (
+                math.cos(az[i]) * east + math.sin(az[i]) * north
+            )
+            view_dir = math.cos(emi[i]) * normal + math.sin(emi[i]) * (
+                math.cos(cam_az[i]) * east + math.sin(cam_az[i]) * north
+            )
+            if c.range_m is not None:
+                rng_m = c.range_m[0] + ranges_u[i] * (c.range_m[1] - c.range_m[0])
+            else:
+                gsd = c.gsd_m if c.gsd_m is not None else 0.6 * 2 * half / min(w, h)
+                rng_m = gsd / ifov
+            pos = target + rng_m * view_dir
+            aim = target
+            up = np.array([0.0, 1.0, 0.0])
+        else:
+            u = tdirs[i]
+            target = targets[i]
+            sun = _tilt(u, inc[i], az[i])
+            view_dir = _tilt(u, emi[i], cam_az[i])
+            if c.look_at == "center":
+                if c.range_m is not None:
+                    rng_m = c.range_m[0] + ranges_u[i] * (c.range_m[1] - c.range_m[0])
+                elif c.gsd_m is not None:
+                    rng_m = c.gsd_m / ifov + float(np.linalg.norm(target))
+                else:
+                    rng_m = 2.0 * rmax / (c.fill_fraction * min(w, h) * ifov)
+                rng_m = max(rng_m, 1.2 * rmax)
+                pos = rng_m * view_dir
+                aim = np.zeros(3)
+            else:
+                if c.range_m is not None:
+                    rng_m = c.range_m[0] + ranges_u[i] * (c.range_m[1] - c.range_m[0])
+                elif c.gsd_m is not None:
+                    rng_m = c.gsd_m / ifov
+                else:
+                    rng_m = 2.0 * rmax / (c.fill_fraction * min(w, h) * ifov)
+                pos = target + rng_m * view_dir
+                aim = target
+            up = np.array([0.0, 0.0, 1.0])
+        cam = Camera.look_at(
+            pos, aim, up=up, focal_length=c.focal_length, pixel_pitch=c.pixel_pitch, width=w, height=h
+        )
+        t = i * float(c.interval_s)
+        views.append(
+            View(
+                name=f"Camera_{i:04d}",
+                time_s=t,
+                camera=cam,
+                sun_direction=sun / np.linalg.norm(sun),
+                sensor=c.sensor,
+                photometric_model=c.photometric_model,
+                exposure_s=c.exposure_s,
+                time_code=t,
+                sun_distance_au=c.sun_distance_au,
+                camera_name="Camera",
+            )
+        )
+    return views, spin
+
+
+# ---------------------------------------------------------------------------------------------------
+# Scenes
+# ---------------------------------------------------------------------------------------------------
+def make_body(kind: str, *, seed: int = 0, size: float | None = None, resolution=None, **kwargs) -> BodyMesh:
+    """The body of a scene kind.
+
+    Parameters
+    ----------
+    kind : ``"rubble-pile"``, ``"elongated"`` or ``"terrain"``
+    size : metres: body length (closed bodies) or patch side (terrain); None = the generator default
+    resolution : icosphere subdivisions (int, closed bodies) or vertex spacing in metres (terrain)
+    kwargs : passed to the generator (:func:`rubble_pile`, :func:`elongated`, :func:`terrain`)
+    """
+    kind = kind.strip().lower().replace("_", "-")
+    if kind == "terrain":
+        if size is not None:
+            kwargs["size"] = float(size)
+        if resolution is not None:
+            kwargs["spacing"] = float(resolution)
+        return terrain(seed=seed, **kwargs)
+    if kind in ("rubble-pile", "elongated"):
+        if size is not None:
+            kwargs["length"] = float(size)
+        if resolution is not None:
+            if int(resolution) != float(resolution):
+                raise SpcwarpError(
+                    f"{kind}: resolution is an icosphere subdivision level (integer), got {resolution}"
+                )
+            kwargs["subdivisions"] = int(resolution)
+        gen = rubble_pile if kind == "rubble-pile" else elongated
+        return gen(seed=seed, **kwargs)
+    raise SpcwarpError(f"unknown scene kind {kind!r}; use one of {', '.join(KINDS)}")
+
+
+def make_scene(
+    kind: str,
+    *,
+    seed: int = 0,
+    campaign: Campaign | None = None,
+    size: float | None = None,
+    resolution=None,
+    **body_kwargs,
+) -> Scene:
+    """A complete synthetic scene: body + campaign views (+ spin for closed bodies).
+
+    Parameters
+    ----------
+    kind : ``"rubble-pile"``, ``"elongated"`` or ``"terrain"``
+    seed : int, seeds the body and the campaign
+    campaign : Campaign, default ``Campaign()``
+    size, resolution, body_kwargs : see :func:`make_body`
+
+    Returns
+    -------
+    Scene (write it with :func:`spcwarp.io.usd.write_scene`)
+    """
+    kind = kind.strip().lower().replace("_", "-")
+    campaign = campaign or Campaign()
+    body = make_body(kind, seed=seed, size=size, resolution=resolution, **body_kwargs)
+    views, spin = design_views(body, campaign, kind=kind, seed=seed)
+    meta = {
+        "kind": kind,
+        "seed": int(seed),
+        "generator": "spcwarp.scene.generate",
+        "size": size,
+        "resolution": resolution,
+        "body_options": {k: (list(v) if isinstance(v, tuple) else v) for k, v in body_kwargs.items()},
+        "campaign": campaign.to_dict(),
+        "n_vertices": body.n_vertices,
+        "n_triangles": body.n_triangles,
+    }
+    return Scene(body=body, views=views, metadata=meta, spin=spin, meters_per_unit=1.0, up_axis="Z")
