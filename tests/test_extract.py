@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from spcwarp.core.camera import Camera
-from spcwarp.core.photometry import reflectance_reference
+from spcwarp.core.reference import reflectance_reference
 from spcwarp.io.images import ImageMeta, SensorModel
 from spcwarp.lmap.extract import (
     FLAG_HIDDEN,
@@ -23,12 +23,11 @@ from spcwarp.lmap.extract import (
     accepted_indices,
     extract,
     extract_many,
-    extract_reference,
     predict_brightness,
-    predict_brightness_reference,
     select_images,
 )
 from spcwarp.lmap.grid import LMap, MapSurface, ShapeBVH, map_axes
+from spcwarp.lmap.reference import extract_reference, predict_brightness_reference
 
 GAIN, BG = 1000.0, 10.0
 

@@ -14,12 +14,12 @@ from spcwarp.gravity.cells import (
     bilinear_triangulation,
     centrifugal_acceleration,
     gravity_field,
-    gravity_field_reference,
     rotational_potential,
     spin_vector,
     surface_gravity,
 )
 from spcwarp.gravity.polyhedron import polyhedron_field, prism_potential
+from spcwarp.gravity.reference import gravity_field_reference
 from spcwarp.shape.icq import ShapeModel
 
 RHO = 2000.0

@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from spcwarp.cli.main import main
-from spcwarp.gravity.cells import G, gravity_field_reference
+from spcwarp.gravity.cells import G
 from spcwarp.gravity.polyhedron import polyhedron_field
+from spcwarp.gravity.reference import gravity_field_reference
 from spcwarp.shape.icq import ShapeModel, write_icq, write_mesh
 
 RHO = 1900.0

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 import warp as wp
 
-from spcwarp.lmap.integrate import assemble_system, integrate_heights, solve_direct
+from spcwarp.lmap.integrate import integrate_heights
+from spcwarp.lmap.reference import assemble_system, solve_direct
 
 
 def eq5_update(h, t, s, w, hc):

@@ -7,7 +7,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from spcwarp.core.camera import Camera
-from spcwarp.core.photometry import MODELS, reflectance_reference
+from spcwarp.core.photometry import MODELS
+from spcwarp.core.reference import reflectance_reference
 from spcwarp.shape.icq import ShapeModel, densify, distinct_index, read_icq, write_icq
 
 FAST = settings(max_examples=25, deadline=None)

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import warp as wp
 
-from spcwarp.core.photometry import MODELS, model_id, reflectance, reflectance_reference
+from spcwarp.core.photometry import MODELS, model_id, reflectance
+from spcwarp.core.reference import reflectance_reference
 
 
 def _samples(n: int, seed: int):

@@ -8,13 +8,8 @@ from scipy.spatial.transform import Rotation
 from scipy.special import ellipeinc, ellipkinc
 
 from spcwarp.shape.icq import ShapeModel, read_mesh
-from spcwarp.shape.properties import (
-    cell_geometry,
-    cell_geometry_reference,
-    mesh_properties,
-    properties,
-    properties_reference,
-)
+from spcwarp.shape.properties import cell_geometry, mesh_properties, properties
+from spcwarp.shape.reference import cell_geometry_reference, properties_reference
 
 A, B, C = 3.0, 2.0, 1.5
 

@@ -13,7 +13,8 @@ import trimesh
 
 from spcwarp.core.camera import Camera
 from spcwarp.core.errors import SpcwarpError
-from spcwarp.core.photometry import MODELS, reflectance_reference
+from spcwarp.core.photometry import MODELS
+from spcwarp.core.reference import reflectance_reference
 from spcwarp.io.images import SensorModel
 from spcwarp.io.usd import BodyMesh, Scene, View
 from spcwarp.render.raycast import MeshModel, RenderSettings, render_radiance, render_scene, render_view

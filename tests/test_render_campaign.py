@@ -231,7 +231,8 @@ def test_read_scene_errors_are_input_errors(tmp_path):
 
 def test_committed_example_scene_renders(tmp_path):
     """scenes/tiny_rubble.usda (committed) renders through the CLI; DN match the sensor model of each view."""
-    from spcwarp.core.photometry import MODELS, reflectance_reference
+    from spcwarp.core.photometry import MODELS
+    from spcwarp.core.reference import reflectance_reference
 
     stage = Path(__file__).resolve().parents[1] / "scenes" / "tiny_rubble.usda"
     out = tmp_path / "tiny"

@@ -11,7 +11,8 @@ import trimesh
 
 from spcwarp.cli.main import main
 from spcwarp.shape.icq import ShapeModel, read_icq, read_mesh, write_icq
-from spcwarp.shape.properties import mesh_properties, properties_reference
+from spcwarp.shape.properties import mesh_properties
+from spcwarp.shape.reference import properties_reference
 
 DATA = Path(__file__).parent / "data"
 ITOKAWA8 = DATA / "itokawa_q8_sbgat.obj"

@@ -246,7 +246,7 @@ def test_densify_keeps_old_points_and_bilinear():
     # seams stay consistent: duplicated labels of the densified model coincide
     assert d.seam_report(rtol=1e-14).ok
     # a planar model (cube) densifies onto the same surface: volume unchanged
-    from spcwarp.shape.properties import properties_reference
+    from spcwarp.shape.reference import properties_reference
 
     c = ShapeModel.from_cube(3, 2.0)
     assert properties_reference(c.densify()).volume == pytest.approx(64.0, rel=1e-13)

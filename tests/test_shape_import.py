@@ -9,16 +9,9 @@ import pytest
 import trimesh
 
 from spcwarp.core.errors import SpcwarpError
-from spcwarp.shape.icq import (
-    ShapeModel,
-    check_closed,
-    icq_directions,
-    import_mesh,
-    import_mesh_reference,
-    read_mesh,
-    write_mesh,
-)
+from spcwarp.shape.icq import ShapeModel, check_closed, icq_directions, import_mesh, read_mesh, write_mesh
 from spcwarp.shape.properties import mesh_properties, properties
+from spcwarp.shape.reference import import_mesh_reference
 
 DATA = Path(__file__).parent / "data"
 ITOKAWA8 = DATA / "itokawa_q8_sbgat.obj"

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 import warp as wp
 
-from spcwarp.core.photometry import MODELS, reflectance_reference
+from spcwarp.core.photometry import MODELS
+from spcwarp.core.reference import reflectance_reference
 from spcwarp.lmap import slopes as S
 
 

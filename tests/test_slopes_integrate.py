@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from spcwarp.core.photometry import reflectance_reference
+from spcwarp.core.reference import reflectance_reference
 from spcwarp.lmap import slopes as S
 from spcwarp.lmap.integrate import integrate_heights
 

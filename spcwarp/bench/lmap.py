@@ -48,7 +48,7 @@ def synthetic_campaign(n_images: int, *, size: int = 256, gsd: float = 1.0, seed
     list of (image (size, size) float32 DN, ImageMeta)
     """
     from spcwarp.core.camera import Camera
-    from spcwarp.core.photometry import reflectance_reference
+    from spcwarp.core.reference import reflectance_reference
     from spcwarp.io.images import ImageMeta, SensorModel
 
     rng = np.random.default_rng(seed)
@@ -100,9 +100,10 @@ def run(device: str, *, quick: bool) -> list[dict]:
     """L-map stage benchmarks on ``device`` (see the module docstring); list of :func:`record` dicts."""
     from spcwarp.lmap.extract import ImageStack, extract_many
     from spcwarp.lmap.grid import LMap, MapSurface, ShapeBVH
-    from spcwarp.lmap.integrate import integrate_heights, solve_direct
+    from spcwarp.lmap.integrate import integrate_heights
     from spcwarp.lmap.mapping import MappingSettings, build_lmaps
-    from spcwarp.lmap.slopes import sample_pass_bytes, solve_slopes_albedo, solve_slopes_albedo_reference
+    from spcwarp.lmap.reference import solve_direct, solve_slopes_albedo_reference
+    from spcwarp.lmap.slopes import sample_pass_bytes, solve_slopes_albedo
 
     q = 12 if quick else 49
     n = 2 * q + 1

@@ -146,7 +146,7 @@ def _import_records(device: str, q: int, source) -> list[dict]:
         extra["baseline_time_s"] = tb.seconds
     except ImportError:
         if q <= 32:
-            from spcwarp.shape.icq import import_mesh_reference
+            from spcwarp.shape.reference import import_mesh_reference
 
             tb = time_call(lambda: import_mesh_reference(source, q, unit="m"), "cpu", repeats=2)
             base_name, base_thr = "numpy float64 brute-force reference (cpu)", n / tb.seconds

@@ -6,7 +6,7 @@ Public API (loaded on first use, so importing the package is cheap and free of c
 - ``camera``: ``Camera``, ``project_points``, ``pixel_rays``
 - ``errors``: ``SpcwarpError``, ``InputFileError``, ``OutputError``, ``Interrupted``
 - ``jsonsafe``: ``sanitize``, ``dumps``
-- ``photometry``: ``MODELS``, ``model_id``, ``limb_weight_reference``, ``reflectance_reference``, ``reflectance``
+- ``photometry``: ``MODELS``, ``model_id``, ``reflectance``
 - ``runtime``: ``init``, ``devices``, ``resolve_device``, ``device_description``
 - ``validate``: ``bounded``, ``describe_range``, ``check_value``, ``check_bounds``, ``field_info``, ``add_option``
 """
@@ -42,8 +42,6 @@ _API = {
     "dumps": "jsonsafe",
     "MODELS": "photometry",
     "model_id": "photometry",
-    "limb_weight_reference": "photometry",
-    "reflectance_reference": "photometry",
     "reflectance": "photometry",
     "init": "runtime",
     "devices": "runtime",

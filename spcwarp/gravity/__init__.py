@@ -2,8 +2,8 @@
 
 Public API (loaded on first use, so importing the package is cheap and free of cycles):
 
-- ``cells``: ``G``, ``GravitySettings``, ``GravityCellModel``, ``GravityField``, ``SurfaceGravity``, ``gravity_field``, ``gravity_field_reference``, ``rotational_potential``, ``centrifugal_acceleration``, ``spin_vector``, ``surface_gravity``, ``bilinear_triangulation``, ``surface_summary``, ``write_surface_products``
-- ``harmonics``: ``MAX_DEGREE``, ``MGAL``, ``AnomalyMap``, ``HarmonicField``, ``anomaly_figure``, ``bouguer_anomaly``, ``evaluate_field``, ``evaluate_field_reference``, ``format_shadr``, ``homogeneous_field``, ``max_model_degree``, ``mesh_coefficients``, ``mesh_coefficients_reference``, ``mesh_volume``, ``normalisation``, ``packed_index``, ``radial_gravity``, ``read_shadr``, ``solid_harmonics_reference``, ``sphere_grid``, ``triangle_rule``, ``write_anomaly_csv``, ``write_shadr``
+- ``cells``: ``G``, ``GravitySettings``, ``GravityCellModel``, ``GravityField``, ``SurfaceGravity``, ``gravity_field``, ``rotational_potential``, ``centrifugal_acceleration``, ``spin_vector``, ``surface_gravity``, ``bilinear_triangulation``, ``surface_summary``, ``write_surface_products``
+- ``harmonics``: ``MAX_DEGREE``, ``MGAL``, ``AnomalyMap``, ``HarmonicField``, ``anomaly_figure``, ``bouguer_anomaly``, ``evaluate_field``, ``format_shadr``, ``homogeneous_field``, ``max_model_degree``, ``mesh_coefficients``, ``mesh_volume``, ``normalisation``, ``packed_index``, ``radial_gravity``, ``read_shadr``, ``sphere_grid``, ``triangle_rule``, ``write_anomaly_csv``, ``write_shadr``
 - ``polyhedron``: ``PolyhedronField``, ``polyhedron_field``, ``face_integrals``, ``polyhedron_volume``, ``prism_potential``
 """
 
@@ -19,7 +19,6 @@ _API = {
     "GravityField": "cells",
     "SurfaceGravity": "cells",
     "gravity_field": "cells",
-    "gravity_field_reference": "cells",
     "rotational_potential": "cells",
     "centrifugal_acceleration": "cells",
     "spin_vector": "cells",
@@ -34,18 +33,15 @@ _API = {
     "anomaly_figure": "harmonics",
     "bouguer_anomaly": "harmonics",
     "evaluate_field": "harmonics",
-    "evaluate_field_reference": "harmonics",
     "format_shadr": "harmonics",
     "homogeneous_field": "harmonics",
     "max_model_degree": "harmonics",
     "mesh_coefficients": "harmonics",
-    "mesh_coefficients_reference": "harmonics",
     "mesh_volume": "harmonics",
     "normalisation": "harmonics",
     "packed_index": "harmonics",
     "radial_gravity": "harmonics",
     "read_shadr": "harmonics",
-    "solid_harmonics_reference": "harmonics",
     "sphere_grid": "harmonics",
     "triangle_rule": "harmonics",
     "write_anomaly_csv": "harmonics",

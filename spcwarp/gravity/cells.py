@@ -48,7 +48,7 @@ import warp as wp
 
 from spcwarp.core.errors import SpcwarpError
 from spcwarp.core.runtime import init, resolve_device
-from spcwarp.gravity.polyhedron import G, face_integrals
+from spcwarp.gravity.polyhedron import G
 from spcwarp.kernels.gravity import cells as kern
 from spcwarp.shape import icq as shape_module
 from spcwarp.shape.icq import ShapeModel, unit_scale
@@ -60,7 +60,6 @@ __all__ = [
     "GravityField",
     "SurfaceGravity",
     "gravity_field",
-    "gravity_field_reference",
     "rotational_potential",
     "centrifugal_acceleration",
     "spin_vector",
@@ -309,97 +308,6 @@ def gravity_field(
 
 # ---------------------------------------------------------------------------------------------
 # float64 numpy reference of the same cell formula
-
-
-def _gauss_np(v, a, x0, y0, w, r):
-    """2 x 2 Gauss sums over sub-cells (broadcasting): (u (...), w (..., 3)); v (..., 4, 3), a (..., 3, 3)."""
-    u = 0.0
-    acc = 0.0
-    x0 = np.asarray(x0, dtype=np.float64)[..., None]
-    y0 = np.asarray(y0, dtype=np.float64)[..., None]
-    w = np.asarray(w, dtype=np.float64)[..., None]
-    for gx in _GAUSS:
-        for gy in _GAUSS:
-            x = x0 + w * gx
-            y = y0 + w * gy
-            p = v[..., 0, :] + v[..., 1, :] * x + v[..., 2, :] * y + v[..., 3, :] * (x * y) - r
-            da = a[..., 0, :] + a[..., 1, :] * x + a[..., 2, :] * y
-            inv = 1.0 / np.linalg.norm(p, axis=-1)
-            u = u + np.einsum("...k,...k->...", da, p) * inv
-            acc = acc + da * inv[..., None]
-    wt = 0.25 * w[..., 0] ** 2
-    return u * wt, acc * wt[..., None]
-
-
-def gravity_field_reference(
-    model: GravityCellModel | ShapeModel,
-    points: np.ndarray,
-    *,
-    density: float,
-    settings: GravitySettings = GravitySettings(),
-    max_pairs: int = 1_000_000,
-) -> GravityField:
-    """The same sum as :func:`gravity_field` (2 x 2 Gauss, same subdivision test) in float64 numpy.
-
-    Cell-level pairs are vectorised in chunks of ``max_pairs``; pairs that need subdivision are refined
-    breadth-first, all pieces of one level at once. Same parameters and result as :func:`gravity_field`.
-    """
-    cells = _as_model(model)
-    pts = _check_inputs(points, density)
-    R = pts - cells.origin
-    centre, size = cells.centre, cells.size
-    ang2 = settings.angle**2
-    u_sum = np.zeros(len(R))
-    w_sum = np.zeros((len(R), 3))
-    step = max(1, max_pairs // cells.n)
-    v, a = cells.v, cells.a
-    for s in range(0, len(R), step):
-        r = R[s : s + step, None, :]
-        dc = centre[None] - r
-        far = (size[None] ** 2 <= ang2 * np.einsum("pck,pck->pc", dc, dc)) | (settings.max_depth == 0)
-        u, w = _gauss_np(v[None], a[None], 0.0, 0.0, 1.0, r)
-        u_sum[s : s + step] += np.where(far, u, 0.0).sum(axis=1)
-        w_sum[s : s + step] += np.where(far[..., None], w, 0.0).sum(axis=1)
-        pi, ci = np.nonzero(~far)
-        pi = pi + s
-        # level-1 children of every near pair
-        ix = np.tile([0, 1, 0, 1], len(pi))
-        iy = np.tile([0, 0, 1, 1], len(pi))
-        pi, ci = np.repeat(pi, 4), np.repeat(ci, 4)
-        dep = 1
-        while len(pi):
-            wl = 0.5**dep
-            x0, y0 = ix * wl, iy * wl
-            vv, aa, rr = v[ci], a[ci], R[pi]
-
-            def at(x, y, vv=vv):
-                return vv[:, 0] + vv[:, 1] * x[:, None] + vv[:, 2] * y[:, None] + vv[:, 3] * (x * y)[:, None]
-
-            c00, c10, c01, c11 = at(x0, y0), at(x0 + wl, y0), at(x0, y0 + wl), at(x0 + wl, y0 + wl)
-            s2 = np.maximum(((c11 - c00) ** 2).sum(1), ((c10 - c01) ** 2).sum(1))
-            dc = 0.25 * (c00 + c10 + c01 + c11) - rr
-            near = s2 > ang2 * (dc**2).sum(1)
-            split = near & (dep < settings.max_depth)
-            leaf = ~near
-            u, w = _gauss_np(vv[leaf], aa[leaf], x0[leaf], y0[leaf], np.full(leaf.sum(), wl), rr[leaf])
-            np.add.at(u_sum, pi[leaf], u)
-            np.add.at(w_sum, pi[leaf], w)
-            flat = near & ~split  # deepest level and still close: two flat triangles, exactly
-            if flat.any():
-                r_ = rr[flat][:, None, :]
-                tri_a = np.stack([c00[flat], c00[flat]], 1) - r_
-                tri_b = np.stack([c01[flat], c11[flat]], 1) - r_
-                tri_c = np.stack([c11[flat], c10[flat]], 1) - r_
-                u, w = face_integrals(tri_a, tri_b, tri_c)
-                np.add.at(u_sum, pi[flat], u.sum(1))
-                np.add.at(w_sum, pi[flat], w.sum(1))
-            k = np.nonzero(split)[0]
-            pi, ci = np.repeat(pi[k], 4), np.repeat(ci[k], 4)
-            ix = np.repeat(2 * ix[k], 4) + np.tile([0, 1, 0, 1], len(k))
-            iy = np.repeat(2 * iy[k], 4) + np.tile([0, 0, 1, 1], len(k))
-            dep += 1
-    gr = G * density
-    return GravityField(-0.5 * gr * u_sum, -gr * w_sum)
 
 
 def bilinear_triangulation(model: GravityCellModel | ShapeModel, m: int) -> tuple[np.ndarray, np.ndarray]:

@@ -135,41 +135,6 @@ def _tables(degree: int) -> _Tables:
     return _Tables(sect, alpha, beta, grad_z, grad_p, grad_m)
 
 
-def solid_harmonics_reference(points: np.ndarray, degree: int) -> tuple[np.ndarray, np.ndarray]:
-    """Regular solid harmonics ``r^n Pbar_nm(sin phi) (cos m lambda, sin m lambda)`` (numpy float64).
-
-    Parameters
-    ----------
-    points : (p, 3) float, any length unit (dimensionless if scaled by the reference radius)
-    degree : int, highest degree N
-
-    Returns
-    -------
-    ec, es : (p, (N + 1)(N + 2) / 2) float64, packed by :func:`packed_index`
-    """
-    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    t = _tables(degree)
-    x, y, z = p[:, 0], p[:, 1], p[:, 2]
-    r2 = x * x + y * y + z * z
-    nc = n_coefficients(degree)
-    ec = np.zeros((p.shape[0], nc))
-    es = np.zeros((p.shape[0], nc))
-    sr, si = np.ones_like(x), np.zeros_like(x)
-    for m in range(degree + 1):
-        if m > 0:
-            sr, si = t.sect[m] * (sr * x - si * y), t.sect[m] * (sr * y + si * x)
-        k = packed_index(m, m)
-        ec[:, k], es[:, k] = sr, si
-        pr, pi, qr, qi = sr, si, 0.0, 0.0
-        for n in range(m + 1, degree + 1):
-            k = packed_index(n, m)
-            cr = t.alpha[k] * z * pr - t.beta[k] * r2 * qr
-            ci = t.alpha[k] * z * pi - t.beta[k] * r2 * qi
-            ec[:, k], es[:, k] = cr, ci
-            qr, qi, pr, pi = pr, pi, cr, ci
-    return ec, es
-
-
 # -- quadrature -----------------------------------------------------------------------------------
 def triangle_rule(degree: int) -> np.ndarray:
     """Collapsed Gauss-Jacobi rule on the triangle u, v >= 0, u + v <= 1, exact to polynomial ``degree``.
@@ -256,35 +221,6 @@ def _finish(
     s = _unpack(sum_s * scale, degree)
     s[:, 0] = 0.0
     return c, s
-
-
-def mesh_coefficients_reference(
-    shape: Any, degree: int, *, ref_radius: float, rule: str | int = "exact"
-) -> tuple[np.ndarray, np.ndarray]:
-    """Numpy float64 reference of :func:`mesh_coefficients` (same formula, no degree limit check).
-
-    ``rule`` is ``"exact"`` or a rule degree (no ``"auto"``).
-
-    Parameters and returns as :func:`mesh_coefficients`. Slow: for tests at small degree.
-    """
-    vertices, triangles = _mesh(shape)
-    if not (np.isfinite(ref_radius) and ref_radius > 0):
-        raise SpcwarpError(f"reference radius must be positive and finite, got {ref_radius}")
-    v = vertices / float(ref_radius)
-    a, b, c = (v[triangles[:, i]] for i in range(3))
-    det = np.einsum("ij,ij->i", a, np.cross(b, c))
-    rules = _rule_degrees(rule, degree)
-    if len(rules) != 1:
-        raise SpcwarpError("the reference takes a fixed rule ('exact' or a degree)")
-    rule = triangle_rule(rules[0])
-    nc = n_coefficients(degree)
-    sc, ss = np.zeros(nc), np.zeros(nc)
-    for u, w, wt in rule:
-        y = a + u * (b - a) + w * (c - a)
-        ec, es = solid_harmonics_reference(y, degree)
-        sc += (wt * det) @ ec
-        ss += (wt * det) @ es
-    return _finish(sc, ss, degree, float(det.sum() / 6.0))
 
 
 def _block_count(n_triangles: int, degree: int, is_cuda: bool) -> int:
@@ -554,56 +490,6 @@ def _points(points: np.ndarray) -> np.ndarray:
     if np.any(np.einsum("ij,ij->i", p, p) == 0):
         raise SpcwarpError("a harmonic field cannot be evaluated at the origin")
     return p
-
-
-def evaluate_field_reference(
-    field: HarmonicField, points: np.ndarray, *, degree: int | None = None
-) -> tuple[np.ndarray, np.ndarray]:
-    """Numpy float64 reference of :func:`evaluate_field` (same formula)."""
-    p = _points(points) / field.ref_radius
-    nmax, kc, ks, t = _field_arrays(field, degree)
-    x, y, z = p[:, 0], p[:, 1], p[:, 2]
-    inv_r2 = 1.0 / np.einsum("ij,ij->i", p, p)
-    top = nmax + 1
-    # irregular harmonics Ibar_nm, packed, up to degree nmax + 1
-    ir = np.zeros((p.shape[0], n_coefficients(top)))
-    ii = np.zeros_like(ir)
-    sr, si = np.sqrt(inv_r2), np.zeros_like(x)
-    for m in range(top + 1):
-        if m > 0:
-            f = t.sect[m] * inv_r2
-            sr, si = f * (sr * x - si * y), f * (sr * y + si * x)
-        k = packed_index(m, m)
-        ir[:, k], ii[:, k] = sr, si
-        pr, pi, qr, qi = sr, si, 0.0, 0.0
-        for n in range(m + 1, top + 1):
-            k = packed_index(n, m)
-            a = t.alpha[k] * z * inv_r2
-            b = t.beta[k] * inv_r2
-            cr, ci = a * pr - b * qr, a * pi - b * qi
-            ir[:, k], ii[:, k] = cr, ci
-            qr, qi, pr, pi = pr, pi, cr, ci
-    n, m = (a.astype(np.int64) for a in np.tril_indices(nmax + 1))
-    k = packed_index(n, m)
-    u = ir[:, k] @ kc + ii[:, k] @ ks
-    # gradient by the ladder relations
-    kz = packed_index(n + 1, m)
-    gz = -(ir[:, kz] @ (t.grad_z[k] * kc) + ii[:, kz] @ (t.grad_z[k] * ks))
-    kp = packed_index(n + 1, m + 1)
-    dpr, dpi = -ir[:, kp] * t.grad_p[k], -ii[:, kp] * t.grad_p[k]
-    zero_m = m == 0
-    w = np.where(zero_m, 1.0, 0.5)
-    gx = (dpr * kc + dpi * ks) @ w
-    gy = (dpi * kc - dpr * ks) @ w
-    pos = m >= 1
-    km = packed_index(n[pos] + 1, m[pos] - 1)
-    dmr, dmi = ir[:, km] * t.grad_m[k[pos]], ii[:, km] * t.grad_m[k[pos]]
-    gx += 0.5 * (dmr @ kc[pos] + dmi @ ks[pos])
-    gy -= 0.5 * (dmi @ kc[pos] - dmr @ ks[pos])
-    r = field.ref_radius
-    potential = -field.gm / r * u
-    acceleration = field.gm / r**2 * np.stack([gx, gy, gz], axis=1)
-    return potential, acceleration
 
 
 def evaluate_field(
@@ -956,18 +842,15 @@ __all__ = [
     "anomaly_figure",
     "bouguer_anomaly",
     "evaluate_field",
-    "evaluate_field_reference",
     "format_shadr",
     "homogeneous_field",
     "max_model_degree",
     "mesh_coefficients",
-    "mesh_coefficients_reference",
     "mesh_volume",
     "normalisation",
     "packed_index",
     "radial_gravity",
     "read_shadr",
-    "solid_harmonics_reference",
     "sphere_grid",
     "triangle_rule",
     "write_anomaly_csv",

@@ -2,11 +2,11 @@
 
 Public API (loaded on first use, so importing the package is cheap and free of cycles):
 
-- ``extract``: ``FLAG_OUT_OF_FRAME``, ``FLAG_HIDDEN``, ``FLAG_SHADOWED``, ``FLAG_UNLIT``, ``FLAG_UNSEEN``, ``FLAG_SATURATED``, ``FLAG_NAMES``, ``SelectionSettings``, ``ImageSelection``, ``select_images``, ``accepted_indices``, ``ExtractionSettings``, ``ImageStack``, ``Extraction``, ``footprint_geometry``, ``extract_many``, ``extract_reference``, ``predict_brightness_reference``, ``predict_brightness``
+- ``extract``: ``FLAG_OUT_OF_FRAME``, ``FLAG_HIDDEN``, ``FLAG_SHADOWED``, ``FLAG_UNLIT``, ``FLAG_UNSEEN``, ``FLAG_SATURATED``, ``FLAG_NAMES``, ``SelectionSettings``, ``ImageSelection``, ``select_images``, ``accepted_indices``, ``ExtractionSettings``, ``ImageStack``, ``Extraction``, ``footprint_geometry``, ``extract_many``, ``predict_brightness``
 - ``grid``: ``FORMAT_NAME``, ``FORMAT_VERSION``, ``LMap``, ``shape_triangles``, ``ShapeBVH``, ``vertex_normals``, ``closest_surface_point``, ``surface_normal``, ``map_axes``, ``cast_heights``, ``create_lmap``, ``heightfield_triangles``, ``MapSurface``
-- ``integrate``: ``METHODS``, ``IntegrationResult``, ``integrate_heights``, ``assemble_system``, ``solve_direct``
+- ``integrate``: ``METHODS``, ``IntegrationResult``, ``integrate_heights``
 - ``mapping``: ``MappingSettings``, ``IterationRecord``, ``History``, ``smooth_mesh``, ``constraint_weight_map``, ``constraint_heights``, ``build_lmaps``, ``build_lmap``, ``build_lmap_from_campaign``
-- ``slopes``: ``FLAG_FEW_SAMPLES``, ``FLAG_ILL_CONDITIONED``, ``FLAG_NOT_CONVERGED``, ``SlopeSolution``, ``PhotometrySolution``, ``solve_slopes_albedo``, ``estimate_gain_background``, ``normalize_albedo``, ``solve_photometry``, ``sample_pass_bytes``, ``solve_slopes_albedo_reference``
+- ``slopes``: ``FLAG_FEW_SAMPLES``, ``FLAG_ILL_CONDITIONED``, ``FLAG_NOT_CONVERGED``, ``SlopeSolution``, ``PhotometrySolution``, ``solve_slopes_albedo``, ``estimate_gain_background``, ``normalize_albedo``, ``solve_photometry``, ``sample_pass_bytes``
 - ``truth``: ``TruthBVH``, ``TruthMap``, ``truth_subsamples``, ``truth_for_lmap``, ``Score``, ``score_arrays``, ``score_lmap``
 """
 
@@ -32,8 +32,6 @@ _API = {
     "Extraction": "extract",
     "footprint_geometry": "extract",
     "extract_many": "extract",
-    "extract_reference": "extract",
-    "predict_brightness_reference": "extract",
     "predict_brightness": "extract",
     "FORMAT_NAME": "grid",
     "FORMAT_VERSION": "grid",
@@ -51,8 +49,6 @@ _API = {
     "METHODS": "integrate",
     "IntegrationResult": "integrate",
     "integrate_heights": "integrate",
-    "assemble_system": "integrate",
-    "solve_direct": "integrate",
     "MappingSettings": "mapping",
     "IterationRecord": "mapping",
     "History": "mapping",
@@ -72,7 +68,6 @@ _API = {
     "normalize_albedo": "slopes",
     "solve_photometry": "slopes",
     "sample_pass_bytes": "slopes",
-    "solve_slopes_albedo_reference": "slopes",
     "TruthBVH": "truth",
     "TruthMap": "truth",
     "truth_subsamples": "truth",

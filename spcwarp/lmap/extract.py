@@ -41,7 +41,7 @@ import numpy as np
 import warp as wp
 
 from spcwarp.core.errors import SpcwarpError
-from spcwarp.core.photometry import model_id, reflectance_reference
+from spcwarp.core.photometry import model_id
 from spcwarp.core.runtime import init
 from spcwarp.kernels.lmap import extract as kext
 from spcwarp.lmap.grid import LMap, MapSurface, ShapeBVH
@@ -598,129 +598,6 @@ def extract(
 
 
 # -- references and predictions ---------------------------------------------------------------
-def _bilinear_reference(image: np.ndarray, s: np.ndarray, l: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    h, w = image.shape
-    fx, fy = s - 0.5, l - 0.5
-    x0, y0 = np.floor(fx).astype(np.int64), np.floor(fy).astype(np.int64)
-    wx, wy = fx - x0, fy - y0
-    xa, xb = np.clip(x0, 0, w - 1), np.clip(x0 + 1, 0, w - 1)
-    ya, yb = np.clip(y0, 0, h - 1), np.clip(y0 + 1, 0, h - 1)
-    v00, v01, v10, v11 = image[ya, xa], image[ya, xb], image[yb, xa], image[yb, xb]
-    v = (1 - wy) * ((1 - wx) * v00 + wx * v01) + wy * ((1 - wx) * v10 + wx * v11)
-    return v, np.maximum(np.maximum(v00, v01), np.maximum(v10, v11))
-
-
-def extract_reference(
-    lmap: LMap,
-    images: Sequence[Any],
-    indices: Sequence[int] | None = None,
-    *,
-    settings: ExtractionSettings | None = None,
-) -> Extraction:
-    """Float64 numpy reference of :func:`extract` without the visibility and shadow rays.
-
-    Same footprint sampling, frame / cos i / cos e / saturation masks and noise model; the
-    ``FLAG_HIDDEN`` and ``FLAG_SHADOWED`` bits are never set. For tests of the kernel.
-
-    Parameters
-    ----------
-    lmap : LMap
-    images : ``(image, meta)`` pairs
-    indices : image indices (default all)
-    settings : ExtractionSettings, optional
-
-    Returns
-    -------
-    Extraction (float64 arrays where the kernel gives float32)
-    """
-    cfg = settings or ExtractionSettings()
-    pairs = list(images)
-    ix = list(range(len(pairs))) if indices is None else list(indices)
-    n, s = lmap.size, lmap.scale
-    x1, x2 = lmap.coordinates()
-    t1, t2 = lmap.finite_difference_slopes()
-    nrm = lmap.u3 - t1[..., None] * lmap.u1 - t2[..., None] * lmap.u2
-    nrm /= np.linalg.norm(nrm, axis=-1, keepdims=True)
-    P = lmap.local_points()
-    out = {k: [] for k in ("b", "sg", "v", "f", "vw", "ph", "gsd", "ns")}
-    from scipy.interpolate import RegularGridInterpolator
-
-    grid = np.arange(n, dtype=np.float64)
-    interp = RegularGridInterpolator((grid, grid), lmap.heights)
-    for k in ix:
-        img, meta = pairs[k]
-        img = np.asarray(img, np.float64)
-        cam = meta.camera
-        step, area, gsd = footprint_geometry(lmap, cam)
-        nsub = _subsamples(step, cfg)
-        W = cam.position - lmap.center
-        to_cam = W - P
-        dist = np.linalg.norm(to_cam, axis=-1, keepdims=True)
-        e = to_cam / dist
-        sun = meta.sun_direction / np.linalg.norm(meta.sun_direction)
-        mu0 = nrm @ sun
-        mu = np.sum(nrm * e, axis=-1)
-        flags = np.zeros((n, n), np.uint8)
-        flags |= np.where(mu0 <= 0, FLAG_UNLIT, 0).astype(np.uint8)
-        flags |= np.where(mu <= 0, FLAG_UNSEEN, 0).astype(np.uint8)
-        acc = np.zeros((n, n))
-        peak = np.zeros((n, n))
-        inside = np.ones((n, n), bool)
-        rows, cols = np.meshgrid(grid, grid, indexing="ij")
-        for a in range(nsub):
-            for b in range(nsub):
-                du = (a + 0.5) / nsub - 0.5
-                dv = (b + 0.5) / nsub - 0.5
-                if nsub > 1:
-                    hs = interp(np.stack([np.clip(rows + dv, 0, n - 1), np.clip(cols + du, 0, n - 1)], -1))
-                else:
-                    hs = lmap.heights
-                ps = (
-                    (x1 + du * s)[..., None] * lmap.u1
-                    + (x2 + dv * s)[..., None] * lmap.u2
-                    + hs[..., None] * lmap.u3
-                )
-                pix = cam.project(ps.reshape(-1, 3) + lmap.center).reshape(n, n, 3)
-                ok = (
-                    np.isfinite(pix[..., 0])
-                    & (pix[..., 0] >= 0)
-                    & (pix[..., 1] >= 0)
-                    & (pix[..., 0] < cam.width)
-                    & (pix[..., 1] < cam.height)
-                )
-                inside &= ok
-                val, pk = _bilinear_reference(img, np.nan_to_num(pix[..., 0]), np.nan_to_num(pix[..., 1]))
-                acc += np.where(ok, val, 0.0)
-                peak = np.maximum(peak, np.where(ok, pk, 0.0))
-        acc = np.where(inside, acc / nsub**2, 0.0)
-        rv, ie, qv, mx = _noise_params(getattr(meta, "sensor", None))
-        flags |= np.where(~inside, FLAG_OUT_OF_FRAME, 0).astype(np.uint8)
-        flags |= np.where(inside & (peak >= mx), FLAG_SATURATED, 0).astype(np.uint8)
-        scale = 1.0 / math.sqrt(max(1.0, area)) if nsub > 1 else 1.0
-        out["b"].append(acc)
-        out["sg"].append(np.sqrt(rv + np.maximum(acc, 0) * ie + qv) * scale)
-        out["f"].append(flags)
-        out["v"].append((flags == 0).astype(np.uint8))
-        out["vw"].append(e @ lmap.axes.T)
-        out["ph"].append(np.arccos(np.clip(e @ sun, -1, 1)))
-        out["gsd"].append(gsd)
-        out["ns"].append(nsub)
-    metas = [pairs[k][1] for k in ix]
-    return Extraction(
-        image_indices=np.array(ix, np.int64),
-        brightness=np.array(out["b"]).reshape(len(ix), n, n),
-        sigma=np.array(out["sg"]).reshape(len(ix), n, n),
-        valid=np.array(out["v"], np.uint8).reshape(len(ix), n, n),
-        flags=np.array(out["f"], np.uint8).reshape(len(ix), n, n),
-        sun=np.array(
-            [lmap.axes @ (m.sun_direction / np.linalg.norm(m.sun_direction)) for m in metas]
-        ).reshape(len(ix), 3),
-        view=np.array(out["vw"]).reshape(len(ix), n, n, 3),
-        phase=np.array(out["ph"]).reshape(len(ix), n, n),
-        gsd=np.array(out["gsd"], np.float64),
-        subsamples=np.array(out["ns"], np.int32),
-        models=np.array([model_id(getattr(m, "photometric_model", "gaskell")) for m in metas], np.int32),
-    )
 
 
 def _map_slopes(lmap: LMap, slopes: np.ndarray | None) -> np.ndarray:
@@ -744,30 +621,6 @@ def _predict_args(extraction: Extraction, gain: Any, background: Any, model: str
     else:
         models = np.full(k, model_id(model) if isinstance(model, str) else int(model), np.int32)
     return gain, background, models
-
-
-def predict_brightness_reference(
-    lmap: LMap,
-    extraction: Extraction,
-    gain: Any,
-    background: Any,
-    *,
-    model: str | int | None = None,
-    slopes: np.ndarray | None = None,
-) -> np.ndarray:
-    """Float64 numpy version of :func:`predict_brightness` (same arguments), for tests."""
-    gain, background, models = _predict_args(extraction, gain, background, model)
-    t1, t2 = _map_slopes(lmap, slopes)
-    norm = np.sqrt(1 + t1**2 + t2**2)
-    out = np.zeros(extraction.brightness.shape)
-    for k in range(extraction.n_images):
-        s = np.asarray(extraction.sun[k], np.float64)
-        e = np.asarray(extraction.view[k], np.float64)
-        mu0 = (s[2] - s[0] * t1 - s[1] * t2) / norm
-        mu = (e[..., 2] - e[..., 0] * t1 - e[..., 1] * t2) / norm
-        r = reflectance_reference(int(models[k]), mu0, mu, np.asarray(extraction.phase[k], np.float64))
-        out[k] = gain[k] * lmap.albedo * r + background[k]
-    return out
 
 
 def predict_brightness(

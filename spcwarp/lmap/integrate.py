@@ -46,8 +46,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 import warp as wp
 
 from spcwarp.core.errors import SpcwarpError
@@ -363,91 +361,3 @@ def integrate_heights(
         if not had_m:
             heights = heights[0]
     return IntegrationResult(heights, sweeps, cycles, hist, converged)
-
-
-def assemble_system(
-    slopes: np.ndarray, *, scale: float, h_c=None, w_c=0.0
-) -> tuple[sp.csr_matrix, np.ndarray]:
-    """Eq. 5 of one map as the sparse linear system A h = b (float64 numpy/scipy reference).
-
-    Parameters
-    ----------
-    slopes : (N, N, 2) float, (t1, t2), element ``[j + Q, i + Q]``
-    scale : float, metres per pixel
-    h_c : None, float or (N, N) float, metres
-    w_c : float or (N, N) float, >= 0
-
-    Returns
-    -------
-    A : (N*N, N*N) scipy.sparse.csr_matrix, row/column index ``row * N + col``
-    b : (N*N,) float64, metres
-    """
-    t = np.asarray(slopes, dtype=np.float64)
-    if t.ndim != 3 or t.shape[-1] != 2:
-        raise SpcwarpError(f"slopes: expected shape (N, N, 2), got {t.shape}")
-    nr, nc = t.shape[:2]
-    w = np.broadcast_to(np.asarray(w_c, dtype=np.float64), (nr, nc))
-    hc = np.broadcast_to(np.asarray(0.0 if h_c is None else h_c, dtype=np.float64), (nr, nc))
-    idx = np.arange(nr * nc).reshape(nr, nc)
-    diag = w.copy()
-    b = w * hc
-    rows, cols = [], []
-    # neighbour (dr, dc) and offset d = (dc * s, dr * s); the slope component along d
-    for dr, dc, comp in ((0, 1, 0), (0, -1, 0), (1, 0, 1), (-1, 0, 1)):
-        rs = slice(max(0, -dr), nr - max(0, dr))
-        cs = slice(max(0, -dc), nc - max(0, dc))
-        rq = slice(max(0, dr), nr - max(0, -dr))
-        cq = slice(max(0, dc), nc - max(0, -dc))
-        diag[rs, cs] += 1.0
-        d = scale * (dc if comp == 0 else dr)
-        b[rs, cs] -= d * 0.5 * (t[rs, cs, comp] + t[rq, cq, comp])
-        rows.append(idx[rs, cs].ravel())
-        cols.append(idx[rq, cq].ravel())
-    rows = np.concatenate(rows)
-    cols = np.concatenate(cols)
-    n = nr * nc
-    a = sp.coo_matrix((-np.ones(rows.size), (rows, cols)), shape=(n, n)) + sp.diags(diag.ravel())
-    return a.tocsr(), b.ravel()
-
-
-def solve_direct(slopes: np.ndarray, *, scale, h_c=None, w_c=0.0, h0=None) -> np.ndarray:
-    """Direct sparse solve (``scipy.sparse.linalg.spsolve``) of Eq. 5 for one map or many.
-
-    Where w_c = 0 over a whole map, one pixel is pinned and the solution then shifted so that its
-    mean equals the mean of ``h0`` (0 when not given), as :func:`integrate_heights` does.
-
-    Parameters
-    ----------
-    slopes : (N, N, 2) or (M, N, N, 2) float
-    scale : float or (M,) float, metres per pixel
-    h_c, w_c, h0 : as in :func:`integrate_heights` (numpy or scalars)
-
-    Returns
-    -------
-    (N, N) or (M, N, N) float64 heights, metres
-    """
-    t = np.asarray(slopes, dtype=np.float64)
-    one = t.ndim == 3
-    if one:
-        t = t[None]
-    m, nr, nc = t.shape[:3]
-    sc = np.broadcast_to(np.asarray(scale, dtype=np.float64), (m,))
-    w = np.broadcast_to(np.asarray(w_c, dtype=np.float64), (m, nr, nc))
-    hc = np.broadcast_to(np.asarray(0.0 if h_c is None else h_c, dtype=np.float64), (m, nr, nc))
-    h0a = np.broadcast_to(np.asarray(0.0 if h0 is None else h0, dtype=np.float64), (m, nr, nc))
-    out = np.empty((m, nr, nc))
-    for k in range(m):
-        a, b = assemble_system(t[k], scale=float(sc[k]), h_c=hc[k], w_c=w[k])
-        singular = not np.any(w[k] > 0)
-        if singular:
-            a = a.tolil()
-            a[0, :] = 0.0
-            a[0, 0] = 1.0
-            a = a.tocsr()
-            b = b.copy()
-            b[0] = 0.0
-        h = spla.spsolve(a.tocsc(), b).reshape(nr, nc)
-        if singular:
-            h += h0a[k].mean() - h.mean()
-        out[k] = h
-    return out[0] if one else out

@@ -2,8 +2,8 @@
 
 Public API (loaded on first use, so importing the package is cheap and free of cycles):
 
-- ``icq``: ``UNITS``, ``unit_scale``, ``label``, ``cube_points_int``, ``cube_points``, ``distinct_index``, ``quad_labels``, ``ShapeModel``, ``icq_directions``, ``DEFAULT_SEAM_RTOL``, ``SeamReport``, ``seam_report``, ``read_icq``, ``write_icq``, ``grid_neighbours``, ``vertex_normals``, ``densify``, ``MESH_SUFFIXES``, ``is_mesh_path``, ``read_mesh``, ``check_closed``, ``write_mesh``, ``ImportReport``, ``import_mesh``, ``import_mesh_reference``, ``recover_icq``
-- ``properties``: ``Properties``, ``properties_from_sums``, ``triangle_sums``, ``mesh_properties``, ``cell_geometry_reference``, ``properties_reference``, ``property_sums``, ``cell_geometry``
+- ``icq``: ``UNITS``, ``unit_scale``, ``label``, ``cube_points_int``, ``cube_points``, ``distinct_index``, ``quad_labels``, ``ShapeModel``, ``icq_directions``, ``DEFAULT_SEAM_RTOL``, ``SeamReport``, ``seam_report``, ``read_icq``, ``write_icq``, ``grid_neighbours``, ``vertex_normals``, ``densify``, ``MESH_SUFFIXES``, ``is_mesh_path``, ``read_mesh``, ``check_closed``, ``write_mesh``, ``ImportReport``, ``import_mesh``, ``recover_icq``
+- ``properties``: ``Properties``, ``properties_from_sums``, ``triangle_sums``, ``mesh_properties``, ``property_sums``, ``cell_geometry``
 """
 
 from __future__ import annotations
@@ -36,14 +36,11 @@ _API = {
     "write_mesh": "icq",
     "ImportReport": "icq",
     "import_mesh": "icq",
-    "import_mesh_reference": "icq",
     "recover_icq": "icq",
     "Properties": "properties",
     "properties_from_sums": "properties",
     "triangle_sums": "properties",
     "mesh_properties": "properties",
-    "cell_geometry_reference": "properties",
-    "properties_reference": "properties",
     "property_sums": "properties",
     "cell_geometry": "properties",
 }

@@ -790,43 +790,6 @@ def import_mesh(
     return _import_finish(q, r_out, r_in, dirs, index, center, unit, 1e-5 * scale, return_report)
 
 
-def import_mesh_reference(
-    mesh, q: int, *, unit: str, center=None, return_report: bool = False
-) -> ShapeModel | tuple[ShapeModel, ImportReport]:
-    """Float64 numpy reference of :func:`import_mesh`: every ray against every triangle (Moller-Trumbore).
-
-    Same arguments and result; cost O(rays x triangles), so meant for small q and small meshes.
-    """
-    unit_scale(unit)
-    q, rel, faces, center, dirs, index = _import_setup(mesh, q, center)
-    a = rel[faces[:, 0]]
-    e1 = rel[faces[:, 1]] - a
-    e2 = rel[faces[:, 2]] - a
-    n = dirs.shape[0]
-    r_out = np.full(n, -1.0)
-    r_in = np.full(n, -1.0)
-    chunk = max(1, 4_000_000 // max(1, faces.shape[0]))
-    eps = 1e-12
-    for s in range(0, n, chunk):
-        d = dirs[s : s + chunk]  # (m, 3)
-        p = np.cross(d[:, None, :], e2[None])  # (m, T, 3)
-        det = np.einsum("tk,mtk->mt", e1, p)
-        ok = np.abs(det) > 1e-300
-        inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
-        tv = -a  # origin - a
-        u = np.einsum("tk,mtk->mt", tv, p) * inv
-        qv = np.cross(tv, e1)  # (T, 3)
-        v = np.einsum("mk,tk->mt", d, qv) * inv
-        t = np.einsum("tk,tk->t", e2, qv)[None, :] * inv
-        hit = ok & (u >= -eps) & (v >= -eps) & (u + v <= 1 + eps) & (t > 0)
-        tt = np.where(hit, t, -1.0)
-        r_out[s : s + chunk] = tt.max(axis=1)
-        r_in[s : s + chunk] = np.where(hit, t, np.inf).min(axis=1)
-    r_in[~np.isfinite(r_in)] = -1.0
-    scale = float(np.linalg.norm(rel, axis=1).max())
-    return _import_finish(q, r_out, r_in, dirs, index, center, unit, 1e-5 * scale, return_report)
-
-
 # ---------------------------------------------------------------------------------------------
 # Exact recovery of an ICQ model written as a triangle mesh
 # ---------------------------------------------------------------------------------------------

@@ -166,33 +166,6 @@ def mesh_properties(vertices: np.ndarray, triangles: np.ndarray, *, unit: str = 
     return properties_from_sums(triangle_sums(vertices, triangles), unit=unit)
 
 
-def cell_geometry_reference(model: ShapeModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Float64 numpy per-cell area vectors (Eq. 13), solid angles (Eq. 14) and mean corners.
-
-    Returns
-    -------
-    area_vectors : (6 q^2, 3) float64, unit^2, outward, cells in ``quads()`` order
-    solid_angles : (6 q^2,) float64, steradians (negative where the radius crosses the surface again)
-    centers : (6 q^2, 3) float64, Vbar, unit
-    """
-    verts, _ = model.distinct_vertices()
-    p = verts[model.quads()]
-    da = 0.5 * np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 1])
-    vbar = p.mean(axis=1)
-    r = np.linalg.norm(vbar, axis=1)
-    om = np.where(r > 0, np.einsum("ij,ij->i", vbar, da) / np.where(r > 0, r, 1.0) ** 3, 0.0)
-    return da, om, vbar
-
-
-def properties_reference(model: ShapeModel) -> Properties:
-    """Float64 numpy reference of :func:`properties` (same formula, no Warp)."""
-    verts, _ = model.distinct_vertices()
-    sums = triangle_sums(verts, model.triangles())
-    da, _, vbar = cell_geometry_reference(model)
-    cell = [np.linalg.norm(da, axis=1).sum(), np.einsum("ij,ij->i", vbar, da).sum() / 3.0]
-    return properties_from_sums(np.concatenate([sums, cell]), unit=model.unit)
-
-
 def _device_inputs(model: ShapeModel, device: str):
     import warp as wp
 

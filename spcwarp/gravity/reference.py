@@ -1,0 +1,239 @@
+"""Float64 numpy references of the gravity stage: the cell-model field (Eq. 15-17) and the spherical-harmonic coefficients and field.
+
+The production code never calls these; tests check the Warp kernels against them and benchmarks time them as baselines.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from spcwarp.core.errors import SpcwarpError
+from spcwarp.gravity.cells import (
+    _GAUSS,
+    GravityCellModel,
+    GravityField,
+    GravitySettings,
+    _as_model,
+    _check_inputs,
+)
+from spcwarp.gravity.harmonics import (
+    HarmonicField,
+    _field_arrays,
+    _finish,
+    _mesh,
+    _points,
+    _rule_degrees,
+    _tables,
+    n_coefficients,
+    packed_index,
+    triangle_rule,
+)
+from spcwarp.gravity.polyhedron import G, face_integrals
+from spcwarp.shape.icq import ShapeModel
+
+
+def _gauss_np(v, a, x0, y0, w, r):
+    """2 x 2 Gauss sums over sub-cells (broadcasting): (u (...), w (..., 3)); v (..., 4, 3), a (..., 3, 3)."""
+    u = 0.0
+    acc = 0.0
+    x0 = np.asarray(x0, dtype=np.float64)[..., None]
+    y0 = np.asarray(y0, dtype=np.float64)[..., None]
+    w = np.asarray(w, dtype=np.float64)[..., None]
+    for gx in _GAUSS:
+        for gy in _GAUSS:
+            x = x0 + w * gx
+            y = y0 + w * gy
+            p = v[..., 0, :] + v[..., 1, :] * x + v[..., 2, :] * y + v[..., 3, :] * (x * y) - r
+            da = a[..., 0, :] + a[..., 1, :] * x + a[..., 2, :] * y
+            inv = 1.0 / np.linalg.norm(p, axis=-1)
+            u = u + np.einsum("...k,...k->...", da, p) * inv
+            acc = acc + da * inv[..., None]
+    wt = 0.25 * w[..., 0] ** 2
+    return u * wt, acc * wt[..., None]
+
+
+def gravity_field_reference(
+    model: GravityCellModel | ShapeModel,
+    points: np.ndarray,
+    *,
+    density: float,
+    settings: GravitySettings = GravitySettings(),
+    max_pairs: int = 1_000_000,
+) -> GravityField:
+    """The same sum as :func:`gravity_field` (2 x 2 Gauss, same subdivision test) in float64 numpy.
+
+    Cell-level pairs are vectorised in chunks of ``max_pairs``; pairs that need subdivision are refined
+    breadth-first, all pieces of one level at once. Same parameters and result as :func:`gravity_field`.
+    """
+    cells = _as_model(model)
+    pts = _check_inputs(points, density)
+    R = pts - cells.origin
+    centre, size = cells.centre, cells.size
+    ang2 = settings.angle**2
+    u_sum = np.zeros(len(R))
+    w_sum = np.zeros((len(R), 3))
+    step = max(1, max_pairs // cells.n)
+    v, a = cells.v, cells.a
+    for s in range(0, len(R), step):
+        r = R[s : s + step, None, :]
+        dc = centre[None] - r
+        far = (size[None] ** 2 <= ang2 * np.einsum("pck,pck->pc", dc, dc)) | (settings.max_depth == 0)
+        u, w = _gauss_np(v[None], a[None], 0.0, 0.0, 1.0, r)
+        u_sum[s : s + step] += np.where(far, u, 0.0).sum(axis=1)
+        w_sum[s : s + step] += np.where(far[..., None], w, 0.0).sum(axis=1)
+        pi, ci = np.nonzero(~far)
+        pi = pi + s
+        # level-1 children of every near pair
+        ix = np.tile([0, 1, 0, 1], len(pi))
+        iy = np.tile([0, 0, 1, 1], len(pi))
+        pi, ci = np.repeat(pi, 4), np.repeat(ci, 4)
+        dep = 1
+        while len(pi):
+            wl = 0.5**dep
+            x0, y0 = ix * wl, iy * wl
+            vv, aa, rr = v[ci], a[ci], R[pi]
+
+            def at(x, y, vv=vv):
+                return vv[:, 0] + vv[:, 1] * x[:, None] + vv[:, 2] * y[:, None] + vv[:, 3] * (x * y)[:, None]
+
+            c00, c10, c01, c11 = at(x0, y0), at(x0 + wl, y0), at(x0, y0 + wl), at(x0 + wl, y0 + wl)
+            s2 = np.maximum(((c11 - c00) ** 2).sum(1), ((c10 - c01) ** 2).sum(1))
+            dc = 0.25 * (c00 + c10 + c01 + c11) - rr
+            near = s2 > ang2 * (dc**2).sum(1)
+            split = near & (dep < settings.max_depth)
+            leaf = ~near
+            u, w = _gauss_np(vv[leaf], aa[leaf], x0[leaf], y0[leaf], np.full(leaf.sum(), wl), rr[leaf])
+            np.add.at(u_sum, pi[leaf], u)
+            np.add.at(w_sum, pi[leaf], w)
+            flat = near & ~split  # deepest level and still close: two flat triangles, exactly
+            if flat.any():
+                r_ = rr[flat][:, None, :]
+                tri_a = np.stack([c00[flat], c00[flat]], 1) - r_
+                tri_b = np.stack([c01[flat], c11[flat]], 1) - r_
+                tri_c = np.stack([c11[flat], c10[flat]], 1) - r_
+                u, w = face_integrals(tri_a, tri_b, tri_c)
+                np.add.at(u_sum, pi[flat], u.sum(1))
+                np.add.at(w_sum, pi[flat], w.sum(1))
+            k = np.nonzero(split)[0]
+            pi, ci = np.repeat(pi[k], 4), np.repeat(ci[k], 4)
+            ix = np.repeat(2 * ix[k], 4) + np.tile([0, 1, 0, 1], len(k))
+            iy = np.repeat(2 * iy[k], 4) + np.tile([0, 0, 1, 1], len(k))
+            dep += 1
+    gr = G * density
+    return GravityField(-0.5 * gr * u_sum, -gr * w_sum)
+
+
+def solid_harmonics_reference(points: np.ndarray, degree: int) -> tuple[np.ndarray, np.ndarray]:
+    """Regular solid harmonics ``r^n Pbar_nm(sin phi) (cos m lambda, sin m lambda)`` (numpy float64).
+
+    Parameters
+    ----------
+    points : (p, 3) float, any length unit (dimensionless if scaled by the reference radius)
+    degree : int, highest degree N
+
+    Returns
+    -------
+    ec, es : (p, (N + 1)(N + 2) / 2) float64, packed by :func:`packed_index`
+    """
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    t = _tables(degree)
+    x, y, z = p[:, 0], p[:, 1], p[:, 2]
+    r2 = x * x + y * y + z * z
+    nc = n_coefficients(degree)
+    ec = np.zeros((p.shape[0], nc))
+    es = np.zeros((p.shape[0], nc))
+    sr, si = np.ones_like(x), np.zeros_like(x)
+    for m in range(degree + 1):
+        if m > 0:
+            sr, si = t.sect[m] * (sr * x - si * y), t.sect[m] * (sr * y + si * x)
+        k = packed_index(m, m)
+        ec[:, k], es[:, k] = sr, si
+        pr, pi, qr, qi = sr, si, 0.0, 0.0
+        for n in range(m + 1, degree + 1):
+            k = packed_index(n, m)
+            cr = t.alpha[k] * z * pr - t.beta[k] * r2 * qr
+            ci = t.alpha[k] * z * pi - t.beta[k] * r2 * qi
+            ec[:, k], es[:, k] = cr, ci
+            qr, qi, pr, pi = pr, pi, cr, ci
+    return ec, es
+
+
+def mesh_coefficients_reference(
+    shape: Any, degree: int, *, ref_radius: float, rule: str | int = "exact"
+) -> tuple[np.ndarray, np.ndarray]:
+    """Numpy float64 reference of :func:`mesh_coefficients` (same formula, no degree limit check).
+
+    ``rule`` is ``"exact"`` or a rule degree (no ``"auto"``).
+
+    Parameters and returns as :func:`mesh_coefficients`. Slow: for tests at small degree.
+    """
+    vertices, triangles = _mesh(shape)
+    if not (np.isfinite(ref_radius) and ref_radius > 0):
+        raise SpcwarpError(f"reference radius must be positive and finite, got {ref_radius}")
+    v = vertices / float(ref_radius)
+    a, b, c = (v[triangles[:, i]] for i in range(3))
+    det = np.einsum("ij,ij->i", a, np.cross(b, c))
+    rules = _rule_degrees(rule, degree)
+    if len(rules) != 1:
+        raise SpcwarpError("the reference takes a fixed rule ('exact' or a degree)")
+    rule = triangle_rule(rules[0])
+    nc = n_coefficients(degree)
+    sc, ss = np.zeros(nc), np.zeros(nc)
+    for u, w, wt in rule:
+        y = a + u * (b - a) + w * (c - a)
+        ec, es = solid_harmonics_reference(y, degree)
+        sc += (wt * det) @ ec
+        ss += (wt * det) @ es
+    return _finish(sc, ss, degree, float(det.sum() / 6.0))
+
+
+def evaluate_field_reference(
+    field: HarmonicField, points: np.ndarray, *, degree: int | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Numpy float64 reference of :func:`evaluate_field` (same formula)."""
+    p = _points(points) / field.ref_radius
+    nmax, kc, ks, t = _field_arrays(field, degree)
+    x, y, z = p[:, 0], p[:, 1], p[:, 2]
+    inv_r2 = 1.0 / np.einsum("ij,ij->i", p, p)
+    top = nmax + 1
+    # irregular harmonics Ibar_nm, packed, up to degree nmax + 1
+    ir = np.zeros((p.shape[0], n_coefficients(top)))
+    ii = np.zeros_like(ir)
+    sr, si = np.sqrt(inv_r2), np.zeros_like(x)
+    for m in range(top + 1):
+        if m > 0:
+            f = t.sect[m] * inv_r2
+            sr, si = f * (sr * x - si * y), f * (sr * y + si * x)
+        k = packed_index(m, m)
+        ir[:, k], ii[:, k] = sr, si
+        pr, pi, qr, qi = sr, si, 0.0, 0.0
+        for n in range(m + 1, top + 1):
+            k = packed_index(n, m)
+            a = t.alpha[k] * z * inv_r2
+            b = t.beta[k] * inv_r2
+            cr, ci = a * pr - b * qr, a * pi - b * qi
+            ir[:, k], ii[:, k] = cr, ci
+            qr, qi, pr, pi = pr, pi, cr, ci
+    n, m = (a.astype(np.int64) for a in np.tril_indices(nmax + 1))
+    k = packed_index(n, m)
+    u = ir[:, k] @ kc + ii[:, k] @ ks
+    # gradient by the ladder relations
+    kz = packed_index(n + 1, m)
+    gz = -(ir[:, kz] @ (t.grad_z[k] * kc) + ii[:, kz] @ (t.grad_z[k] * ks))
+    kp = packed_index(n + 1, m + 1)
+    dpr, dpi = -ir[:, kp] * t.grad_p[k], -ii[:, kp] * t.grad_p[k]
+    zero_m = m == 0
+    w = np.where(zero_m, 1.0, 0.5)
+    gx = (dpr * kc + dpi * ks) @ w
+    gy = (dpi * kc - dpr * ks) @ w
+    pos = m >= 1
+    km = packed_index(n[pos] + 1, m[pos] - 1)
+    dmr, dmi = ir[:, km] * t.grad_m[k[pos]], ii[:, km] * t.grad_m[k[pos]]
+    gx += 0.5 * (dmr @ kc[pos] + dmi @ ks[pos])
+    gy -= 0.5 * (dmi @ kc[pos] - dmr @ ks[pos])
+    r = field.ref_radius
+    potential = -field.gm / r * u
+    acceleration = field.gm / r**2 * np.stack([gx, gy, gz], axis=1)
+    return potential, acceleration

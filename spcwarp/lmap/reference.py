@@ -1,0 +1,458 @@
+"""Float64 numpy (and scipy) references of the L-map stages: extraction, brightness prediction, the per-pixel slope/albedo solve and the direct sparse solve of Eq. 5.
+
+The production code never calls these; tests check the Warp kernels against them and benchmarks time them as baselines.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from spcwarp.core.errors import SpcwarpError
+from spcwarp.core.photometry import model_id
+from spcwarp.core.reference import reflectance_reference
+from spcwarp.lmap.extract import (
+    FLAG_OUT_OF_FRAME,
+    FLAG_SATURATED,
+    FLAG_UNLIT,
+    FLAG_UNSEEN,
+    Extraction,
+    ExtractionSettings,
+    _map_slopes,
+    _noise_params,
+    _predict_args,
+    _subsamples,
+    footprint_geometry,
+)
+from spcwarp.lmap.grid import LMap
+from spcwarp.lmap.slopes import (
+    FLAG_FEW_SAMPLES,
+    FLAG_ILL_CONDITIONED,
+    FLAG_NOT_CONVERGED,
+    SlopeSolution,
+    _check_options,
+    _model_ids,
+)
+
+
+def _bilinear_reference(image: np.ndarray, s: np.ndarray, l: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    h, w = image.shape
+    fx, fy = s - 0.5, l - 0.5
+    x0, y0 = np.floor(fx).astype(np.int64), np.floor(fy).astype(np.int64)
+    wx, wy = fx - x0, fy - y0
+    xa, xb = np.clip(x0, 0, w - 1), np.clip(x0 + 1, 0, w - 1)
+    ya, yb = np.clip(y0, 0, h - 1), np.clip(y0 + 1, 0, h - 1)
+    v00, v01, v10, v11 = image[ya, xa], image[ya, xb], image[yb, xa], image[yb, xb]
+    v = (1 - wy) * ((1 - wx) * v00 + wx * v01) + wy * ((1 - wx) * v10 + wx * v11)
+    return v, np.maximum(np.maximum(v00, v01), np.maximum(v10, v11))
+
+
+def extract_reference(
+    lmap: LMap,
+    images: Sequence[Any],
+    indices: Sequence[int] | None = None,
+    *,
+    settings: ExtractionSettings | None = None,
+) -> Extraction:
+    """Float64 numpy reference of :func:`extract` without the visibility and shadow rays.
+
+    Same footprint sampling, frame / cos i / cos e / saturation masks and noise model; the
+    ``FLAG_HIDDEN`` and ``FLAG_SHADOWED`` bits are never set. For tests of the kernel.
+
+    Parameters
+    ----------
+    lmap : LMap
+    images : ``(image, meta)`` pairs
+    indices : image indices (default all)
+    settings : ExtractionSettings, optional
+
+    Returns
+    -------
+    Extraction (float64 arrays where the kernel gives float32)
+    """
+    cfg = settings or ExtractionSettings()
+    pairs = list(images)
+    ix = list(range(len(pairs))) if indices is None else list(indices)
+    n, s = lmap.size, lmap.scale
+    x1, x2 = lmap.coordinates()
+    t1, t2 = lmap.finite_difference_slopes()
+    nrm = lmap.u3 - t1[..., None] * lmap.u1 - t2[..., None] * lmap.u2
+    nrm /= np.linalg.norm(nrm, axis=-1, keepdims=True)
+    P = lmap.local_points()
+    out = {k: [] for k in ("b", "sg", "v", "f", "vw", "ph", "gsd", "ns")}
+    from scipy.interpolate import RegularGridInterpolator
+
+    grid = np.arange(n, dtype=np.float64)
+    interp = RegularGridInterpolator((grid, grid), lmap.heights)
+    for k in ix:
+        img, meta = pairs[k]
+        img = np.asarray(img, np.float64)
+        cam = meta.camera
+        step, area, gsd = footprint_geometry(lmap, cam)
+        nsub = _subsamples(step, cfg)
+        W = cam.position - lmap.center
+        to_cam = W - P
+        dist = np.linalg.norm(to_cam, axis=-1, keepdims=True)
+        e = to_cam / dist
+        sun = meta.sun_direction / np.linalg.norm(meta.sun_direction)
+        mu0 = nrm @ sun
+        mu = np.sum(nrm * e, axis=-1)
+        flags = np.zeros((n, n), np.uint8)
+        flags |= np.where(mu0 <= 0, FLAG_UNLIT, 0).astype(np.uint8)
+        flags |= np.where(mu <= 0, FLAG_UNSEEN, 0).astype(np.uint8)
+        acc = np.zeros((n, n))
+        peak = np.zeros((n, n))
+        inside = np.ones((n, n), bool)
+        rows, cols = np.meshgrid(grid, grid, indexing="ij")
+        for a in range(nsub):
+            for b in range(nsub):
+                du = (a + 0.5) / nsub - 0.5
+                dv = (b + 0.5) / nsub - 0.5
+                if nsub > 1:
+                    hs = interp(np.stack([np.clip(rows + dv, 0, n - 1), np.clip(cols + du, 0, n - 1)], -1))
+                else:
+                    hs = lmap.heights
+                ps = (
+                    (x1 + du * s)[..., None] * lmap.u1
+                    + (x2 + dv * s)[..., None] * lmap.u2
+                    + hs[..., None] * lmap.u3
+                )
+                pix = cam.project(ps.reshape(-1, 3) + lmap.center).reshape(n, n, 3)
+                ok = (
+                    np.isfinite(pix[..., 0])
+                    & (pix[..., 0] >= 0)
+                    & (pix[..., 1] >= 0)
+                    & (pix[..., 0] < cam.width)
+                    & (pix[..., 1] < cam.height)
+                )
+                inside &= ok
+                val, pk = _bilinear_reference(img, np.nan_to_num(pix[..., 0]), np.nan_to_num(pix[..., 1]))
+                acc += np.where(ok, val, 0.0)
+                peak = np.maximum(peak, np.where(ok, pk, 0.0))
+        acc = np.where(inside, acc / nsub**2, 0.0)
+        rv, ie, qv, mx = _noise_params(getattr(meta, "sensor", None))
+        flags |= np.where(~inside, FLAG_OUT_OF_FRAME, 0).astype(np.uint8)
+        flags |= np.where(inside & (peak >= mx), FLAG_SATURATED, 0).astype(np.uint8)
+        scale = 1.0 / math.sqrt(max(1.0, area)) if nsub > 1 else 1.0
+        out["b"].append(acc)
+        out["sg"].append(np.sqrt(rv + np.maximum(acc, 0) * ie + qv) * scale)
+        out["f"].append(flags)
+        out["v"].append((flags == 0).astype(np.uint8))
+        out["vw"].append(e @ lmap.axes.T)
+        out["ph"].append(np.arccos(np.clip(e @ sun, -1, 1)))
+        out["gsd"].append(gsd)
+        out["ns"].append(nsub)
+    metas = [pairs[k][1] for k in ix]
+    return Extraction(
+        image_indices=np.array(ix, np.int64),
+        brightness=np.array(out["b"]).reshape(len(ix), n, n),
+        sigma=np.array(out["sg"]).reshape(len(ix), n, n),
+        valid=np.array(out["v"], np.uint8).reshape(len(ix), n, n),
+        flags=np.array(out["f"], np.uint8).reshape(len(ix), n, n),
+        sun=np.array(
+            [lmap.axes @ (m.sun_direction / np.linalg.norm(m.sun_direction)) for m in metas]
+        ).reshape(len(ix), 3),
+        view=np.array(out["vw"]).reshape(len(ix), n, n, 3),
+        phase=np.array(out["ph"]).reshape(len(ix), n, n),
+        gsd=np.array(out["gsd"], np.float64),
+        subsamples=np.array(out["ns"], np.int32),
+        models=np.array([model_id(getattr(m, "photometric_model", "gaskell")) for m in metas], np.int32),
+    )
+
+
+def predict_brightness_reference(
+    lmap: LMap,
+    extraction: Extraction,
+    gain: Any,
+    background: Any,
+    *,
+    model: str | int | None = None,
+    slopes: np.ndarray | None = None,
+) -> np.ndarray:
+    """Float64 numpy version of :func:`predict_brightness` (same arguments), for tests."""
+    gain, background, models = _predict_args(extraction, gain, background, model)
+    t1, t2 = _map_slopes(lmap, slopes)
+    norm = np.sqrt(1 + t1**2 + t2**2)
+    out = np.zeros(extraction.brightness.shape)
+    for k in range(extraction.n_images):
+        s = np.asarray(extraction.sun[k], np.float64)
+        e = np.asarray(extraction.view[k], np.float64)
+        mu0 = (s[2] - s[0] * t1 - s[1] * t2) / norm
+        mu = (e[..., 2] - e[..., 0] * t1 - e[..., 1] * t2) / norm
+        r = reflectance_reference(int(models[k]), mu0, mu, np.asarray(extraction.phase[k], np.float64))
+        out[k] = gain[k] * lmap.albedo * r + background[k]
+    return out
+
+
+def _reflectance_per_image(models: np.ndarray, mu0, mu, alpha) -> np.ndarray:
+    """reflectance_reference with an (M, K) model id per image on (M, K, P) arrays."""
+    out = np.zeros(np.broadcast_shapes(np.shape(mu0), np.shape(mu), np.shape(alpha)))
+    for mid in np.unique(models):
+        sel = (models == mid)[..., None]
+        out = np.where(sel, reflectance_reference(int(mid), mu0, mu, alpha), out)
+    return out
+
+
+def _partials_reference(model: np.ndarray, s: np.ndarray, e: np.ndarray, t: np.ndarray):
+    """(R, dR/dt1, dR/dt2) in float64; dR/dmu0, dR/dmu by central differences of reflectance_reference.
+
+    model: (M, K) ids, s: (M, K, 1, 3), e: (M, K, P, 3), t: (M, 1, P, 2) -> three (M, K, P) arrays.
+    """
+    refl = functools.partial(_reflectance_per_image, model)
+    n = np.sqrt(1.0 + t[..., 0] ** 2 + t[..., 1] ** 2)
+    mu0 = (s[..., 2] - s[..., 0] * t[..., 0] - s[..., 1] * t[..., 1]) / n
+    mu = (e[..., 2] - e[..., 0] * t[..., 0] - e[..., 1] * t[..., 1]) / n
+    alpha = np.arccos(np.clip(np.sum(s * e, axis=-1), -1.0, 1.0))
+    ok = (mu0 > 0) & (mu > 0)
+    r = refl(mu0, mu, alpha)
+    hd = 1e-6
+    # one-sided where a central step would cross mu = 0 (where R is cut off)
+    a0 = np.maximum(mu0 - hd, 1e-300)
+    a1 = np.maximum(mu - hd, 1e-300)
+    d0 = (refl(mu0 + hd, mu, alpha) - refl(a0, mu, alpha)) / (mu0 + hd - a0)
+    d1 = (refl(mu0, mu + hd, alpha) - refl(mu0, a1, alpha)) / (mu + hd - a1)
+    d0 = np.where(ok, d0, 0.0)
+    d1 = np.where(ok, d1, 0.0)
+    r = np.where(ok, r, 0.0)
+    out = [r]
+    for comp in range(2):
+        dmu0 = -(s[..., comp] + mu0 * t[..., comp] / n) / n
+        dmu = -(e[..., comp] + mu * t[..., comp] / n) / n
+        out.append(d0 * dmu0 + d1 * dmu)
+    return out
+
+
+def solve_slopes_albedo_reference(
+    brightness,
+    sigma,
+    valid,
+    sun,
+    view,
+    slopes0,
+    albedo0,
+    gain,
+    background,
+    *,
+    model: int | str = "gaskell",
+    iterations: int = 20,
+    min_valid: int = 3,
+    cond_limit: float = 1e-5,
+    xtol: float = 1e-6,
+) -> SlopeSolution:
+    """Float64 numpy implementation of the same Gauss-Newton (same steps, halving, tests, flags).
+
+    Arguments and result as :func:`solve_slopes_albedo` (numpy only; covariance float64). Partials of
+    R are central differences of :func:`spcwarp.core.photometry.reflectance_reference` (~1e-9 accurate), so
+    the photometric formulas exist once. Meant as the test oracle: slow for large problems.
+    """
+    _check_options(iterations, min_valid, cond_limit)
+    e_ = np.asarray(brightness, np.float64)
+    had_m = e_.ndim == 4
+    if not had_m:
+        e_ = e_[None]
+    m, k, nr, nc = e_.shape
+    mid = _model_ids(model, m, k)
+    p = nr * nc
+
+    def full(x, natural, inner=()):
+        a = np.asarray(x, np.float64)
+        want = (m, *natural, *inner)
+        a = np.broadcast_to(a, want) if (had_m or a.ndim == len(want)) else np.broadcast_to(a, want[1:])[None]
+        return a
+
+    E = e_.reshape(m, k, p)
+    sg = full(sigma, (k, nr, nc)).reshape(m, k, p)
+    vd = full(valid, (k, nr, nc)).reshape(m, k, p)
+    sun_ = full(sun, (k,), (3,)).reshape(m, k, 1, 3)
+    view_ = full(view, (k, nr, nc), (3,)).reshape(m, k, p, 3)
+    lam = full(gain, (k,)).reshape(m, k, 1)
+    phi = full(background, (k,)).reshape(m, k, 1)
+    t0 = full(slopes0, (nr, nc), (2,)).reshape(m, p, 2)
+    a0 = full(albedo0, (nr, nc)).reshape(m, p)
+
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        use = (vd != 0) & np.isfinite(sg) & np.isfinite(E) & (sg > 0)
+        W = np.where(use, 1.0 / np.where(use, sg, 1.0) ** 2, 0.0)
+    Ez = np.where(use, E, 0.0)
+    view_ = np.where(use[..., None], view_, 0.0)
+
+    def chi2_at(t, a):
+        r, _, _ = _partials_reference(mid, sun_, view_, t[:, None])
+        res = Ez - (lam * a[:, None] * r + phi)
+        return np.sum(W * res * res, axis=1)
+
+    def normal(t, a):
+        r, d1, d2 = _partials_reference(mid, sun_, view_, t[:, None])
+        res = Ez - (lam * a[:, None] * r + phi)
+        j = np.stack([lam * a[:, None] * d1, lam * a[:, None] * d2, lam * r], axis=-1)  # (m, k, p, 3)
+        A = np.einsum("mkp,mkpi,mkpj->mpij", W, j, j)
+        g = np.einsum("mkp,mkp,mkpi->mpi", W, res, j)
+        return A, g, np.sum(W * res * res, axis=1)
+
+    def scaled_inverse(A):
+        dg = np.diagonal(A, axis1=-2, axis2=-1)
+        good = np.all(dg > 0, axis=-1)
+        d = 1.0 / np.sqrt(np.where(good[..., None], dg, 1.0))
+        C = A * d[..., :, None] * d[..., None, :]
+        det = np.linalg.det(C)
+        good &= np.isfinite(det) & (det >= cond_limit)
+        Cs = np.where(good[..., None, None], C, np.eye(3))
+        inv = np.linalg.inv(Cs) * d[..., :, None] * d[..., None, :]
+        return np.where(good[..., None, None], inv, 0.0), good
+
+    n = use.sum(axis=1)
+    few = n < min_valid
+    t = t0.copy()
+    a = a0.copy()
+    A, g, chi = normal(t, a)
+    active = ~few
+    ill = np.zeros((m, p), bool)
+    conv = np.zeros((m, p), bool)
+    for _ in range(int(iterations)):
+        if not active.any():
+            break
+        Ai, good = scaled_inverse(A)
+        ill |= active & ~good
+        active &= good
+        delta = np.einsum("mpij,mpj->mpi", Ai, g)
+        step = np.ones((m, p))
+        acc = np.zeros((m, p), bool)
+        tn, an = t.copy(), a.copy()
+        pending = active.copy()
+        for _ls in range(12):
+            tt = t + step[..., None] * delta[..., :2]
+            aa = a + step * delta[..., 2]
+            chn = chi2_at(tt, aa)
+            ok = pending & (aa > 0) & (chn <= chi)
+            tn = np.where(ok[..., None], tt, tn)
+            an = np.where(ok, aa, an)
+            acc |= ok
+            pending &= ~ok
+            step = np.where(pending, step * 0.5, step)
+        stuck = active & ~acc
+        conv |= stuck
+        active &= acc
+        small = (
+            (np.abs(step * delta[..., 0]) <= xtol)
+            & (np.abs(step * delta[..., 1]) <= xtol)
+            & (np.abs(step * delta[..., 2]) <= xtol * np.maximum(an, 1.0))
+        )
+        t = np.where(active[..., None], tn, t)
+        a = np.where(active, an, a)
+        A2, g2, chi2n = normal(t, a)
+        A = np.where(active[..., None, None], A2, A)
+        g = np.where(active[..., None], g2, g)
+        chi = np.where(active, chi2n, chi)
+        conv |= active & small
+        active &= ~small
+    Ai, good = scaled_inverse(A)
+    ill |= ~few & ~good
+    keep = few | ill
+    flags = np.where(few, FLAG_FEW_SAMPLES, np.where(ill, FLAG_ILL_CONDITIONED, 0)).astype(np.uint8)
+    flags |= np.where(~keep & ~conv, FLAG_NOT_CONVERGED, 0).astype(np.uint8)
+    t = np.where(keep[..., None], t0, t)
+    a = np.where(keep, a0, a)
+    cov = np.where(keep[..., None, None], 0.0, Ai)
+    chi2 = np.where(~keep & (n > 3), chi / np.maximum(n - 3, 1), 0.0)
+
+    def shape(x, inner=()):
+        x = x.reshape(m, nr, nc, *inner)
+        return x if had_m else x[0]
+
+    return SlopeSolution(
+        shape(t, (2,)), shape(a), shape(flags), shape(n.astype(np.int32)), shape(cov, (3, 3)), shape(chi2)
+    )
+
+
+def assemble_system(
+    slopes: np.ndarray, *, scale: float, h_c=None, w_c=0.0
+) -> tuple[sp.csr_matrix, np.ndarray]:
+    """Eq. 5 of one map as the sparse linear system A h = b (float64 numpy/scipy reference).
+
+    Parameters
+    ----------
+    slopes : (N, N, 2) float, (t1, t2), element ``[j + Q, i + Q]``
+    scale : float, metres per pixel
+    h_c : None, float or (N, N) float, metres
+    w_c : float or (N, N) float, >= 0
+
+    Returns
+    -------
+    A : (N*N, N*N) scipy.sparse.csr_matrix, row/column index ``row * N + col``
+    b : (N*N,) float64, metres
+    """
+    t = np.asarray(slopes, dtype=np.float64)
+    if t.ndim != 3 or t.shape[-1] != 2:
+        raise SpcwarpError(f"slopes: expected shape (N, N, 2), got {t.shape}")
+    nr, nc = t.shape[:2]
+    w = np.broadcast_to(np.asarray(w_c, dtype=np.float64), (nr, nc))
+    hc = np.broadcast_to(np.asarray(0.0 if h_c is None else h_c, dtype=np.float64), (nr, nc))
+    idx = np.arange(nr * nc).reshape(nr, nc)
+    diag = w.copy()
+    b = w * hc
+    rows, cols = [], []
+    # neighbour (dr, dc) and offset d = (dc * s, dr * s); the slope component along d
+    for dr, dc, comp in ((0, 1, 0), (0, -1, 0), (1, 0, 1), (-1, 0, 1)):
+        rs = slice(max(0, -dr), nr - max(0, dr))
+        cs = slice(max(0, -dc), nc - max(0, dc))
+        rq = slice(max(0, dr), nr - max(0, -dr))
+        cq = slice(max(0, dc), nc - max(0, -dc))
+        diag[rs, cs] += 1.0
+        d = scale * (dc if comp == 0 else dr)
+        b[rs, cs] -= d * 0.5 * (t[rs, cs, comp] + t[rq, cq, comp])
+        rows.append(idx[rs, cs].ravel())
+        cols.append(idx[rq, cq].ravel())
+    rows = np.concatenate(rows)
+    cols = np.concatenate(cols)
+    n = nr * nc
+    a = sp.coo_matrix((-np.ones(rows.size), (rows, cols)), shape=(n, n)) + sp.diags(diag.ravel())
+    return a.tocsr(), b.ravel()
+
+
+def solve_direct(slopes: np.ndarray, *, scale, h_c=None, w_c=0.0, h0=None) -> np.ndarray:
+    """Direct sparse solve (``scipy.sparse.linalg.spsolve``) of Eq. 5 for one map or many.
+
+    Where w_c = 0 over a whole map, one pixel is pinned and the solution then shifted so that its
+    mean equals the mean of ``h0`` (0 when not given), as :func:`integrate_heights` does.
+
+    Parameters
+    ----------
+    slopes : (N, N, 2) or (M, N, N, 2) float
+    scale : float or (M,) float, metres per pixel
+    h_c, w_c, h0 : as in :func:`integrate_heights` (numpy or scalars)
+
+    Returns
+    -------
+    (N, N) or (M, N, N) float64 heights, metres
+    """
+    t = np.asarray(slopes, dtype=np.float64)
+    one = t.ndim == 3
+    if one:
+        t = t[None]
+    m, nr, nc = t.shape[:3]
+    sc = np.broadcast_to(np.asarray(scale, dtype=np.float64), (m,))
+    w = np.broadcast_to(np.asarray(w_c, dtype=np.float64), (m, nr, nc))
+    hc = np.broadcast_to(np.asarray(0.0 if h_c is None else h_c, dtype=np.float64), (m, nr, nc))
+    h0a = np.broadcast_to(np.asarray(0.0 if h0 is None else h0, dtype=np.float64), (m, nr, nc))
+    out = np.empty((m, nr, nc))
+    for k in range(m):
+        a, b = assemble_system(t[k], scale=float(sc[k]), h_c=hc[k], w_c=w[k])
+        singular = not np.any(w[k] > 0)
+        if singular:
+            a = a.tolil()
+            a[0, :] = 0.0
+            a[0, 0] = 1.0
+            a = a.tocsr()
+            b = b.copy()
+            b[0] = 0.0
+        h = spla.spsolve(a.tocsc(), b).reshape(nr, nc)
+        if singular:
+            h += h0a[k].mean() - h.mean()
+        out[k] = h
+    return out[0] if one else out
