@@ -10,6 +10,7 @@ from scipy.special import factorial, lpmv
 
 from spcwarp.core.errors import InputFileError
 from spcwarp.gravity import harmonics as h
+from spcwarp.gravity import reference as gref
 from spcwarp.gravity.polyhedron import G, polyhedron_field
 from spcwarp.shape.icq import ShapeModel, cube_points
 
@@ -43,7 +44,7 @@ def test_solid_harmonics_match_scipy_legendre():
     rng = np.random.default_rng(0)
     p = rng.normal(size=(40, 3)) * rng.uniform(0.3, 2.0, size=(40, 1))
     nmax = 14
-    ec, es = h.solid_harmonics_reference(p, nmax)
+    ec, es = gref.solid_harmonics_reference(p, nmax)
     r = np.linalg.norm(p, axis=1)
     t = p[:, 2] / r
     lam = np.arctan2(p[:, 1], p[:, 0])
@@ -80,7 +81,7 @@ def test_kernel_matches_numpy_reference(device, kernel):
     v = v + np.array([0.05, -0.03, 0.02])  # off-centre: odd terms nonzero
     for degree, rule in ((10, "exact"), (10, 4), (12, "exact"), (1, "exact"), (0, "exact")):
         c, s = h.mesh_coefficients((v, t), degree, ref_radius=1.3, device=device, rule=rule, kernel=kernel)
-        cr, sr = h.mesh_coefficients_reference((v, t), degree, ref_radius=1.3, rule=rule)
+        cr, sr = gref.mesh_coefficients_reference((v, t), degree, ref_radius=1.3, rule=rule)
         np.testing.assert_allclose(c, cr, rtol=0, atol=2e-15)
         np.testing.assert_allclose(s, sr, rtol=0, atol=2e-15)
         assert c[0, 0] == pytest.approx(1.0, abs=1e-14)
@@ -230,7 +231,7 @@ def test_field_kernel_matches_reference_and_gradient(device):
     pts[0] = [0.0, 0.0, 1200.0]  # on the polar axis
     pts[1] = [0.0, 0.0, -1300.0]
     u, a = h.evaluate_field(f, pts, device=device)
-    ur, ar = h.evaluate_field_reference(f, pts)
+    ur, ar = gref.evaluate_field_reference(f, pts)
     np.testing.assert_allclose(u, ur, rtol=1e-13)
     np.testing.assert_allclose(a, ar, rtol=0, atol=1e-13 * np.abs(ar).max())
     # truncating the series = evaluating a truncated field
@@ -246,8 +247,8 @@ def test_field_kernel_matches_reference_and_gradient(device):
     for ax in range(3):
         e = np.zeros(3)
         e[ax] = eps
-        up, _ = h.evaluate_field_reference(f, pts + e)
-        um, _ = h.evaluate_field_reference(f, pts - e)
+        up, _ = gref.evaluate_field_reference(f, pts + e)
+        um, _ = gref.evaluate_field_reference(f, pts - e)
         np.testing.assert_allclose(-(up - um) / (2 * eps), ar[:, ax], rtol=0, atol=1e-7 * np.abs(ar).max())
 
 

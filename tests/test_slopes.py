@@ -9,6 +9,7 @@ import warp as wp
 
 from spcwarp.core.photometry import MODELS
 from spcwarp.core.reference import reflectance_reference
+from spcwarp.lmap import reference as lref
 from spcwarp.lmap import slopes as S
 
 
@@ -74,7 +75,7 @@ def test_recovers_truth_without_noise(device, model):
     assert np.abs(sol.slopes - t).max() < 1e-5
     assert np.abs(sol.albedo - a).max() < 1e-5
     assert np.all(sol.n_valid == d["valid"].sum(axis=0))
-    ref = S.solve_slopes_albedo_reference(*a_in, model=model)
+    ref = lref.solve_slopes_albedo_reference(*a_in, model=model)
     assert np.all(ref.flags == 0)
     assert np.abs(ref.slopes - t).max() < 1e-9 and np.abs(ref.albedo - a).max() < 1e-9
 
@@ -84,7 +85,7 @@ def test_kernel_matches_reference_with_noise(device):
     d, t, a, gain, bg = synth(rng, n=9, k=20, noise=0.01)
     a_in = args(d, t + rng.normal(scale=0.05, size=t.shape), np.ones_like(a), gain, bg)
     sol = S.solve_slopes_albedo(*a_in, device=device)
-    ref = S.solve_slopes_albedo_reference(*a_in)
+    ref = lref.solve_slopes_albedo_reference(*a_in)
     np.testing.assert_array_equal(sol.flags, ref.flags)
     np.testing.assert_allclose(sol.slopes, ref.slopes, atol=2e-5)
     np.testing.assert_allclose(sol.albedo, ref.albedo, atol=2e-5)
@@ -138,7 +139,7 @@ def test_adversarial_inputs_flag_and_never_nan(device):
     np.testing.assert_array_equal(sol.slopes, t0.astype(np.float32))
     np.testing.assert_array_equal(sol.albedo, a0.astype(np.float32))
     assert np.all(sol.covariance == 0) and np.all(sol.chi2 == 0)
-    ref = S.solve_slopes_albedo_reference(e, sigma, valid, sun, view, t0, a0, gain, bg)
+    ref = lref.solve_slopes_albedo_reference(e, sigma, valid, sun, view, t0, a0, gain, bg)
     np.testing.assert_array_equal(ref.flags, sol.flags)
 
 
@@ -338,7 +339,7 @@ def test_per_image_photometric_models(device):
     a_in = args(d, np.zeros_like(t), np.ones_like(a), gain, bg)
     sol = S.solve_slopes_albedo(*a_in, model=models, device=device)
     assert np.all(sol.flags == 0) and np.abs(sol.slopes - t).max() < 1e-5
-    ref = S.solve_slopes_albedo_reference(*a_in, model=[MODELS[x] for x in models])
+    ref = lref.solve_slopes_albedo_reference(*a_in, model=[MODELS[x] for x in models])
     assert np.abs(ref.slopes - t).max() < 1e-9
     # one model for all images is then wrong for most of them
     wrong = S.solve_slopes_albedo(*a_in, model="lambert", device=device)

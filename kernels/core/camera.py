@@ -1,4 +1,4 @@
-"""Camera projection (SPEC.md section 1, Eq. 1) as Warp functions shared by every stage.
+"""Camera projection (docs/method.md section 1, Eq. 1) as Warp functions shared by every stage.
 
 Pixel convention (the one place it is pinned): an image is an array ``[line, sample]``; the
 continuous pixel coordinates of a point are ``sample = s0 + X1 / p`` and ``line = l0 + X2 / p`` with

@@ -1,4 +1,4 @@
-"""Reflectance functions (SPEC.md section 3, Eq. 2-4): one Warp implementation for renderer and solver.
+"""Reflectance functions (docs/method.md section 3, Eq. 2-4): one Warp implementation for renderer and solver.
 
 Model ids (``MODEL_*``) are ints so a kernel can take the model as a launch argument. Every function
 returns 0 where cos i <= 0 or cos e <= 0 (unlit or unseen), never NaN. ``alpha`` is the phase angle in

@@ -1,4 +1,4 @@
-"""Warp kernels for the gravity of a homogeneous ICQ body, summed over bilinear cells (SPEC.md Eq. 15-17).
+"""Warp kernels for the gravity of a homogeneous ICQ body, summed over bilinear cells (Gaskell et al. 2008, Eq. 15-17).
 
 Each cell is the bilinear patch V(x, y) = V0 + V1 x + V2 y + V3 x y, x, y in [0, 1] (Eq. 16), with
 area element da = (A0 + A1 x + A2 y) dx dy (Eq. 17). For a field point R the kernels accumulate

@@ -1,4 +1,4 @@
-"""Spherical-harmonic kernels (SPEC.md section 8): volume integrals of solid harmonics over signed tetrahedra.
+"""Spherical-harmonic kernels (docs/method.md section 8): volume integrals of solid harmonics over signed tetrahedra.
 
 Everything here is float64: the coefficients are sums of millions of small terms of both signs.
 

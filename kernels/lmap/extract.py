@@ -1,4 +1,4 @@
-"""Warp kernels of extraction / ortho-rectification (SPEC.md section 2) and of predicted map brightness.
+"""Warp kernels of extraction / ortho-rectification (docs/method.md section 2) and of predicted map brightness.
 
 One launch covers every (map pixel, image) pair of one map or of many: the pairs (map m, image k)
 are numbered p = 0..P-1 and pair p owns the samples ``pair_start[p] .. pair_start[p + 1] - 1``, one

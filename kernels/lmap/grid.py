@@ -1,4 +1,4 @@
-"""Warp kernels for L-map creation and the L-map's own height-field BVH (SPEC.md sections 1, 11).
+"""Warp kernels for L-map creation and the L-map's own height-field BVH (docs/method.md sections 1, 11).
 
 Positions are float32 relative to a host-chosen origin: the shape BVH's origin for ray casts onto a
 shape, the map centre V for the height field. Map pixel ``(i, j)`` is flat element

@@ -1,4 +1,4 @@
-"""Warp kernels of the height integration (SPEC.md section 5, Eq. 5).
+"""Warp kernels of the height integration (docs/method.md section 5, Eq. 5).
 
 Every array is 3-D ``(M, rows, cols)``: a leading map axis, so one launch serves one map or many.
 Row index = j + Q (along u2), column index = i + Q (along u1). Heights, right-hand sides and

@@ -1,10 +1,10 @@
-"""Warp kernels of the per-pixel slope/albedo solve and the per-image gain/background sums (SPEC.md section 4).
+"""Warp kernels of the per-pixel slope/albedo solve and the per-image gain/background sums (docs/method.md section 4).
 
 Layout: samples are ``(M, K, P)`` arrays (map, image, pixel with P = N*N, pixel index row * N + col),
 per-image quantities ``(M, K)`` (the photometric model id too), per-pixel quantities ``(M, P)``; one launch over (M, P) serves one map or
 many. Everything is float32 except the gain/background sums (float64 atomics over all pixels of a map).
 
-Model of a sample (SPEC.md section 3): I = gain * a * R(cos i, cos e, alpha) + background with
+Model of a sample (docs/method.md section 3): I = gain * a * R(cos i, cos e, alpha) + background with
 cos i = (s3 - s1 t1 - s2 t2) / sqrt(1 + t1^2 + t2^2), cos e likewise with the view vector e, and the
 phase angle alpha = acos(s . e). R and its partials come from :mod:`spcwarp.kernels.core.photometry`.
 """

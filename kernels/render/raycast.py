@@ -1,4 +1,4 @@
-"""Ray-casting renderer kernels (issue 3; SPEC.md sections 1, 3 and 11).
+"""Ray-casting renderer kernels (docs/method.md sections 1, 3 and 11).
 
 One thread per image pixel. Every ray is cast against a ``wp.Mesh`` (BVH) of the body whose float32
 vertices are relative to a host-chosen origin (the body model's centre), so no kernel sees a large
@@ -17,7 +17,7 @@ Per ray (:func:`trace_ray`):
 - shadow (when ``shadow_max_t > 0``; 0 switches shadows off): when cos i > 0 and the facet faces the Sun,
   one any-hit ray towards the Sun starting at the hit
   point lifted along the geometric normal by ``offset_scale * h + 32 eps |P|`` (``h = sqrt(2 area)``
-  of the hit triangle, ``eps`` the float32 epsilon), so it never hits its own facet (SPEC.md section 11);
+  of the hit triangle, ``eps`` the float32 epsilon), so it never hits its own facet (docs/method.md section 11);
 - radiance = albedo * R(cos i, cos e, alpha) of the photometric model (:mod:`spcwarp.kernels.core.photometry`),
   0 where the point is in shadow, faces away from the Sun or from the camera, or the ray misses.
 

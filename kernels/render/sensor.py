@@ -6,7 +6,7 @@ seed and the pixel index: the same seed gives the same image whatever the launch
 
 Per pixel, with radiance ``I`` (albedo * R):
 
-1. mean signal ``m = gain * I + background`` DN (SPEC.md Eq. 2: Lambda = gain, Phi = background);
+1. mean signal ``m = gain * I + background`` DN (Gaskell et al. 2008, Eq. 2: Lambda = gain, Phi = background);
 2. shot noise (``shot = 1`` and ``electrons_per_dn > 0``): ``n_e ~ Poisson(m * electrons_per_dn)``
    electrons (``wp.poisson``; a normal approximation with the same mean and variance above 1e7 electrons,
    where float32 counts lose integer precision), ``d = n_e / electrons_per_dn``; else ``d = m``;

@@ -1,4 +1,4 @@
-"""Warp kernels for the physical properties of ICQ models (SPEC.md section 8, Eq. 13-14), all in float64.
+"""Warp kernels for the physical properties of ICQ models (docs/method.md section 8, Eq. 13-14), all in float64.
 
 A cell is a quadrilateral facet with corners p0..p3 in right-hand order (``ShapeModel.quads()``).
 Per cell the kernels evaluate

@@ -6,11 +6,11 @@ Cases:
   subdivision: the pure cell-sum rate), q = 64, 128, 256, 512 (quick: 16). Work = points x cells.
   On CUDA 4096 points at every q; on the CPU (one Warp launch per core, cells split between them) the
   point count is scaled down with q to keep each case near 2 s (recorded in ``sizes``). Baseline measured in the same
-  run: the float64 numpy reference of the same cell formula (:func:`spcwarp.gravity.cells.gravity_field_reference`)
+  run: the float64 numpy reference of the same cell formula (:func:`spcwarp.gravity.reference.gravity_field_reference`)
   on a subset of the points. A second record, ``gravity.polyhedron_numpy``, times the float64 numpy
   Werner-Scheeres polyhedron (:func:`spcwarp.gravity.polyhedron.polyhedron_field`) of the triangulated model (two
   triangles per cell), as face-point pairs per second, at q <= 128 (its per-pair rate does not depend on q). Both records carry, for comparison, the published
-  throughput of the fastest open polyhedral-gravity library quoted in issue 5 (about 1.6e8 face-point
+  throughput of the fastest open polyhedral-gravity library as published (about 1.6e8 face-point
   pairs/s on 64 CPU threads, 5e9-7.5e9 on a consumer GPU in float32); those are not measured here.
 - ``gravity.surface``: :func:`spcwarp.gravity.cells.surface_gravity` (potential, acceleration, slope at all
   6 q^2 + 2 vertices, on the surface, so every point subdivides its neighbouring cells to ``max_depth``)
@@ -35,7 +35,7 @@ POLYHEDRON_MAX_Q = 128
 """The numpy polyhedron baseline runs at q <= this (its rate per pair does not depend on q)."""
 
 PUBLISHED = {
-    "published_reference": "fastest open polyhedral-gravity library, figures quoted in issue 5 (not measured here)",
+    "published_reference": "fastest open polyhedral-gravity library, published figures (not measured here)",
     "published_cpu_pairs_per_s": 1.6e8,
     "published_cpu_threads": 64,
     "published_gpu_float32_pairs_per_s": [5.0e9, 7.5e9],

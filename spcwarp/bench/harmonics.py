@@ -25,6 +25,7 @@ import warp as wp
 
 from spcwarp.bench.runner import record, time_call
 from spcwarp.gravity import harmonics as h
+from spcwarp.gravity import reference as gref
 from spcwarp.shape.icq import ShapeModel
 
 
@@ -48,7 +49,7 @@ def _coefficient_records(device: str, quick: bool) -> list[dict]:
     for degree in degrees:
         base = _shape(base_q)
         t_ref = time_call(
-            lambda b=base, n=degree: h.mesh_coefficients_reference(b, n, ref_radius=1.5),
+            lambda b=base, n=degree: gref.mesh_coefficients_reference(b, n, ref_radius=1.5),
             "cpu",
             repeats=1,
             warmup=0,
@@ -106,7 +107,7 @@ def _evaluate_records(device: str, quick: bool) -> list[dict]:
         c[0, 0] = 1.0
         field = h.HarmonicField(gm=1e6, ref_radius=1000.0, C=c, S=s)
         work = n_points * h.n_coefficients(degree)
-        t_ref = time_call(lambda f=field: h.evaluate_field_reference(f, pts), "cpu", repeats=3)
+        t_ref = time_call(lambda f=field: gref.evaluate_field_reference(f, pts), "cpu", repeats=3)
         timing = time_call(lambda f=field: h.evaluate_field(f, pts, device=device), device, repeats=5)
         out.append(
             record(

@@ -1,4 +1,4 @@
-"""L-map benchmarks (issue 4 "Speed"): extraction, slope solve, integration, a whole map iteration.
+"""L-map benchmarks: extraction, slope solve, integration, a whole map iteration.
 
 Every case runs on 99 x 99 maps (Q = 49; ``quick``: Q = 12) with 30 images (``quick``: 8), batching
 1, 16 and 64 maps per launch (``quick``: 1 and 4), and reports maps per second. The slope solve also

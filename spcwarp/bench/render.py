@@ -1,4 +1,4 @@
-"""Renderer benchmarks (issue 3 "Speed"): rays per second against mesh size and image size.
+"""Renderer benchmarks: rays per second against mesh size and image size.
 
 Body: a lat-long sphere of radius 1 km with radial bumps (2 nlat nlon triangles, nlon = 2 nlat, so the size
 is set to the triangle) seen from 3 km by a camera whose field of view the body fills (~60 % of the rays hit);

@@ -1,4 +1,4 @@
-"""The camera model (SPEC.md section 1, Eq. 1): one :class:`Camera` type for every stage.
+"""The camera model (docs/method.md section 1, Eq. 1): one :class:`Camera` type for every stage.
 
 The pixel convention is pinned in :mod:`spcwarp.kernels.core.camera`: ``sample = s0 + X1 / p``,
 ``line = l0 + X2 / p``, pixel ``[row, col]`` centred at ``(col + 0.5, row + 0.5)``, ``c1`` along

@@ -1,4 +1,4 @@
-"""Photometric models by name, the float64 numpy reference, and the Warp launch (SPEC.md section 3).
+"""Photometric models by name, the float64 numpy reference, and the Warp launch (docs/method.md section 3).
 
 The Warp implementation in :mod:`spcwarp.kernels.core.photometry` is the one the renderer and the solver
 both call; :func:`reflectance_reference` is the same formula in float64 numpy, used as the oracle.

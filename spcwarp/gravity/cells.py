@@ -1,4 +1,4 @@
-"""Gravity of a homogeneous ICQ body: potential, acceleration and surface slopes (SPEC.md section 8, Eq. 15-17).
+"""Gravity of a homogeneous ICQ body: potential, acceleration and surface slopes (docs/method.md section 8, Eq. 15-17).
 
 What surface the sum represents
 -------------------------------
@@ -30,7 +30,7 @@ towards the body, rotational potential -|omega x R|^2 / 2.
 
 Precision: the float64 host model is rounded to float32 relative to the body centre (mean of the
 distinct vertices) for the kernel; per-(sub)cell Gauss terms are float32, the sums over cells float64.
-:func:`gravity_field_reference` is the same formula in float64 numpy; the two agree to <= 5e-8 relative
+:func:`spcwarp.gravity.reference.gravity_field_reference` is the same formula in float64 numpy; the two agree to <= 5e-8 relative
 in U and <= 2.5e-7 in g (far, near and on-surface points, q = 8-32), well inside the 1e-6 target, so the
 kernel stays float32 where the work is (float64 throughout would halve the H100 rate and cost far more
 on consumer GPUs).

@@ -1,5 +1,5 @@
 """Spherical-harmonic gravity of a homogeneous shape model, harmonic field evaluation, SHADR tables and
-the Bouguer anomaly map (SPEC.md section 8; Gaskell et al. 2008, Fig. 10).
+the Bouguer anomaly map (docs/method.md section 8; Gaskell et al. 2008, Fig. 10).
 
 Conventions
 -----------
@@ -31,7 +31,7 @@ rules (degree 3, 7, 11, ...) and stops when the estimated error is below 1e-15 o
 scale (on fine meshes several times faster, same result to rounding). The Warp kernel (:mod:`spcwarp.kernels.gravity.harmonics`) evaluates ``E_nm`` with
 the standard stable recursions and accumulates in float64 (per-block partial sums, then a compensated
 sum over blocks); a plain numpy float64 implementation of the same formula
-(:func:`mesh_coefficients_reference`) is kept as the test reference. Cost of the exact rule:
+(:func:`spcwarp.gravity.reference.mesh_coefficients_reference`) is kept as the test reference. Cost of the exact rule:
 ``12 q^2`` triangles x ``ceil((N + 1) / 2)^2`` rule points x ``(N + 1)(N + 2) / 2`` harmonics.
 
 Degree limit

@@ -100,7 +100,7 @@ _FORMAT_DTYPES = {
 # ---------------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class SensorModel:
-    """How scene brightness becomes DN (SPEC.md section 3: I = Lambda a R + Phi, plus noise).
+    """How scene brightness becomes DN (docs/method.md section 3: I = Lambda a R + Phi, plus noise).
 
     The expected signal of a pixel is ``gain * a * R + background`` DN, with ``a`` the surface albedo
     and ``R`` the reflectance of the photometric model (``gain`` already includes the exposure time,
@@ -222,7 +222,7 @@ class SensorModel:
 # ---------------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class ImageMeta:
-    """Everything known about one image (SPEC.md section 1), all geometry in the body frame.
+    """Everything known about one image (docs/method.md section 1), all geometry in the body frame.
 
     Attributes
     ----------

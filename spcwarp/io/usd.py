@@ -1,4 +1,4 @@
-"""USD scene files <-> spcwarp scene data types (body mesh, views, sensor), SPEC.md section 1.
+"""USD scene files <-> spcwarp scene data types (body mesh, views, sensor), docs/method.md section 1.
 
 A scene is a USD stage; every time code is one image ("view"), so an observation campaign is one file.
 Only standard schemas are *required*, so stages written by other tools load:

@@ -1,4 +1,4 @@
-"""Image selection and extraction / ortho-rectification of images onto L-maps (SPEC.md section 2).
+"""Image selection and extraction / ortho-rectification of images onto L-maps (docs/method.md section 2).
 
 For every map pixel x and selected image k, the surface point P(x) (from the map's current heights)
 is projected with the shared :class:`~spcwarp.core.camera.Camera`, the image is sampled over the map
@@ -6,7 +6,7 @@ pixel's footprint, and the sample is masked when it is out of frame, hidden from
 shadow, unlit (cos i <= 0), unseen (cos e <= 0) or saturated. One Warp launch covers all
 (pixel, image) pairs of one map or of many (:func:`extract_many`).
 
-Choices (documented, since SPEC.md leaves them open)
+Choices (documented, since the method leaves them open)
 ----------------------------------------------------
 - Footprint: the map pixel is the square ``[x1 - s/2, x1 + s/2] x [x2 - s/2, x2 + s/2]`` on the map's
   surface (heights bilinear in the map grid). It is sampled by ``n x n`` bilinear taps at the centres
@@ -633,7 +633,7 @@ def predict_brightness(
     slopes: np.ndarray | None = None,
     device: str | None = None,
 ) -> np.ndarray:
-    """The map's predicted brightness under each extracted image's geometry (SPEC.md section 3).
+    """The map's predicted brightness under each extracted image's geometry (docs/method.md section 3).
 
     ``I_k(x) = Lambda_k a(x) R(cos i, cos e, alpha) + Phi_k`` with cos i, cos e from the map's slopes
     and the extraction's Sun/view vectors (map axes) and phase: the "render the L-map" of the solver

@@ -1,4 +1,4 @@
-"""Landmark maps (L-maps, SPEC.md section 1): the data type, its file format, and creation on a shape.
+"""Landmark maps (L-maps, docs/method.md section 1): the data type, its file format, and creation on a shape.
 
 Conventions (pinned for every L-map stage)
 -----------------------------------------
@@ -18,7 +18,7 @@ Conventions (pinned for every L-map stage)
   (increasing longitude), falling back to ``normalize(x_body - (x_body . u3) u3)`` within 1e-6 of the
   poles; ``u2 = u3 x u1`` points north; ``u1 x u2 = u3``.
 - Precision: geometry (V, axes) is float64 on the host; kernels receive map-local float32 positions
-  ``P - V`` in body-frame components (SPEC.md section 11).
+  ``P - V`` in body-frame components (docs/method.md section 11).
 
 File format (``.npz``, version 1)
 ---------------------------------
@@ -380,7 +380,7 @@ class ShapeBVH:
     shape : anything :func:`shape_triangles` accepts
     origin : (3,) float, metres, optional
         The point the float32 vertices are relative to (default: the mean of the vertices). Choose
-        one near the maps queried against it (SPEC.md section 11) for full float32 precision.
+        one near the maps queried against it (docs/method.md section 11) for full float32 precision.
     device : str, optional (Warp's default)
 
     Attributes
@@ -590,7 +590,7 @@ def create_lmap(
     name: str = "",
     device: str | None = None,
 ) -> LMap:
-    """Create an L-map at a surface point of the current shape (SPEC.md section 1).
+    """Create an L-map at a surface point of the current shape (docs/method.md section 1).
 
     ``u3`` is the area-weighted normal of the shape's triangles within ``normal_radius`` of
     the surface point below ``point`` (default: the footprint radius ``(Q + 1/2) s sqrt(2)``); u1/u2
@@ -672,7 +672,7 @@ class MapSurface:
     """The BVH of an L-map's own height field (float32 vertices ``P - V``), for visibility and shadow rays.
 
     Built once per map; :meth:`update` writes new heights and refits the BVH (same triangles), as
-    SPEC.md section 11 asks.
+    docs/method.md section 11 asks.
 
     Parameters
     ----------

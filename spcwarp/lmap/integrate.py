@@ -1,4 +1,4 @@
-"""Height integration of L-map slopes (SPEC.md section 5, Eq. 5): red-black Jacobi, multigrid, direct.
+"""Height integration of L-map slopes (docs/method.md section 5, Eq. 5): red-black Jacobi, multigrid, direct.
 
 Eq. 5 relaxes every map pixel towards
 
@@ -12,7 +12,7 @@ point is the solution of the sparse symmetric linear system A h = b with
     A_pp = w_c(p) + n_p,   A_pq = -1 for each existing neighbour q,
     b_p  = sum_q -d_pq . (t_p + t_q) / 2 + w_c(p) h_c(p),
 
-which :func:`assemble_system` builds (scipy) and :func:`solve_direct` solves (``spsolve``). Two
+which :func:`spcwarp.lmap.reference.assemble_system` builds (scipy) and :func:`spcwarp.lmap.reference.solve_direct` solves (``spsolve``). Two
 iterative Warp solvers reach the same answer:
 
 - ``"jacobi"``: red-black relaxation of Eq. 5 (all pixels with i + j even, then all odd) -- the

@@ -1,4 +1,4 @@
-"""L-map construction (SPEC.md sections 2-5): the outer SPC iteration that turns images into an L-map.
+"""L-map construction (docs/method.md sections 2-5): the outer SPC iteration that turns images into an L-map.
 
 One outer iteration is: extract (ortho-rectify every selected image onto the map grid at the current
 heights) -> alternate the per-image gain/background (Lambda_k, Phi_k) estimate with the per-pixel

@@ -248,7 +248,7 @@ def solve_slopes_albedo_reference(
     """Float64 numpy implementation of the same Gauss-Newton (same steps, halving, tests, flags).
 
     Arguments and result as :func:`solve_slopes_albedo` (numpy only; covariance float64). Partials of
-    R are central differences of :func:`spcwarp.core.photometry.reflectance_reference` (~1e-9 accurate), so
+    R are central differences of :func:`spcwarp.core.reference.reflectance_reference` (~1e-9 accurate), so
     the photometric formulas exist once. Meant as the test oracle: slow for large problems.
     """
     _check_options(iterations, min_valid, cond_limit)

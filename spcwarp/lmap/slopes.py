@@ -1,4 +1,4 @@
-"""Per-pixel slope and albedo solve of an L-map, and the per-image gain/background (SPEC.md sections 3, 4).
+"""Per-pixel slope and albedo solve of an L-map, and the per-image gain/background (docs/method.md sections 3, 4).
 
 At every map pixel the three unknowns (t1, t2, a) minimise sum_k (E_k - I_k)^2 / sigma_k^2 over the
 usable samples k, with I_k = Lambda_k a R(cos i, cos e, alpha) + Phi_k and

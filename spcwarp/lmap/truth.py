@@ -1,4 +1,4 @@
-"""Truth for an L-map from a scene's truth mesh, and the map's errors against it (issue 4, "Scored against truth").
+"""Truth for an L-map from a scene's truth mesh, and the map's errors against it.
 
 Truth heights and albedo at each map pixel come from rays cast along -u3 onto the truth mesh (from
 ``V + x + H u3``), averaged over an ``n x n`` sub-grid of the pixel's square where the truth mesh is

@@ -1,4 +1,4 @@
-"""The renderer (issue 3): ray-cast synthetic images of a body mesh with exact truth layers.
+"""The renderer: ray-cast synthetic images of a body mesh with exact truth layers.
 
 Pipeline per image (kernels in :mod:`spcwarp.kernels.render.raycast` and :mod:`spcwarp.kernels.render.sensor`):
 
@@ -38,7 +38,7 @@ Off the body the float geometry layers are NaN (never silently: ``visible`` says
 ``render_campaign`` writes :data:`DISK_TRUTH_LAYERS` by default (``RenderSettings.truth_layers``).
 
 All device arithmetic is float32; positions are relative to the model origin, so the float32 resolution
-is that of the body's size (SPEC.md section 11), not of its distance from any other origin.
+is that of the body's size (docs/method.md section 11), not of its distance from any other origin.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""ICQ shape models (SPEC.md section 7): labels, cube points, seams, facets and the ``ShapeModel`` type.
+"""ICQ shape models (docs/method.md section 7): labels, cube points, seams, facets and the ``ShapeModel`` type.
 
 Grid layout used everywhere in spcwarp: ``vectors[f - 1, j, i]`` is v(i, j, f), shape
 ``(6, q + 1, q + 1, 3)``; flattening that array in C order gives label order
@@ -9,7 +9,7 @@ Contents: ICQ files (:func:`read_icq` with a :class:`SeamReport`, :func:`write_i
 (:func:`vertex_normals`, corners included); densification q -> 2q (:func:`densify`); triangle-mesh
 files (:func:`read_mesh`, :func:`write_mesh`, :func:`check_closed`); import of a closed mesh at any q
 by radial ray casting on the device (:func:`import_mesh`, float64 numpy reference
-:func:`import_mesh_reference`); exact relabelling of an ICQ model that was written as a triangle mesh
+:func:`spcwarp.shape.reference.import_mesh_reference`); exact relabelling of an ICQ model that was written as a triangle mesh
 (:func:`recover_icq`). Physical properties are in :mod:`spcwarp.shape.properties`.
 
 Units: an ICQ file records none, so every reader takes ``unit`` ("m" or "km"); published Gaskell models
@@ -48,7 +48,7 @@ def label(i: int | np.ndarray, j: int | np.ndarray, f: int | np.ndarray, q: int)
 def cube_points_int(q: int) -> np.ndarray:
     """Cube points scaled by q, exactly, as integers: ``(6, q + 1, q + 1, 3)`` int64 with entries in [-q, q].
 
-    With A = q a = 2 i - q and B = q b = 2 j - q the faces are (SPEC.md section 7):
+    With A = q a = 2 i - q and B = q b = 2 j - q the faces are (docs/method.md section 7):
     f1 = (A, -B, q), f2 = (A, -q, -B), f3 = (-q, -A, -B), f4 = (-A, q, -B), f5 = (q, A, -B),
     f6 = (A, B, -q).
     """
@@ -551,7 +551,7 @@ def grid_neighbours(q: int) -> np.ndarray:
 
 
 def vertex_normals(model: ShapeModel) -> np.ndarray:
-    """Outward unit normal at every label (SPEC.md section 7), float64.
+    """Outward unit normal at every label (docs/method.md section 7), float64.
 
     n(i, j, f) is the direction of (v(i, j+1) - v(i, j-1)) x (v(i+1, j) - v(i-1, j)) computed on the
     seam-deduplicated vertices, with neighbours across an edge taken from the adjacent face; at a
@@ -682,7 +682,7 @@ class ImportReport:
 
 
 def _import_setup(mesh, q: int, center):
-    """Shared set-up of :func:`import_mesh` and :func:`import_mesh_reference`."""
+    """Shared set-up of :func:`import_mesh` and :func:`spcwarp.shape.reference.import_mesh_reference`."""
     if int(q) != q or q <= 0:
         raise SpcwarpError(f"q must be a positive integer, got {q}")
     q = int(q)

@@ -1,4 +1,4 @@
-"""Physical properties of shape models (SPEC.md section 8, Eq. 13-14): area, volume, centre of mass, inertia.
+"""Physical properties of shape models (docs/method.md section 8, Eq. 13-14): area, volume, centre of mass, inertia.
 
 Formulation (one for ICQ models and triangle meshes): exact polyhedron integrals. Every triangle
 (a, b, c) of the closed surface spans with the origin a signed tetrahedron of volume
@@ -18,7 +18,7 @@ the exact numbers; they differ from them by O(cell size^2).
 Homogeneous body of unit density; the inertia tensor is given per unit mass about the centre of mass,
 I/M = (tr(S_c) 1 - S_c) / V with S_c the second moment about the centre of mass (multiply by the mass
 for kg m^2). All sums are float64: on the device (Warp, :func:`properties`) each thread sums a
-grid-stride subset of cells and the host adds the per-thread rows; :func:`properties_reference` is the
+grid-stride subset of cells and the host adds the per-thread rows; :func:`spcwarp.shape.reference.properties_reference` is the
 float64 numpy evaluation of the same formula.
 """
 
