@@ -1,11 +1,11 @@
 """``spcwarp demo``: render an embedded terrain scene, build several L-maps, score them, draw figures.
 
-Nothing is downloaded: the scene is generated on the fly by :func:`spcwarp.scenegen.make_scene`
+Nothing is downloaded: the scene is generated on the fly by :func:`spcwarp.scene.generate.make_scene`
 (a 200 m lunar-style terrain patch with craters, boulders and fractal roughness, 0.5 m mesh), 12
 images are rendered (Sun from 4 azimuths, incidence 30-70 deg, emission 0-40 deg, GSD 1 m, shot and
 read noise of the default sensor), and L-maps of 1 m scale are built on a grid of centres with the
 truth mesh smoothed to 8 m as the constraining shape. Each map is scored against the full-resolution
-truth (:func:`spcwarp.truth.score_lmap`: the same numbers and keys as ``spcwarp lmap score``).
+truth (:func:`spcwarp.lmap.truth.score_lmap`: the same numbers and keys as ``spcwarp lmap score``).
 
 Figures (PNG, into the output folder): per map ``lmap_NN.png`` (heights, truth heights, relief,
 albedo, height error, as the paper's Fig. 4) and ``images_NN.png`` (extracted image patches above
@@ -22,9 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from spcwarp import jsonsafe
-from spcwarp.errors import SpcwarpError
-from spcwarp.validate import bounded, check_bounds
+from spcwarp.core import jsonsafe
+from spcwarp.core.errors import SpcwarpError
+from spcwarp.core.validate import bounded, check_bounds
 
 DEMO_FORMAT = "spcwarp-demo"
 """``format`` of the ``demo.json`` that marks a demo output folder (only such a folder is replaced)."""
@@ -105,7 +105,7 @@ def run_demo(
 ) -> dict:
     """Run the demo; returns a JSON-ready dict (settings, timings, per-map scores and histories).
 
-    The output folder is checked and locked before any work (:func:`spcwarp.atomic.output_directory`):
+    The output folder is checked and locked before any work (:func:`spcwarp.core.atomic.output_directory`):
     it is never ``.`` or an ancestor of the working directory, and an existing one is replaced only
     with ``overwrite`` and only when it is an earlier demo output (its ``demo.json`` has ``"format":
     "spcwarp-demo"``). Everything is written into a hidden temporary folder that replaces ``out`` only
@@ -120,7 +120,7 @@ def run_demo(
     log : callable for progress lines (``None``: silent)
     overwrite : bool, replace an earlier demo output
     """
-    from spcwarp.atomic import output_directory
+    from spcwarp.core.atomic import output_directory
 
     cfg = settings or DemoSettings()
     names = [f"{kind}_{k:02d}.png" for k in range(cfg.maps) for kind in ("lmap", "images")]
@@ -136,17 +136,17 @@ def run_demo(
 
 def _run_demo(out: Path, cfg: DemoSettings, *, device: str | None, progress: bool, log) -> dict:
     """The demo's work, written into the (temporary) folder ``out``."""
-    from spcwarp.atomic import write_text
-    from spcwarp.extract import extract
-    from spcwarp.figures import comparison_figure, history_figure, lmap_figure
-    from spcwarp.lmap import create_lmap
-    from spcwarp.mapping import MappingSettings, build_lmaps, smooth_mesh
-    from spcwarp.render import RenderSettings, render_scene
-    from spcwarp.runtime import resolve_device
-    from spcwarp.scenefile import BodyMesh
-    from spcwarp.scenegen import Campaign, make_scene
-    from spcwarp.slopes import predict_brightness
-    from spcwarp.truth import score_lmap
+    from spcwarp.core.atomic import write_text
+    from spcwarp.core.runtime import resolve_device
+    from spcwarp.io.usd import BodyMesh
+    from spcwarp.lmap.extract import extract
+    from spcwarp.lmap.grid import create_lmap
+    from spcwarp.lmap.mapping import MappingSettings, build_lmaps, smooth_mesh
+    from spcwarp.lmap.slopes import predict_brightness
+    from spcwarp.lmap.truth import score_lmap
+    from spcwarp.render.raycast import RenderSettings, render_scene
+    from spcwarp.scene.generate import Campaign, make_scene
+    from spcwarp.viz.figures import comparison_figure, history_figure, lmap_figure
 
     dev = resolve_device(device)
     say = log or (lambda *_a, **_k: None)

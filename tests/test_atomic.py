@@ -16,7 +16,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from spcwarp.atomic import (
+from spcwarp.core.atomic import (
     OutputLock,
     atomic_path,
     check_output,
@@ -26,9 +26,9 @@ from spcwarp.atomic import (
     remove_stray_temporaries,
     write_text,
 )
-from spcwarp.errors import OutputError, SpcwarpError
-from spcwarp.jsonsafe import dumps
-from spcwarp.validate import bounded, check_bounds
+from spcwarp.core.errors import OutputError, SpcwarpError
+from spcwarp.core.jsonsafe import dumps
+from spcwarp.core.validate import bounded, check_bounds
 
 
 def _names(folder):
@@ -188,7 +188,7 @@ def test_lock_is_exclusive_across_processes(tmp_path):
     code = textwrap.dedent(
         f"""
         import sys, time
-        from spcwarp.atomic import OutputLock
+        from spcwarp.core.atomic import OutputLock
         with OutputLock({str(target)!r}):
             print("locked", flush=True)
             time.sleep(30)
@@ -222,7 +222,7 @@ def test_remove_stray_temporaries_leaves_other_files(tmp_path):
 _WRITER = textwrap.dedent(
     """
     import sys, time
-    from spcwarp.atomic import install_signal_handlers, output_file
+    from spcwarp.core.atomic import install_signal_handlers, output_file
     install_signal_handlers()
     try:
         with output_file(sys.argv[1]) as tmp:
@@ -385,7 +385,7 @@ def test_bounds_accept_valid_values_and_check_tuples():
 def test_add_option_reads_defaults_and_ranges():
     import argparse
 
-    from spcwarp.validate import add_option
+    from spcwarp.core.validate import add_option
 
     p = argparse.ArgumentParser()
     p.error = lambda msg: (_ for _ in ()).throw(ValueError(msg))

@@ -8,8 +8,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from spcwarp.camera import Camera
-from spcwarp.extract import (
+from spcwarp.core.camera import Camera
+from spcwarp.core.reference import reflectance_reference
+from spcwarp.io.images import ImageMeta, SensorModel
+from spcwarp.lmap.extract import (
     FLAG_HIDDEN,
     FLAG_OUT_OF_FRAME,
     FLAG_SATURATED,
@@ -21,14 +23,11 @@ from spcwarp.extract import (
     accepted_indices,
     extract,
     extract_many,
-    extract_reference,
     predict_brightness,
-    predict_brightness_reference,
     select_images,
 )
-from spcwarp.images import ImageMeta, SensorModel
-from spcwarp.lmap import LMap, MapSurface, ShapeBVH, map_axes
-from spcwarp.photometry import reflectance_reference
+from spcwarp.lmap.grid import LMap, MapSurface, ShapeBVH, map_axes
+from spcwarp.lmap.reference import extract_reference, predict_brightness_reference
 
 GAIN, BG = 1000.0, 10.0
 

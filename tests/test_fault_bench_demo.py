@@ -16,9 +16,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from spcwarp.atomic import OutputLock, is_temporary
 from spcwarp.cli.main import main
-from spcwarp.errors import Interrupted, SpcwarpError
+from spcwarp.core.atomic import OutputLock, is_temporary
+from spcwarp.core.errors import Interrupted, SpcwarpError
 
 STRICT = {"parse_constant": lambda c: pytest.fail(f"non-JSON constant {c} in JSON output")}
 FAST = {"suppress_health_check": [HealthCheck.function_scoped_fixture], "deadline": None, "max_examples": 25}
@@ -105,7 +105,7 @@ def test_bench_bad_out_fails_before_running(tmp_path, capsys, monkeypatch, no_be
 
 
 def test_bench_unknown_case_fails_before_any_case_runs(capsys, no_benchmarks):
-    from spcwarp.bench import run_benchmarks
+    from spcwarp.bench.runner import run_benchmarks
 
     with pytest.raises(SpcwarpError, match="unknown benchmark 'nosuch'"):
         run_benchmarks(["cpu"], only=["shape", "nosuch"], quick=True, progress=False)
@@ -220,7 +220,7 @@ def test_markdown_any_json_is_a_table_or_one_line(tmp_path, capsys, doc):
 @pytest.fixture
 def no_demo(monkeypatch):
     """Make any real demo work fail the test (the checks must come first)."""
-    import spcwarp.scenegen as scenegen
+    import spcwarp.scene.generate as scenegen
 
     monkeypatch.setattr(scenegen, "make_scene", lambda *a, **k: pytest.fail("the demo started working"))
 
@@ -265,7 +265,7 @@ def test_demo_refuses_unsafe_out_folders(tmp_path, capsys, monkeypatch, no_demo)
 
 
 def test_demo_failure_keeps_the_earlier_output(tmp_path, capsys, monkeypatch):
-    import spcwarp.scenegen as scenegen
+    import spcwarp.scene.generate as scenegen
 
     earlier = _earlier_demo(tmp_path / "demo")
     before = tree(tmp_path)

@@ -21,12 +21,12 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from spcwarp import harmonics as h
-from spcwarp.atomic import OutputLock, is_temporary
 from spcwarp.cli.main import main
-from spcwarp.errors import InputFileError
-from spcwarp.gravity import GravitySettings
-from spcwarp.shape import ShapeModel, write_icq
+from spcwarp.core.atomic import OutputLock, is_temporary
+from spcwarp.core.errors import InputFileError
+from spcwarp.gravity import harmonics as h
+from spcwarp.gravity.cells import GravitySettings
+from spcwarp.shape.icq import ShapeModel, write_icq
 
 STRICT = {"parse_constant": lambda c: pytest.fail(f"non-JSON constant {c} in --json output")}
 RHO = "2000"
@@ -348,7 +348,7 @@ def test_harmonics_bad_out_paths_fail_before_the_work(body, tmp_path, capsys, mo
 @pytest.mark.parametrize("cmd", ["bouguer", "surface"])
 def test_folder_outputs_refuse_unsafe_folders(body, table, tmp_path, capsys, monkeypatch, cmd):
     import spcwarp.cli.gravity_harmonics as gh
-    import spcwarp.gravity as grav
+    import spcwarp.gravity.cells as grav
 
     monkeypatch.setattr(gh, "homogeneous_field", lambda *a, **k: pytest.fail("ran before checking --out"))
     monkeypatch.setattr(grav, "surface_gravity", lambda *a, **k: pytest.fail("ran before checking --out"))
@@ -417,8 +417,8 @@ def test_write_error_names_the_output_not_the_temporary(body, tmp_path, capsys, 
 
 # -- 5. --json never prints NaN --------------------------------------------------------------------------
 def test_field_json_with_non_finite_values_is_strict(body, capsys, monkeypatch):
-    import spcwarp.gravity as grav
-    import spcwarp.polyhedron as poly
+    import spcwarp.gravity.cells as grav
+    import spcwarp.gravity.polyhedron as poly
 
     fake = types.SimpleNamespace(
         potential=np.array([np.nan, -1.0]), acceleration=np.array([[np.inf, 0.0, 0.0], [0.0, -np.inf, 1.0]])
@@ -426,7 +426,7 @@ def test_field_json_with_non_finite_values_is_strict(body, capsys, monkeypatch):
     monkeypatch.setattr(grav, "gravity_field", lambda *a, **k: fake)
     monkeypatch.setattr(poly, "polyhedron_field", lambda *a, **k: fake)
     mesh = body.dir / "body.obj"
-    from spcwarp.shape import write_mesh
+    from spcwarp.shape.icq import write_mesh
 
     write_mesh(body.shape, mesh)
     for shape in (body.icq, mesh):

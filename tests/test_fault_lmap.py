@@ -25,12 +25,12 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from spcwarp.atomic import OutputLock, is_temporary
 from spcwarp.cli.main import main
-from spcwarp.lmap import LMap
-from spcwarp.render import RenderSettings, render_campaign
-from spcwarp.scenefile import write_scene
-from spcwarp.scenegen import Campaign, make_scene
+from spcwarp.core.atomic import OutputLock, is_temporary
+from spcwarp.io.usd import write_scene
+from spcwarp.lmap.grid import LMap
+from spcwarp.render.raycast import RenderSettings, render_campaign
+from spcwarp.scene.generate import Campaign, make_scene
 
 ROOT = Path(__file__).resolve().parents[1]
 STRICT = {"parse_constant": lambda c: pytest.fail(f"non-JSON constant {c} in --json output")}
@@ -198,7 +198,7 @@ def test_numeric_options_out_of_range(rendered, tmp_path, capsys, case):
 
 
 def test_mapping_settings_declare_their_ranges():
-    from spcwarp.mapping import MappingSettings
+    from spcwarp.lmap.mapping import MappingSettings
 
     for bad in (
         {"max_iterations": 10**6},
@@ -224,7 +224,7 @@ def test_out_may_not_be_an_input(campaign, tmp_path, capsys):
 
 
 def test_bad_out_paths_fail_before_the_work(campaign, tmp_path, capsys, monkeypatch):
-    import spcwarp.mapping as mapping
+    import spcwarp.project.campaign as mapping
 
     monkeypatch.setattr(mapping, "build_lmap_from_campaign", lambda *a, **k: pytest.fail("ran first"))
     existing = tmp_path / "old.npz"
@@ -251,7 +251,7 @@ def test_bad_out_paths_fail_before_the_work(campaign, tmp_path, capsys, monkeypa
 
 
 def test_write_error_names_the_output_not_the_temporary(campaign, tmp_path, capsys, monkeypatch):
-    import spcwarp.mapping as mapping
+    import spcwarp.project.campaign as mapping
 
     out = tmp_path / "map.npz"
 
@@ -299,7 +299,7 @@ def test_sigterm_during_build_exits_143_and_leaves_nothing(campaign, tmp_path):
 
 # -- 5. --json never prints NaN -------------------------------------------------------------------------
 def test_score_json_with_non_finite_values_is_strict(rendered, tmp_path, capsys, monkeypatch):
-    import spcwarp.truth as truth
+    import spcwarp.lmap.truth as truth
 
     path = LMap(center=np.zeros(3), axes=np.eye(3), scale=1.0, half_size=4).save(tmp_path / "m.npz")
     fake = types.SimpleNamespace(

@@ -23,15 +23,15 @@ from hypothesis import HealthCheck, given
 from hypothesis import settings as hsettings
 from hypothesis import strategies as st
 
-from spcwarp import render as render_mod
-from spcwarp import scenegen
-from spcwarp.atomic import LOCK_TAG, PARTIAL_TAG, TEMP_TAG, OutputLock
 from spcwarp.cli.main import main
-from spcwarp.errors import InputFileError, Interrupted, SpcwarpError
-from spcwarp.images import read_truth
-from spcwarp.render import MANIFEST_NAME, RenderSettings, parse_frames, partial_directory
-from spcwarp.scenefile import write_scene
-from spcwarp.scenegen import Campaign
+from spcwarp.core.atomic import LOCK_TAG, PARTIAL_TAG, TEMP_TAG, OutputLock
+from spcwarp.core.errors import InputFileError, Interrupted, SpcwarpError
+from spcwarp.io.images import read_truth
+from spcwarp.io.usd import write_scene
+from spcwarp.render import raycast as render_mod
+from spcwarp.render.raycast import MANIFEST_NAME, RenderSettings, parse_frames, partial_directory
+from spcwarp.scene import generate as scenegen
+from spcwarp.scene.generate import Campaign
 
 REPO = Path(__file__).resolve().parents[1]
 TINY = REPO / "scenes" / "tiny_rubble.usda"
@@ -59,7 +59,7 @@ def _tree(root: Path) -> dict[str, str]:
 
 
 def _strays(root: Path) -> list[str]:
-    """Temporaries, partial folders of spcwarp.atomic and lock files anywhere under ``root``."""
+    """Temporaries, partial folders of spcwarp.core.atomic and lock files anywhere under ``root``."""
     found = []
     for dirpath, dirnames, filenames in os.walk(root):
         for name in dirnames + filenames:

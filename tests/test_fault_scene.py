@@ -18,13 +18,13 @@ from hypothesis import HealthCheck, given
 from hypothesis import settings as hsettings
 from hypothesis import strategies as st
 
-from spcwarp.atomic import LOCK_TAG, PARTIAL_TAG, TEMP_TAG, OutputLock
 from spcwarp.cli import scene as scene_cli
 from spcwarp.cli.main import main
-from spcwarp.errors import Interrupted, SpcwarpError
-from spcwarp.images import SensorModel
-from spcwarp.scenefile import read_scene
-from spcwarp.scenegen import MAX_IMAGE_PIXELS, Campaign
+from spcwarp.core.atomic import LOCK_TAG, PARTIAL_TAG, TEMP_TAG, OutputLock
+from spcwarp.core.errors import Interrupted, SpcwarpError
+from spcwarp.io.images import SensorModel
+from spcwarp.io.usd import read_scene
+from spcwarp.scene.generate import MAX_IMAGE_PIXELS, Campaign
 
 TERRAIN = ["--size", "20", "--resolution", "1", "--images", "3", "--image-size", "32x32"]
 BODY = ["--resolution", "1", "--images", "2", "--image-size", "16x16"]

@@ -22,10 +22,10 @@ import trimesh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from spcwarp.atomic import OutputLock, is_temporary
 from spcwarp.cli.main import main
-from spcwarp.errors import Interrupted
-from spcwarp.shape import MAX_Q, ShapeModel, read_icq, read_mesh, write_icq
+from spcwarp.core.atomic import OutputLock, is_temporary
+from spcwarp.core.errors import Interrupted
+from spcwarp.shape.icq import MAX_Q, ShapeModel, read_icq, read_mesh, write_icq
 
 DATA = Path(__file__).parent / "data"
 ITOKAWA8 = DATA / "itokawa_q8_sbgat.obj"
@@ -202,7 +202,7 @@ def test_q_out_of_range_hypothesis(tmp_path, capsys, q):
 
 
 def test_q_bound_is_enforced_by_the_library():
-    from spcwarp.shape import import_mesh
+    from spcwarp.shape.icq import import_mesh
 
     sphere = trimesh.creation.icosphere(subdivisions=1)
     with pytest.raises(ValueError, match=f"at most {MAX_Q}"):

@@ -8,9 +8,9 @@ from dataclasses import fields, replace
 import numpy as np
 import pytest
 
-from spcwarp.camera import Camera
-from spcwarp.errors import InputFileError
-from spcwarp.images import (
+from spcwarp.core.camera import Camera
+from spcwarp.core.errors import InputFileError
+from spcwarp.io.images import (
     ImageMeta,
     SensorModel,
     read_campaign,
@@ -130,9 +130,15 @@ def test_read_campaign_sorted_and_filtered(tmp_path):
     for i, t in enumerate([30.0, 10.0, 20.0]):
         write_image(tmp_path / f"im{i}.png", np.full((H, W), i, np.uint16), _meta(f"im{i}", t))
     (tmp_path / "notes.json").write_text(json.dumps({"hello": 1}))  # not a sidecar: ignored
-    (tmp_path / "broken.json").write_text("{")
     items = read_campaign(tmp_path)
     assert [m.name for _, m in items] == ["im1", "im2", "im0"]
+    (tmp_path / "broken.json").write_text("{")  # a sidecar that cannot be parsed is an error ...
+    with pytest.raises(InputFileError, match=r"broken\.json: not valid JSON.*--skip-bad"):
+        read_campaign(tmp_path)
+    warned, skipped = [], []  # ... or, asked for, a counted warning
+    items = read_campaign(tmp_path, skip_bad=True, warn=warned.append, skipped=skipped)
+    assert [m.name for _, m in items] == ["im1", "im2", "im0"]
+    assert skipped == [str(tmp_path / "broken.json")] and len(warned) == 1
     assert [img[0, 0] for img, _ in items] == [1.0, 2.0, 0.0]
     (tmp_path / "empty").mkdir()
     with pytest.raises(InputFileError, match="no spcwarp images"):

@@ -1,6 +1,6 @@
 """Helpers of the command modules for outputs: errors name the user's output path, never a temporary.
 
-:func:`spcwarp.atomic.output_file` and :func:`spcwarp.atomic.output_directory` write to hidden
+:func:`spcwarp.core.atomic.output_file` and :func:`spcwarp.core.atomic.output_directory` write to hidden
 temporaries (``.NAME.XXXXXXXX.spcwarp-tmp.EXT``, ``.NAME.XXXXXXXX.spcwarp-partial``) that the user
 never asked for; an :class:`OSError` raised while writing or renaming one would otherwise print that
 name. :func:`user_paths` wraps a command's output block and rewrites such errors.

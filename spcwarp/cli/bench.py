@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import argparse
 
-from spcwarp.atomic import output_file
-from spcwarp.bench import CASE_MODULES, load_result, run_benchmarks, to_json, to_markdown
+from spcwarp.bench.runner import CASE_MODULES, load_result, run_benchmarks, to_json, to_markdown
 from spcwarp.cli._outputs import user_paths
-from spcwarp.runtime import devices, resolve_device
+from spcwarp.core.atomic import output_file
+from spcwarp.core.runtime import devices, resolve_device
 
 
 def register(sub: argparse._SubParsersAction) -> None:

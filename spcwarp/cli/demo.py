@@ -5,10 +5,10 @@ from __future__ import annotations
 import argparse
 import sys
 
-from spcwarp import jsonsafe
 from spcwarp.cli._outputs import user_paths
+from spcwarp.core import jsonsafe
+from spcwarp.core.validate import add_option
 from spcwarp.demo import DemoSettings
-from spcwarp.validate import add_option
 
 
 def register(sub: argparse._SubParsersAction) -> None:

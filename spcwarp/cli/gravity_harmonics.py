@@ -15,11 +15,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from spcwarp import jsonsafe
-from spcwarp.atomic import output_directory, output_file
 from spcwarp.cli._outputs import user_paths
-from spcwarp.errors import SpcwarpError
-from spcwarp.harmonics import (
+from spcwarp.core import jsonsafe
+from spcwarp.core.atomic import output_directory, output_file
+from spcwarp.core.errors import SpcwarpError
+from spcwarp.core.validate import add_option, bounded, check_bounds, check_value, field_info
+from spcwarp.gravity.harmonics import (
     MAX_DEGREE,
     G,
     HarmonicField,
@@ -34,8 +35,7 @@ from spcwarp.harmonics import (
     write_anomaly_csv,
     write_shadr,
 )
-from spcwarp.shape import UNITS, check_closed, is_mesh_path, read_icq, read_mesh, unit_scale
-from spcwarp.validate import add_option, bounded, check_bounds, check_value, field_info
+from spcwarp.shape.icq import UNITS, check_closed, is_mesh_path, read_icq, read_mesh, unit_scale
 
 DEFAULT_UNIT = "km"
 """Unit assumed for shape files when ``--unit`` is not given (as ``spcwarp shape``)."""
@@ -47,7 +47,7 @@ class HarmonicsOptions:
 
     Attributes
     ----------
-    degree : int, highest degree N, 0 .. :data:`spcwarp.harmonics.MAX_DEGREE` (the model's vertices
+    degree : int, highest degree N, 0 .. :data:`spcwarp.gravity.harmonics.MAX_DEGREE` (the model's vertices
         may allow less: (N + 1)^2 <= vertices)
     rule_degree : int, polynomial degree of a fixed triangle rule, 0 .. MAX_DEGREE (a rule above the
         series' degree adds nothing: ``exact`` is the degree itself)

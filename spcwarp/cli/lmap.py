@@ -16,15 +16,15 @@ from pathlib import Path
 
 import numpy as np
 
-from spcwarp import jsonsafe
-from spcwarp.errors import SpcwarpError
-from spcwarp.validate import add_option, bounded, check_bounds
+from spcwarp.core import jsonsafe
+from spcwarp.core.errors import SpcwarpError
+from spcwarp.core.validate import add_option, bounded, check_bounds
 
 
 @dataclass(frozen=True)
 class BuildOptions:
     """Valid ranges of the map geometry options of ``lmap build`` (the iteration's are on
-    :class:`spcwarp.mapping.MappingSettings`).
+    :class:`spcwarp.lmap.mapping.MappingSettings`).
 
     Attributes
     ----------
@@ -52,7 +52,7 @@ class BuildOptions:
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``lmap`` command group (``build``, ``score``)."""
-    from spcwarp.mapping import MappingSettings
+    from spcwarp.lmap.mapping import MappingSettings
 
     p = sub.add_parser("lmap", help="build and score landmark maps (L-maps)")
     lsub = p.add_subparsers(dest="lmap_command", metavar="SUBCOMMAND")
@@ -109,25 +109,14 @@ def _inputs(args: argparse.Namespace) -> list[str]:
     return found
 
 
-def _load_usd() -> None:
-    """Import USD's Python modules now, before the output block.
-
-    USD loads its library modules lazily, while a stage is opened, and swallows a Python exception
-    raised during that import (``Tf_PyPostProcessModule``, ``_LoadLibModules``): a SIGINT or SIGTERM
-    arriving then would be lost and the build would run on to completion. With the modules loaded
-    beforehand, an interruption during the work unwinds through the output block as it must.
-    """
-    from pxr import Gf, Sdf, Sdr, Tf, Usd, UsdGeom, UsdLux, UsdRender, UsdShade, Vt  # noqa: F401
-
-    Usd.Stage.CreateInMemory()
-
-
 def _build(args: argparse.Namespace) -> int:
-    from spcwarp.atomic import output_file
     from spcwarp.cli._outputs import user_paths
-    from spcwarp.mapping import MappingSettings, build_lmap_from_campaign
+    from spcwarp.core.atomic import output_file
+    from spcwarp.io.usd import load_usd
+    from spcwarp.lmap.mapping import MappingSettings
+    from spcwarp.project.campaign import build_lmap_from_campaign
 
-    _load_usd()
+    load_usd()
 
     center = parse_vector(args.center, name="--center")
     settings = MappingSettings(
@@ -175,9 +164,9 @@ def _build(args: argparse.Namespace) -> int:
 
 
 def _score(args: argparse.Namespace) -> int:
-    from spcwarp.lmap import LMap
-    from spcwarp.scenefile import read_scene
-    from spcwarp.truth import score_lmap
+    from spcwarp.io.usd import read_scene
+    from spcwarp.lmap.grid import LMap
+    from spcwarp.lmap.truth import score_lmap
 
     lmap = LMap.load(args.file)
     scene = read_scene(args.scene)

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from spcwarp.render import RenderSettings, partial_directory, render_campaign
-from spcwarp.validate import add_option
+from spcwarp.core.validate import add_option
+from spcwarp.render.raycast import RenderSettings, partial_directory, render_campaign
 
 
 def register(sub: argparse._SubParsersAction) -> None:

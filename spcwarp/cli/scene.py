@@ -7,13 +7,13 @@ import math
 
 import numpy as np
 
-from spcwarp.atomic import output_file
-from spcwarp.errors import SpcwarpError
-from spcwarp.images import SensorModel
-from spcwarp.jsonsafe import dumps
-from spcwarp.scenefile import SCENE_SUFFIXES, read_scene, write_scene
-from spcwarp.scenegen import KINDS, Campaign, check_body_options, check_seed, make_scene
-from spcwarp.validate import add_option
+from spcwarp.core.atomic import output_file
+from spcwarp.core.errors import SpcwarpError
+from spcwarp.core.jsonsafe import dumps
+from spcwarp.core.validate import add_option
+from spcwarp.io.images import SensorModel
+from spcwarp.io.usd import SCENE_SUFFIXES, read_scene, write_scene
+from spcwarp.scene.generate import KINDS, Campaign, check_body_options, check_seed, make_scene
 
 
 def _floats(text: str, n: int | None = None, what: str = "value") -> tuple[float, ...]:

@@ -12,12 +12,12 @@ import sys
 
 import numpy as np
 
-from spcwarp import jsonsafe
-from spcwarp.atomic import output_file
 from spcwarp.cli._outputs import user_paths
-from spcwarp.errors import SpcwarpError
-from spcwarp.properties import Properties, mesh_properties, properties
-from spcwarp.shape import (
+from spcwarp.core import jsonsafe
+from spcwarp.core.atomic import output_file
+from spcwarp.core.errors import SpcwarpError
+from spcwarp.core.validate import add_option
+from spcwarp.shape.icq import (
     UNITS,
     ImportSettings,
     ShapeModel,
@@ -30,7 +30,7 @@ from spcwarp.shape import (
     write_icq,
     write_mesh,
 )
-from spcwarp.validate import add_option
+from spcwarp.shape.properties import Properties, mesh_properties, properties
 
 DEFAULT_UNIT = "km"
 """Unit assumed for shape files when ``--unit`` is not given."""

@@ -1,0 +1,30 @@
+"""SPC projects: the work that ties stages to files on disk (L-maps from a rendered campaign).
+
+Public API (loaded on first use, so importing the package is cheap and free of cycles):
+
+- ``campaign``: ``build_lmap_from_campaign``
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+_API = {
+    "build_lmap_from_campaign": "campaign",
+}
+
+__all__ = sorted(_API)
+
+
+def __getattr__(name: str) -> Any:
+    module = _API.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
