@@ -22,7 +22,6 @@ from pathlib import Path
 
 import numpy as np
 
-from spcwarp.core import jsonsafe
 from spcwarp.core.errors import SpcwarpError
 from spcwarp.core.validate import bounded, check_bounds
 
@@ -136,10 +135,10 @@ def run_demo(
 
 def _run_demo(out: Path, cfg: DemoSettings, *, device: str | None, progress: bool, log) -> dict:
     """The demo's work, written into the (temporary) folder ``out``."""
-    from spcwarp.core.atomic import write_text
+    from spcwarp.core.mesh import TriangleMesh
     from spcwarp.core.runtime import resolve_device
-    from spcwarp.io.usd import BodyMesh
-    from spcwarp.lmap.extract import extract
+    from spcwarp.io.jsonfile import write_json
+    from spcwarp.lmap.extract import ImageStack, extract
     from spcwarp.lmap.grid import create_lmap
     from spcwarp.lmap.mapping import MappingSettings, build_lmaps, smooth_mesh
     from spcwarp.lmap.slopes import predict_brightness
@@ -165,12 +164,14 @@ def _run_demo(out: Path, cfg: DemoSettings, *, device: str | None, progress: boo
     rendered = render_scene(
         scene, settings=RenderSettings(samples=2, noise=cfg.noise), device=dev, progress=progress
     )
-    images = [(r.image, r.meta) for r in rendered]
+    # uploaded once: every call below that takes images gets this stack
+    images = ImageStack([(r.image, r.meta) for r in rendered], device=dev)
+    del rendered
     timings["render_s"] = time.perf_counter() - t0
 
     t1 = time.perf_counter()
-    body = scene.body
-    smooth = BodyMesh(
+    body = scene.body  # the truth: one TriangleMesh, so its BVHs are cached across renders and scores
+    smooth = TriangleMesh(
         smooth_mesh(body.vertices, body.triangles, resolution=cfg.smooth_resolution), body.triangles
     )
     centres = map_centres(cfg.maps, spacing)
@@ -229,7 +230,7 @@ def _run_demo(out: Path, cfg: DemoSettings, *, device: str | None, progress: boo
             ex.brightness,
             pred,
             valid=ex.valid > 0,
-            labels=[images[i][1].name for i in hist.selected],
+            labels=[images.metas[i].name for i in hist.selected],
             title=f"{lm.name}: extracted images (top) and the same views from the solved map (bottom)",
         )
     history_figure(
@@ -251,5 +252,5 @@ def _run_demo(out: Path, cfg: DemoSettings, *, device: str | None, progress: boo
         "maps": results,
         "figures": sorted(p.name for p in out.glob("*.png")),
     }
-    write_text(out / "demo.json", jsonsafe.dumps(summary, indent=2) + "\n")
+    write_json(out / "demo.json", summary)
     return summary

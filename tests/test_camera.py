@@ -121,3 +121,38 @@ def test_bad_camera_is_rejected(kwargs, message):
     args.update(kwargs)
     with pytest.raises(ValueError, match=message):
         Camera(**args)
+
+
+def test_projection_jacobians_match_finite_differences():
+    from spcwarp.core.camera import Camera
+
+    rng = np.random.default_rng(7)
+    cam = Camera.look_at(
+        [300.0, -200.0, 900.0], [5.0, 3.0, 0.0], focal_length=0.12, pixel_pitch=1.2e-5, width=512, height=384
+    )
+    pts = rng.normal(scale=40.0, size=(6, 3))
+    dp, dw, da = cam.jacobians(pts)
+    h = 1e-3
+    for j in range(3):
+        e = np.zeros(3)
+        e[j] = h
+        num_p = (cam.project(pts + e)[:, :2] - cam.project(pts - e)[:, :2]) / (2 * h)
+        assert np.allclose(dp[:, :, j], num_p, rtol=1e-7, atol=1e-9)
+        moved = [
+            Camera(cam.position + s * e, cam.axes, cam.focal_length, cam.pixel_pitch, 512, 384)
+            for s in (1, -1)
+        ]
+        num_w = (moved[0].project(pts)[:, :2] - moved[1].project(pts)[:, :2]) / (2 * h)
+        assert np.allclose(dw[:, :, j], num_w, rtol=1e-7, atol=1e-9)
+        t = 1e-7
+        rot = []
+        for s in (1, -1):
+            th = np.zeros(3)
+            th[j] = s * t
+            k = np.array([[0, -th[2], th[1]], [th[2], 0, -th[0]], [-th[1], th[0], 0]])
+            r = np.eye(3) + k + 0.5 * k @ k  # second order: a proper rotation to O(t^3)
+            u, _, vt = np.linalg.svd(r)
+            r = u @ vt
+            rot.append(Camera(cam.position, cam.axes @ r.T, cam.focal_length, cam.pixel_pitch, 512, 384))
+        num_a = (rot[0].project(pts)[:, :2] - rot[1].project(pts)[:, :2]) / (2 * t)
+        assert np.allclose(da[:, :, j], num_a, rtol=1e-5, atol=1e-4)

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from spcwarp.cli.main import main
+from spcwarp.io.lmapfile import read_lmap
 from spcwarp.io.usd import write_scene
-from spcwarp.lmap.grid import LMap
 from spcwarp.render.raycast import RenderSettings, render_campaign
 from spcwarp.scene.generate import Campaign, make_scene
 
@@ -38,7 +38,7 @@ def test_build_and_score(campaign_dir, capsys):
     summary = json.loads(capsys.readouterr().out)
     assert summary["smooth_resolution_m"] == 8.0
     assert len(summary["history"]["iterations"]) >= 1
-    lmap = LMap.load(out)
+    lmap = read_lmap(out)
     assert lmap.size == 41 and lmap.scale == 1.0
     assert np.all(np.isfinite(lmap.heights))
     assert main(["lmap", "score", str(out), "--scene", str(campaign_dir / "terrain.usda"), "--json"]) == 0

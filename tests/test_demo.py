@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 
 import numpy as np
@@ -12,10 +13,62 @@ from spcwarp.demo import map_centres
 from spcwarp.viz.figures import comparison_figure, lmap_figure
 
 
-def test_demo_json_and_figures(tmp_path, capsys):
+def _count_builds_and_uploads(monkeypatch) -> dict:
+    """Record every MeshBVH build (its mesh, device, origin), every ImageStack upload and the scene the
+    demo generates."""
+    import spcwarp.lmap.extract as extract_mod
+    import spcwarp.scene.generate as generate_mod
+    from spcwarp.core.mesh import MeshBVH
+
+    seen: dict = {"builds": [], "uploads": 0, "scene": None, "builds_before": MeshBVH.builds}
+    bvh_init = MeshBVH.__init__
+    stack_init = extract_mod.ImageStack.__init__
+    make_scene = generate_mod.make_scene
+
+    def counted_bvh(self, *args, **kwargs):
+        bvh_init(self, *args, **kwargs)
+        seen["builds"].append((self.source, self.device, tuple(np.round(self.origin, 3))))
+
+    def counted_stack(self, *args, **kwargs):
+        stack_init(self, *args, **kwargs)
+        seen["uploads"] += 1
+
+    @functools.wraps(make_scene)  # the CLI reads make_scene's defaults from its signature
+    def kept_scene(*args, **kwargs):
+        seen["scene"] = make_scene(*args, **kwargs)
+        return seen["scene"]
+
+    monkeypatch.setattr(MeshBVH, "__init__", counted_bvh)
+    monkeypatch.setattr(extract_mod.ImageStack, "__init__", counted_stack)
+    monkeypatch.setattr(generate_mod, "make_scene", kept_scene)
+    return seen
+
+
+def test_demo_json_and_figures(tmp_path, capsys, monkeypatch):
+    from spcwarp.core.mesh import MeshBVH
+
+    seen = _count_builds_and_uploads(monkeypatch)
     out = tmp_path / "demo"
-    rc = main(["demo", "--json", "--out", str(out), "--maps", "2", "--half-size", "16", "--device", "cpu"])
+    n_maps = 2
+    rc = main(
+        ["demo", "--json", "--out", str(out), "--maps", str(n_maps), "--half-size", "16", "--device", "cpu"]
+    )
     assert rc == 0
+    # the rendered images are uploaded once, as one ImageStack that every call taking images shares
+    assert seen["uploads"] == 1
+    # BVH builds. Render, scene and truth side: the scene body (the truth) is one TriangleMesh, so its
+    # BVH about the bounding-box centre is built exactly once for every frame, and truth scoring may
+    # add at most one per map centre (a map's start and its result share the centre and the mesh):
+    # at most 1 + n_maps builds of the body. L-map side (the smoothed shape): not bounded here.
+    assert MeshBVH.builds - seen["builds_before"] == len(seen["builds"])
+    body = seen["scene"].body
+    body_builds = [b for b in seen["builds"] if b[0] is body]
+    centre = tuple(np.round(body.bounding_center(), 3))
+    assert [b for b in body_builds if b[2] == centre] == [(body, "cpu", centre)]
+    assert len(body_builds) <= 1 + n_maps, body_builds
+    # whichever side builds, a (mesh, device, origin) is built once: every build goes through the cache
+    keys = [(id(m), dev, o) for m, dev, o in seen["builds"]]
+    assert len(keys) == len(set(keys))
     summary = json.loads(capsys.readouterr().out)
     assert len(summary["maps"]) == 2
     for m in summary["maps"]:

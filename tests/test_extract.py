@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from spcwarp.core.camera import Camera
+from spcwarp.core.lmaptype import LMap
 from spcwarp.core.reference import reflectance_reference
 from spcwarp.io.images import ImageMeta, SensorModel
 from spcwarp.lmap.extract import (
@@ -26,7 +27,7 @@ from spcwarp.lmap.extract import (
     predict_brightness,
     select_images,
 )
-from spcwarp.lmap.grid import LMap, MapSurface, ShapeBVH, map_axes
+from spcwarp.lmap.grid import MapSurface, ShapeBVH, map_axes
 from spcwarp.lmap.reference import extract_reference, predict_brightness_reference
 
 GAIN, BG = 1000.0, 10.0

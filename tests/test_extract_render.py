@@ -39,7 +39,7 @@ def views(n, *, incidence=50.0, rng=None):
 
 def test_rendered_terrain_extracts_to_the_predicted_brightness(device):
     body = scenegen.terrain(seed=3, size=48.0, spacing=0.25, roughness_rms=0.02, boulder_density=0.0)
-    model = render.MeshModel(body.vertices, body.triangles, body.albedo, device=device)
+    model = body.bvh(device)  # the terrain TriangleMesh's cached render BVH
     settings = render.RenderSettings(samples=3, noise=False)
     pairs, shadow_truth = [], []
     sensor = SensorModel(bit_depth=0, read_noise=0.0, electrons_per_dn=0.0, background=BG, gain=GAIN)

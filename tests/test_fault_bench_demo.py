@@ -13,11 +13,12 @@ import signal
 from pathlib import Path
 
 import pytest
+from faults import no_strays, one_error, run
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from spcwarp.cli.main import main
-from spcwarp.core.atomic import OutputLock, is_temporary
+from spcwarp.core import jsonsafe
+from spcwarp.core.atomic import OutputLock
 from spcwarp.core.errors import Interrupted, SpcwarpError
 
 STRICT = {"parse_constant": lambda c: pytest.fail(f"non-JSON constant {c} in JSON output")}
@@ -25,32 +26,11 @@ FAST = {"suppress_health_check": [HealthCheck.function_scoped_fixture], "deadlin
 
 
 # -- helpers ---------------------------------------------------------------------------------------
-def run(capsys, *argv):
-    rc = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return rc, out, err
-
-
-def one_error(rc, err, *needles, code=2):
-    """Exit ``code`` and exactly one ``spcwarp: error:`` line containing every needle."""
-    assert rc == code, err
-    assert "Traceback" not in err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1, err
-    assert lines[0].startswith("spcwarp: error: "), err
-    for needle in needles:
-        assert str(needle) in lines[0], (needle, err)
-    assert ".spcwarp-tmp" not in err and ".spcwarp-partial" not in err
 
 
 def tree(root: Path) -> dict:
     """Every file under ``root`` with its bytes (to show a folder unchanged)."""
     return {str(p.relative_to(root)): p.read_bytes() for p in sorted(Path(root).rglob("*")) if p.is_file()}
-
-
-def no_strays(root: Path) -> None:
-    strays = [str(p) for p in Path(root).rglob("*") if is_temporary(p.name)]
-    assert not strays, strays
 
 
 def _record(**over):
@@ -302,7 +282,7 @@ def test_demo_output_is_marked_strict_json_and_replaced(tmp_path, capsys, monkey
             "figures": names,
             "timings": {"total_s": 0.0},
         }
-        (out / "demo.json").write_text(demo.jsonsafe.dumps(summary))
+        (out / "demo.json").write_text(jsonsafe.dumps(summary))
         return summary
 
     monkeypatch.setattr(demo, "_run_demo", fake_work)

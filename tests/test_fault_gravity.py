@@ -8,7 +8,6 @@ the inputs unchanged (hashed) and no spcwarp temporary left anywhere under the t
 from __future__ import annotations
 
 import errno
-import hashlib
 import json
 import math
 import os
@@ -18,52 +17,24 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from faults import STRICT, digest, no_strays, one_error, run
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from spcwarp.cli.main import main
-from spcwarp.core.atomic import OutputLock, is_temporary
+from spcwarp.core.atomic import OutputLock
 from spcwarp.core.errors import InputFileError
+from spcwarp.core.shapemodel import ShapeModel
 from spcwarp.gravity import harmonics as h
 from spcwarp.gravity.cells import GravitySettings
-from spcwarp.shape.icq import ShapeModel, write_icq
+from spcwarp.io.icq import write_icq
+from spcwarp.io.shadr import TruncatedTableWarning, read_shadr, write_shadr
 
-STRICT = {"parse_constant": lambda c: pytest.fail(f"non-JSON constant {c} in --json output")}
 RHO = "2000"
 FAST = {"suppress_health_check": [HealthCheck.function_scoped_fixture], "deadline": None, "max_examples": 25}
 
 
 # -- helpers ---------------------------------------------------------------------------------------
-def run(capsys, *argv):
-    rc = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return rc, out, err
-
-
-def one_error(rc, err, *needles, code=2):
-    """Exit ``code`` and exactly one ``spcwarp: error:`` line containing every needle."""
-    assert rc == code, err
-    assert "Traceback" not in err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1, err
-    assert lines[0].startswith("spcwarp: error: "), err
-    for needle in needles:
-        assert str(needle) in lines[0], (needle, err)
-    assert ".spcwarp-tmp" not in err and ".spcwarp-partial" not in err
-
-
-def digest(*paths) -> dict:
-    out = {}
-    for p in map(Path, paths):
-        files = sorted(q for q in p.rglob("*") if q.is_file()) if p.is_dir() else [p]
-        for f in files:
-            out[str(f)] = hashlib.sha256(f.read_bytes()).hexdigest()
-    return out
-
-
-def no_strays(root: Path) -> None:
-    strays = [str(p) for p in Path(root).rglob("*") if is_temporary(p.name)]
-    assert not strays, strays
 
 
 @pytest.fixture
@@ -85,7 +56,7 @@ def table(body):
     """A degree-6 SHADR table of the same body at twice the density, beside it."""
     field = h.homogeneous_field(body.shape, 6, ref_radius=0.7, density=4000.0, device="cpu")
     path = body.dir / "measured.tab"
-    h.write_shadr(path, field)
+    write_shadr(path, field)
     return path
 
 
@@ -101,11 +72,11 @@ def test_read_shadr_refuses_a_truncated_table(table, tmp_path):
     with pytest.raises(
         InputFileError, match=r"truncated table: 5 of the 25 .* missing: \(6, 2\), \(6, 3\)"
     ) as e:
-        h.read_shadr(cut)
+        read_shadr(cut)
     assert str(e.value).startswith(f"{cut}: ") and "allow_truncated" in str(e.value)
-    with pytest.warns(h.TruncatedTableWarning, match="5 of the 25"):
-        f = h.read_shadr(cut, allow_truncated=True)
-    full = h.read_shadr(table)
+    with pytest.warns(TruncatedTableWarning, match="5 of the 25"):
+        f = read_shadr(cut, allow_truncated=True)
+    full = read_shadr(table)
     assert f.degree == 6
     np.testing.assert_array_equal(f.C[6, 2:], 0.0)
     np.testing.assert_array_equal(f.C[:6], full.C[:6])
@@ -115,13 +86,13 @@ def test_read_shadr_refuses_a_truncated_table(table, tmp_path):
     no_low.write_text("\n".join([lines[0], *lines[4:]]) + "\n")
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        g = h.read_shadr(no_low)
+        g = read_shadr(no_low)
     assert g.C[0, 0] == 1.0 and g.C[1, 0] == 0.0
     # a header that promises degree 6 with no rows at all
     bare = tmp_path / "bare.tab"
     bare.write_text(lines[0] + "\n")
     with pytest.raises(InputFileError, match="25 of the 25"):
-        h.read_shadr(bare)
+        read_shadr(bare)
 
 
 def test_bouguer_truncated_field_needs_allow_truncated(body, table, tmp_path, capsys):
@@ -316,13 +287,13 @@ def test_harmonics_out_refuses_the_model_and_existing_files(body, tmp_path, caps
     assert existing.read_text() == "precious\n"
     rc, out, err = run(capsys, *base, "--out", existing, "--overwrite")
     assert rc == 0 and err == "" and f"wrote {existing}" in out
-    assert h.read_shadr(existing).degree == 4
+    assert read_shadr(existing).degree == 4
     assert digest(body.dir) == before
     no_strays(tmp_path)
 
 
 def test_harmonics_bad_out_paths_fail_before_the_work(body, tmp_path, capsys, monkeypatch):
-    import spcwarp.cli.gravity_harmonics as gh
+    import spcwarp.cli.gravity as gh
 
     monkeypatch.setattr(gh, "mesh_coefficients", lambda *a, **k: pytest.fail("ran before checking --out"))
     (tmp_path / "file").write_text("x")
@@ -347,7 +318,7 @@ def test_harmonics_bad_out_paths_fail_before_the_work(body, tmp_path, capsys, mo
 
 @pytest.mark.parametrize("cmd", ["bouguer", "surface"])
 def test_folder_outputs_refuse_unsafe_folders(body, table, tmp_path, capsys, monkeypatch, cmd):
-    import spcwarp.cli.gravity_harmonics as gh
+    import spcwarp.cli.gravity as gh
     import spcwarp.gravity.cells as grav
 
     monkeypatch.setattr(gh, "homogeneous_field", lambda *a, **k: pytest.fail("ran before checking --out"))
@@ -388,7 +359,7 @@ def test_folder_outputs_refuse_unsafe_folders(body, table, tmp_path, capsys, mon
 
 
 def test_write_error_names_the_output_not_the_temporary(body, tmp_path, capsys, monkeypatch):
-    import spcwarp.cli.gravity_harmonics as gh
+    import spcwarp.cli.gravity as gh
 
     def full_disk(path, field):
         Path(path).write_text("partial")
@@ -426,7 +397,7 @@ def test_field_json_with_non_finite_values_is_strict(body, capsys, monkeypatch):
     monkeypatch.setattr(grav, "gravity_field", lambda *a, **k: fake)
     monkeypatch.setattr(poly, "polyhedron_field", lambda *a, **k: fake)
     mesh = body.dir / "body.obj"
-    from spcwarp.shape.icq import write_mesh
+    from spcwarp.io.mesh import write_mesh
 
     write_mesh(body.shape, mesh)
     for shape in (body.icq, mesh):
@@ -440,7 +411,7 @@ def test_field_json_with_non_finite_values_is_strict(body, capsys, monkeypatch):
 
 
 def test_harmonics_json_with_non_finite_values_is_strict(body, capsys, monkeypatch):
-    import spcwarp.cli.gravity_harmonics as gh
+    import spcwarp.cli.gravity as gh
 
     monkeypatch.setattr(gh, "mesh_volume", lambda *a: math.inf)
     rc, out, err = run(capsys, "gravity", "harmonics", body.icq, "--degree", 2, "--ref-radius", 0.7, "--json")

@@ -8,7 +8,6 @@ the inputs unchanged (hashed) and no spcwarp temporary left anywhere under the t
 from __future__ import annotations
 
 import errno
-import hashlib
 import json
 import math
 import os
@@ -22,53 +21,23 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from faults import STRICT, digest, no_strays, one_error, run
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from spcwarp.cli.main import main
-from spcwarp.core.atomic import OutputLock, is_temporary
+from spcwarp.core.atomic import OutputLock
+from spcwarp.core.lmaptype import LMap
+from spcwarp.io.lmapfile import read_lmap, write_lmap
 from spcwarp.io.usd import write_scene
-from spcwarp.lmap.grid import LMap
 from spcwarp.render.raycast import RenderSettings, render_campaign
 from spcwarp.scene.generate import Campaign, make_scene
 
 ROOT = Path(__file__).resolve().parents[1]
-STRICT = {"parse_constant": lambda c: pytest.fail(f"non-JSON constant {c} in --json output")}
 FAST = {"suppress_health_check": [HealthCheck.function_scoped_fixture], "deadline": None, "max_examples": 25}
 QUICK = ["--center", "0,0,0", "--half-size", 8, "--scale", 1.0, "--smooth-resolution", 8, "--iterations", 2]
 
 
 # -- helpers ---------------------------------------------------------------------------------------
-def run(capsys, *argv):
-    rc = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return rc, out, err
-
-
-def one_error(rc, err, *needles, code=2):
-    """Exit ``code`` and exactly one ``spcwarp: error:`` line containing every needle."""
-    assert rc == code, err
-    assert "Traceback" not in err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1, err
-    assert lines[0].startswith("spcwarp: error: "), err
-    for needle in needles:
-        assert str(needle) in lines[0], (needle, err)
-    assert ".spcwarp-tmp" not in err and ".spcwarp-partial" not in err
-
-
-def digest(*paths) -> dict:
-    out = {}
-    for p in map(Path, paths):
-        files = sorted(q for q in p.rglob("*") if q.is_file()) if p.is_dir() else [p]
-        for f in files:
-            out[str(f)] = hashlib.sha256(f.read_bytes()).hexdigest()
-    return out
-
-
-def no_strays(root: Path) -> None:
-    strays = [str(p) for p in Path(root).rglob("*") if is_temporary(p.name)]
-    assert not strays, strays
 
 
 @pytest.fixture(scope="module")
@@ -156,7 +125,7 @@ def test_skip_bad_warns_counts_and_records(campaign, tmp_path, capsys):
     for line, path in zip(lines, bad, strict=True):
         assert line.startswith("spcwarp: warning: ") and str(path) in line and "skipped" in line
     assert "3 bad sidecars skipped" in stdout
-    meta = LMap.load(out).metadata
+    meta = read_lmap(out).metadata
     assert meta["skipped_sidecars"] == 3 and meta["skipped_sidecar_files"] == [str(p) for p in bad]
     assert digest(campaign.root) == before
     # --json records the count too, and is strict JSON
@@ -301,7 +270,7 @@ def test_sigterm_during_build_exits_143_and_leaves_nothing(campaign, tmp_path):
 def test_score_json_with_non_finite_values_is_strict(rendered, tmp_path, capsys, monkeypatch):
     import spcwarp.lmap.truth as truth
 
-    path = LMap(center=np.zeros(3), axes=np.eye(3), scale=1.0, half_size=4).save(tmp_path / "m.npz")
+    path = write_lmap(tmp_path / "m.npz", LMap(center=np.zeros(3), axes=np.eye(3), scale=1.0, half_size=4))
     fake = types.SimpleNamespace(
         to_dict=lambda: {
             "height_rms_gsd": math.nan,
@@ -319,8 +288,8 @@ def test_score_json_with_non_finite_values_is_strict(rendered, tmp_path, capsys,
 
 def test_saved_header_is_strict_json(tmp_path):
     lm = LMap(center=np.zeros(3), axes=np.eye(3), scale=1.0, half_size=2, metadata={"residual_rms": math.nan})
-    path = lm.save(tmp_path / "m.npz")
+    path = write_lmap(tmp_path / "m.npz", lm)
     with np.load(path, allow_pickle=False) as z:
         header = json.loads(str(z["header"]), **STRICT)
     assert header["metadata"]["residual_rms"] is None and header["nonfinite"] == ["metadata.residual_rms"]
-    assert LMap.load(path).metadata["residual_rms"] is None
+    assert read_lmap(path).metadata["residual_rms"] is None

@@ -19,6 +19,7 @@ import time
 from pathlib import Path
 
 import pytest
+from faults import tree
 from hypothesis import HealthCheck, given
 from hypothesis import settings as hsettings
 from hypothesis import strategies as st
@@ -40,22 +41,6 @@ SLOW_SAMPLES = "16"  # 64 x 64 x 256 rays: ~0.4 s a frame on one CPU core, time 
 
 # ---------------------------------------------------------------------------------------------------
 # helpers
-
-
-def _tree(root: Path) -> dict[str, str]:
-    """relative path -> sha256 of every file under ``root`` (links as their target, not followed)."""
-    out = {}
-    for dirpath, dirnames, filenames in os.walk(root):
-        for name in dirnames + filenames:
-            p = Path(dirpath) / name
-            rel = str(p.relative_to(root))
-            if p.is_symlink():
-                out[rel] = "link:" + os.readlink(p)
-            elif p.is_file():
-                out[rel] = hashlib.sha256(p.read_bytes()).hexdigest()
-            else:
-                out[rel] = "dir"
-    return out
 
 
 def _strays(root: Path) -> list[str]:
@@ -143,11 +128,11 @@ def test_folder_that_is_not_a_campaign_is_never_replaced(scene, tmp_path, capsys
     (out / "sub" / "data.bin").write_bytes(b"\x00\x01")
     if marker is not None:
         (out / MANIFEST_NAME).write_text(marker)
-    before = _tree(out)
+    before = tree(out)
     rc, stdout, err = _render(capsys, scene, out, *flags)
     assert rc == 2 and stdout == ""
     _one_error(err, str(out), "not a spcwarp-campaign output")
-    assert _tree(out) == before
+    assert tree(out) == before
     assert not partial_directory(out).exists() and _strays(tmp_path) == []
 
 
@@ -163,7 +148,7 @@ def test_overwrite_replaces_an_earlier_campaign(scene, campaign, tmp_path, capsy
 
 
 def test_never_the_working_directory_or_an_ancestor(scene, campaign, tmp_path, capsys, monkeypatch):
-    before = _tree(campaign)
+    before = tree(campaign)
     monkeypatch.chdir(campaign)
     rc, _, err = _render(capsys, scene, ".", "--overwrite")
     assert rc == 2
@@ -176,17 +161,17 @@ def test_never_the_working_directory_or_an_ancestor(scene, campaign, tmp_path, c
         _one_error(err, "working directory")
     monkeypatch.chdir(tmp_path)
     (campaign / "sub").rmdir()
-    assert _tree(campaign) == before and _strays(tmp_path) == []
+    assert tree(campaign) == before and _strays(tmp_path) == []
 
 
 def test_never_a_folder_holding_the_scene(scene, campaign, tmp_path, capsys):
     inside = campaign / "input.usda"
     shutil.copy(scene, inside)
-    before = _tree(campaign)
+    before = tree(campaign)
     rc, _, err = _render(capsys, inside, campaign, "--overwrite")
     assert rc == 2
     _one_error(err, "holds the input")
-    assert _tree(campaign) == before
+    assert tree(campaign) == before
     # nor the scene file itself
     rc, _, err = _render(capsys, scene, scene, "--overwrite")
     assert rc == 2
@@ -197,12 +182,12 @@ def test_never_a_folder_holding_the_scene(scene, campaign, tmp_path, capsys):
 def test_symlinked_output_is_refused_not_followed(scene, campaign, tmp_path, capsys):
     link = tmp_path / "link"
     link.symlink_to(campaign, target_is_directory=True)
-    before = _tree(campaign)
+    before = tree(campaign)
     for flags in (["--overwrite"], ["--resume"]):
         rc, _, err = _render(capsys, scene, link, "--frames", "2", *flags)
         assert rc == 2
         _one_error(err, "symbolic link")
-    assert link.is_symlink() and _tree(campaign) == before
+    assert link.is_symlink() and tree(campaign) == before
     assert _strays(tmp_path) == []
 
 
@@ -218,12 +203,12 @@ def test_partial_folder_that_is_not_ours_is_kept(scene, tmp_path, capsys, kind):
         part.symlink_to(precious, target_is_directory=True)
     else:
         shutil.copytree(precious, part)
-    before = _tree(tmp_path)
+    before = tree(tmp_path)
     for flags in ([], ["--resume"], ["--overwrite"]):
         rc, _, err = _render(capsys, scene, out, *flags)
         assert rc == 2
         _one_error(err, str(part))
-        assert _tree(tmp_path) == before
+        assert tree(tmp_path) == before
     assert not out.exists() and _strays(tmp_path) == []
 
 
@@ -234,11 +219,11 @@ def test_bad_output_paths(scene, tmp_path, capsys, case, monkeypatch):
     f.write_text("not a folder")
     out = {"file": str(f), "empty": "", "under-file": str(f / "sub")}[case]
     needle = {"file": "not a folder", "empty": "empty output path", "under-file": "is not a folder"}[case]
-    before = _tree(tmp_path)
+    before = tree(tmp_path)
     rc, _, err = _render(capsys, scene, out)
     assert rc == 2
     _one_error(err, needle)
-    assert _tree(tmp_path) == before and _strays(tmp_path) == []
+    assert tree(tmp_path) == before and _strays(tmp_path) == []
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -258,12 +243,12 @@ def test_second_render_of_one_output_is_refused(scene, tmp_path, capsys, monkeyp
     assert rc == 143
     monkeypatch.undo()
     part = partial_directory(out)
-    before = _tree(part)
+    before = tree(part)
     with OutputLock(out):
         rc, _, err = _render(capsys, scene, out, "--resume")
         assert rc == 2
         _one_error(err, "another spcwarp process")
-    assert _tree(part) == before and not out.exists()
+    assert tree(part) == before and not out.exists()
     rc, _, err = _render(capsys, scene, out, "--resume")
     assert rc == 0 and err == [] and _strays(tmp_path) == []
 
@@ -295,7 +280,7 @@ def test_interrupt_prints_one_line_and_keeps_frames(scene, tmp_path, capsys, mon
     rc, _, err = _render(capsys, scene, out, "--resume")
     assert rc == 0 and err == []
     rc, _, err = _render(capsys, scene, tmp_path / "ref")
-    assert rc == 0 and _tree(out) == _tree(tmp_path / "ref")
+    assert rc == 0 and tree(out) == tree(tmp_path / "ref")
 
 
 @pytest.mark.parametrize("flags", [["--resume", "--frames", "0-2"], ["--overwrite", "--frames", "2"]])
@@ -304,18 +289,18 @@ def test_interrupted_run_leaves_the_earlier_campaign_intact(
 ):
     """Extending (--resume) or replacing (--overwrite) a campaign never takes it apart before the new
     one is complete: interrupted, the old campaign is exactly as it was."""
-    before = _tree(campaign)
+    before = tree(campaign)
     _interrupt_after(monkeypatch, 0)
     rc, _, err = _render(capsys, scene, campaign, *flags)
     monkeypatch.undo()
     assert rc == 143 and len(err) == 1 and err[0].startswith("spcwarp: interrupted (SIGTERM)")
-    assert _tree(campaign) == before and _strays(tmp_path) == []
+    assert tree(campaign) == before and _strays(tmp_path) == []
     rc, _, err = _render(capsys, scene, campaign, *flags)
     assert rc == 0 and err == [] and _strays(tmp_path) == []
     frames = json.loads((campaign / MANIFEST_NAME).read_text())["frames"]
     assert frames == ([0, 1, 2] if "--resume" in flags else [2])
     if "--resume" in flags:  # the finished frames were kept, not rendered again
-        assert all(_tree(campaign)[k] == v for k, v in before.items() if k.startswith("Camera_0000"))
+        assert all(tree(campaign)[k] == v for k, v in before.items() if k.startswith("Camera_0000"))
 
 
 def test_final_rename_needs_every_requested_frame(scene, tmp_path, capsys, monkeypatch):
@@ -386,7 +371,7 @@ def test_resume_does_not_trust_sidecar_paths(scene, tmp_path, capsys, where):
     assert json.loads((out / "Camera_0001.json").read_text())["truth"]["range"]["file"] == (
         "Camera_0001.truth.range.exr"
     )
-    assert _tree(out) == _tree(ref) and _sha(outside) == digest and _strays(tmp_path) == []
+    assert tree(out) == tree(ref) and _sha(outside) == digest and _strays(tmp_path) == []
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -440,7 +425,7 @@ def test_same_scene_renders_to_identical_bytes(tmp_path, capsys):
             rc, _, err = _render(capsys, TINY, tmp_path / f"{run}_{fmt}", "--frames", "0-1", "--format", fmt)
             assert rc == 0 and err == []
     for fmt in ("exr", "tiff"):
-        a, b = _tree(tmp_path / f"a_{fmt}"), _tree(tmp_path / f"b_{fmt}")
+        a, b = tree(tmp_path / f"a_{fmt}"), tree(tmp_path / f"b_{fmt}")
         assert any(n.endswith(".exr") for n in a) and any(n.endswith(".tif") for n in a)
         assert a == b
     assert _sha(TINY) == digest
@@ -495,7 +480,7 @@ def test_sigterm_keeps_finished_frames_and_resume_completes(scene_dir, slow_ref,
     done = sorted(p.name for p in part.glob("Camera_*.json"))
     assert 1 <= len(done) < 6
     _resume(capsys, scene, tmp_path / "out")
-    assert _tree(tmp_path / "out") == _tree(slow_ref)
+    assert tree(tmp_path / "out") == tree(slow_ref)
     assert not part.exists() and _strays(tmp_path) == [] and _sha(scene) == digest
 
 
@@ -516,5 +501,5 @@ def test_sigkill_leftovers_are_removed_by_resume(scene_dir, slow_ref, tmp_path, 
     (old / "Camera_0000.png").write_bytes(b"an old campaign being removed")
     _resume(capsys, scene, tmp_path / "out")
     assert _strays(tmp_path) == []
-    assert _tree(tmp_path / "out") == _tree(slow_ref)
+    assert tree(tmp_path / "out") == tree(slow_ref)
     assert not part.exists()

@@ -6,7 +6,6 @@ that existing files are unchanged, and that no temporaries or lock files are lef
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import os
@@ -14,6 +13,7 @@ import signal
 from pathlib import Path
 
 import pytest
+from faults import tree
 from hypothesis import HealthCheck, given
 from hypothesis import settings as hsettings
 from hypothesis import strategies as st
@@ -28,21 +28,6 @@ from spcwarp.scene.generate import MAX_IMAGE_PIXELS, Campaign
 
 TERRAIN = ["--size", "20", "--resolution", "1", "--images", "3", "--image-size", "32x32"]
 BODY = ["--resolution", "1", "--images", "2", "--image-size", "16x16"]
-
-
-def _tree(root: Path) -> dict[str, str]:
-    out = {}
-    for dirpath, dirnames, filenames in os.walk(root):
-        for name in dirnames + filenames:
-            p = Path(dirpath) / name
-            rel = str(p.relative_to(root))
-            if p.is_symlink():
-                out[rel] = "link:" + os.readlink(p)
-            elif p.is_file():
-                out[rel] = hashlib.sha256(p.read_bytes()).hexdigest()
-            else:
-                out[rel] = "dir"
-    return out
 
 
 def _strays(root: Path) -> list[str]:
@@ -236,12 +221,12 @@ def test_refused_output_paths(tmp_path, capsys, no_generation, case, monkeypatch
         out, needle = "", "empty output path"
     else:
         out, needle = tmp_path / "s.txt", ".usda"
-    before = _tree(tmp_path)
+    before = tree(tmp_path)
     for flags in ([], ["--overwrite"]):
         rc, _, err = _make(capsys, "terrain", out, *flags)
         assert rc == 2
         _one_error(err, needle)
-        assert _tree(tmp_path) == before
+        assert tree(tmp_path) == before
     assert _strays(tmp_path) == []
 
 

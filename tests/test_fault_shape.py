@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import dataclasses
 import errno
-import hashlib
 import json
 import math
 import os
@@ -19,52 +18,23 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
+from faults import STRICT, digest, no_strays, one_error, run
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from spcwarp.cli.main import main
-from spcwarp.core.atomic import OutputLock, is_temporary
+from spcwarp.core.atomic import OutputLock
 from spcwarp.core.errors import Interrupted
-from spcwarp.shape.icq import MAX_Q, ShapeModel, read_icq, read_mesh, write_icq
+from spcwarp.core.shapemodel import ShapeModel
+from spcwarp.io.icq import read_icq, write_icq
+from spcwarp.io.mesh import read_mesh
+from spcwarp.shape.icq import MAX_Q
 
 DATA = Path(__file__).parent / "data"
 ITOKAWA8 = DATA / "itokawa_q8_sbgat.obj"
 CUBE = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "cube_q8_m.icq"
-STRICT = {"parse_constant": lambda c: pytest.fail(f"non-JSON constant {c} in --json output")}
 
 
 # -- helpers ---------------------------------------------------------------------------------------
-def run(capsys, *argv):
-    rc = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return rc, out, err
-
-
-def one_error(rc, err, *needles, code=2):
-    """Exit ``code`` and exactly one ``spcwarp: error:`` line containing every needle."""
-    assert rc == code, err
-    assert "Traceback" not in err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1, err
-    assert lines[0].startswith("spcwarp: error: "), err
-    for needle in needles:
-        assert str(needle) in lines[0], (needle, err)
-    assert ".spcwarp-tmp" not in err and ".spcwarp-partial" not in err
-
-
-def digest(*paths) -> dict:
-    """SHA-256 of files (folders: of every file below them), to show inputs unchanged."""
-    out = {}
-    for p in map(Path, paths):
-        files = sorted(q for q in p.rglob("*") if q.is_file()) if p.is_dir() else [p]
-        for f in files:
-            out[str(f)] = hashlib.sha256(f.read_bytes()).hexdigest()
-    return out
-
-
-def no_strays(root: Path) -> None:
-    strays = [str(p) for p in Path(root).rglob("*") if is_temporary(p.name)]
-    assert not strays, strays
 
 
 @pytest.fixture

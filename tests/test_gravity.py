@@ -7,6 +7,7 @@ import pytest
 from scipy.integrate import quad
 from scipy.optimize import brentq
 
+from spcwarp.core.shapemodel import ShapeModel
 from spcwarp.gravity.cells import (
     G,
     GravityCellModel,
@@ -20,7 +21,6 @@ from spcwarp.gravity.cells import (
 )
 from spcwarp.gravity.polyhedron import polyhedron_field, prism_potential
 from spcwarp.gravity.reference import gravity_field_reference
-from spcwarp.shape.icq import ShapeModel
 
 RHO = 2000.0
 
@@ -86,7 +86,8 @@ def _test_points(shape, cells, rng, n=4):
 
 def test_cell_area_vector_is_eq13_and_outward(shared_data):
     """The integral of Eq. 17 da over a cell equals the Eq. 13 dA computed from the corners, outward."""
-    from spcwarp.shape.icq import import_mesh, read_mesh
+    from spcwarp.io.mesh import read_mesh
+    from spcwarp.shape.icq import import_mesh
 
     ell = ShapeModel.ellipsoid(8, 1000.0, 800.0, 600.0)
     ito = import_mesh(read_mesh(shared_data / "itokawa" / "sbgat_itokawa_16.obj"), 8, unit="km", device="cpu")

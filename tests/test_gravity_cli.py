@@ -8,10 +8,12 @@ import numpy as np
 import pytest
 
 from spcwarp.cli.main import main
+from spcwarp.core.shapemodel import ShapeModel
 from spcwarp.gravity.cells import G
 from spcwarp.gravity.polyhedron import polyhedron_field
 from spcwarp.gravity.reference import gravity_field_reference
-from spcwarp.shape.icq import ShapeModel, write_icq, write_mesh
+from spcwarp.io.icq import write_icq
+from spcwarp.io.mesh import write_mesh
 
 RHO = 1900.0
 

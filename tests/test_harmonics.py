@@ -9,10 +9,14 @@ import pytest
 from scipy.special import factorial, lpmv
 
 from spcwarp.core.errors import InputFileError
+from spcwarp.core.harmonicfield import MGAL, HarmonicField, normalisation
+from spcwarp.core.shapemodel import ShapeModel, cube_points
 from spcwarp.gravity import harmonics as h
 from spcwarp.gravity import reference as gref
 from spcwarp.gravity.polyhedron import G, polyhedron_field
-from spcwarp.shape.icq import ShapeModel, cube_points
+from spcwarp.io.gravityfiles import write_anomaly_csv
+from spcwarp.io.shadr import read_shadr, write_shadr
+from spcwarp.viz.gravity import anomaly_figure
 
 
 def _mesh(shape):
@@ -221,7 +225,7 @@ def _random_field(degree, seed=0):
     C = np.tril(rng.normal(size=(degree + 1, degree + 1)) * 0.3**n)
     S = np.tril(rng.normal(size=(degree + 1, degree + 1)) * 0.3**n)
     C[0, 0] = 1.0
-    return h.HarmonicField(gm=3.2e5, ref_radius=500.0, C=C, S=S)
+    return HarmonicField(gm=3.2e5, ref_radius=500.0, C=C, S=S)
 
 
 def test_field_kernel_matches_reference_and_gradient(device):
@@ -255,14 +259,14 @@ def test_field_kernel_matches_reference_and_gradient(device):
 def test_point_mass_and_single_c20():
     C = np.zeros((3, 3))
     C[0, 0] = 1.0
-    f = h.HarmonicField(gm=5.0e4, ref_radius=100.0, C=C, S=np.zeros((3, 3)))
+    f = HarmonicField(gm=5.0e4, ref_radius=100.0, C=C, S=np.zeros((3, 3)))
     p = np.array([[300.0, 40.0, -70.0], [0.0, 0.0, 250.0]])
     u, a = h.evaluate_field(f, p, device="cpu")
     r = np.linalg.norm(p, axis=1)
     np.testing.assert_allclose(u, -5.0e4 / r, rtol=1e-15)
     np.testing.assert_allclose(a, -5.0e4 * p / r[:, None] ** 3, rtol=1e-14)
     C[2, 0] = -0.01
-    f = h.HarmonicField(gm=5.0e4, ref_radius=100.0, C=C, S=np.zeros((3, 3)))
+    f = HarmonicField(gm=5.0e4, ref_radius=100.0, C=C, S=np.zeros((3, 3)))
     u, _ = h.evaluate_field(f, p, device="cpu")
     t = p[:, 2] / r
     p20 = math.sqrt(5) * (3 * t * t - 1) / 2
@@ -273,7 +277,7 @@ def test_point_mass_and_single_c20():
 def test_shadr_round_trip(tmp_path):
     f = _random_field(9, seed=2)
     rng = np.random.default_rng(4)
-    f = h.HarmonicField(
+    f = HarmonicField(
         gm=f.gm,
         ref_radius=f.ref_radius,
         C=f.C,
@@ -285,8 +289,8 @@ def test_shadr_round_trip(tmp_path):
         ref_lat=-3.0,
     )
     path = tmp_path / "field.tab"
-    h.write_shadr(path, f)
-    g = h.read_shadr(path)
+    write_shadr(path, f)
+    g = read_shadr(path)
     assert g.degree == 9 and g.gm == f.gm and g.ref_radius == f.ref_radius and g.sigma_gm == f.sigma_gm
     assert (g.ref_lon, g.ref_lat) == (12.5, -3.0)
     for name in ("C", "S", "sigma_C", "sigma_S"):
@@ -300,12 +304,12 @@ def test_shadr_whitespace_unnormalised_and_implicit_c00(tmp_path):
     path.write_text(
         f"  0.25  1.2D-9  0.0  2  2  0\n\n2 0 {c20:.17g} 0.0\n2 1 0.0 0.0\n2   2   {c22:.17g}  1.0D-3  \n"
     )
-    g = h.read_shadr(path)
+    g = read_shadr(path)
     assert g.C[0, 0] == 1.0 and g.gm == pytest.approx(1.2) and g.ref_radius == 250.0
     assert g.C[2, 0] == pytest.approx(c20 / math.sqrt(5), rel=1e-15)
     assert g.C[2, 2] == pytest.approx(c22 / math.sqrt(5 / 12), rel=1e-14)
     assert g.S[2, 2] == pytest.approx(1e-3 / math.sqrt(5 / 12), rel=1e-14)
-    assert h.normalisation(2, 2) == pytest.approx(math.sqrt(5 / 12))
+    assert normalisation(2, 2) == pytest.approx(math.sqrt(5 / 12))
 
 
 @pytest.mark.parametrize(
@@ -328,7 +332,7 @@ def test_shadr_rejects_malformed(tmp_path, text, line, match):
     path = tmp_path / "bad.tab"
     path.write_text(text)
     with pytest.raises(InputFileError, match=match) as err:
-        h.read_shadr(path)
+        read_shadr(path)
     where = f"{path}:{line}:" if line is not None else f"{path}:"
     assert str(err.value).startswith(where)
     assert err.value.line == line
@@ -338,11 +342,11 @@ def test_shadr_rejects_malformed(tmp_path, text, line, match):
 def test_bouguer_anomaly_of_a_c20_difference(tmp_path):
     C = np.zeros((5, 5))
     C[0, 0] = 1.0
-    model = h.HarmonicField(gm=4.0e5, ref_radius=300.0, C=C, S=np.zeros((5, 5)))
+    model = HarmonicField(gm=4.0e5, ref_radius=300.0, C=C, S=np.zeros((5, 5)))
     C2 = C.copy()
     C2[2, 0] = 2e-3
     C2[3, 1] = 1e-3  # above the common degree 2 used below: must not show
-    measured = h.HarmonicField(gm=4.0e5, ref_radius=300.0, C=C2, S=np.zeros((5, 5)))
+    measured = HarmonicField(gm=4.0e5, ref_radius=300.0, C=C2, S=np.zeros((5, 5)))
     r = 420.0
     amap = h.bouguer_anomaly(measured, model, radius=r, step_deg=15.0, degree=2, device="cpu")
     assert amap.anomaly.shape == (12, 24) and amap.lat[0] == -82.5 and amap.lon[-1] == 172.5
@@ -352,15 +356,15 @@ def test_bouguer_anomaly_of_a_c20_difference(tmp_path):
     np.testing.assert_allclose(amap.anomaly, np.broadcast_to(expect, amap.anomaly.shape), rtol=1e-12)
     np.testing.assert_allclose(amap.model, 4.0e5 / r**2, rtol=1e-14)
     png = tmp_path / "a.png"
-    h.anomaly_figure(png, amap)
+    anomaly_figure(png, amap)
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     csv = tmp_path / "a.csv"
-    h.write_anomaly_csv(csv, amap)
+    write_anomaly_csv(csv, amap)
     rows = np.loadtxt(csv, delimiter=",", skiprows=1)
     assert rows.shape == (12 * 24, 5)
-    np.testing.assert_allclose(rows[:, 4], amap.anomaly.ravel() / h.MGAL, rtol=1e-9)
+    np.testing.assert_allclose(rows[:, 4], amap.anomaly.ravel() / MGAL, rtol=1e-9)
     s = amap.summary()
-    assert s["anomaly_max_mgal"] == pytest.approx(amap.anomaly.max() / h.MGAL)
+    assert s["anomaly_max_mgal"] == pytest.approx(amap.anomaly.max() / MGAL)
 
 
 def test_bouguer_of_identical_fields_is_zero():

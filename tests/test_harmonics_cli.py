@@ -2,37 +2,22 @@
 
 from __future__ import annotations
 
-import argparse
-import importlib.util
 import json
 
 import numpy as np
 import pytest
 
 from spcwarp.cli import main as cli_main
+from spcwarp.core.shapemodel import ShapeModel
 from spcwarp.gravity import harmonics as h
 from spcwarp.gravity.polyhedron import G
-from spcwarp.shape.icq import ShapeModel, read_icq, write_icq
+from spcwarp.io.icq import read_icq, write_icq
+from spcwarp.io.shadr import read_shadr
 
 
 @pytest.fixture
-def run(monkeypatch, capsys):
-    """Run the CLI; returns (exit code, stdout, stderr).
-
-    Goes through the real parser when the gravity group (``spcwarp.cli.gravity``) is installed, and
-    otherwise through a parser whose ``gravity`` group holds only this module's commands.
-    """
-    if importlib.util.find_spec("spcwarp.cli.gravity") is None:
-        from spcwarp.cli import gravity_harmonics
-
-        def build_parser():
-            parser = argparse.ArgumentParser(prog="spcwarp")
-            sub = parser.add_subparsers(dest="command")
-            g = sub.add_parser("gravity")
-            gravity_harmonics.register(g.add_subparsers(dest="gravity_command"))
-            return parser
-
-        monkeypatch.setattr(cli_main, "build_parser", build_parser)
+def run(capsys):
+    """Run the CLI; returns (exit code, stdout, stderr)."""
 
     def _run(*argv):
         rc = cli_main.main([str(a) for a in argv])
@@ -72,7 +57,7 @@ def test_harmonics_json(run, icq_file, tmp_path):
     assert rc == 0, err
     d = json.loads(out)
     assert d["GM"] == pytest.approx(G * 2000 * d["volume"] * 1e9, rel=1e-15)
-    f = h.read_shadr(tab)
+    f = read_shadr(tab)
     assert f.ref_radius == pytest.approx(700.0) and f.gm == pytest.approx(d["GM"], rel=1e-15)
     np.testing.assert_allclose(f.C, c, rtol=0, atol=1e-17)
 
@@ -92,7 +77,7 @@ def test_harmonics_text_and_mesh_input(run, shared_data):
     ("extra", "match"),
     [
         (["--degree", 19, "--ref-radius", 0.7], "too high"),  # 386 vertices: at most 18
-        (["--degree", 4, "--ref-radius", 0], "--ref-radius must be positive"),
+        (["--degree", 4, "--ref-radius", 0], "--ref-radius must be a positive number"),
         (["--degree", 4, "--ref-radius", 0.7, "--out", "x.tab"], "give --density"),
         (["--degree", -1, "--ref-radius", 0.7], "--degree: must be an integer in [0, 200], got -1"),
     ],

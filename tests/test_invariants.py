@@ -9,7 +9,9 @@ from hypothesis import strategies as st
 from spcwarp.core.camera import Camera
 from spcwarp.core.photometry import MODELS
 from spcwarp.core.reference import reflectance_reference
-from spcwarp.shape.icq import ShapeModel, densify, distinct_index, read_icq, write_icq
+from spcwarp.core.shapemodel import ShapeModel, distinct_index
+from spcwarp.io.icq import read_icq, write_icq
+from spcwarp.shape.icq import densify
 
 FAST = settings(max_examples=25, deadline=None)
 

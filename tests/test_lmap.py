@@ -7,8 +7,9 @@ import pytest
 import warp as wp
 
 from spcwarp.core.errors import InputFileError
+from spcwarp.core.lmaptype import LMap
+from spcwarp.io.lmapfile import lmap_header, read_lmap, write_lmap
 from spcwarp.lmap.grid import (
-    LMap,
     MapSurface,
     ShapeBVH,
     cast_heights,
@@ -59,8 +60,8 @@ def sample_lmap(q: int = 4) -> LMap:
 
 def test_save_load_round_trip_is_lossless(tmp_path):
     m = sample_lmap()
-    path = m.save(tmp_path / "map.npz")
-    r = LMap.load(path)
+    path = write_lmap(tmp_path / "map.npz", m)
+    r = read_lmap(path)
     assert r.name == m.name and r.metadata == m.metadata
     assert r.scale == m.scale and r.half_size == m.half_size
     for key in ("center", "axes", "heights", "albedo", "valid", "sigma_h", "slopes"):
@@ -68,27 +69,27 @@ def test_save_load_round_trip_is_lossless(tmp_path):
         assert a.dtype == b.dtype and np.array_equal(a, b), key
     # without slopes, and a suffix other than .npz keeps its name
     m2 = m.replace(slopes=None)
-    p2 = m2.save(tmp_path / "map.lmap")
-    assert p2.exists() and LMap.load(p2).slopes is None
+    p2 = write_lmap(tmp_path / "map.lmap", m2)
+    assert p2.exists() and read_lmap(p2).slopes is None
     assert not list(tmp_path.glob(".*tmp*"))
 
 
 def test_load_reports_bad_files(tmp_path):
     with pytest.raises(InputFileError, match="no such"):
-        LMap.load(tmp_path / "missing.npz")
+        read_lmap(tmp_path / "missing.npz")
     bad = tmp_path / "bad.npz"
     bad.write_text("not a zip")
     with pytest.raises(InputFileError, match="bad.npz"):
-        LMap.load(bad)
+        read_lmap(bad)
     m = sample_lmap()
     arrays = {"header": np.array('{"format": "other"}'), "heights": m.heights}
     np.savez(tmp_path / "other.npz", **arrays)
     with pytest.raises(InputFileError, match="header.format"):
-        LMap.load(tmp_path / "other.npz")
-    h = m.header()
+        read_lmap(tmp_path / "other.npz")
+    h = lmap_header(m)
     np.savez(tmp_path / "noalb.npz", header=np.array(__import__("json").dumps(h)), heights=m.heights)
     with pytest.raises(InputFileError, match="'albedo' missing"):
-        LMap.load(tmp_path / "noalb.npz")
+        read_lmap(tmp_path / "noalb.npz")
     h["half_size"] = 7
     np.savez(
         tmp_path / "shape.npz",
@@ -99,7 +100,7 @@ def test_load_reports_bad_files(tmp_path):
         sigma_h=m.sigma_h,
     )
     with pytest.raises(InputFileError, match="heights"):
-        LMap.load(tmp_path / "shape.npz")
+        read_lmap(tmp_path / "shape.npz")
 
 
 def test_validation():
@@ -231,7 +232,7 @@ def test_map_surface_refit(device):
 
 def test_create_lmap_on_coarse_icq_ellipsoid(device):
     """A shape much coarser than the map: u3 is the smooth (vertex-interpolated) normal."""
-    from spcwarp.shape.icq import ShapeModel
+    from spcwarp.core.shapemodel import ShapeModel
 
     shape = ShapeModel.ellipsoid(16, 1.0, 0.8, 0.6, unit="km")  # facets ~100 m; read in metres
     m = create_lmap(shape, np.array([1100.0, 0.0, 0.0]), scale=5.0, half_size=10, device=device)

@@ -15,8 +15,9 @@ import numpy as np
 import pytest
 
 from spcwarp.core.camera import Camera
+from spcwarp.core.mesh import TriangleMesh
 from spcwarp.io.images import SensorModel
-from spcwarp.io.usd import BodyMesh, Scene, View
+from spcwarp.io.usd import Scene, View
 from spcwarp.lmap.grid import create_lmap
 from spcwarp.lmap.mapping import MappingSettings, build_lmap, build_lmaps, smooth_mesh
 from spcwarp.lmap.truth import score_lmap
@@ -32,8 +33,8 @@ def _render(scene: Scene, noise: bool) -> list:
     return [(r.image, r.meta) for r in out]
 
 
-def _smoothed(body: BodyMesh, resolution: float) -> BodyMesh:
-    return BodyMesh(smooth_mesh(body.vertices, body.triangles, resolution=resolution), body.triangles)
+def _smoothed(body: TriangleMesh, resolution: float) -> TriangleMesh:
+    return TriangleMesh(smooth_mesh(body.vertices, body.triangles, resolution=resolution), body.triangles)
 
 
 @pytest.fixture(scope="module")
@@ -94,7 +95,7 @@ def test_terrain_map_meets_acceptance(terrain_scene, noise, device):
         assert it[-1].residual_rms < 2.0
 
 
-def _local_views(body: BodyMesh, lmap, *, n: int, sensor: SensorModel) -> list[View]:
+def _local_views(body: TriangleMesh, lmap, *, n: int, sensor: SensorModel) -> list[View]:
     """12 views around one surface point: Sun from 4 azimuths at incidence 30-70, emission 0-40 deg."""
     rng = np.random.default_rng(1)
     f, pitch = 0.12, 12e-6

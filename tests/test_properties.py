@@ -7,7 +7,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 from scipy.special import ellipeinc, ellipkinc
 
-from spcwarp.shape.icq import ShapeModel, read_mesh
+from spcwarp.core.shapemodel import ShapeModel
+from spcwarp.io.mesh import read_mesh
 from spcwarp.shape.properties import cell_geometry, mesh_properties, properties
 from spcwarp.shape.reference import cell_geometry_reference, properties_reference
 

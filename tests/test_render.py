@@ -13,11 +13,12 @@ import trimesh
 
 from spcwarp.core.camera import Camera
 from spcwarp.core.errors import SpcwarpError
+from spcwarp.core.mesh import MeshBVH, TriangleMesh
 from spcwarp.core.photometry import MODELS
 from spcwarp.core.reference import reflectance_reference
 from spcwarp.io.images import SensorModel
-from spcwarp.io.usd import BodyMesh, Scene, View
-from spcwarp.render.raycast import MeshModel, RenderSettings, render_radiance, render_scene, render_view
+from spcwarp.io.usd import Scene, View
+from spcwarp.render.raycast import RenderSettings, render_radiance, render_scene, render_view
 
 R_SPHERE = 1000.0
 
@@ -60,7 +61,7 @@ def test_sphere_closed_form_per_pixel(device, model):
     """Radiance of every lit pixel = albedo R of the exact hit facet (float32 precision), and = the analytic
     sphere's brightness to the faceting tolerance."""
     v, f = _icosphere(5)
-    mm = MeshModel(v, f, np.full(len(v), 0.7), device=device)
+    mm = TriangleMesh(v, f, np.full(len(v), 0.7)).bvh(device)
     cam = _sphere_camera()
     sun = _unit([1.0, 0.8, 0.35])  # phase ~ 40 deg
     mid = MODELS[model]
@@ -106,7 +107,7 @@ def test_sphere_closed_form_per_pixel(device, model):
 def test_sphere_smooth_shading_matches_analytic(device):
     """Smooth (interpolated vertex-normal) shading of a fine icosphere reproduces the analytic sphere."""
     v, f = _icosphere(5)
-    mm = MeshModel(v, f, device=device)
+    mm = TriangleMesh(v, f).bvh(device)
     cam = _sphere_camera()
     sun = _unit([1.0, -0.6, 0.4])
     out = render_radiance(
@@ -158,7 +159,7 @@ def test_limb_matches_projected_ellipse(device):
     """Hit pixels lie between the projected conics of the icosphere's inscribed and circumscribed spheres, and
     their count (coverage sum) matches the ellipse area; the sphere is off-axis so the conic is an ellipse."""
     v, f = _icosphere(5)
-    mm = MeshModel(v, f, device=device)
+    mm = TriangleMesh(v, f).bvh(device)
     # sphere (angular radius 0.125 rad) about 0.2 rad off the boresight, wholly inside the image
     cam = _sphere_camera(width=160, height=128, position=(8000.0, 0.0, 0.0), target=(0.0, 1621.0, 803.0))
     out = render_radiance(
@@ -234,7 +235,7 @@ def test_block_on_plane_casts_analytic_shadow(device):
     bv = np.asarray(box.vertices) + np.array([0.0, 0.0, 125.0])
     pv, pt = _plane(1000.0)
     v, f = _merge((pv, pt), (bv, box.faces))
-    mm = MeshModel(v, f, device=device)
+    mm = TriangleMesh(v, f).bvh(device)
     cam = Camera.look_at(
         (300.0, -1500.0, 2500.0), (0.0, 0.0, 0.0), focal_length=0.1, pixel_pitch=1e-3, width=128, height=96
     )
@@ -269,7 +270,7 @@ def test_no_self_shadowing_at_grazing_sun(device, elevation_deg):
     """A finely tessellated flat plane under a grazing Sun is lit everywhere (no shadow acne)."""
     pv, pt = _plane(500.0, z=0.0, n=64)
     pv = pv + np.array([3.0e4, -2.0e4, 0.0])  # away from the frame origin (the model origin follows the mesh)
-    mm = MeshModel(pv, pt, device=device)
+    mm = TriangleMesh(pv, pt).bvh(device)
     cam = Camera.look_at(
         pv.mean(axis=0) + [0.0, -300.0, 1500.0],
         pv.mean(axis=0),
@@ -294,7 +295,7 @@ def test_sphere_above_plane_casts_elliptic_shadow(device):
     sv, sf = _icosphere(4, rs, c)
     pv, pt = _plane(1500.0)
     v, f = _merge((pv, pt), (sv, sf))
-    mm = MeshModel(v, f, device=device)
+    mm = TriangleMesh(v, f).bvh(device)
     cam = Camera.look_at(
         (-400.0, -1800.0, 3000.0),
         (200.0, 200.0, 0.0),
@@ -326,7 +327,7 @@ def test_sphere_above_plane_casts_elliptic_shadow(device):
 def test_supersampling_equals_block_mean_of_fine_render(device, n):
     """samples = n equals rendering at n times the resolution and averaging n x n blocks."""
     v, f = _icosphere(4)
-    mm = MeshModel(v, f, device=device)
+    mm = TriangleMesh(v, f).bvh(device)
     cam = _sphere_camera(width=40, height=32, pitch=3.0e-3)
     fine = Camera(
         cam.position,
@@ -362,7 +363,7 @@ def test_truth_layers_consistent(device):
     alb = 0.5 + 0.4 * np.sin(v[:, 0] / 300.0)
     cam = _sphere_camera(position=c + [0.0, 5000.0, 0.0], target=c)
     sun = _unit([0.3, 1.0, 0.5])
-    scene = Scene(BodyMesh(v, f, alb), [View("v0", 0.0, cam, sun, photometric_model="gaskell")])
+    scene = Scene(TriangleMesh(v, f, alb), [View("v0", 0.0, cam, sun, photometric_model="gaskell")])
     (img,) = render_scene(scene, device=device)
     t = img.truth
     vis = t["visible"]
@@ -406,7 +407,8 @@ def test_expected_dn_image(device):
     sensor = SensorModel(gain=2000.0, background=15.0, read_noise=2.0, electrons_per_dn=10.0, bit_depth=12)
     cam = _sphere_camera(width=48, height=48)
     scene = Scene(
-        BodyMesh(v, f), [View("v0", 0.0, cam, _unit([1, 1, 0]), sensor=sensor, photometric_model="lambert")]
+        TriangleMesh(v, f),
+        [View("v0", 0.0, cam, _unit([1, 1, 0]), sensor=sensor, photometric_model="lambert")],
     )
     (img,) = render_scene(scene, device=device, settings=RenderSettings(noise=False))
     assert img.dn.dtype == np.uint16 and img.image.dtype == np.float32
@@ -424,7 +426,7 @@ def test_frames_are_seeded_differently(device):
     v, f = _icosphere(2)
     cam = _sphere_camera(width=32, height=32)
     views = [View(f"v{i}", float(i), cam, _unit([1, 0, 0])) for i in range(3)]
-    imgs = render_scene(Scene(BodyMesh(v, f), views), frames="0,2", device=device)
+    imgs = render_scene(Scene(TriangleMesh(v, f), views), frames="0,2", device=device)
     assert [im.meta.extra["frame"] for im in imgs] == [0, 2]
     assert [im.meta.name for im in imgs] == ["v0", "v2"]
     assert imgs[0].meta.extra["noise_seed"] != imgs[1].meta.extra["noise_seed"]
@@ -462,9 +464,53 @@ def test_generated_terrain_scene_renders(device):
         np.testing.assert_allclose(r.radiance[lit], expect[lit], atol=2e-6)
 
 
+def test_scene_body_bvh_is_built_once_and_reused(device):
+    """The renderer casts ``scene.body.bvh(device, origin="center")``: one build for every frame and
+    every later call with the same body; a TriangleMesh or its MeshBVH render the same image."""
+    v, f = _icosphere(2, center=(3.0, -2.0, 1.0))
+    body = TriangleMesh(v, f, np.linspace(0.8, 1.2, len(v)))
+    cam = _sphere_camera(width=24, height=24)
+    scene = Scene(body, [View(f"v{i}", float(i), cam, _unit([1, 0.2 * i, 0])) for i in range(3)])
+    n0 = MeshBVH.builds
+    first = render_scene(scene, device=device, progress=False)
+    again = render_scene(scene, device=device, progress=False)
+    assert MeshBVH.builds == n0 + 1
+    bvh = body.bvh(device)  # the cached one
+    assert MeshBVH.builds == n0 + 1
+    np.testing.assert_array_equal(bvh.origin, body.bounding_center())
+    for a, b in zip(first, again, strict=True):
+        np.testing.assert_array_equal(a.dn, b.dn)
+    one = render_view(bvh, scene.views[1], index=1)
+    np.testing.assert_array_equal(one.dn, first[1].dn)
+    np.testing.assert_array_equal(one.truth["point"], first[1].truth["point"])
+    # a BVH about another origin is used as it is: same image up to float32 rounding of the positions
+    off = body.bvh(device, origin=np.array([900.0, 0.0, 0.0]))
+    other = render_radiance(off, cam, scene.views[0].sun_direction, photometric_model="gaskell")
+    ref = render_radiance(bvh, cam, scene.views[0].sun_direction, photometric_model="gaskell")
+    assert (other["face"].numpy() == ref["face"].numpy()).mean() > 0.99
+    assert MeshBVH.builds == n0 + 2
+
+
+def test_smooth_normals_are_the_mesh_vertex_normals(device):
+    """Smooth shading interpolates ``MeshBVH.vertex_normals``: the float64 area-weighted normals of the
+    TriangleMesh rounded to float32; where a ray hits a vertex the shading normal is that vertex's."""
+    v, f = _icosphere(3)
+    body = TriangleMesh(v, f)
+    bvh = body.bvh(device)
+    np.testing.assert_array_equal(bvh.vertex_normals.numpy(), body.vertex_normals().astype(np.float32))
+    k = int(np.argmax(v[:, 0]))  # the vertex facing the camera on +x
+    cam = Camera.look_at((5000.0, 0.0, 0.0), v[k], focal_length=0.2, pixel_pitch=1.0e-3, width=9, height=9)
+    out = render_radiance(
+        bvh, cam, _unit([1, 0, 0]), photometric_model="lambert", settings=RenderSettings(shading="smooth")
+    )
+    nrm = out["normal"].numpy().reshape(9, 9, 3)
+    # the ray through the centre (4.5, 4.5) of pixel (4, 4) is the boresight: it hits the vertex
+    np.testing.assert_allclose(nrm[4, 4], body.vertex_normals()[k], atol=1e-4)
+
+
 def test_camera_that_sees_nothing_raises(device):
     v, f = _icosphere(2)
-    mm = MeshModel(v, f, device=device)
+    mm = TriangleMesh(v, f).bvh(device)
     cam = _sphere_camera(width=16, height=16, target=(0.0, 0.0, 1.0e5))  # looks away
     view = View("away", 0.0, cam, _unit([1, 0, 0]))
     with pytest.raises(SpcwarpError, match="frame 7 .*sees no part of the body"):
@@ -475,7 +521,7 @@ def test_camera_that_sees_nothing_raises(device):
 
 def test_unknown_photometric_model(device):
     v, f = _icosphere(1)
-    mm = MeshModel(v, f, device=device)
+    mm = TriangleMesh(v, f).bvh(device)
     with pytest.raises(ValueError, match="unknown photometric model 'hapke'"):
         render_radiance(mm, _sphere_camera(16, 16), _unit([1, 0, 0]), photometric_model="hapke")
 
@@ -488,9 +534,9 @@ def test_bad_inputs():
     with pytest.raises(ValueError, match="truth layer"):
         RenderSettings(truth_layers=("range", "depth"))
     with pytest.raises(ValueError, match="indices"):
-        MeshModel(np.zeros((3, 3)), np.array([[0, 1, 3]]), device="cpu")
+        TriangleMesh(np.zeros((3, 3)), np.array([[0, 1, 3]])).bvh("cpu")
     with pytest.raises(ValueError, match="albedo"):
-        MeshModel(np.eye(3), np.array([[0, 1, 2]]), np.ones(2), device="cpu")
+        TriangleMesh(np.eye(3), np.array([[0, 1, 2]]), np.ones(2)).bvh("cpu")
 
 
 def test_benchmark_body_is_closed_and_outward():

@@ -11,16 +11,17 @@ from pxr import Gf, Sdf, Usd, UsdGeom, UsdLux, UsdRender, Vt
 
 from spcwarp.core.camera import Camera
 from spcwarp.core.errors import InputFileError
+from spcwarp.core.mesh import TriangleMesh
 from spcwarp.io.images import SensorModel
-from spcwarp.io.usd import BodyMesh, Scene, Spin, View, read_scene, write_scene
+from spcwarp.io.usd import Scene, Spin, View, read_scene, write_scene
 from spcwarp.scene.generate import icosphere
 
 
-def _body(subdiv: int = 2, radius: float = 100.0) -> BodyMesh:
+def _body(subdiv: int = 2, radius: float = 100.0) -> TriangleMesh:
     v, f = icosphere(subdiv)
     v = (v * radius).astype(np.float32).astype(np.float64)
     rng = np.random.default_rng(5)
-    return BodyMesh(v, f, 1.0 + 0.1 * rng.uniform(-1, 1, len(v)))
+    return TriangleMesh(v, f, 1.0 + 0.1 * rng.uniform(-1, 1, len(v)))
 
 
 def _scene(n_views: int = 4) -> Scene:
@@ -295,9 +296,9 @@ def test_errors_name_the_file(tmp_path):
 
 def test_bad_mesh_and_writer_inputs(tmp_path):
     with pytest.raises(ValueError):
-        BodyMesh(np.zeros((3, 3)), np.array([[0, 1, 3]]))
+        TriangleMesh(np.zeros((3, 3)), np.array([[0, 1, 3]]))
     with pytest.raises(ValueError):
-        BodyMesh(np.zeros((3, 3)), np.array([[0, 1, 2]]), np.ones(2))
+        TriangleMesh(np.zeros((3, 3)), np.array([[0, 1, 2]]), np.ones(2))
     with pytest.raises(ValueError, match="usda"):
         write_scene(_scene(1), tmp_path / "x.obj")
     p = _hand_stage(tmp_path / "m.usda")

@@ -10,7 +10,9 @@ import pytest
 import trimesh
 
 from spcwarp.cli.main import main
-from spcwarp.shape.icq import ShapeModel, read_icq, read_mesh, write_icq
+from spcwarp.core.shapemodel import ShapeModel
+from spcwarp.io.icq import read_icq, write_icq
+from spcwarp.io.mesh import read_mesh
 from spcwarp.shape.properties import mesh_properties
 from spcwarp.shape.reference import properties_reference
 

@@ -8,17 +8,10 @@ import numpy as np
 import pytest
 
 from spcwarp.core.errors import InputFileError
-from spcwarp.shape.icq import (
-    ShapeModel,
-    cube_points_int,
-    distinct_index,
-    grid_neighbours,
-    icq_directions,
-    read_icq,
-    read_mesh,
-    write_icq,
-    write_mesh,
-)
+from spcwarp.core.shapemodel import ShapeModel, cube_points_int, distinct_index, icq_directions
+from spcwarp.io.icq import read_icq, write_icq
+from spcwarp.io.mesh import read_mesh, write_mesh
+from spcwarp.shape.icq import densify, grid_neighbours, vertex_normals
 
 
 def _write_lines(path, lines):
@@ -207,7 +200,7 @@ def test_normals_outward_and_converge_on_ellipsoid():
     errs = []
     for q in (8, 16, 32):
         m = ShapeModel.ellipsoid(q, a, b, c)
-        n = m.vertex_normals()
+        n = vertex_normals(m)
         np.testing.assert_allclose(np.linalg.norm(n, axis=-1), 1.0, atol=1e-14)
         ref = _ellipsoid_normals(m, a, b, c)
         cosang = np.einsum("...k,...k", n, ref)
@@ -223,7 +216,7 @@ def test_normals_outward_and_converge_on_ellipsoid():
 
 def test_normals_of_sphere_are_radial_at_symmetric_points():
     m = ShapeModel.ellipsoid(4, 1.0, 1.0, 1.0)
-    n = m.vertex_normals()
+    n = vertex_normals(m)
     d = icq_directions(4)
     # face centres and cube corners are symmetric: the discrete normal is exactly radial there
     np.testing.assert_allclose(n[:, 2, 2], d[:, 2, 2], atol=1e-14)
@@ -237,7 +230,7 @@ def test_densify_keeps_old_points_and_bilinear():
     m = ShapeModel.ellipsoid(4, 3, 2, 1)
     alb = np.arange(m.vectors[..., 0].size, dtype=float).reshape(m.vectors.shape[:3])
     m = ShapeModel(m.vectors, "m", alb)
-    d = m.densify()
+    d = densify(m)
     assert d.q == 8
     np.testing.assert_array_equal(d.vectors[:, ::2, ::2], m.vectors)
     np.testing.assert_allclose(d.vectors[:, 1, 0], 0.5 * (m.vectors[:, 0, 0] + m.vectors[:, 1, 0]))
@@ -249,7 +242,38 @@ def test_densify_keeps_old_points_and_bilinear():
     from spcwarp.shape.reference import properties_reference
 
     c = ShapeModel.from_cube(3, 2.0)
-    assert properties_reference(c.densify()).volume == pytest.approx(64.0, rel=1e-13)
+    assert properties_reference(densify(c)).volume == pytest.approx(64.0, rel=1e-13)
+
+
+# ------------------------------------------------------------------ conversion to the triangle mesh
+
+
+def test_to_mesh_is_the_triangle_mesh_of_the_distinct_vertices():
+    from spcwarp.core.mesh import TriangleMesh
+    from spcwarp.shape.reference import properties_reference
+
+    m0 = ShapeModel.ellipsoid(4, 3.0, 2.0, 1.25, unit="km")
+    alb = np.linspace(0.5, 1.5, m0.vectors[..., 0].size).reshape(m0.vectors.shape[:3])
+    m = ShapeModel(m0.vectors, "km", alb)
+    verts, index = m.distinct_vertices()
+    mesh = m.to_mesh()  # metres by default
+    assert isinstance(mesh, TriangleMesh)
+    assert mesh.n_vertices == m.n_vertices and mesh.n_triangles == m.n_triangles
+    np.testing.assert_allclose(mesh.vertices, verts * 1000.0, rtol=1e-15)
+    np.testing.assert_array_equal(mesh.triangles, m.triangles())
+    # albedo: the mean of the labels that share each vertex (seam labels included)
+    expect = np.array([alb.reshape(-1)[index.reshape(-1) == k].mean() for k in range(m.n_vertices)])
+    np.testing.assert_allclose(mesh.albedo, expect, rtol=1e-14)
+    # outward triangles: the enclosed volume is the model's (in m^3)
+    assert mesh.volume() == pytest.approx(properties_reference(m.in_unit("m")).volume, rel=1e-12)
+    # in the model's own unit, and without albedo
+    km = m0.to_mesh(unit="km")
+    np.testing.assert_array_equal(km.vertices, verts)
+    assert km.albedo is None
+    # what every stage gets from a ShapeModel
+    np.testing.assert_array_equal(TriangleMesh.coerce(m).vertices, mesh.vertices)
+    with pytest.raises(ValueError, match="unknown length unit"):
+        m.to_mesh(unit="au")
 
 
 # ------------------------------------------------------------------ mesh files

@@ -9,7 +9,9 @@ import pytest
 import trimesh
 
 from spcwarp.core.errors import SpcwarpError
-from spcwarp.shape.icq import ShapeModel, check_closed, icq_directions, import_mesh, read_mesh, write_mesh
+from spcwarp.core.shapemodel import ShapeModel, icq_directions
+from spcwarp.io.mesh import read_mesh, write_mesh
+from spcwarp.shape.icq import check_closed, import_mesh
 from spcwarp.shape.properties import mesh_properties, properties
 from spcwarp.shape.reference import import_mesh_reference
 

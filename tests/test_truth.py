@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from spcwarp.lmap.grid import LMap, map_axes
+from spcwarp.core.lmaptype import LMap
+from spcwarp.lmap.grid import map_axes
 from spcwarp.lmap.truth import TruthBVH, score_arrays, score_lmap, truth_for_lmap
 
 

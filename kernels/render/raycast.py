@@ -255,33 +255,6 @@ def render_kernel(
 
 
 @wp.kernel
-def vertex_normals_kernel(
-    points: wp.array(dtype=wp.vec3),
-    indices: wp.array(dtype=wp.int32),
-    normals: wp.array(dtype=wp.vec3),
-):
-    """Accumulate area-weighted facet normals onto vertices (``normals`` zeroed first; normalise after)."""
-    f = wp.tid()
-    i0 = indices[3 * f + 0]
-    i1 = indices[3 * f + 1]
-    i2 = indices[3 * f + 2]
-    cr = wp.cross(points[i1] - points[i0], points[i2] - points[i0])
-    wp.atomic_add(normals, i0, cr)
-    wp.atomic_add(normals, i1, cr)
-    wp.atomic_add(normals, i2, cr)
-
-
-@wp.kernel
-def normalize_kernel(normals: wp.array(dtype=wp.vec3)):
-    """Normalise vectors in place (zero vectors stay zero)."""
-    i = wp.tid()
-    n = normals[i]
-    ln = wp.length(n)
-    if ln > 0.0:
-        normals[i] = n / ln
-
-
-@wp.kernel
 def primary_hits_kernel(
     mesh: wp.uint64,
     origins: wp.array(dtype=wp.vec3),

@@ -2,7 +2,7 @@
 
 Public API (loaded on first use, so importing the package is cheap and free of cycles):
 
-- ``runner``: ``NOMINAL_BANDWIDTH``, ``_MEMORY_LIMITS``, ``CASE_MODULES``, ``Timing``, ``time_call``, ``memory_limit``, ``record``, ``run_benchmarks``, ``to_json``, ``load_result``, ``to_markdown``
+- ``spcwarp.bench.runner``: ``NOMINAL_BANDWIDTH``, ``_MEMORY_LIMITS``, ``CASE_MODULES``, ``Timing``, ``time_call``, ``memory_limit``, ``record``, ``run_benchmarks``, ``to_json``, ``load_result``, ``to_markdown``
 """
 
 from __future__ import annotations
@@ -11,17 +11,17 @@ import importlib
 from typing import Any
 
 _API = {
-    "NOMINAL_BANDWIDTH": "runner",
-    "_MEMORY_LIMITS": "runner",
-    "CASE_MODULES": "runner",
-    "Timing": "runner",
-    "time_call": "runner",
-    "memory_limit": "runner",
-    "record": "runner",
-    "run_benchmarks": "runner",
-    "to_json": "runner",
-    "load_result": "runner",
-    "to_markdown": "runner",
+    "NOMINAL_BANDWIDTH": "spcwarp.bench.runner",
+    "_MEMORY_LIMITS": "spcwarp.bench.runner",
+    "CASE_MODULES": "spcwarp.bench.runner",
+    "Timing": "spcwarp.bench.runner",
+    "time_call": "spcwarp.bench.runner",
+    "memory_limit": "spcwarp.bench.runner",
+    "record": "spcwarp.bench.runner",
+    "run_benchmarks": "spcwarp.bench.runner",
+    "to_json": "spcwarp.bench.runner",
+    "load_result": "spcwarp.bench.runner",
+    "to_markdown": "spcwarp.bench.runner",
 }
 
 __all__ = sorted(_API)
@@ -31,7 +31,7 @@ def __getattr__(name: str) -> Any:
     module = _API.get(name)
     if module is None:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+    value = getattr(importlib.import_module(module), name)
     globals()[name] = value
     return value
 

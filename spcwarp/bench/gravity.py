@@ -23,10 +23,10 @@ from __future__ import annotations
 import numpy as np
 
 from spcwarp.bench.runner import record, time_call
+from spcwarp.core.shapemodel import ShapeModel, icq_directions
 from spcwarp.gravity.cells import GravityCellModel, gravity_field, surface_gravity
 from spcwarp.gravity.polyhedron import polyhedron_field
 from spcwarp.gravity.reference import gravity_field_reference
-from spcwarp.shape.icq import ShapeModel, icq_directions
 
 SIZES = (64, 128, 256, 512)
 QUICK_SIZES = (16,)

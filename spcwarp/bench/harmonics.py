@@ -24,9 +24,10 @@ import numpy as np
 import warp as wp
 
 from spcwarp.bench.runner import record, time_call
+from spcwarp.core.harmonicfield import HarmonicField
+from spcwarp.core.shapemodel import ShapeModel
 from spcwarp.gravity import harmonics as h
 from spcwarp.gravity import reference as gref
-from spcwarp.shape.icq import ShapeModel
 
 
 def _shape(q: int) -> ShapeModel:
@@ -105,7 +106,7 @@ def _evaluate_records(device: str, quick: bool) -> list[dict]:
         c = np.tril(rng.normal(size=(degree + 1, degree + 1)) * 0.3**n)
         s = np.tril(rng.normal(size=(degree + 1, degree + 1)) * 0.3**n)
         c[0, 0] = 1.0
-        field = h.HarmonicField(gm=1e6, ref_radius=1000.0, C=c, S=s)
+        field = HarmonicField(gm=1e6, ref_radius=1000.0, C=c, S=s)
         work = n_points * h.n_coefficients(degree)
         t_ref = time_call(lambda f=field: gref.evaluate_field_reference(f, pts), "cpu", repeats=3)
         timing = time_call(lambda f=field: h.evaluate_field(f, pts, device=device), device, repeats=5)

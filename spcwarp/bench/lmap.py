@@ -98,8 +98,9 @@ def _plane_shape(half: float, spacing: float) -> tuple[np.ndarray, np.ndarray]:
 
 def run(device: str, *, quick: bool) -> list[dict]:
     """L-map stage benchmarks on ``device`` (see the module docstring); list of :func:`record` dicts."""
+    from spcwarp.core.lmaptype import LMap
     from spcwarp.lmap.extract import ImageStack, extract_many
-    from spcwarp.lmap.grid import LMap, MapSurface, ShapeBVH
+    from spcwarp.lmap.grid import MapSurface, ShapeBVH
     from spcwarp.lmap.integrate import integrate_heights
     from spcwarp.lmap.mapping import MappingSettings, build_lmaps
     from spcwarp.lmap.reference import solve_direct, solve_slopes_albedo_reference

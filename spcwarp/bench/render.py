@@ -7,13 +7,14 @@ Sun at 45 deg phase, so about half the hits cast a shadow ray.
 Cases (full mode: 10^4, 10^5, 10^6, 10^7 triangles, with 10^7 skipped on CPU where building and casting
 take minutes and 2 GB; images 256^2 and 1024^2. Quick mode: 10^4 triangles, 256^2 only):
 
-- ``render.image``: :func:`spcwarp.render.raycast.render_radiance` on a prepared :class:`MeshModel`: one primary ray
+- ``render.image``: :func:`spcwarp.render.raycast.render_radiance` on a prepared
+  :class:`spcwarp.core.mesh.MeshBVH` (``TriangleMesh.bvh``): one primary ray
   per pixel (closest hit, shading, truth layers) plus one shadow ray (any hit) per lit hit; work =
   primary + shadow rays.
 - ``render.primary``: the same primary rays, closest hit only (:func:`spcwarp.kernels.render.raycast.primary_hits_kernel`
   on precomputed ray arrays), to compare like with like with the baseline.
-- ``render.bvh_build``: building the model (upload + ``wp.Mesh`` BVH + vertex normals, one timed build);
-  work = triangles.
+- ``render.bvh_build``: building the device mesh (``TriangleMesh.bvh``: host float64 vertex normals, upload,
+  ``wp.Mesh`` BVH; one timed build of a fresh mesh); work = triangles.
 
 On CUDA every case runs with both BVH builders (``sizes["bvh"]``: ``lbvh``, Warp's GPU default, and ``sah``,
 built on the CPU, slower to build but usually faster to trace); on the CPU with ``sah`` (Warp's CPU default).
@@ -34,9 +35,10 @@ import warp as wp
 
 from spcwarp.bench.runner import Timing, record, time_call
 from spcwarp.core.camera import Camera
+from spcwarp.core.mesh import TriangleMesh
 from spcwarp.core.runtime import init
 from spcwarp.kernels.render import raycast as krender
-from spcwarp.render.raycast import MeshModel, render_radiance
+from spcwarp.render.raycast import render_radiance
 
 FULL_TRIANGLES = (10**4, 10**5, 10**6, 10**7)
 CPU_MAX_TRIANGLES = 10**6
@@ -115,7 +117,7 @@ def run(device: str, *, quick: bool) -> list[dict]:
             f"CPU run capped at {CPU_MAX_TRIANGLES:.0e} triangles (10^7 takes minutes on one Warp CPU thread)"
         )
     builders = ("lbvh", "sah") if dev.is_cuda else ("sah",)
-    MeshModel(*bumpy_sphere(200), device=device)  # compile the model kernels before timing builds
+    TriangleMesh(*bumpy_sphere(200)).bvh(device)  # load Warp's mesh code before timing builds
     records: list[dict] = []
     for n_req in tri_sizes:
         v, t = bumpy_sphere(n_req)
@@ -133,7 +135,7 @@ def _cases(device, v, t, bvh, img_sizes, embree, baseline, note) -> list[dict]:
     extra_note = {"note": note} if note else {}
     wp.synchronize_device(device)
     t0 = time.perf_counter()
-    model = MeshModel(v, t, device=device, bvh_constructor=bvh)
+    model = TriangleMesh(v, t).bvh(device, origin="center", bvh_constructor=bvh)
     wp.synchronize_device(device)
     build_s = time.perf_counter() - t0
     records = [

@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from spcwarp.bench.runner import memory_limit, record, time_call
-from spcwarp.shape.icq import ShapeModel, _distinct_index, icq_directions
+from spcwarp.core.shapemodel import ShapeModel, _distinct_index, icq_directions
 from spcwarp.shape.properties import properties, property_sums, triangle_sums
 
 SIZES = (64, 256, 512)

@@ -5,22 +5,22 @@ from __future__ import annotations
 import argparse
 
 from spcwarp.bench.runner import CASE_MODULES, load_result, run_benchmarks, to_json, to_markdown
-from spcwarp.cli._outputs import user_paths
+from spcwarp.cli.common import add_device, add_overwrite, user_paths
 from spcwarp.core.atomic import output_file
-from spcwarp.core.runtime import devices, resolve_device
+from spcwarp.core.runtime import devices
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``bench`` command."""
     p = sub.add_parser("bench", help="benchmark the kernels (JSON output, device named)")
     p.add_argument("cases", nargs="*", help=f"case modules to run (default all: {', '.join(CASE_MODULES)})")
-    p.add_argument("--device", action="append", help="Warp device (repeatable; default: every device)")
+    add_device(p, repeat=True, help="Warp device (cpu, cuda, cuda:N; repeatable; default every device)")
     p.add_argument("--quick", action="store_true", help="small sizes only (a smoke run)")
     p.add_argument(
         "--out",
         help="write the JSON here instead of standard output (new, or --overwrite; checked before the run)",
     )
-    p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
+    add_overwrite(p)
     p.add_argument(
         "--markdown", metavar="JSON", help="print an earlier run's JSON file as a Markdown table and exit"
     )
@@ -31,7 +31,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.markdown is not None:
         print(to_markdown(load_result(args.markdown)))
         return 0
-    devs = [resolve_device(d) for d in args.device] if args.device else devices()
+    devs = args.device or devices()
     if args.out is None:
         print(to_json(run_benchmarks(devs, only=args.cases or None, quick=args.quick, progress=False)))
         return 0

@@ -5,10 +5,20 @@ from __future__ import annotations
 import argparse
 import sys
 
-from spcwarp.cli._outputs import user_paths
-from spcwarp.core import jsonsafe
+from spcwarp.cli.common import (
+    add_device,
+    add_json,
+    add_overwrite,
+    add_switch,
+    print_json,
+    signature_default,
+    user_paths,
+)
 from spcwarp.core.validate import add_option
-from spcwarp.demo import DemoSettings
+from spcwarp.demo import DemoSettings, run_demo
+
+NUMERIC = ("maps", "seed", "half_size", "scale", "images", "image_size", "smooth_resolution")
+"""The :class:`~spcwarp.demo.DemoSettings` fields that are options (``--half-size`` for ``half_size``)."""
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -17,27 +27,25 @@ def register(sub: argparse._SubParsersAction) -> None:
         "demo",
         help="render an embedded terrain scene, build L-maps, print their errors and write figures",
     )
+    out = signature_default(run_demo, "out")
     p.add_argument(
         "--out",
-        default="spcwarp-demo",
-        help="folder for the PNG figures and demo.json (default ./spcwarp-demo; new, or an earlier demo "
-        "output with --overwrite)",
+        default=out,
+        help=f"folder for the PNG figures and demo.json (new, or an earlier demo output with --overwrite; "
+        f"default ./{out})",
     )
-    p.add_argument("--overwrite", action="store_true", help="replace an earlier demo output folder")
-    p.add_argument("--device", default=None, help="Warp device (default: Warp's default)")
-    add_option(p, DemoSettings, "maps")
-    add_option(p, DemoSettings, "seed")
-    add_option(p, DemoSettings, "half_size")
-    p.add_argument("--no-noise", action="store_true", help="render without shot and read noise")
-    p.add_argument("--json", action="store_true", help="print the results as JSON")
+    add_overwrite(p, "an earlier demo output folder")
+    add_device(p)
+    for name in NUMERIC:
+        add_option(p, DemoSettings, name)
+    add_switch(p, DemoSettings, "noise", "--no-noise", help="render without shot and read noise")
+    add_json(p, "print the results as JSON")
     p.add_argument("--progress", action="store_true", help="show progress bars")
     p.set_defaults(func=_run)
 
 
 def _run(args: argparse.Namespace) -> int:
-    from spcwarp.demo import run_demo
-
-    settings = DemoSettings(maps=args.maps, seed=args.seed, half_size=args.half_size, noise=not args.no_noise)
+    settings = DemoSettings(noise=args.noise, **{name: getattr(args, name) for name in NUMERIC})
     log = None if args.json else (lambda msg: print(msg, file=sys.stdout, flush=True))
     with user_paths(args.out):
         summary = run_demo(
@@ -51,7 +59,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.json:
         for m in summary["maps"]:
             m.pop("history", None)
-        print(jsonsafe.dumps(summary, indent=2))
+        print_json(summary)
     else:
         print(f"figures in {args.out}: {', '.join(summary['figures'])}")
         print(f"total {summary['timings']['total_s']:.1f} s")

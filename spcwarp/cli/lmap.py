@@ -16,8 +16,16 @@ from pathlib import Path
 
 import numpy as np
 
-from spcwarp.core import jsonsafe
-from spcwarp.core.errors import SpcwarpError
+from spcwarp.cli.common import (
+    add_choice,
+    add_device,
+    add_group,
+    add_json,
+    add_overwrite,
+    print_json,
+    user_paths,
+    vector,
+)
 from spcwarp.core.validate import add_option, bounded, check_bounds
 
 
@@ -54,50 +62,42 @@ def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``lmap`` command group (``build``, ``score``)."""
     from spcwarp.lmap.mapping import MappingSettings
 
-    p = sub.add_parser("lmap", help="build and score landmark maps (L-maps)")
-    lsub = p.add_subparsers(dest="lmap_command", metavar="SUBCOMMAND")
+    lsub = add_group(sub, "lmap", "build and score landmark maps (L-maps)")
 
     b = lsub.add_parser("build", help="build one L-map from a rendered campaign")
     b.add_argument("--scene", required=True, help="USD scene (its body mesh, smoothed, is the global shape)")
     b.add_argument("--images", required=True, help="folder of images with JSON sidecars")
-    b.add_argument("--center", required=True, help="X,Y,Z body-frame point near the map centre, metres")
+    b.add_argument(
+        "--center",
+        type=vector(3, name="--center"),
+        required=True,
+        metavar="X,Y,Z",
+        help="body-frame point near the map centre, metres",
+    )
     add_option(b, BuildOptions, "scale")
     add_option(b, BuildOptions, "half_size")
     add_option(b, MappingSettings, "constraint_sigma")
     add_option(b, BuildOptions, "smooth_resolution")
     add_option(b, MappingSettings, "max_iterations", "--iterations")
-    b.add_argument("--integration", choices=["multigrid", "jacobi"], default="multigrid")
-    b.add_argument("--device", default=None, help="Warp device (default: Warp's default)")
+    add_choice(b, MappingSettings, "integration", ["multigrid", "jacobi"], help="height integrator")
+    add_device(b)
     b.add_argument("--out", required=True, help="L-map file to write (new, or --overwrite; never an input)")
-    b.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
+    add_overwrite(b)
     b.add_argument(
         "--skip-bad",
         action="store_true",
         help="leave out sidecars that cannot be read (a warning each; the count is recorded in the map) "
         "instead of failing",
     )
-    b.add_argument("--json", action="store_true", help="print the iteration history as JSON")
+    add_json(b, "print the iteration history as JSON")
     b.add_argument("--no-progress", action="store_true", help="no progress bar")
     b.set_defaults(func=_build)
 
     s = lsub.add_parser("score", help="errors of an L-map against the scene's truth")
     s.add_argument("file", help="L-map file")
     s.add_argument("--scene", required=True, help="USD scene with the truth body mesh")
-    s.add_argument("--json", action="store_true", help="JSON output")
+    add_json(s)
     s.set_defaults(func=_score)
-
-    p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
-
-
-def parse_vector(text: str, *, name: str) -> np.ndarray:
-    """``"X,Y,Z"`` -> (3,) float64; raises ``SpcwarpError`` naming the option on bad input."""
-    try:
-        vals = [float(v) for v in text.replace(" ", "").split(",")]
-    except ValueError:
-        raise SpcwarpError(f"{name}: expected three numbers X,Y,Z, got {text!r}") from None
-    if len(vals) != 3 or not all(np.isfinite(vals)):
-        raise SpcwarpError(f"{name}: expected three finite numbers X,Y,Z, got {text!r}")
-    return np.array(vals, dtype=np.float64)
 
 
 def _inputs(args: argparse.Namespace) -> list[str]:
@@ -110,15 +110,15 @@ def _inputs(args: argparse.Namespace) -> list[str]:
 
 
 def _build(args: argparse.Namespace) -> int:
-    from spcwarp.cli._outputs import user_paths
     from spcwarp.core.atomic import output_file
+    from spcwarp.io.lmapfile import write_lmap
     from spcwarp.io.usd import load_usd
     from spcwarp.lmap.mapping import MappingSettings
     from spcwarp.project.campaign import build_lmap_from_campaign
 
     load_usd()
 
-    center = parse_vector(args.center, name="--center")
+    center = np.asarray(args.center, dtype=np.float64)
     settings = MappingSettings(
         max_iterations=args.iterations,
         integration=args.integration,
@@ -145,10 +145,10 @@ def _build(args: argparse.Namespace) -> int:
             skip_bad=args.skip_bad,
             warn=warn,
         )
-        lmap.save(tmp)
+        write_lmap(tmp, lmap)
     summary = {"out": str(args.out), **info, "history": history.to_dict()}
     if args.json:
-        print(jsonsafe.dumps(summary, indent=2))
+        print_json(summary)
     else:
         last = history.iterations[-1]
         skipped = info["skipped_sidecars"]
@@ -164,15 +164,15 @@ def _build(args: argparse.Namespace) -> int:
 
 
 def _score(args: argparse.Namespace) -> int:
+    from spcwarp.io.lmapfile import read_lmap
     from spcwarp.io.usd import read_scene
-    from spcwarp.lmap.grid import LMap
     from spcwarp.lmap.truth import score_lmap
 
-    lmap = LMap.load(args.file)
+    lmap = read_lmap(args.file)
     scene = read_scene(args.scene)
     score = score_lmap(lmap, scene.body).to_dict()
     if args.json:
-        print(jsonsafe.dumps(score, indent=2))
+        print_json(score)
     else:
         print(
             f"{args.file}: height RMS {score['height_rms_gsd']:.3f} s ({score['height_rms_m']:.4g} m), "

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import argparse
 
+from spcwarp.cli.common import add_choice, add_device, add_overwrite, add_switch, signature_default
 from spcwarp.core.validate import add_option
 from spcwarp.render.raycast import RenderSettings, partial_directory, render_campaign
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``render`` command."""
-    d = RenderSettings()
     p = sub.add_parser(
         "render",
         help="ray-cast every view of a USD scene into images with truth layers",
@@ -26,37 +26,28 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--out", required=True, metavar="DIR", help="output directory (a new folder or a campaign)"
     )
-    p.add_argument("--device", help="Warp device (cpu, cuda, cuda:0 ...; default Warp's default)")
+    add_device(p)
     p.add_argument("--frames", help="views to render, e.g. 0,2,5-9 (default all)")
     add_option(p, RenderSettings, "samples", metavar="N")
+    fmt = signature_default(render_campaign, "format")
     p.add_argument(
         "--format",
-        default="png",
+        default=fmt,
         choices=["png", "tiff", "tif", "exr", "fits"],
-        help="image format: png/tiff 16-bit DN, exr float32 DN, fits (default png)",
+        help=f"image format: png/tiff 16-bit DN, exr float32 DN, fits (default {fmt})",
     )
-    p.add_argument(
-        "--shading",
-        default=d.shading,
-        choices=["flat", "smooth"],
-        help=f"shading normals (default {d.shading})",
-    )
-    p.add_argument("--no-noise", action="store_true", help="expected DN (no shot or read noise)")
-    p.add_argument("--no-shadows", action="store_true", help="do not cast shadow rays")
+    add_choice(p, RenderSettings, "shading", ["flat", "smooth"], help="shading normals")
+    add_switch(p, RenderSettings, "noise", "--no-noise", help="expected DN (no shot or read noise)")
+    add_switch(p, RenderSettings, "shadows", "--no-shadows", help="do not cast shadow rays")
     p.add_argument("--resume", action="store_true", help="continue an interrupted (or extend a finished) run")
-    p.add_argument(
-        "--overwrite", action="store_true", help="replace an existing output directory (an earlier campaign)"
-    )
+    add_overwrite(p, "an existing output directory (an earlier campaign)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_run)
 
 
 def _run(args: argparse.Namespace) -> int:
     settings = RenderSettings(
-        samples=args.samples,
-        shading=args.shading,
-        shadows=not args.no_shadows,
-        noise=not args.no_noise,
+        samples=args.samples, shading=args.shading, shadows=args.shadows, noise=args.noise
     )
     try:
         out = render_campaign(

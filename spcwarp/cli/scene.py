@@ -7,52 +7,43 @@ import math
 
 import numpy as np
 
+from spcwarp.cli.common import (
+    add_choice,
+    add_group,
+    add_json,
+    add_overwrite,
+    add_vector,
+    print_json,
+    signature_default,
+)
 from spcwarp.core.atomic import output_file
 from spcwarp.core.errors import SpcwarpError
-from spcwarp.core.jsonsafe import dumps
-from spcwarp.core.validate import add_option
+from spcwarp.core.photometry import MODELS
+from spcwarp.core.validate import add_option, describe_range, field_info
 from spcwarp.io.images import SensorModel
 from spcwarp.io.usd import SCENE_SUFFIXES, read_scene, write_scene
-from spcwarp.scene.generate import KINDS, Campaign, check_body_options, check_seed, make_scene
+from spcwarp.scene.generate import (
+    KINDS,
+    MAX_IMAGE_PIXELS,
+    RESOLUTION_RANGE,
+    SEED_RANGE,
+    SIZE_RANGE,
+    Campaign,
+    check_body_options,
+    check_seed,
+    make_scene,
+)
 
+SEED = signature_default(make_scene, "seed")
+"""Default ``--seed``: :func:`~spcwarp.scene.generate.make_scene`'s (read once, at import)."""
 
-def _floats(text: str, n: int | None = None, what: str = "value") -> tuple[float, ...]:
-    try:
-        vals = tuple(float(v) for v in text.replace("x", ",").split(",") if v.strip())
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{what}: expected comma-separated numbers, got {text!r}") from None
-    if n is not None and len(vals) not in ((n,) if n != 2 else (1, 2)):
-        raise argparse.ArgumentTypeError(f"{what}: expected {n} numbers, got {text!r}")
-    return vals
-
-
-def _pair(what: str):
-    def parse(text: str) -> tuple[float, float]:
-        v = _floats(text, 2, what)
-        return (v[0], v[-1])
-
-    return parse
-
-
-def _size(text: str) -> tuple[int, int]:
-    v = _floats(text, 2, "--image-size")
-    if any(not math.isfinite(x) or int(x) != x or x <= 0 for x in v):
-        raise argparse.ArgumentTypeError(f"--image-size: expected W or WxH positive integers, got {text!r}")
-    return (int(v[0]), int(v[-1]))
-
-
-def _period(text: str) -> float:
-    try:
-        return float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number of seconds or inf, got {text!r}") from None
+SENSOR_OPTIONS = ("gain", "background", "read_noise", "electrons_per_dn", "bit_depth")
+"""The :class:`~spcwarp.io.images.SensorModel` fields that are ``scene make`` options."""
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add ``scene make`` and ``scene info``."""
-    p = sub.add_parser("scene", help="synthetic USD scenes: make one, or describe a stage")
-    ss = p.add_subparsers(dest="scene_command", metavar="SUBCOMMAND")
-    d = Campaign()
+    ss = add_group(sub, "scene", "synthetic USD scenes: make one, or describe a stage")
     m = ss.add_parser(
         "make",
         help="generate a seeded synthetic body and observation campaign as a USD stage",
@@ -61,122 +52,139 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     m.add_argument("kind", choices=KINDS)
     m.add_argument("--out", required=True, help="output stage (.usda text or .usdc binary)")
-    m.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
-    m.add_argument("--seed", type=int, default=0, help="random seed, 0 .. 2**53 (default 0)")
+    add_overwrite(m)
+    m.add_argument(
+        "--seed",
+        type=int,
+        default=SEED,
+        help=f"random seed; valid {describe_range(SEED_RANGE)} (default {SEED})",
+    )
     add_option(m, Campaign, "n_images", "--images")
+    body, terrain = SIZE_RANGE["body"], SIZE_RANGE["terrain"]
     m.add_argument(
         "--size",
         type=float,
-        help="metres: body length (default 535 / 2000; valid [0.01, 1e6]) or patch side "
-        "(default 256; valid [0.01, 1e4])",
+        help=f"metres: body length (default 535 / 2000; valid {describe_range(body)}) or patch side "
+        f"(default 256; valid {describe_range(terrain)})",
     )
+    subdiv, spacing = RESOLUTION_RANGE["body"], RESOLUTION_RANGE["terrain"]
     m.add_argument(
         "--resolution",
         type=float,
-        help="icosphere subdivisions for bodies (0 .. 8; default 5: 10242 vertices) or vertex spacing in "
-        "metres for terrain (default 0.5; 3 .. 4097 vertices per side)",
+        help=f"icosphere subdivisions for bodies (valid {describe_range(subdiv)}; default 5: 10242 vertices) "
+        f"or vertex spacing in metres for terrain (valid {describe_range(spacing)}; default 0.5; "
+        "3 .. 4097 vertices per side)",
     )
-    m.add_argument(
+    side = int(MAX_IMAGE_PIXELS**0.5)
+    add_vector(
+        m,
+        Campaign,
+        "image_size",
         "--image-size",
-        type=_size,
-        default=d.image_size,
-        help="W or WxH pixels, each 1 .. 16384, at most 8192x8192 in all (default "
-        f"{d.image_size[0]}x{d.image_size[1]})",
+        (1, 2),
+        what="W[xH]",
+        separators=",x",
+        pad=2,
+        help=f"image width and height, pixels, at most {side}x{side} in all",
     )
     add_option(m, Campaign, "focal_length")
     add_option(m, Campaign, "pixel_pitch")
     add_option(m, Campaign, "gsd_m", "--gsd")
-    m.add_argument(
+    add_vector(
+        m,
+        Campaign,
+        "range_m",
         "--range",
-        type=_pair("--range"),
-        help="camera distance MIN[,MAX] metres (to the centre with --look-at center: above the body's "
-        "bounding radius)",
+        (1, 2),
+        what="MIN[,MAX]",
+        pad=2,
+        help="camera distance, metres (to the centre with --look-at center: above the body's bounding radius)",
     )
-    m.add_argument(
+    add_vector(
+        m,
+        Campaign,
+        "sun_azimuths_deg",
         "--sun-azimuths",
-        type=lambda t: _floats(t, None, "--sun-azimuths"),
-        default=d.sun_azimuths_deg,
-        help="local Sun azimuths, degrees, cycled over the images (default "
-        + ",".join(f"{a:g}" for a in d.sun_azimuths_deg)
-        + ")",
+        None,
+        what="A[,A...]",
+        help="local Sun azimuths, cycled over the images",
     )
-    m.add_argument(
+    add_vector(
+        m,
+        Campaign,
+        "incidence_deg",
         "--incidence",
-        type=_pair("--incidence"),
-        default=d.incidence_deg,
-        help="MIN,MAX degrees, 0 <= MIN <= MAX < 90 (default {:g},{:g})".format(*d.incidence_deg),
+        (1, 2),
+        what="MIN[,MAX]",
+        pad=2,
+        help="Sun incidence at the targets, MIN <= MAX",
     )
-    m.add_argument(
+    add_vector(
+        m,
+        Campaign,
+        "emission_deg",
         "--emission",
-        type=_pair("--emission"),
-        default=d.emission_deg,
-        help="MIN,MAX degrees, 0 <= MIN <= MAX < 90 (default {:g},{:g})".format(*d.emission_deg),
+        (1, 2),
+        what="MIN[,MAX]",
+        pad=2,
+        help="emission at the targets, MIN <= MAX",
     )
-    m.add_argument(
-        "--look-at",
-        choices=("center", "target"),
-        default=d.look_at,
-        help=f"closed bodies: aim point (default {d.look_at})",
-    )
+    add_choice(m, Campaign, "look_at", ["center", "target"], "--look-at", help="closed bodies: aim point")
     add_option(m, Campaign, "fill_fraction", "--fill")
     add_option(m, Campaign, "interval_s", "--interval")
+    period = field_info(Campaign, "spin_period_s")[0]
     m.add_argument(
         "--spin-period",
-        type=_period,
-        default=d.spin_period_s,
-        help=f"seconds, in [1, inf]; inf = no spin (default {d.spin_period_s:g} = 12.132 h)",
+        type=float,
+        default=period,
+        help=f"seconds, in [1, inf]; inf = no spin (default {period:g} = {period / 3600:g} h)",
     )
-    m.add_argument(
+    add_vector(
+        m,
+        Campaign,
+        "pole_ra_dec_deg",
         "--pole",
-        type=_pair("--pole"),
-        default=d.pole_ra_dec_deg,
-        help="RA,DEC degrees (default {:g},{:g})".format(*d.pole_ra_dec_deg),
+        2,
+        what="RA,DEC",
+        help="spin pole in the stage frame, degrees (declination within [-90, 90])",
     )
+    photometry = field_info(Campaign, "photometric_model")[0]
     m.add_argument(
-        "--photometry", default=d.photometric_model, help=f"photometric model (default {d.photometric_model})"
+        "--photometry",
+        default=photometry,
+        help=f"photometric model: {', '.join(MODELS)} (default {photometry})",
     )
-    add_option(m, SensorModel, "gain")
-    add_option(m, SensorModel, "background")
-    add_option(m, SensorModel, "read_noise")
-    add_option(m, SensorModel, "electrons_per_dn")
-    add_option(m, SensorModel, "bit_depth")
+    for name in SENSOR_OPTIONS:
+        add_option(m, SensorModel, name)
     m.add_argument("--noise-seed", type=int, help="sensor noise seed (default: --seed)")
     m.set_defaults(func=_make)
 
     i = ss.add_parser("info", help="describe a USD stage as spcwarp reads it")
     i.add_argument("scene", help="USD stage")
-    i.add_argument("--json", action="store_true", help="machine-readable output")
+    add_json(i, "machine-readable output")
     i.set_defaults(func=_info)
-    p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
 
 
 def _make(args: argparse.Namespace) -> int:
     # every option is checked before the output is claimed, and the output before any generation
     seed = check_seed(args.seed)
     noise_seed = seed if args.noise_seed is None else args.noise_seed
-    sensor = SensorModel(
-        gain=args.gain,
-        background=args.background,
-        read_noise=args.read_noise,
-        electrons_per_dn=args.electrons_per_dn,
-        bit_depth=args.bit_depth,
-        seed=noise_seed,
-    )
+    sensor = SensorModel(seed=noise_seed, **{name: getattr(args, name) for name in SENSOR_OPTIONS})
     campaign = Campaign(
         n_images=args.images,
         image_size=args.image_size,
         focal_length=args.focal_length,
         pixel_pitch=args.pixel_pitch,
-        sun_azimuths_deg=tuple(args.sun_azimuths),
-        incidence_deg=args.incidence,
-        emission_deg=args.emission,
+        sun_azimuths_deg=args.sun_azimuths_deg,
+        incidence_deg=args.incidence_deg,
+        emission_deg=args.emission_deg,
         look_at=args.look_at,
-        range_m=args.range,
+        range_m=args.range_m,
         gsd_m=args.gsd,
         fill_fraction=args.fill,
         interval_s=args.interval,
         spin_period_s=args.spin_period,
-        pole_ra_dec_deg=args.pole,
+        pole_ra_dec_deg=args.pole_ra_dec_deg,
         photometric_model=args.photometry,
         sensor=sensor,
     )
@@ -241,7 +249,7 @@ def describe(path: str) -> dict:
 def _info(args: argparse.Namespace) -> int:
     d = describe(args.scene)
     if args.json:
-        print(dumps(d, indent=1))
+        print_json(d)
         return 0
     print(f"{d['file']}: metersPerUnit {d['meters_per_unit']}, up axis {d['up_axis']}")
     kind = d["metadata"].get("kind", "?")

@@ -12,44 +12,36 @@ import sys
 
 import numpy as np
 
-from spcwarp.cli._outputs import user_paths
-from spcwarp.core import jsonsafe
+from spcwarp.cli.common import (
+    add_device,
+    add_group,
+    add_json,
+    add_overwrite,
+    add_unit,
+    print_json,
+    user_paths,
+    vector,
+)
 from spcwarp.core.atomic import output_file
 from spcwarp.core.errors import SpcwarpError
+from spcwarp.core.shapemodel import UNITS, ShapeModel
 from spcwarp.core.validate import add_option
-from spcwarp.shape.icq import (
-    UNITS,
-    ImportSettings,
-    ShapeModel,
-    check_closed,
-    import_mesh,
-    is_mesh_path,
-    read_icq,
-    read_mesh,
-    recover_icq,
-    write_icq,
-    write_mesh,
-)
+from spcwarp.io.icq import read_icq, write_icq
+from spcwarp.io.mesh import is_mesh_path, read_mesh, write_mesh
+from spcwarp.shape.icq import ImportSettings, check_closed, import_mesh, recover_icq
 from spcwarp.shape.properties import Properties, mesh_properties, properties
-
-DEFAULT_UNIT = "km"
-"""Unit assumed for shape files when ``--unit`` is not given."""
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``shape`` command group (``info``, ``convert``)."""
-    p = sub.add_parser("shape", help="ICQ shape models and triangle meshes: properties, conversion")
-    ssub = p.add_subparsers(dest="shape_command", metavar="SUBCOMMAND")
-    p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
-
-    unit_help = f"length unit of the file (files record none; default {DEFAULT_UNIT})"
+    ssub = add_group(sub, "shape", "ICQ shape models and triangle meshes: properties, conversion")
     pi = ssub.add_parser(
         "info", help="q, counts, volume, area, centre of mass, principal moments per unit mass"
     )
     pi.add_argument("file", help="ICQ file, or a closed triangle mesh (.obj .ply .stl .off)")
-    pi.add_argument("--unit", choices=sorted(UNITS), default=DEFAULT_UNIT, help=unit_help)
-    pi.add_argument("--json", action="store_true", help="print JSON instead of text")
-    pi.add_argument("--device", default=None, help="Warp device for ICQ properties (default: Warp's default)")
+    add_unit(pi)
+    add_json(pi)
+    add_device(pi, help="Warp device for ICQ properties (default Warp's default device)")
     pi.set_defaults(func=_info)
 
     pc = ssub.add_parser(
@@ -62,17 +54,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="output file: .obj/.ply/.stl/.off writes a triangle mesh, else ICQ (new, or --overwrite); "
         "never the input",
     )
-    pc.add_argument("--overwrite", action="store_true", help="replace an existing output file")
+    add_overwrite(pc, "an existing output file")
     add_option(pc, ImportSettings, "q", default=None)
-    pc.add_argument("--unit", choices=sorted(UNITS), default=DEFAULT_UNIT, help=unit_help)
-    pc.add_argument(
-        "--out-unit", choices=sorted(UNITS), default=None, help="unit of the output (default --unit)"
-    )
+    add_unit(pc, "the input")
+    add_unit(pc, "the output", "--out-unit", default=None)
     pc.add_argument(
         "--center",
-        type=float,
-        nargs=3,
-        metavar=("X", "Y", "Z"),
+        type=vector(3, name="--center"),
+        metavar="X,Y,Z",
         default=None,
         help="ray-casting centre for resampling, in --unit (default: volume centroid of a mesh, "
         "origin of an ICQ model)",
@@ -83,7 +72,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="ray-cast even when a mesh is an ICQ model written as triangles (by default such a mesh "
         "is relabelled exactly when --q is absent or equals its q)",
     )
-    pc.add_argument("--device", default=None, help="Warp device for ray casting (default: Warp's default)")
+    add_device(pc, help="Warp device for ray casting (default Warp's default device)")
     pc.set_defaults(func=_convert)
 
 
@@ -119,7 +108,7 @@ def _info(args: argparse.Namespace) -> int:
         if seams is not None:
             out["seam_mismatches"] = len(seams.mismatches)
             out["seam_max_difference"] = seams.max_difference
-        print(jsonsafe.dumps(out, indent=2))
+        print_json(out)
         return 0
     print(_info_text(path, fmt, counts, props, seams))
     return 0

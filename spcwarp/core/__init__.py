@@ -1,15 +1,18 @@
-"""Core types shared by every stage: errors, safe outputs, Warp runtime, settings validation, the camera model (Eq. 1), photometric models, and the triangle mesh.
+"""Core types shared by every stage: errors, safe outputs, Warp runtime, settings validation, the camera model (Eq. 1), photometric models, the triangle mesh, and the data types the readers of spcwarp.io return (ICQ shape model, L-map, harmonic field).
 
 Public API (loaded on first use, so importing the package is cheap and free of cycles):
 
-- ``atomic``: ``TEMP_TAG``, ``PARTIAL_TAG``, ``LOCK_TAG``, ``is_temporary``, ``remove_stray_temporaries``, ``atomic_path``, ``write_text``, ``read_marker``, ``check_output``, ``OutputLock``, ``output_file``, ``output_directory``, ``replace_directory``, ``check_not_interrupted``, ``install_signal_handlers``
-- ``camera``: ``Camera``, ``project_points``, ``pixel_rays``
-- ``errors``: ``SpcwarpError``, ``InputFileError``, ``FieldError``, ``OutputError``, ``Interrupted``
-- ``jsonsafe``: ``sanitize``, ``dumps``
-- ``mesh``: ``area_weighted_normals``, ``MeshBVH``, ``TriangleMesh``
-- ``photometry``: ``MODELS``, ``model_id``, ``reflectance``
-- ``runtime``: ``init``, ``devices``, ``resolve_device``, ``device_description``
-- ``validate``: ``bounded``, ``describe_range``, ``check_value``, ``check_bounds``, ``field_info``, ``add_option``
+- ``spcwarp.core.atomic``: ``TEMP_TAG``, ``PARTIAL_TAG``, ``LOCK_TAG``, ``is_temporary``, ``remove_stray_temporaries``, ``atomic_path``, ``write_text``, ``read_marker``, ``check_output``, ``OutputLock``, ``output_file``, ``output_directory``, ``replace_directory``, ``check_not_interrupted``, ``install_signal_handlers``
+- ``spcwarp.core.camera``: ``Camera``, ``project_points``, ``pixel_rays``
+- ``spcwarp.core.errors``: ``SpcwarpError``, ``InputFileError``, ``FieldError``, ``OutputError``, ``Interrupted``
+- ``spcwarp.core.harmonicfield``: ``MGAL``, ``normalisation``, ``HarmonicField``
+- ``spcwarp.core.jsonsafe``: ``sanitize``, ``dumps``
+- ``spcwarp.core.lmaptype``: ``LMap``
+- ``spcwarp.core.mesh``: ``area_weighted_normals``, ``MeshBVH``, ``TriangleMesh``
+- ``spcwarp.core.photometry``: ``MODELS``, ``model_id``, ``reflectance``
+- ``spcwarp.core.runtime``: ``init``, ``devices``, ``resolve_device``, ``device_description``
+- ``spcwarp.core.shapemodel``: ``UNITS``, ``unit_scale``, ``label``, ``cube_points_int``, ``cube_points``, ``distinct_index``, ``quad_labels``, ``ShapeModel``, ``icq_directions``, ``DEFAULT_SEAM_RTOL``, ``SeamReport``, ``seam_report``
+- ``spcwarp.core.validate``: ``bounded``, ``describe_range``, ``check_value``, ``check_bounds``, ``field_info``, ``add_option``
 """
 
 from __future__ import annotations
@@ -18,47 +21,63 @@ import importlib
 from typing import Any
 
 _API = {
-    "TEMP_TAG": "atomic",
-    "PARTIAL_TAG": "atomic",
-    "LOCK_TAG": "atomic",
-    "is_temporary": "atomic",
-    "remove_stray_temporaries": "atomic",
-    "atomic_path": "atomic",
-    "write_text": "atomic",
-    "read_marker": "atomic",
-    "check_output": "atomic",
-    "OutputLock": "atomic",
-    "output_file": "atomic",
-    "output_directory": "atomic",
-    "replace_directory": "atomic",
-    "check_not_interrupted": "atomic",
-    "install_signal_handlers": "atomic",
-    "Camera": "camera",
-    "project_points": "camera",
-    "pixel_rays": "camera",
-    "SpcwarpError": "errors",
-    "InputFileError": "errors",
-    "FieldError": "errors",
-    "OutputError": "errors",
-    "Interrupted": "errors",
-    "sanitize": "jsonsafe",
-    "dumps": "jsonsafe",
-    "area_weighted_normals": "mesh",
-    "MeshBVH": "mesh",
-    "TriangleMesh": "mesh",
-    "MODELS": "photometry",
-    "model_id": "photometry",
-    "reflectance": "photometry",
-    "init": "runtime",
-    "devices": "runtime",
-    "resolve_device": "runtime",
-    "device_description": "runtime",
-    "bounded": "validate",
-    "describe_range": "validate",
-    "check_value": "validate",
-    "check_bounds": "validate",
-    "field_info": "validate",
-    "add_option": "validate",
+    "TEMP_TAG": "spcwarp.core.atomic",
+    "PARTIAL_TAG": "spcwarp.core.atomic",
+    "LOCK_TAG": "spcwarp.core.atomic",
+    "is_temporary": "spcwarp.core.atomic",
+    "remove_stray_temporaries": "spcwarp.core.atomic",
+    "atomic_path": "spcwarp.core.atomic",
+    "write_text": "spcwarp.core.atomic",
+    "read_marker": "spcwarp.core.atomic",
+    "check_output": "spcwarp.core.atomic",
+    "OutputLock": "spcwarp.core.atomic",
+    "output_file": "spcwarp.core.atomic",
+    "output_directory": "spcwarp.core.atomic",
+    "replace_directory": "spcwarp.core.atomic",
+    "check_not_interrupted": "spcwarp.core.atomic",
+    "install_signal_handlers": "spcwarp.core.atomic",
+    "Camera": "spcwarp.core.camera",
+    "project_points": "spcwarp.core.camera",
+    "pixel_rays": "spcwarp.core.camera",
+    "SpcwarpError": "spcwarp.core.errors",
+    "InputFileError": "spcwarp.core.errors",
+    "FieldError": "spcwarp.core.errors",
+    "OutputError": "spcwarp.core.errors",
+    "Interrupted": "spcwarp.core.errors",
+    "MGAL": "spcwarp.core.harmonicfield",
+    "normalisation": "spcwarp.core.harmonicfield",
+    "HarmonicField": "spcwarp.core.harmonicfield",
+    "sanitize": "spcwarp.core.jsonsafe",
+    "dumps": "spcwarp.core.jsonsafe",
+    "LMap": "spcwarp.core.lmaptype",
+    "area_weighted_normals": "spcwarp.core.mesh",
+    "MeshBVH": "spcwarp.core.mesh",
+    "TriangleMesh": "spcwarp.core.mesh",
+    "MODELS": "spcwarp.core.photometry",
+    "model_id": "spcwarp.core.photometry",
+    "reflectance": "spcwarp.core.photometry",
+    "init": "spcwarp.core.runtime",
+    "devices": "spcwarp.core.runtime",
+    "resolve_device": "spcwarp.core.runtime",
+    "device_description": "spcwarp.core.runtime",
+    "UNITS": "spcwarp.core.shapemodel",
+    "unit_scale": "spcwarp.core.shapemodel",
+    "label": "spcwarp.core.shapemodel",
+    "cube_points_int": "spcwarp.core.shapemodel",
+    "cube_points": "spcwarp.core.shapemodel",
+    "distinct_index": "spcwarp.core.shapemodel",
+    "quad_labels": "spcwarp.core.shapemodel",
+    "ShapeModel": "spcwarp.core.shapemodel",
+    "icq_directions": "spcwarp.core.shapemodel",
+    "DEFAULT_SEAM_RTOL": "spcwarp.core.shapemodel",
+    "SeamReport": "spcwarp.core.shapemodel",
+    "seam_report": "spcwarp.core.shapemodel",
+    "bounded": "spcwarp.core.validate",
+    "describe_range": "spcwarp.core.validate",
+    "check_value": "spcwarp.core.validate",
+    "check_bounds": "spcwarp.core.validate",
+    "field_info": "spcwarp.core.validate",
+    "add_option": "spcwarp.core.validate",
 }
 
 __all__ = sorted(_API)
@@ -68,7 +87,7 @@ def __getattr__(name: str) -> Any:
     module = _API.get(name)
     if module is None:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+    value = getattr(importlib.import_module(module), name)
     globals()[name] = value
     return value
 

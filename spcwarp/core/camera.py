@@ -138,6 +138,50 @@ class Camera:
         l[z <= 0] = np.nan
         return np.stack([s, l, z], axis=-1)
 
+    def jacobians(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Partial derivatives of the projection (Eq. 1) for the geometry solves, float64.
+
+        The attitude perturbation is a small rotation ``theta`` (radians, body frame) of the camera
+        axes, ``c_i -> c_i + theta x c_i``, so ``dX_i/dtheta = c_i x (P - W)``.
+
+        Parameters
+        ----------
+        points : (n, 3) float, metres, body frame (in front of the camera)
+
+        Returns
+        -------
+        d_point : (n, 2, 3) float64, pixels per metre
+            d(sample, line) / dP.
+        d_position : (n, 2, 3) float64, pixels per metre
+            d(sample, line) / dW (= -d_point).
+        d_attitude : (n, 2, 3) float64, pixels per radian
+            d(sample, line) / dtheta.
+
+        Examples
+        --------
+        >>> cam = Camera.look_at([0, 0, 1000.0], [0, 0, 0], focal_length=0.1, pixel_pitch=1e-5,
+        ...                      width=100, height=100)
+        >>> dp, dw, da = cam.jacobians(np.zeros((1, 3)))
+        >>> round(float(dp[0, 0] @ cam.axes[0]), 3)  # pixels per metre across the boresight
+        10.0
+
+        References
+        ----------
+        Gaskell et al. (2008), Eq. 1 and the geometry solves of Eq. 6-11.
+        """
+        d = np.atleast_2d(np.asarray(points, dtype=np.float64)) - self.position
+        x = d @ self.axes.T  # (n, 3) camera-frame coordinates X1, X2, X3
+        k = self.focal_length / (self.pixel_pitch * x[:, 2])
+        dsl_dx = np.zeros((len(d), 2, 3))
+        dsl_dx[:, 0, 0] = k
+        dsl_dx[:, 0, 2] = -k * x[:, 0] / x[:, 2]
+        dsl_dx[:, 1, 1] = k
+        dsl_dx[:, 1, 2] = -k * x[:, 1] / x[:, 2]
+        d_point = dsl_dx @ self.axes
+        dx_dtheta = np.cross(self.axes[None, :, :], d[:, None, :])  # (n, 3, 3): row i = c_i x d
+        d_attitude = dsl_dx @ dx_dtheta
+        return d_point, -d_point, d_attitude
+
     def rays(self, pixels: np.ndarray) -> np.ndarray:
         """Unit ray directions (body frame) through continuous pixel coordinates.
 

@@ -139,11 +139,12 @@ class TriangleMesh:
 
     Notes
     -----
-    The arrays are read-only; derived data (normals, BVHs) is cached on the instance.
+    The arrays are private read-only copies (the caller's arrays are untouched); derived data
+    (normals, BVHs) is cached on the instance.
     """
 
     def __init__(self, vertices: Any, triangles: Any, albedo: Any = None) -> None:
-        v = np.ascontiguousarray(np.asarray(vertices, dtype=np.float64))
+        v = np.array(vertices, dtype=np.float64, order="C", copy=True)
         t = np.asarray(triangles)
         if v.ndim != 2 or v.shape[1] != 3 or len(v) < 3:
             raise SpcwarpError(f"mesh vertices must be (n >= 3, 3), got shape {v.shape}")
@@ -156,7 +157,7 @@ class TriangleMesh:
         t = np.ascontiguousarray(t.astype(np.int32))
         a = None
         if albedo is not None:
-            a = np.ascontiguousarray(np.asarray(albedo, dtype=np.float64).reshape(-1))
+            a = np.array(albedo, dtype=np.float64, copy=True).reshape(-1)
             if a.shape != (len(v),):
                 raise SpcwarpError(f"mesh albedo has {a.shape[0]} values for {len(v)} vertices")
             if not np.all(np.isfinite(a)) or a.min() < 0:

@@ -1,10 +1,13 @@
-"""Gravity: ICQ cell model (Eq. 15-17), the exact polyhedron, surface products, spherical harmonics and the Bouguer map.
+"""Gravity: ICQ cell model (Eq. 15-17), the exact polyhedron, surface products, spherical harmonics and the Bouguer map; the field type is spcwarp.core.harmonicfield, SHADR tables and product tables are in spcwarp.io, figures in spcwarp.viz.
 
 Public API (loaded on first use, so importing the package is cheap and free of cycles):
 
-- ``cells``: ``G``, ``GravitySettings``, ``GravityCellModel``, ``GravityField``, ``SurfaceGravity``, ``gravity_field``, ``rotational_potential``, ``centrifugal_acceleration``, ``spin_vector``, ``surface_gravity``, ``bilinear_triangulation``, ``surface_summary``, ``write_surface_products``
-- ``harmonics``: ``MAX_DEGREE``, ``MAX_TABLE_DEGREE``, ``MGAL``, ``AnomalyMap``, ``HarmonicField``, ``TruncatedTableWarning``, ``anomaly_figure``, ``bouguer_anomaly``, ``evaluate_field``, ``format_shadr``, ``homogeneous_field``, ``max_model_degree``, ``mesh_coefficients``, ``mesh_volume``, ``normalisation``, ``packed_index``, ``radial_gravity``, ``read_shadr``, ``sphere_grid``, ``triangle_rule``, ``write_anomaly_csv``, ``write_shadr``
-- ``polyhedron``: ``PolyhedronField``, ``polyhedron_field``, ``face_integrals``, ``polyhedron_volume``, ``prism_potential``
+- ``spcwarp.gravity.cells``: ``G``, ``GravitySettings``, ``GravityCellModel``, ``GravityField``, ``SurfaceGravity``, ``gravity_field``, ``rotational_potential``, ``centrifugal_acceleration``, ``spin_vector``, ``surface_gravity``, ``bilinear_triangulation``, ``surface_lonlat``, ``surface_summary``
+- ``spcwarp.gravity.harmonics``: ``MAX_DEGREE``, ``AnomalyMap``, ``bouguer_anomaly``, ``evaluate_field``, ``homogeneous_field``, ``max_model_degree``, ``mesh_coefficients``, ``mesh_volume``, ``packed_index``, ``radial_gravity``, ``sphere_grid``, ``triangle_rule``
+- ``spcwarp.gravity.polyhedron``: ``PolyhedronField``, ``polyhedron_field``, ``face_integrals``, ``polyhedron_volume``, ``prism_potential``
+- ``spcwarp.core.harmonicfield``: ``MGAL``, ``HarmonicField``, ``normalisation``
+- ``spcwarp.io.shadr``: ``MAX_TABLE_DEGREE``, ``TruncatedTableWarning``, ``read_shadr``, ``format_shadr``, ``write_shadr``
+- ``spcwarp.io.gravityfiles``: ``write_anomaly_csv``
 """
 
 from __future__ import annotations
@@ -13,46 +16,45 @@ import importlib
 from typing import Any
 
 _API = {
-    "G": "cells",
-    "GravitySettings": "cells",
-    "GravityCellModel": "cells",
-    "GravityField": "cells",
-    "SurfaceGravity": "cells",
-    "gravity_field": "cells",
-    "rotational_potential": "cells",
-    "centrifugal_acceleration": "cells",
-    "spin_vector": "cells",
-    "surface_gravity": "cells",
-    "bilinear_triangulation": "cells",
-    "surface_summary": "cells",
-    "write_surface_products": "cells",
-    "MAX_DEGREE": "harmonics",
-    "MAX_TABLE_DEGREE": "harmonics",
-    "MGAL": "harmonics",
-    "AnomalyMap": "harmonics",
-    "HarmonicField": "harmonics",
-    "TruncatedTableWarning": "harmonics",
-    "anomaly_figure": "harmonics",
-    "bouguer_anomaly": "harmonics",
-    "evaluate_field": "harmonics",
-    "format_shadr": "harmonics",
-    "homogeneous_field": "harmonics",
-    "max_model_degree": "harmonics",
-    "mesh_coefficients": "harmonics",
-    "mesh_volume": "harmonics",
-    "normalisation": "harmonics",
-    "packed_index": "harmonics",
-    "radial_gravity": "harmonics",
-    "read_shadr": "harmonics",
-    "sphere_grid": "harmonics",
-    "triangle_rule": "harmonics",
-    "write_anomaly_csv": "harmonics",
-    "write_shadr": "harmonics",
-    "PolyhedronField": "polyhedron",
-    "polyhedron_field": "polyhedron",
-    "face_integrals": "polyhedron",
-    "polyhedron_volume": "polyhedron",
-    "prism_potential": "polyhedron",
+    "G": "spcwarp.gravity.cells",
+    "GravitySettings": "spcwarp.gravity.cells",
+    "GravityCellModel": "spcwarp.gravity.cells",
+    "GravityField": "spcwarp.gravity.cells",
+    "SurfaceGravity": "spcwarp.gravity.cells",
+    "gravity_field": "spcwarp.gravity.cells",
+    "rotational_potential": "spcwarp.gravity.cells",
+    "centrifugal_acceleration": "spcwarp.gravity.cells",
+    "spin_vector": "spcwarp.gravity.cells",
+    "surface_gravity": "spcwarp.gravity.cells",
+    "bilinear_triangulation": "spcwarp.gravity.cells",
+    "surface_lonlat": "spcwarp.gravity.cells",
+    "surface_summary": "spcwarp.gravity.cells",
+    "MAX_DEGREE": "spcwarp.gravity.harmonics",
+    "AnomalyMap": "spcwarp.gravity.harmonics",
+    "bouguer_anomaly": "spcwarp.gravity.harmonics",
+    "evaluate_field": "spcwarp.gravity.harmonics",
+    "homogeneous_field": "spcwarp.gravity.harmonics",
+    "max_model_degree": "spcwarp.gravity.harmonics",
+    "mesh_coefficients": "spcwarp.gravity.harmonics",
+    "mesh_volume": "spcwarp.gravity.harmonics",
+    "packed_index": "spcwarp.gravity.harmonics",
+    "radial_gravity": "spcwarp.gravity.harmonics",
+    "sphere_grid": "spcwarp.gravity.harmonics",
+    "triangle_rule": "spcwarp.gravity.harmonics",
+    "PolyhedronField": "spcwarp.gravity.polyhedron",
+    "polyhedron_field": "spcwarp.gravity.polyhedron",
+    "face_integrals": "spcwarp.gravity.polyhedron",
+    "polyhedron_volume": "spcwarp.gravity.polyhedron",
+    "prism_potential": "spcwarp.gravity.polyhedron",
+    "MGAL": "spcwarp.core.harmonicfield",
+    "HarmonicField": "spcwarp.core.harmonicfield",
+    "normalisation": "spcwarp.core.harmonicfield",
+    "MAX_TABLE_DEGREE": "spcwarp.io.shadr",
+    "TruncatedTableWarning": "spcwarp.io.shadr",
+    "read_shadr": "spcwarp.io.shadr",
+    "format_shadr": "spcwarp.io.shadr",
+    "write_shadr": "spcwarp.io.shadr",
+    "write_anomaly_csv": "spcwarp.io.gravityfiles",
 }
 
 __all__ = sorted(_API)
@@ -62,7 +64,7 @@ def __getattr__(name: str) -> Any:
     module = _API.get(name)
     if module is None:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+    value = getattr(importlib.import_module(module), name)
     globals()[name] = value
     return value
 

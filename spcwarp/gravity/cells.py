@@ -25,7 +25,7 @@ face terms), which takes care of the integrable singularity at points on the sur
 inside and on the surface.
 
 Units: SI throughout (metres, kg/m^3, J/kg, m/s^2); a model in km is converted with
-:func:`spcwarp.shape.icq.unit_scale`. Sign convention: U < 0 (U -> -GM/r far away), g = -grad U points
+:func:`spcwarp.core.shapemodel.unit_scale`. Sign convention: U < 0 (U -> -GM/r far away), g = -grad U points
 towards the body, rotational potential -|omega x R|^2 / 2.
 
 Precision: the float64 host model is rounded to float32 relative to the body centre (mean of the
@@ -46,14 +46,13 @@ from dataclasses import dataclass, field
 import numpy as np
 import warp as wp
 
-from spcwarp.core import jsonsafe
 from spcwarp.core.errors import SpcwarpError
 from spcwarp.core.runtime import init, resolve_device
+from spcwarp.core.shapemodel import ShapeModel, unit_scale
 from spcwarp.core.validate import bounded, check_bounds
 from spcwarp.gravity.polyhedron import G
 from spcwarp.kernels.gravity import cells as kern
 from spcwarp.shape import icq as shape_module
-from spcwarp.shape.icq import ShapeModel, unit_scale
 
 __all__ = [
     "G",
@@ -67,8 +66,8 @@ __all__ = [
     "spin_vector",
     "surface_gravity",
     "bilinear_triangulation",
+    "surface_lonlat",
     "surface_summary",
-    "write_surface_products",
 ]
 
 _GAUSS = (0.21132486540518713, 0.78867513459481287)
@@ -471,12 +470,28 @@ def surface_gravity(
 
 
 # ---------------------------------------------------------------------------------------------
-# surface products (files)
+# surface products (numbers; the files are written by spcwarp.io.gravityfiles and spcwarp.viz.gravity)
 
 
 def _lonlat(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     r = np.linalg.norm(p, axis=1)
     return np.degrees(np.arctan2(p[:, 1], p[:, 0])), np.degrees(np.arcsin(np.clip(p[:, 2] / r, -1, 1)))
+
+
+def surface_lonlat(surface: SurfaceGravity) -> tuple[np.ndarray, np.ndarray]:
+    """Longitude and latitude of the vertex directions seen from the body centre (mean of the vertices).
+
+    The coordinates of the surface maps (Gaskell et al. 2008 Fig. 11-12) and of ``vertices.csv``.
+
+    Parameters
+    ----------
+    surface : SurfaceGravity
+
+    Returns
+    -------
+    lon, lat : (n,) float64, degrees; lon in (-180, 180], lat in [-90, 90]
+    """
+    return _lonlat(surface.vertices - surface.vertices.mean(axis=0))
 
 
 def surface_summary(surface: SurfaceGravity) -> dict:
@@ -493,92 +508,3 @@ def surface_summary(surface: SurfaceGravity) -> dict:
         "acceleration_m_per_s2": stats(np.linalg.norm(surface.acceleration, axis=1)),
         "slope_deg": stats(surface.slope),
     }
-
-
-SURFACE_FORMAT = "spcwarp-gravity-surface"
-"""``format`` of the ``summary.json`` that marks a ``gravity surface`` output folder."""
-
-
-def write_surface_products(
-    surface: SurfaceGravity,
-    directory,
-    *,
-    unit: str = "m",
-    title: str = "",
-    meta: dict | None = None,
-) -> list[str]:
-    """Write ``vertices.csv``, ``summary.json``, ``potential.png`` and ``slope.png`` into ``directory``.
-
-    The maps (like Gaskell et al. 2008 Fig. 11-12) colour longitude and latitude of the vertex
-    directions from the body centre (mean of the vertices), interpolating linearly between vertices. ``vertices.csv`` has one row per distinct vertex: position in ``unit``, longitude and latitude
-    (degrees), total and gravitational potential (J/kg), total acceleration (m/s^2) and slope (degrees).
-    The caller provides atomicity (e.g. :func:`spcwarp.core.atomic.atomic_directory`).
-
-    Parameters
-    ----------
-    surface : SurfaceGravity
-    directory : path of an existing directory
-    unit : str, length unit of the positions written to the CSV
-    title : str, figure title prefix
-    meta : dict, extra entries for ``summary.json`` (density, settings, ...)
-
-    Returns
-    -------
-    list of str, the file names written
-    """
-    from pathlib import Path
-
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-    from matplotlib.tri import Triangulation
-
-    d = Path(directory)
-    s = unit_scale(unit)
-    centre = surface.vertices.mean(axis=0)
-    lon, lat = _lonlat(surface.vertices - centre)
-    pos = surface.vertices / s
-    rows = np.column_stack(
-        [pos, lon, lat, surface.potential, surface.gravity_potential, surface.acceleration, surface.slope]
-    )
-    header = (
-        f"x_{unit},y_{unit},z_{unit},lon_deg,lat_deg,potential_J_per_kg,gravity_potential_J_per_kg,"
-        "ax_m_per_s2,ay_m_per_s2,az_m_per_s2,slope_deg"
-    )
-    np.savetxt(d / "vertices.csv", rows, delimiter=",", header=header, comments="", fmt="%.10g")
-    summary = {"format": SURFACE_FORMAT, **(meta or {}), **surface_summary(surface)}
-    (d / "summary.json").write_text(jsonsafe.dumps(summary, indent=2) + "\n")
-    # Delaunay over (lon, lat) with the points near longitude +-180 repeated one turn over, so the map has
-    # no gap at the date line; a vertex at a pole is repeated along the pole's edge of the map
-    near = np.abs(lon) > 150.0
-    plon = np.concatenate([lon, lon[near] - 360.0 * np.sign(lon[near])])
-    plat = np.concatenate([lat, lat[near]])
-    idx = np.concatenate([np.arange(len(lon)), np.nonzero(near)[0]])
-    for pole in (90.0, -90.0):
-        k = np.nonzero(np.abs(lat - pole) < 1e-9)[0]
-        if len(k):
-            extra = np.linspace(-200.0, 200.0, 21)
-            plon = np.concatenate([plon, extra])
-            plat = np.concatenate([plat, np.full(extra.size, pole)])
-            idx = np.concatenate([idx, np.full(extra.size, k[0])])
-    t = Triangulation(plon, plat)
-    files = ["vertices.csv", "summary.json"]
-    for name, values, label, cmap in (
-        ("potential.png", surface.potential, "total potential (gravity + rotation), J/kg", "viridis"),
-        ("slope.png", surface.slope, "slope relative to local gravity, degrees", "magma"),
-    ):
-        fig, ax = plt.subplots(figsize=(9, 4.8), dpi=110)
-        im = ax.tripcolor(t, values[idx], shading="gouraud", cmap=cmap)
-        ax.set_xlim(-180, 180)
-        ax.set_ylim(-90, 90)
-        ax.set_xlabel("longitude of vertex direction, degrees")
-        ax.set_ylabel("latitude, degrees")
-        ax.set_title(f"{title}{label}")
-        ax.set_aspect("equal")
-        fig.colorbar(im, ax=ax, shrink=0.8, label=label.split(",")[-1].strip())
-        fig.tight_layout()
-        fig.savefig(d / name)
-        plt.close(fig)
-        files.append(name)
-    return files

@@ -1,5 +1,9 @@
-"""Spherical-harmonic gravity of a homogeneous shape model, harmonic field evaluation, SHADR tables and
-the Bouguer anomaly map (docs/method.md section 8; Gaskell et al. 2008, Fig. 10).
+"""Spherical-harmonic gravity of a homogeneous shape model, harmonic field evaluation and the Bouguer
+anomaly map (docs/method.md section 8; Gaskell et al. 2008, Fig. 10).
+
+The field type :class:`~spcwarp.core.harmonicfield.HarmonicField` is in :mod:`spcwarp.core.harmonicfield`,
+SHADR tables in :mod:`spcwarp.io.shadr`, the anomaly CSV in :mod:`spcwarp.io.gravityfiles` and its PNG in
+:mod:`spcwarp.viz.gravity`.
 
 Conventions
 -----------
@@ -46,30 +50,22 @@ Independently the degree is capped at :data:`MAX_DEGREE`.
 from __future__ import annotations
 
 import math
-import os
-import re
-import warnings
-from dataclasses import dataclass, field, replace
-from pathlib import Path
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import warp as wp
 
-from spcwarp.core.atomic import atomic_path, write_text
-from spcwarp.core.errors import InputFileError, SpcwarpError
+from spcwarp.core.errors import SpcwarpError
+from spcwarp.core.harmonicfield import MGAL, HarmonicField
+from spcwarp.core.mesh import TriangleMesh
 from spcwarp.core.runtime import init
+from spcwarp.core.shapemodel import unit_scale
 from spcwarp.gravity.polyhedron import G
 from spcwarp.kernels.gravity import harmonics as kh
 
 MAX_DEGREE = 200
 """Highest degree :func:`mesh_coefficients` computes: the exact rule then needs ~10^4 points per triangle."""
-
-MAX_TABLE_DEGREE = 2000
-"""Highest degree :func:`read_shadr` accepts: its five (N + 1)^2 float64 tables then take 160 MB."""
-
-MGAL = 1e-5
-"""One milligal in m/s^2."""
 
 
 # -- indexing and recursion tables ------------------------------------------------------------------
@@ -94,12 +90,6 @@ def _unpack(packed: np.ndarray, degree: int) -> np.ndarray:
 def _pack(full: np.ndarray, degree: int) -> np.ndarray:
     n, m = np.tril_indices(degree + 1)
     return np.ascontiguousarray(full[n, m], dtype=np.float64)
-
-
-def normalisation(n: int, m: int) -> float:
-    """N_nm = sqrt((2 - delta_m0)(2n + 1)(n - m)! / (n + m)!): unnormalised = normalised * N_nm."""
-    lg = math.lgamma(n - m + 1) - math.lgamma(n + m + 1)
-    return math.sqrt((2.0 - (m == 0)) * (2 * n + 1) * math.exp(lg))
 
 
 @dataclass(frozen=True)
@@ -165,28 +155,23 @@ def triangle_rule(degree: int) -> np.ndarray:
 
 
 # -- meshes ---------------------------------------------------------------------------------------
-def _mesh(shape: Any) -> tuple[np.ndarray, np.ndarray]:
-    """(vertices (n, 3) float64, triangles (m, 3) int64) of a ShapeModel, (V, T) pair or trimesh."""
-    if hasattr(shape, "distinct_vertices") and hasattr(shape, "triangles") and callable(shape.triangles):
-        vertices, _ = shape.distinct_vertices()
-        triangles = shape.triangles()
-    elif isinstance(shape, tuple) and len(shape) == 2:
-        vertices, triangles = shape
-    elif hasattr(shape, "vertices") and hasattr(shape, "faces"):
-        vertices, triangles = shape.vertices, shape.faces
-    else:
-        raise TypeError(f"cannot read a triangle mesh from a {type(shape).__name__}")
-    vertices = np.asarray(vertices, dtype=np.float64)
-    triangles = np.asarray(triangles)
-    if vertices.ndim != 2 or vertices.shape[1] != 3 or triangles.ndim != 2 or triangles.shape[1] != 3:
-        raise SpcwarpError("a mesh needs vertices (n, 3) and triangles (m, 3)")
-    if len(triangles) == 0:
-        raise SpcwarpError("a mesh needs at least one triangle")
-    if triangles.min() < 0 or triangles.max() >= len(vertices):
-        raise SpcwarpError("mesh triangle indices out of range")
-    if not np.all(np.isfinite(vertices)):
-        raise SpcwarpError("mesh vertices must be finite")
-    return vertices, triangles.astype(np.int64)
+def _mesh(shape: Any) -> TriangleMesh:
+    """``shape`` as a :class:`~spcwarp.core.mesh.TriangleMesh` in the shape's own length unit.
+
+    Unit rule: harmonics are computed in the unit the vertices are given in, never converted. An ICQ
+    ``ShapeModel`` (anything with ``to_mesh`` and ``unit``) gives ``shape.to_mesh(unit=shape.unit)``, so
+    a model in km is integrated in km (``ref_radius`` in km, as it always was); everything else goes
+    through :meth:`TriangleMesh.coerce` (a TriangleMesh, a ``(vertices, triangles)`` pair, a
+    ``trimesh.Trimesh``), its vertices taken as they are, in the unit the caller states.
+
+    Raises
+    ------
+    SpcwarpError
+        For anything that is not a triangle mesh, or a mesh with bad shapes, indices or values.
+    """
+    if hasattr(shape, "to_mesh") and hasattr(shape, "unit"):
+        return shape.to_mesh(unit=shape.unit, albedo=False)  # geometry only: any 4th column is ignored
+    return TriangleMesh.coerce(shape)
 
 
 def max_model_degree(n_vertices: int) -> int:
@@ -264,8 +249,9 @@ def mesh_coefficients(
 
     Parameters
     ----------
-    shape : ShapeModel, ``(vertices (n, 3), triangles (m, 3))`` pair or ``trimesh.Trimesh``
-        Closed, outward-facing (right-hand) triangles; any length unit.
+    shape : TriangleMesh, ShapeModel, ``(vertices (n, 3), triangles (m, 3))`` pair or ``trimesh.Trimesh``
+        Closed, outward-facing (right-hand) triangles; any length unit, kept as given: a ShapeModel is
+        integrated in its own ``unit`` (``to_mesh(unit=model.unit)``, not metres).
     degree : int, highest degree N (checked against :func:`max_model_degree`)
     ref_radius : float, reference radius R in the mesh's length unit (> 0)
     device : str, Warp device (default Warp's); all sums are float64 on the device
@@ -289,7 +275,8 @@ def mesh_coefficients(
     C, S : (N + 1, N + 1) float64, ``[n, m]``, zero for m > n; ``C[0, 0] = 1``, ``S[:, 0] = 0``.
     """
     init()
-    vertices, triangles = _mesh(shape)
+    mesh = _mesh(shape)
+    vertices, triangles = mesh.vertices, mesh.triangles
     _check_request(degree, ref_radius, len(vertices))
     degree = int(degree)
     ladder = _rule_degrees(rule, degree)
@@ -372,73 +359,6 @@ def mesh_coefficients(
 
 
 # -- fields ---------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class HarmonicField:
-    """A gravity field as fully normalised spherical-harmonic coefficients (SI units).
-
-    Attributes
-    ----------
-    gm : float, GM in m^3/s^2
-    ref_radius : float, reference radius R in metres
-    C, S : (N + 1, N + 1) float64, fully normalised coefficients ``[n, m]`` (zero for m > n)
-    sigma_gm : float, uncertainty of GM, m^3/s^2 (0 when unknown)
-    sigma_C, sigma_S : (N + 1, N + 1) float64 or None, coefficient uncertainties
-    ref_lon, ref_lat : float, reference longitude and latitude of the table, degrees (SHADR header)
-    """
-
-    gm: float
-    ref_radius: float
-    C: np.ndarray
-    S: np.ndarray
-    sigma_gm: float = 0.0
-    sigma_C: np.ndarray | None = field(default=None)
-    sigma_S: np.ndarray | None = field(default=None)
-    ref_lon: float = 0.0
-    ref_lat: float = 0.0
-
-    def __post_init__(self) -> None:
-        c = np.array(self.C, dtype=np.float64)
-        s = np.array(self.S, dtype=np.float64)
-        if c.ndim != 2 or c.shape[0] != c.shape[1] or s.shape != c.shape:
-            raise SpcwarpError(f"C and S must both be (N + 1, N + 1), got {c.shape} and {s.shape}")
-        if not (np.all(np.isfinite(c)) and np.all(np.isfinite(s))):
-            raise SpcwarpError("harmonic coefficients must be finite")
-        if not (np.isfinite(self.ref_radius) and self.ref_radius > 0):
-            raise SpcwarpError(f"reference radius must be positive, got {self.ref_radius}")
-        if not np.isfinite(self.gm):
-            raise SpcwarpError(f"GM must be finite, got {self.gm}")
-        c = np.tril(c)
-        s = np.tril(s)
-        s[:, 0] = 0.0
-        object.__setattr__(self, "C", c)
-        object.__setattr__(self, "S", s)
-        for name in ("sigma_C", "sigma_S"):
-            val = getattr(self, name)
-            if val is not None:
-                val = np.tril(np.array(val, dtype=np.float64))
-                if val.shape != c.shape:
-                    raise SpcwarpError(f"{name} must have the shape of C, {c.shape}")
-                object.__setattr__(self, name, val)
-
-    @property
-    def degree(self) -> int:
-        """Highest degree N."""
-        return self.C.shape[0] - 1
-
-    def truncated(self, degree: int) -> HarmonicField:
-        """The same field up to ``degree`` (<= N) only."""
-        if not 0 <= degree <= self.degree:
-            raise SpcwarpError(f"cannot truncate a degree-{self.degree} field to degree {degree}")
-        k = degree + 1
-
-        def cut(a):
-            return None if a is None else a[:k, :k]
-
-        return replace(
-            self, C=cut(self.C), S=cut(self.S), sigma_C=cut(self.sigma_C), sigma_S=cut(self.sigma_S)
-        )
-
-
 def homogeneous_field(
     shape: Any,
     degree: int,
@@ -465,14 +385,12 @@ def homogeneous_field(
     -------
     HarmonicField with GM = G density volume and R in metres.
     """
-    from spcwarp.shape.icq import unit_scale
-
     if not (np.isfinite(density) and density > 0):
         raise SpcwarpError(f"density must be positive, got {density}")
     scale = unit_scale(getattr(shape, "unit", None) or unit or "m")
-    vertices, triangles = _mesh(shape)
-    c, s = mesh_coefficients((vertices, triangles), degree, ref_radius=ref_radius, device=device, rule=rule)
-    volume = mesh_volume(vertices, triangles) * scale**3
+    mesh = _mesh(shape)
+    c, s = mesh_coefficients(mesh, degree, ref_radius=ref_radius, device=device, rule=rule)
+    volume = mesh_volume(mesh.vertices, mesh.triangles) * scale**3
     return HarmonicField(gm=G * density * volume, ref_radius=ref_radius * scale, C=c, S=s)
 
 
@@ -546,193 +464,6 @@ def evaluate_field(
     )
     r = field.ref_radius
     return -field.gm / r * d_pot.numpy(), field.gm / r**2 * d_grad.numpy()
-
-
-# -- SHADR tables ---------------------------------------------------------------------------------
-_SPLIT = re.compile(r"[,\s]+")
-
-
-def _numbers(text: str, path: str, line: int, what: str) -> list[float]:
-    parts = [s for s in _SPLIT.split(text.strip()) if s]
-    try:
-        vals = [float(s.replace("D", "E").replace("d", "e")) for s in parts]
-    except ValueError as exc:
-        raise InputFileError(path, f"{what}: not a number ({exc})", line) from None
-    if not all(math.isfinite(v) for v in vals):
-        raise InputFileError(path, f"{what}: non-finite value", line)
-    return vals
-
-
-def _integer(value: float, path: str, line: int, name: str) -> int:
-    if value != int(value):
-        raise InputFileError(path, f"{name} must be an integer, got {value}", line)
-    return int(value)
-
-
-class TruncatedTableWarning(UserWarning):
-    """A SHADR table read with ``allow_truncated=True`` lacks coefficients (they were set to zero)."""
-
-
-def _missing_text(missing: list[tuple[int, int]], degree: int, order: int, required: int) -> str:
-    first = ", ".join(f"({n}, {m})" for n, m in missing[:3]) + (", ..." if len(missing) > 3 else "")
-    return (
-        f"{len(missing)} of the {required} coefficients of degrees 2..{degree} (order {order}) that the "
-        f"header announces are missing: {first}"
-    )
-
-
-def read_shadr(path: str | os.PathLike, *, allow_truncated: bool = False) -> HarmonicField:
-    """Read a gravity field from a PDS SHADR-style text table.
-
-    Format: a header line ``R (km), GM (km^3/s^2), sigma GM, degree, order, normalisation state
-    (1 = fully normalised, 0 = unnormalised), reference longitude, reference latitude`` (the last two
-    optional), then one row per coefficient ``n, m, C, S[, sigma C, sigma S]``, comma or whitespace
-    separated (Fortran ``D`` exponents accepted). Degrees 0 and 1 may be left out (C_00 = 1 and the
-    degree-1 terms zero unless given, as many published tables do); every other coefficient the header
-    announces, ``2 <= n <= degree``, ``m <= min(n, order)``, must be present: a table that lacks some
-    (a file cut short, most often) is refused unless ``allow_truncated``, and then they are zero and a
-    :class:`TruncatedTableWarning` says how many. Unnormalised tables are converted to fully normalised
-    ones.
-
-    Parameters
-    ----------
-    path : the table
-    allow_truncated : bool, keyword-only
-        Accept a table with missing coefficients (read as zero, with a warning).
-
-    Returns
-    -------
-    HarmonicField in SI units.
-
-    Raises
-    ------
-    InputFileError naming the file and line of a malformed header or row, or naming the missing
-    coefficients of a truncated table.
-    """
-    path = str(path)
-    try:
-        text = Path(path).read_text()
-    except UnicodeDecodeError:
-        raise InputFileError(path, "not a text file") from None
-    lines = text.splitlines()
-    header_line = next((i for i, ln in enumerate(lines) if ln.strip()), None)
-    if header_line is None:
-        raise InputFileError(path, "empty file")
-    h = _numbers(lines[header_line], path, header_line + 1, "header")
-    if len(h) < 6:
-        raise InputFileError(
-            path,
-            f"header has {len(h)} fields; need reference radius, GM, sigma GM, degree, order, normalisation",
-            header_line + 1,
-        )
-    radius_km, gm_km, sgm_km = h[0], h[1], h[2]
-    degree = _integer(h[3], path, header_line + 1, "degree")
-    order = _integer(h[4], path, header_line + 1, "order")
-    state = _integer(h[5], path, header_line + 1, "normalisation state")
-    if not radius_km > 0:
-        raise InputFileError(path, f"reference radius must be positive, got {radius_km}", header_line + 1)
-    if degree < 0 or order < 0 or order > degree:
-        raise InputFileError(path, f"bad degree/order {degree}/{order}", header_line + 1)
-    if degree > MAX_TABLE_DEGREE:
-        raise InputFileError(
-            path, f"degree {degree} is above the {MAX_TABLE_DEGREE} that spcwarp reads", header_line + 1
-        )
-    if state not in (0, 1):
-        raise InputFileError(path, f"normalisation state must be 0 or 1, got {state}", header_line + 1)
-    size = degree + 1
-    c = np.zeros((size, size))
-    s = np.zeros((size, size))
-    sc = np.zeros((size, size))
-    ss = np.zeros((size, size))
-    seen = np.zeros((size, size), dtype=bool)
-    for i in range(header_line + 1, len(lines)):
-        if not lines[i].strip():
-            continue
-        vals = _numbers(lines[i], path, i + 1, "row")
-        if len(vals) not in (4, 6):
-            raise InputFileError(
-                path, f"row has {len(vals)} fields; expected n, m, C, S[, sigma C, sigma S]", i + 1
-            )
-        n = _integer(vals[0], path, i + 1, "degree n")
-        m = _integer(vals[1], path, i + 1, "order m")
-        if not (0 <= m <= n <= degree) or m > order:
-            raise InputFileError(path, f"(n, m) = ({n}, {m}) outside degree {degree} / order {order}", i + 1)
-        if seen[n, m]:
-            raise InputFileError(path, f"duplicate coefficient (n, m) = ({n}, {m})", i + 1)
-        seen[n, m] = True
-        c[n, m], s[n, m] = vals[2], vals[3]
-        if len(vals) == 6:
-            sc[n, m], ss[n, m] = vals[4], vals[5]
-    required = [(n, m) for n in range(2, size) for m in range(min(n, order) + 1)]
-    missing = [(n, m) for n, m in required if not seen[n, m]]
-    if missing:
-        text = _missing_text(missing, degree, order, len(required))
-        if not allow_truncated:
-            raise InputFileError(
-                path,
-                f"truncated table: {text}; pass --allow-truncated (allow_truncated=True) to read them as zero",
-            )
-        warnings.warn(f"{path}: truncated table: {text}; read as zero", TruncatedTableWarning, stacklevel=2)
-    if not seen[0, 0]:
-        c[0, 0] = 1.0
-    if state == 0:
-        for n in range(size):
-            for m in range(n + 1):
-                k = normalisation(n, m)
-                c[n, m] /= k
-                s[n, m] /= k
-                sc[n, m] /= k
-                ss[n, m] /= k
-    lon = h[6] if len(h) > 6 else 0.0
-    lat = h[7] if len(h) > 7 else 0.0
-    try:
-        return HarmonicField(
-            gm=gm_km * 1e9,
-            ref_radius=radius_km * 1e3,
-            C=c,
-            S=s,
-            sigma_gm=sgm_km * 1e9,
-            sigma_C=sc,
-            sigma_S=ss,
-            ref_lon=lon,
-            ref_lat=lat,
-        )
-    except ValueError as exc:
-        raise InputFileError(path, str(exc)) from None
-
-
-def format_shadr(field: HarmonicField) -> str:
-    """SHADR text of a field (fully normalised, km and km^3/s^2, 17 significant digits: exact round trip)."""
-
-    def e(v: float) -> str:
-        return f"{v: .16E}"
-
-    n_deg = field.degree
-    rows = [
-        ",".join(
-            [
-                e(field.ref_radius / 1e3),
-                e(field.gm / 1e9),
-                e(field.sigma_gm / 1e9),
-                f"{n_deg:5d}",
-                f"{n_deg:5d}",
-            ]
-            + ["    1", e(field.ref_lon), e(field.ref_lat)]
-        )
-    ]
-    sc = field.sigma_C if field.sigma_C is not None else np.zeros_like(field.C)
-    ss = field.sigma_S if field.sigma_S is not None else np.zeros_like(field.S)
-    for n in range(n_deg + 1):
-        for m in range(n + 1):
-            rows.append(
-                ",".join([f"{n:5d}", f"{m:5d}", e(field.C[n, m]), e(field.S[n, m]), e(sc[n, m]), e(ss[n, m])])
-            )
-    return "\n".join(rows) + "\n"
-
-
-def write_shadr(path: str | os.PathLike, field: HarmonicField) -> None:
-    """Write ``field`` as a SHADR table (see :func:`read_shadr`), atomically."""
-    write_text(path, format_shadr(field))
 
 
 # -- difference map -------------------------------------------------------------------------------
@@ -839,63 +570,18 @@ def bouguer_anomaly(
     return AnomalyMap(lon=lon, lat=lat, radius=float(radius), measured=gm_, model=gh_, degree=deg)
 
 
-def anomaly_figure(path: str | os.PathLike, amap: AnomalyMap, *, title: str = "Bouguer anomaly") -> None:
-    """PNG of the anomaly map in mGal (equirectangular lon/lat), written atomically."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    a = amap.anomaly / MGAL
-    lim = float(np.max(np.abs(a))) or 1.0
-    fig, ax = plt.subplots(figsize=(8, 4.4))
-    im = ax.imshow(
-        a, origin="lower", extent=[-180, 180, -90, 90], cmap="RdBu_r", vmin=-lim, vmax=lim, aspect="auto"
-    )
-    ax.set_xlabel("east longitude (deg)")
-    ax.set_ylabel("latitude (deg)")
-    ax.set_title(f"{title}, r = {amap.radius / 1e3:.4g} km, degree {amap.degree}")
-    fig.colorbar(im, ax=ax, label="measured - homogeneous (mGal)")
-    fig.tight_layout()
-    try:
-        with atomic_path(path) as tmp:
-            fig.savefig(tmp, dpi=110, format="png")
-    finally:
-        plt.close(fig)
-
-
-def write_anomaly_csv(path: str | os.PathLike, amap: AnomalyMap) -> None:
-    """CSV ``lon_deg, lat_deg, measured_mgal, model_mgal, anomaly_mgal`` (one row per cell), atomically."""
-    lo, la = np.meshgrid(amap.lon, amap.lat)
-    cols = [lo, la, amap.measured / MGAL, amap.model / MGAL, amap.anomaly / MGAL]
-    rows = np.stack([c.ravel() for c in cols], axis=1)
-    lines = ["lon_deg,lat_deg,measured_mgal,model_mgal,anomaly_mgal"]
-    lines += [",".join(f"{v:.10g}" for v in r) for r in rows]
-    write_text(path, "\n".join(lines) + "\n")
-
-
 __all__ = [
     "G",
     "MAX_DEGREE",
-    "MAX_TABLE_DEGREE",
-    "MGAL",
     "AnomalyMap",
-    "HarmonicField",
-    "TruncatedTableWarning",
-    "anomaly_figure",
     "bouguer_anomaly",
     "evaluate_field",
-    "format_shadr",
     "homogeneous_field",
     "max_model_degree",
     "mesh_coefficients",
     "mesh_volume",
-    "normalisation",
     "packed_index",
     "radial_gravity",
-    "read_shadr",
     "sphere_grid",
     "triangle_rule",
-    "write_anomaly_csv",
-    "write_shadr",
 ]

@@ -10,6 +10,8 @@ from typing import Any
 import numpy as np
 
 from spcwarp.core.errors import SpcwarpError
+from spcwarp.core.harmonicfield import HarmonicField
+from spcwarp.core.shapemodel import ShapeModel
 from spcwarp.gravity.cells import (
     _GAUSS,
     GravityCellModel,
@@ -19,7 +21,6 @@ from spcwarp.gravity.cells import (
     _check_inputs,
 )
 from spcwarp.gravity.harmonics import (
-    HarmonicField,
     _field_arrays,
     _finish,
     _mesh,
@@ -31,7 +32,6 @@ from spcwarp.gravity.harmonics import (
     triangle_rule,
 )
 from spcwarp.gravity.polyhedron import G, face_integrals
-from spcwarp.shape.icq import ShapeModel
 
 
 def _gauss_np(v, a, x0, y0, w, r):
@@ -169,7 +169,8 @@ def mesh_coefficients_reference(
 
     Parameters and returns as :func:`mesh_coefficients`. Slow: for tests at small degree.
     """
-    vertices, triangles = _mesh(shape)
+    mesh = _mesh(shape)
+    vertices, triangles = mesh.vertices, mesh.triangles
     if not (np.isfinite(ref_radius) and ref_radius > 0):
         raise SpcwarpError(f"reference radius must be positive and finite, got {ref_radius}")
     v = vertices / float(ref_radius)

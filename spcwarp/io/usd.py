@@ -71,6 +71,7 @@ import numpy as np
 from spcwarp.core.atomic import atomic_path
 from spcwarp.core.camera import Camera
 from spcwarp.core.errors import FieldError, InputFileError, SpcwarpError
+from spcwarp.core.mesh import TriangleMesh
 from spcwarp.core.photometry import model_id
 from spcwarp.io.images import ImageMeta, SensorModel
 
@@ -96,56 +97,6 @@ METADATA_KEY = "spcwarp:metadata"
 # ---------------------------------------------------------------------------------------------------
 # Data types
 # ---------------------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class BodyMesh:
-    """A closed (or, for terrain, open) triangle mesh of the body in the body frame.
-
-    Attributes
-    ----------
-    vertices : (n, 3) float64, metres, body frame
-    triangles : (m, 3) int64, vertex indices, counter-clockwise seen from outside (outward normals)
-    albedo : (n,) float64, relative albedo per vertex (1 = mean)
-    """
-
-    vertices: np.ndarray
-    triangles: np.ndarray
-    albedo: np.ndarray | None = None
-
-    def __post_init__(self) -> None:
-        v = np.ascontiguousarray(np.asarray(self.vertices, dtype=np.float64))
-        t = np.ascontiguousarray(np.asarray(self.triangles, dtype=np.int64))
-        if v.ndim != 2 or v.shape[1] != 3 or len(v) == 0:
-            raise SpcwarpError(f"vertices must be (n, 3), got {v.shape}")
-        if t.ndim != 2 or t.shape[1] != 3 or len(t) == 0:
-            raise SpcwarpError(f"triangles must be (m, 3), got {t.shape}")
-        if t.min() < 0 or t.max() >= len(v):
-            raise SpcwarpError(f"triangle indices out of range 0..{len(v) - 1}")
-        if not np.all(np.isfinite(v)):
-            raise SpcwarpError("vertices must be finite")
-        a = np.ones(len(v)) if self.albedo is None else np.asarray(self.albedo, dtype=np.float64).reshape(-1)
-        if a.shape != (len(v),):
-            raise SpcwarpError(f"albedo must have one value per vertex ({len(v)}), got {a.shape}")
-        if not np.all(np.isfinite(a)) or a.min() < 0:
-            raise SpcwarpError("albedo must be finite and >= 0")
-        object.__setattr__(self, "vertices", v)
-        object.__setattr__(self, "triangles", t)
-        object.__setattr__(self, "albedo", np.ascontiguousarray(a))
-
-    @property
-    def n_vertices(self) -> int:
-        return len(self.vertices)
-
-    @property
-    def n_triangles(self) -> int:
-        return len(self.triangles)
-
-    def to_trimesh(self):
-        """A ``trimesh.Trimesh`` of the mesh (no processing, so indices are kept)."""
-        import trimesh
-
-        return trimesh.Trimesh(self.vertices, self.triangles, process=False)
-
-
 @dataclass(frozen=True)
 class Spin:
     """Uniform rotation of the body frame in the stage (inertial) frame.
@@ -270,7 +221,9 @@ class Scene:
 
     Attributes
     ----------
-    body : BodyMesh, in the body frame (metres)
+    body : TriangleMesh, the body in the body frame (float64 metres, outward triangles, per-vertex
+        albedo; a mesh without albedo is written as albedo 1); anything :meth:`TriangleMesh.coerce`
+        takes is converted on creation
     views : list of View, sorted by time then name
     metadata : dict, JSON-serialisable (``kind``, ``seed``, generator settings, ...)
     spin : Spin or None, the body's rotation used when writing (None = static body); when read from
@@ -281,7 +234,7 @@ class Scene:
     source : str or None, the file the scene was read from
     """
 
-    body: BodyMesh
+    body: TriangleMesh
     views: list[View]
     metadata: dict = field(default_factory=dict)
     spin: Spin | None = None
@@ -290,6 +243,7 @@ class Scene:
     source: str | None = None
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "body", TriangleMesh.coerce(self.body))
         object.__setattr__(self, "views", list(self.views))
         object.__setattr__(self, "metadata", dict(self.metadata))
         if not (self.meters_per_unit > 0):
@@ -608,7 +562,7 @@ def read_scene(path: str | os.PathLike) -> Scene:
         albs.append(alb)
         offset += len(pts)
     body_scale = ref_s * mpu
-    body = BodyMesh(np.concatenate(verts) * body_scale, np.concatenate(tris), np.concatenate(albs))
+    body = TriangleMesh(np.concatenate(verts) * body_scale, np.concatenate(tris), np.concatenate(albs))
     model_attr = ref.GetAttribute(PHOTOMETRY_ATTR)
 
     # -- spin info ---------------------------------------------------------------------------------
@@ -821,6 +775,7 @@ def write_scene(scene: Scene, path: str | os.PathLike) -> Path:
 
     # body
     body = scene.body
+    albedo = body.albedo_or_ones()
     mesh = UsdGeom.Mesh.Define(stage, "/World/Body")
     pts = (body.vertices / mpu).astype(np.float32)
     mesh.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(pts))
@@ -833,9 +788,9 @@ def write_scene(scene: Scene, path: str | os.PathLike) -> Path:
     mesh.CreateExtentAttr(Vt.Vec3fArray([Gf.Vec3f(*map(float, lo)), Gf.Vec3f(*map(float, hi))]))
     pv = UsdGeom.PrimvarsAPI(mesh)
     pv.CreatePrimvar("albedo", Sdf.ValueTypeNames.DoubleArray, UsdGeom.Tokens.vertex).Set(
-        Vt.DoubleArray.FromNumpy(body.albedo)
+        Vt.DoubleArray.FromNumpy(albedo)
     )
-    grey = np.clip(0.5 * body.albedo, 0.0, 1.0).astype(np.float32)
+    grey = np.clip(0.5 * albedo, 0.0, 1.0).astype(np.float32)
     mesh.CreateDisplayColorPrimvar(UsdGeom.Tokens.vertex).Set(
         Vt.Vec3fArray.FromNumpy(np.repeat(grey[:, None], 3, axis=1))
     )

@@ -1,13 +1,15 @@
-"""L-maps: the map type, image selection, extraction, the photometric solve, height integration (Eq. 5), the outer SPC iteration and scoring against truth.
+"""L-maps: creation on a shape, image selection, extraction, the photometric solve, height integration (Eq. 5), the outer SPC iteration and scoring against truth; the map type is spcwarp.core.lmaptype, its file spcwarp.io.lmapfile.
 
 Public API (loaded on first use, so importing the package is cheap and free of cycles):
 
-- ``extract``: ``FLAG_OUT_OF_FRAME``, ``FLAG_HIDDEN``, ``FLAG_SHADOWED``, ``FLAG_UNLIT``, ``FLAG_UNSEEN``, ``FLAG_SATURATED``, ``FLAG_NAMES``, ``SelectionSettings``, ``ImageSelection``, ``select_images``, ``accepted_indices``, ``ExtractionSettings``, ``ImageStack``, ``Extraction``, ``footprint_geometry``, ``extract_many``, ``predict_brightness``
-- ``grid``: ``FORMAT_NAME``, ``FORMAT_VERSION``, ``LMap``, ``shape_triangles``, ``ShapeBVH``, ``vertex_normals``, ``closest_surface_point``, ``surface_normal``, ``map_axes``, ``cast_heights``, ``create_lmap``, ``heightfield_triangles``, ``MapSurface``
-- ``integrate``: ``METHODS``, ``IntegrationResult``, ``integrate_heights``
-- ``mapping``: ``MappingSettings``, ``IterationRecord``, ``History``, ``smooth_mesh``, ``constraint_weight_map``, ``constraint_heights``, ``build_lmaps``, ``build_lmap``
-- ``slopes``: ``FLAG_FEW_SAMPLES``, ``FLAG_ILL_CONDITIONED``, ``FLAG_NOT_CONVERGED``, ``SlopeSolution``, ``PhotometrySolution``, ``solve_slopes_albedo``, ``estimate_gain_background``, ``normalize_albedo``, ``solve_photometry``, ``sample_pass_bytes``
-- ``truth``: ``TruthBVH``, ``TruthMap``, ``truth_subsamples``, ``truth_for_lmap``, ``Score``, ``score_arrays``, ``score_lmap``
+- ``spcwarp.lmap.extract``: ``FLAG_OUT_OF_FRAME``, ``FLAG_HIDDEN``, ``FLAG_SHADOWED``, ``FLAG_UNLIT``, ``FLAG_UNSEEN``, ``FLAG_SATURATED``, ``FLAG_NAMES``, ``SelectionSettings``, ``ImageSelection``, ``select_images``, ``accepted_indices``, ``ExtractionSettings``, ``ImageStack``, ``Extraction``, ``footprint_geometry``, ``extract_many``, ``predict_brightness``
+- ``spcwarp.lmap.grid``: ``shape_triangles``, ``ShapeBVH``, ``vertex_normals``, ``closest_surface_point``, ``surface_normal``, ``map_axes``, ``cast_heights``, ``create_lmap``, ``heightfield_triangles``, ``MapSurface``
+- ``spcwarp.lmap.integrate``: ``METHODS``, ``IntegrationResult``, ``integrate_heights``
+- ``spcwarp.lmap.mapping``: ``MappingSettings``, ``IterationRecord``, ``History``, ``smooth_mesh``, ``constraint_weight_map``, ``constraint_heights``, ``build_lmaps``, ``build_lmap``
+- ``spcwarp.lmap.slopes``: ``FLAG_FEW_SAMPLES``, ``FLAG_ILL_CONDITIONED``, ``FLAG_NOT_CONVERGED``, ``SlopeSolution``, ``PhotometrySolution``, ``solve_slopes_albedo``, ``estimate_gain_background``, ``normalize_albedo``, ``solve_photometry``, ``sample_pass_bytes``
+- ``spcwarp.lmap.truth``: ``TruthBVH``, ``TruthMap``, ``truth_subsamples``, ``truth_for_lmap``, ``Score``, ``score_arrays``, ``score_lmap``
+- ``spcwarp.core.lmaptype``: ``LMap``
+- ``spcwarp.io.lmapfile``: ``FORMAT_NAME``, ``FORMAT_VERSION``
 """
 
 from __future__ import annotations
@@ -16,64 +18,64 @@ import importlib
 from typing import Any
 
 _API = {
-    "FLAG_OUT_OF_FRAME": "extract",
-    "FLAG_HIDDEN": "extract",
-    "FLAG_SHADOWED": "extract",
-    "FLAG_UNLIT": "extract",
-    "FLAG_UNSEEN": "extract",
-    "FLAG_SATURATED": "extract",
-    "FLAG_NAMES": "extract",
-    "SelectionSettings": "extract",
-    "ImageSelection": "extract",
-    "select_images": "extract",
-    "accepted_indices": "extract",
-    "ExtractionSettings": "extract",
-    "ImageStack": "extract",
-    "Extraction": "extract",
-    "footprint_geometry": "extract",
-    "extract_many": "extract",
-    "predict_brightness": "extract",
-    "FORMAT_NAME": "grid",
-    "FORMAT_VERSION": "grid",
-    "LMap": "grid",
-    "shape_triangles": "grid",
-    "ShapeBVH": "grid",
-    "vertex_normals": "grid",
-    "closest_surface_point": "grid",
-    "surface_normal": "grid",
-    "map_axes": "grid",
-    "cast_heights": "grid",
-    "create_lmap": "grid",
-    "heightfield_triangles": "grid",
-    "MapSurface": "grid",
-    "METHODS": "integrate",
-    "IntegrationResult": "integrate",
-    "integrate_heights": "integrate",
-    "MappingSettings": "mapping",
-    "IterationRecord": "mapping",
-    "History": "mapping",
-    "smooth_mesh": "mapping",
-    "constraint_weight_map": "mapping",
-    "constraint_heights": "mapping",
-    "build_lmaps": "mapping",
-    "build_lmap": "mapping",
-    "FLAG_FEW_SAMPLES": "slopes",
-    "FLAG_ILL_CONDITIONED": "slopes",
-    "FLAG_NOT_CONVERGED": "slopes",
-    "SlopeSolution": "slopes",
-    "PhotometrySolution": "slopes",
-    "solve_slopes_albedo": "slopes",
-    "estimate_gain_background": "slopes",
-    "normalize_albedo": "slopes",
-    "solve_photometry": "slopes",
-    "sample_pass_bytes": "slopes",
-    "TruthBVH": "truth",
-    "TruthMap": "truth",
-    "truth_subsamples": "truth",
-    "truth_for_lmap": "truth",
-    "Score": "truth",
-    "score_arrays": "truth",
-    "score_lmap": "truth",
+    "FLAG_OUT_OF_FRAME": "spcwarp.lmap.extract",
+    "FLAG_HIDDEN": "spcwarp.lmap.extract",
+    "FLAG_SHADOWED": "spcwarp.lmap.extract",
+    "FLAG_UNLIT": "spcwarp.lmap.extract",
+    "FLAG_UNSEEN": "spcwarp.lmap.extract",
+    "FLAG_SATURATED": "spcwarp.lmap.extract",
+    "FLAG_NAMES": "spcwarp.lmap.extract",
+    "SelectionSettings": "spcwarp.lmap.extract",
+    "ImageSelection": "spcwarp.lmap.extract",
+    "select_images": "spcwarp.lmap.extract",
+    "accepted_indices": "spcwarp.lmap.extract",
+    "ExtractionSettings": "spcwarp.lmap.extract",
+    "ImageStack": "spcwarp.lmap.extract",
+    "Extraction": "spcwarp.lmap.extract",
+    "footprint_geometry": "spcwarp.lmap.extract",
+    "extract_many": "spcwarp.lmap.extract",
+    "predict_brightness": "spcwarp.lmap.extract",
+    "shape_triangles": "spcwarp.lmap.grid",
+    "ShapeBVH": "spcwarp.lmap.grid",
+    "vertex_normals": "spcwarp.lmap.grid",
+    "closest_surface_point": "spcwarp.lmap.grid",
+    "surface_normal": "spcwarp.lmap.grid",
+    "map_axes": "spcwarp.lmap.grid",
+    "cast_heights": "spcwarp.lmap.grid",
+    "create_lmap": "spcwarp.lmap.grid",
+    "heightfield_triangles": "spcwarp.lmap.grid",
+    "MapSurface": "spcwarp.lmap.grid",
+    "METHODS": "spcwarp.lmap.integrate",
+    "IntegrationResult": "spcwarp.lmap.integrate",
+    "integrate_heights": "spcwarp.lmap.integrate",
+    "MappingSettings": "spcwarp.lmap.mapping",
+    "IterationRecord": "spcwarp.lmap.mapping",
+    "History": "spcwarp.lmap.mapping",
+    "smooth_mesh": "spcwarp.lmap.mapping",
+    "constraint_weight_map": "spcwarp.lmap.mapping",
+    "constraint_heights": "spcwarp.lmap.mapping",
+    "build_lmaps": "spcwarp.lmap.mapping",
+    "build_lmap": "spcwarp.lmap.mapping",
+    "FLAG_FEW_SAMPLES": "spcwarp.lmap.slopes",
+    "FLAG_ILL_CONDITIONED": "spcwarp.lmap.slopes",
+    "FLAG_NOT_CONVERGED": "spcwarp.lmap.slopes",
+    "SlopeSolution": "spcwarp.lmap.slopes",
+    "PhotometrySolution": "spcwarp.lmap.slopes",
+    "solve_slopes_albedo": "spcwarp.lmap.slopes",
+    "estimate_gain_background": "spcwarp.lmap.slopes",
+    "normalize_albedo": "spcwarp.lmap.slopes",
+    "solve_photometry": "spcwarp.lmap.slopes",
+    "sample_pass_bytes": "spcwarp.lmap.slopes",
+    "TruthBVH": "spcwarp.lmap.truth",
+    "TruthMap": "spcwarp.lmap.truth",
+    "truth_subsamples": "spcwarp.lmap.truth",
+    "truth_for_lmap": "spcwarp.lmap.truth",
+    "Score": "spcwarp.lmap.truth",
+    "score_arrays": "spcwarp.lmap.truth",
+    "score_lmap": "spcwarp.lmap.truth",
+    "LMap": "spcwarp.core.lmaptype",
+    "FORMAT_NAME": "spcwarp.io.lmapfile",
+    "FORMAT_VERSION": "spcwarp.io.lmapfile",
 }
 
 __all__ = sorted(_API)
@@ -83,7 +85,7 @@ def __getattr__(name: str) -> Any:
     module = _API.get(name)
     if module is None:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+    value = getattr(importlib.import_module(module), name)
     globals()[name] = value
     return value
 

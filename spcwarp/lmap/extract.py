@@ -41,10 +41,11 @@ import numpy as np
 import warp as wp
 
 from spcwarp.core.errors import SpcwarpError
+from spcwarp.core.lmaptype import LMap
 from spcwarp.core.photometry import model_id
 from spcwarp.core.runtime import init
 from spcwarp.kernels.lmap import extract as kext
-from spcwarp.lmap.grid import LMap, MapSurface, ShapeBVH
+from spcwarp.lmap.grid import MapSurface, ShapeBVH
 
 FLAG_OUT_OF_FRAME = 1
 """Reason bit: a footprint tap falls outside the image."""

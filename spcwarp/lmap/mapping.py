@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from spcwarp.core.errors import SpcwarpError
+from spcwarp.core.lmaptype import LMap
 from spcwarp.core.runtime import init, resolve_device
 from spcwarp.core.validate import bounded, check_bounds
 from spcwarp.lmap.extract import (
@@ -32,7 +33,7 @@ from spcwarp.lmap.extract import (
     extract_many,
     select_images,
 )
-from spcwarp.lmap.grid import LMap, MapSurface, ShapeBVH, cast_heights
+from spcwarp.lmap.grid import MapSurface, ShapeBVH, cast_heights
 from spcwarp.lmap.integrate import integrate_heights
 
 # ---------------------------------------------------------------------------------------------------

@@ -15,6 +15,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from spcwarp.core.errors import SpcwarpError
+from spcwarp.core.lmaptype import LMap
 from spcwarp.core.photometry import model_id
 from spcwarp.core.reference import reflectance_reference
 from spcwarp.lmap.extract import (
@@ -30,7 +31,6 @@ from spcwarp.lmap.extract import (
     _subsamples,
     footprint_geometry,
 )
-from spcwarp.lmap.grid import LMap
 from spcwarp.lmap.slopes import (
     FLAG_FEW_SAMPLES,
     FLAG_ILL_CONDITIONED,

@@ -24,9 +24,10 @@ import numpy as np
 import warp as wp
 
 from spcwarp.core.errors import SpcwarpError
+from spcwarp.core.lmaptype import LMap
 from spcwarp.core.runtime import init
 from spcwarp.kernels.lmap import truth as ktruth
-from spcwarp.lmap.grid import LMap, ShapeBVH
+from spcwarp.lmap.grid import ShapeBVH
 
 
 class TruthBVH:

@@ -2,7 +2,7 @@
 
 Public API (loaded on first use, so importing the package is cheap and free of cycles):
 
-- ``campaign``: ``build_lmap_from_campaign``
+- ``spcwarp.project.campaign``: ``build_lmap_from_campaign``
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import importlib
 from typing import Any
 
 _API = {
-    "build_lmap_from_campaign": "campaign",
+    "build_lmap_from_campaign": "spcwarp.project.campaign",
 }
 
 __all__ = sorted(_API)
@@ -21,7 +21,7 @@ def __getattr__(name: str) -> Any:
     module = _API.get(name)
     if module is None:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+    value = getattr(importlib.import_module(module), name)
     globals()[name] = value
     return value
 

@@ -11,8 +11,8 @@ from collections.abc import Callable
 
 import numpy as np
 
+from spcwarp.core.lmaptype import LMap
 from spcwarp.io.images import read_campaign
-from spcwarp.lmap.grid import LMap
 from spcwarp.lmap.mapping import History, MappingSettings, build_lmap, smooth_mesh
 
 
@@ -57,7 +57,8 @@ def build_lmap_from_campaign(
     skipped sidecars too.
     """
     from spcwarp.core.errors import SpcwarpError
-    from spcwarp.io.usd import BodyMesh, read_scene
+    from spcwarp.core.mesh import TriangleMesh
+    from spcwarp.io.usd import read_scene
     from spcwarp.lmap.grid import create_lmap
 
     scene = read_scene(scene_path)
@@ -71,7 +72,7 @@ def build_lmap_from_campaign(
         raise SpcwarpError(f"map scale must be positive (got {scale})")
     res = 8.0 * scale if smooth_resolution is None else float(smooth_resolution)
     body = scene.body
-    smooth = BodyMesh(smooth_mesh(body.vertices, body.triangles, resolution=res), body.triangles)
+    smooth = TriangleMesh(smooth_mesh(body.vertices, body.triangles, resolution=res), body.triangles)
     try:
         lm0 = create_lmap(smooth, center, scale=scale, half_size=half_size, device=device)
     except ValueError as exc:

@@ -2,8 +2,8 @@
 
 Public API (loaded on first use, so importing the package is cheap and free of cycles):
 
-- ``raycast``: ``DISK_TRUTH_LAYERS``, ``MANIFEST_NAME``, ``MeshModel``, ``RenderSettings``, ``RenderedImage``, ``parse_frames``, ``render_campaign``, ``render_radiance``, ``render_scene``, ``iter_render_scene``, ``render_view``
-- ``sensor``: ``apply_sensor``, ``apply_sensor_device``, ``image_seed``
+- ``spcwarp.render.raycast``: ``DISK_TRUTH_LAYERS``, ``MANIFEST_NAME``, ``RenderSettings``, ``RenderedImage``, ``parse_frames``, ``render_campaign``, ``render_radiance``, ``render_scene``, ``iter_render_scene``, ``render_view``
+- ``spcwarp.render.sensor``: ``apply_sensor``, ``apply_sensor_device``, ``image_seed``
 """
 
 from __future__ import annotations
@@ -12,20 +12,19 @@ import importlib
 from typing import Any
 
 _API = {
-    "DISK_TRUTH_LAYERS": "raycast",
-    "MANIFEST_NAME": "raycast",
-    "MeshModel": "raycast",
-    "RenderSettings": "raycast",
-    "RenderedImage": "raycast",
-    "parse_frames": "raycast",
-    "render_campaign": "raycast",
-    "render_radiance": "raycast",
-    "render_scene": "raycast",
-    "iter_render_scene": "raycast",
-    "render_view": "raycast",
-    "apply_sensor": "sensor",
-    "apply_sensor_device": "sensor",
-    "image_seed": "sensor",
+    "DISK_TRUTH_LAYERS": "spcwarp.render.raycast",
+    "MANIFEST_NAME": "spcwarp.render.raycast",
+    "RenderSettings": "spcwarp.render.raycast",
+    "RenderedImage": "spcwarp.render.raycast",
+    "parse_frames": "spcwarp.render.raycast",
+    "render_campaign": "spcwarp.render.raycast",
+    "render_radiance": "spcwarp.render.raycast",
+    "render_scene": "spcwarp.render.raycast",
+    "iter_render_scene": "spcwarp.render.raycast",
+    "render_view": "spcwarp.render.raycast",
+    "apply_sensor": "spcwarp.render.sensor",
+    "apply_sensor_device": "spcwarp.render.sensor",
+    "image_seed": "spcwarp.render.sensor",
 }
 
 __all__ = sorted(_API)
@@ -35,7 +34,7 @@ def __getattr__(name: str) -> Any:
     module = _API.get(name)
     if module is None:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+    value = getattr(importlib.import_module(module), name)
     globals()[name] = value
     return value
 

@@ -2,9 +2,11 @@
 
 Pipeline per image (kernels in :mod:`spcwarp.kernels.render` and :mod:`spcwarp.kernels.render.sensor`):
 
-1. :class:`MeshModel`: the body as a ``wp.Mesh`` (BVH) on one device, float32 vertices relative to the
-   model ``origin`` (the centre of the vertices' bounding box, float64 on the host) plus per-vertex albedo
-   and normals. It never changes, so one object serves every frame of a campaign.
+1. The body, a :class:`spcwarp.core.mesh.TriangleMesh`, on one device: its cached
+   :class:`spcwarp.core.mesh.MeshBVH` (``mesh.bvh(device, origin="center")``): a ``wp.Mesh`` (BVH) of
+   float32 vertices relative to the ``origin`` (the centre of the vertices' bounding box, float64 on the
+   host) plus per-vertex albedo and area-weighted vertex normals. It never changes and is built once per
+   (mesh, device), so one BVH serves every frame of a campaign and every later call with the same mesh.
 2. Ray casting: ``samples x samples`` stratified rays per pixel (sub-pixel grid
    ``(col + (a + 0.5) / n, row + (b + 0.5) / n)``), closest hit, shading normal (flat geometric by
    default), barycentric albedo, one shadow ray per lit hit (start lifted along the facet normal by a
@@ -37,7 +39,7 @@ face           int32 (H, W)              index of the hit triangle, -1 where non
 Off the body the float geometry layers are NaN (never silently: ``visible`` says where), masks False.
 ``render_campaign`` writes :data:`DISK_TRUTH_LAYERS` by default (``RenderSettings.truth_layers``).
 
-All device arithmetic is float32; positions are relative to the model origin, so the float32 resolution
+All device arithmetic is float32; positions are relative to the BVH origin, so the float32 resolution
 is that of the body's size (docs/method.md section 11), not of its distance from any other origin.
 """
 
@@ -45,7 +47,6 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
-import json
 import os
 import secrets
 import shutil
@@ -65,21 +66,22 @@ from spcwarp.core.atomic import (
     read_marker,
     remove_stray_temporaries,
     replace_directory,
-    write_text,
 )
 from spcwarp.core.camera import Camera
 from spcwarp.core.errors import OutputError, SpcwarpError
+from spcwarp.core.mesh import MeshBVH, TriangleMesh
 from spcwarp.core.photometry import model_id
 from spcwarp.core.runtime import init, resolve_device
 from spcwarp.core.validate import bounded, check_bounds
 from spcwarp.io.images import ImageMeta, SensorModel, is_plain_name, sidecar_path, write_image
+from spcwarp.io.jsonfile import read_json_object as _read_json
+from spcwarp.io.jsonfile import write_json
 from spcwarp.kernels.render import raycast as krender
 from spcwarp.render.sensor import apply_sensor_device, image_seed
 
 __all__ = [
     "DISK_TRUTH_LAYERS",
     "MANIFEST_NAME",
-    "MeshModel",
     "RenderSettings",
     "RenderedImage",
     "parse_frames",
@@ -185,100 +187,13 @@ class RenderSettings:
 _ALL_TRUTH = DISK_TRUTH_LAYERS + ("coverage", "shadow_code", "face")
 
 
-class MeshModel:
-    """A body mesh on one device, ready for ray casting: the unchanging part of every frame.
-
-    Parameters
-    ----------
-    vertices : (n, 3) float, metres, body frame
-    triangles : (m, 3) int, vertex indices, counter-clockwise seen from outside (outward normals)
-    albedo : (n,) float, optional; per-vertex relative albedo (default 1)
-    device : str, optional; Warp device (default Warp's default device)
-    bvh_constructor : str, optional
-        ``wp.Mesh`` BVH builder: ``"sah"`` (best queries, built on the CPU), ``"lbvh"`` (fast GPU build),
-        ``"median"``; None = Warp's default (SAH for CPU meshes, LBVH for CUDA meshes).
-
-    Attributes
-    ----------
-    origin : (3,) float64, metres
-        Centre of the vertices' bounding box; device positions are float32 relative to it.
-    radius : float, metres
-        Largest distance of a vertex from ``origin``.
-    device : str
-    n_vertices, n_triangles : int
-    mesh : wp.Mesh
-        The BVH (``mesh.id`` goes to kernels).
-    points, indices, albedo, vertex_normals : wp.array
-        Device arrays: float32 vertices relative to ``origin`` (vec3), flat int32 indices, float32 albedo,
-        unit area-weighted vertex normals (vec3).
-    """
-
-    def __init__(
-        self,
-        vertices: np.ndarray,
-        triangles: np.ndarray,
-        albedo: np.ndarray | None = None,
-        *,
-        device: str | None = None,
-        bvh_constructor: str | None = None,
-    ) -> None:
-        init()
-        v = np.asarray(vertices, dtype=np.float64)
-        t = np.asarray(triangles)
-        if v.ndim != 2 or v.shape[1] != 3 or v.shape[0] < 3:
-            raise SpcwarpError(f"mesh vertices must be (n >= 3, 3), got shape {v.shape}")
-        if not np.all(np.isfinite(v)):
-            raise SpcwarpError("mesh vertices contain NaN or inf")
-        if t.ndim != 2 or t.shape[1] != 3 or t.shape[0] < 1 or not np.issubdtype(t.dtype, np.integer):
-            raise SpcwarpError(f"mesh triangles must be (m >= 1, 3) integers, got shape {t.shape} {t.dtype}")
-        if t.min() < 0 or t.max() >= v.shape[0]:
-            raise SpcwarpError(f"mesh triangle indices must lie in 0..{v.shape[0] - 1}")
-        if albedo is None:
-            a = np.ones(v.shape[0], dtype=np.float32)
-        else:
-            a = np.asarray(albedo, dtype=np.float64).reshape(-1)
-            if a.shape[0] != v.shape[0]:
-                raise SpcwarpError(f"mesh albedo has {a.shape[0]} values for {v.shape[0]} vertices")
-            if not np.all(np.isfinite(a)) or a.min() < 0:
-                raise SpcwarpError("mesh albedo must be finite and >= 0")
-            a = a.astype(np.float32)
-        self.device = resolve_device(device)
-        self.origin = 0.5 * (v.min(axis=0) + v.max(axis=0))
-        rel = v - self.origin
-        self.radius = float(np.sqrt((rel * rel).sum(axis=1).max()))
-        self.n_vertices = int(v.shape[0])
-        self.n_triangles = int(t.shape[0])
-        self.points = wp.array(rel.astype(np.float32), dtype=wp.vec3, device=self.device)
-        self.indices = wp.array(t.astype(np.int32).reshape(-1), dtype=wp.int32, device=self.device)
-        self.albedo = wp.array(a, dtype=wp.float32, device=self.device)
-        self.mesh = wp.Mesh(points=self.points, indices=self.indices, bvh_constructor=bvh_constructor)
-        self.vertex_normals = wp.zeros(self.n_vertices, dtype=wp.vec3, device=self.device)
-        wp.launch(
-            krender.vertex_normals_kernel,
-            dim=self.n_triangles,
-            inputs=[self.points, self.indices, self.vertex_normals],
-            device=self.device,
-        )
-        wp.launch(
-            krender.normalize_kernel, dim=self.n_vertices, inputs=[self.vertex_normals], device=self.device
-        )
-
-    @classmethod
-    def from_body(cls, body, *, device: str | None = None, bvh_constructor: str | None = None) -> MeshModel:
-        """Model of a :class:`spcwarp.io.usd.BodyMesh` (``vertices``, ``triangles``, ``albedo``)."""
-        return cls(
-            body.vertices,
-            body.triangles,
-            getattr(body, "albedo", None),
-            device=device,
-            bvh_constructor=bvh_constructor,
-        )
-
-    def __repr__(self) -> str:
-        return (
-            f"MeshModel({self.n_triangles} triangles, {self.n_vertices} vertices, radius {self.radius:.6g} m, "
-            f"device {self.device!r})"
-        )
+def _device_mesh(body, device: str | None = None) -> MeshBVH:
+    """The render BVH of ``body``: a :class:`MeshBVH` as it is (its own device), else
+    ``TriangleMesh.coerce(body).bvh(device, origin="center")`` (built once per mesh and device, cached
+    on the mesh)."""
+    if isinstance(body, MeshBVH):
+        return body
+    return TriangleMesh.coerce(body).bvh(device, origin="center")
 
 
 @dataclass
@@ -321,18 +236,21 @@ def _view_field(view, *names, default=None):
 
 
 def render_radiance(
-    model: MeshModel,
+    model: TriangleMesh | MeshBVH,
     camera: Camera,
     sun_direction: np.ndarray,
     *,
     photometric_model: str | int = "gaskell",
     settings: RenderSettings | None = None,
 ) -> dict[str, wp.array]:
-    """Ray-cast one view on the model's device; returns device arrays (no sensor, no host copies).
+    """Ray-cast one view of a mesh; returns device arrays (no sensor, no host copies).
 
     Parameters
     ----------
-    model : MeshModel
+    model : TriangleMesh or MeshBVH
+        The body (metres, body frame). A TriangleMesh is cast on Warp's default device with its cached
+        bounding-box-centred BVH (``model.bvh(None, origin="center")``); a MeshBVH on its own device
+        about its own origin.
     camera : Camera, body frame
     sun_direction : (3,) float, unit vector towards the Sun, body frame
     photometric_model : str or int; a name of :data:`spcwarp.core.photometry.MODELS` (or its id)
@@ -340,11 +258,12 @@ def render_radiance(
 
     Returns
     -------
-    dict of wp.array2d on ``model.device``: ``radiance``, ``coverage`` (float32), ``visible``,
+    dict of wp.array2d on the BVH's device: ``radiance``, ``coverage`` (float32), ``visible``,
     ``shadow_code`` (uint8), ``face`` (int32), ``range``, ``incidence``, ``emission``, ``phase``,
-    ``albedo`` (float32), ``normal``, ``point`` (vec3, metres relative to ``model.origin``).
+    ``albedo`` (float32), ``normal``, ``point`` (vec3, metres relative to the BVH's ``origin``).
     """
     init()
+    model = _device_mesh(model)
     settings = settings or RenderSettings()
     mid = model_id(photometric_model) if isinstance(photometric_model, str) else int(photometric_model)
     sun = np.asarray(sun_direction, dtype=np.float64).reshape(3)
@@ -400,7 +319,7 @@ def render_radiance(
 
 
 def render_view(
-    model: MeshModel,
+    model: TriangleMesh | MeshBVH,
     view,
     *,
     settings: RenderSettings | None = None,
@@ -411,7 +330,8 @@ def render_view(
 
     Parameters
     ----------
-    model : MeshModel (its device is where the work runs)
+    model : TriangleMesh or MeshBVH
+        The body; where the work runs and the float32 origin as in :func:`render_radiance`.
     view : spcwarp.io.usd.View
         Needs ``camera`` (body frame), ``sun_direction``, ``sensor`` (SensorModel), the photometric model
         name (``photometric_model``), ``time_s`` and ``time_code``.
@@ -432,6 +352,7 @@ def render_view(
         For an unknown photometric model name.
     """
     settings = settings or RenderSettings()
+    model = _device_mesh(model)
     camera: Camera = view.camera
     sun = np.asarray(view.sun_direction, dtype=np.float64)
     pmodel = str(_view_field(view, "photometric_model", "photometry", "model", default="gaskell"))
@@ -547,7 +468,7 @@ def iter_render_scene(
     settings: RenderSettings | None = None,
     device: str | None = None,
     progress: bool = False,
-    model: MeshModel | None = None,
+    model: TriangleMesh | MeshBVH | None = None,
 ) -> Iterator[RenderedImage]:
     """Yield the rendered images of a scene's views one by one (see :func:`render_scene`)."""
     views = _scene_views(scene)
@@ -555,11 +476,11 @@ def iter_render_scene(
     settings = settings or RenderSettings()
     for i in idx:
         model_id(str(_view_field(views[i], "photometric_model", "photometry", "model", default="gaskell")))
-    model = model or MeshModel.from_body(scene.body, device=device)
+    bvh = _device_mesh(scene.body if model is None else model, device)
     bar = _progress(len(idx), progress, "render")
     try:
         for i in idx:
-            yield render_view(model, views[i], settings=settings, index=i, name=_view_name(views[i], i))
+            yield render_view(bvh, views[i], settings=settings, index=i, name=_view_name(views[i], i))
             bar.update(1)
     finally:
         bar.close()
@@ -572,18 +493,21 @@ def render_scene(
     settings: RenderSettings | None = None,
     device: str | None = None,
     progress: bool = True,
-    model: MeshModel | None = None,
+    model: TriangleMesh | MeshBVH | None = None,
 ) -> list[RenderedImage]:
     """Render the views of an in-memory scene (e.g. from :func:`spcwarp.scene.generate.make_scene`).
 
     Parameters
     ----------
-    scene : spcwarp.io.usd.Scene (``body`` BodyMesh and ``views``)
+    scene : spcwarp.io.usd.Scene (``body`` TriangleMesh and ``views``)
     frames : ``"0,2,5-9"`` or a sequence of view indices; None = all views
     settings : RenderSettings, optional
-    device : str, optional; Warp device (default Warp's default); ignored when ``model`` is given
+    device : str, optional; Warp device (default Warp's default); ignored when ``model`` is a MeshBVH
     progress : bool; show a tqdm progress bar (stderr)
-    model : MeshModel, optional; a prepared model of ``scene.body`` to reuse (e.g. across calls)
+    model : TriangleMesh or MeshBVH, optional
+        The mesh to cast instead of ``scene.body`` (default). The body's BVH
+        (``scene.body.bvh(device, origin="center")``) is cached on the mesh, so rendering the same
+        scene again reuses it without passing anything; a MeshBVH is used as it is (its device).
 
     Returns
     -------
@@ -615,14 +539,6 @@ def _stored_image(r: RenderedImage, ext: str) -> np.ndarray:
     if ext == ".exr":
         return r.image.astype(np.float32)
     return r.dn
-
-
-def _read_json(path: Path) -> dict | None:
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, ValueError, UnicodeDecodeError):
-        return None
-    return data if isinstance(data, dict) else None
 
 
 def _frame_complete(
@@ -948,11 +864,11 @@ def _render_locked(
         _clone_campaign(out, part)
     part.mkdir(parents=True, exist_ok=True)
     remove_stray_temporaries(part)
-    write_text(part / STATE_NAME, json.dumps(state, indent=1) + "\n")
+    write_json(part / STATE_NAME, state, indent=1)
     todo = [(i, n) for i, n in zip(idx, names, strict=True) if not _frame_complete(part, n, ext, layers, i)]
     try:
         _remove_frame_files(part, [n for _, n in todo], ext)  # what an earlier attempt left of them
-        model = MeshModel.from_body(scene.body, device=device)
+        model = _device_mesh(scene.body, device)
         bar = _progress(len(idx), progress, f"render {scene_path.name}")
         bar.update(len(idx) - len(todo))
         try:
@@ -990,7 +906,7 @@ def _render_locked(
             "images": [final[f] for f in order],
             "settings": settings.to_dict(),
         }
-        write_text(part / MANIFEST_NAME, json.dumps(manifest, indent=1) + "\n")
+        write_json(part / MANIFEST_NAME, manifest, indent=1)
         with _signals_deferred():
             replace_directory(part, out)
     except BaseException as exc:

@@ -34,10 +34,11 @@ import numpy as np
 
 from spcwarp.core.camera import Camera
 from spcwarp.core.errors import SpcwarpError
+from spcwarp.core.mesh import TriangleMesh
 from spcwarp.core.photometry import model_id
 from spcwarp.core.validate import bounded, check_bounds, check_value
 from spcwarp.io.images import SensorModel
-from spcwarp.io.usd import BodyMesh, Scene, Spin, View
+from spcwarp.io.usd import Scene, Spin, View
 
 KINDS = ("rubble-pile", "elongated", "terrain")
 """Scene kinds :func:`make_scene` knows."""
@@ -194,14 +195,14 @@ def _albedo_from_noise(noise: np.ndarray, variation: float) -> np.ndarray:
 
 
 def _finish_closed(dirs: np.ndarray, radius: np.ndarray, faces: np.ndarray, center: np.ndarray, albedo):
-    """Radially displaced sphere -> BodyMesh with origin at the volume centroid, float32-exact vertices."""
+    """Radially displaced sphere -> TriangleMesh with origin at the volume centroid, float32-exact vertices."""
     import trimesh
 
     v = dirs * radius[:, None] + center
     tm = trimesh.Trimesh(v, faces, process=False)
     v = v - tm.center_mass
     v = v.astype(np.float32).astype(np.float64)
-    return BodyMesh(v, faces, albedo)
+    return TriangleMesh(v, faces, albedo)
 
 
 def _ellipsoid_exit(origin: np.ndarray, dirs: np.ndarray, center, semi) -> np.ndarray:
@@ -257,7 +258,7 @@ def rubble_pile(
     boulder_diameter: tuple[float, float] = (6.0, 40.0),
     roughness: float = 0.02,
     albedo_variation: float = 0.15,
-) -> BodyMesh:
+) -> TriangleMesh:
     """Itokawa-like rubble pile: two lobes, boulders, rough surface.
 
     Parameters
@@ -272,7 +273,7 @@ def rubble_pile(
 
     Returns
     -------
-    BodyMesh, origin at the volume centroid, long axis along x.
+    TriangleMesh, origin at the volume centroid, long axis along x.
     """
     check_body_options("rubble-pile", length, subdivisions)
     dirs, faces = icosphere(subdivisions)
@@ -301,7 +302,7 @@ def rubble_pile(
     mesh = _finish_closed(dirs, radius, faces, star, albedo)
     ext = np.ptp(mesh.vertices[:, 0])
     v = (mesh.vertices * (float(length) / ext)).astype(np.float32).astype(np.float64)
-    return BodyMesh(v, mesh.triangles, mesh.albedo)
+    return TriangleMesh(v, mesh.triangles, mesh.albedo)
 
 
 def elongated(
@@ -314,7 +315,7 @@ def elongated(
     crater_diameter: tuple[float, float] | None = None,
     roughness: float = 0.004,
     albedo_variation: float = 0.12,
-) -> BodyMesh:
+) -> TriangleMesh:
     """Eros-like elongated, cratered body.
 
     Parameters
@@ -370,7 +371,7 @@ def terrain(
     hurst: float = 0.8,
     albedo_variation: float = 0.15,
     albedo_wavelength: tuple[float, float] = (5.0, 80.0),
-) -> BodyMesh:
+) -> TriangleMesh:
     """Lunar-style square terrain patch: a height field z(x, y) seen from +z.
 
     Parameters
@@ -390,7 +391,7 @@ def terrain(
 
     Returns
     -------
-    BodyMesh: vertices row-major over (y, x) (vertex ``iy * n + ix``), triangles counter-clockwise
+    TriangleMesh: vertices row-major over (y, x) (vertex ``iy * n + ix``), triangles counter-clockwise
     seen from +z (outward normal up), mean height 0.
     """
     check_body_options("terrain", size, spacing)
@@ -444,7 +445,7 @@ def terrain(
     albedo = _albedo_from_noise(noise, albedo_variation).reshape(-1)
     verts = np.stack([X.reshape(-1), Y.reshape(-1), z.reshape(-1)], axis=1)
     verts = verts.astype(np.float32).astype(np.float64)
-    return BodyMesh(verts, grid_triangles(n), albedo)
+    return TriangleMesh(verts, grid_triangles(n), albedo)
 
 
 def grid_triangles(n: int) -> np.ndarray:
@@ -662,7 +663,7 @@ def _tilt(normal: np.ndarray, angle: float, azimuth: float, north_hint=(0.0, 0.0
     return math.cos(angle) * n + math.sin(angle) * h
 
 
-def _surface_points(body: BodyMesh, directions: np.ndarray) -> np.ndarray:
+def _surface_points(body: TriangleMesh, directions: np.ndarray) -> np.ndarray:
     """Farthest intersections of the rays from the origin along ``directions`` (n, 3) with the body."""
     tm = body.to_trimesh()
     d = np.asarray(directions, dtype=np.float64)
@@ -676,13 +677,13 @@ def _surface_points(body: BodyMesh, directions: np.ndarray) -> np.ndarray:
 
 
 def design_views(
-    body: BodyMesh, campaign: Campaign, *, kind: str, seed: int = 0
+    body: TriangleMesh, campaign: Campaign, *, kind: str, seed: int = 0
 ) -> tuple[list[View], Spin | None]:
     """Views (body frame) and the spin for a campaign over ``body``.
 
     Parameters
     ----------
-    body : BodyMesh
+    body : TriangleMesh
     campaign : Campaign
     kind : ``"terrain"`` (a patch seen from +z, no spin) or any closed-body kind
     seed : int
@@ -795,7 +796,7 @@ def design_views(
     return views, spin
 
 
-def _check_cameras_outside(body: BodyMesh, views: list[View], c: Campaign, terrain_kind: bool) -> None:
+def _check_cameras_outside(body: TriangleMesh, views: list[View], c: Campaign, terrain_kind: bool) -> None:
     """Raise :class:`~spcwarp.core.errors.SpcwarpError` naming the option that set the range when a camera
     is inside the closed body or below the terrain surface (it would see nothing, or the inside)."""
     pos = np.array([v.camera.position for v in views], dtype=np.float64)
@@ -830,7 +831,9 @@ def _check_cameras_outside(body: BodyMesh, views: list[View], c: Campaign, terra
 # ---------------------------------------------------------------------------------------------------
 # Scenes
 # ---------------------------------------------------------------------------------------------------
-def make_body(kind: str, *, seed: int = 0, size: float | None = None, resolution=None, **kwargs) -> BodyMesh:
+def make_body(
+    kind: str, *, seed: int = 0, size: float | None = None, resolution=None, **kwargs
+) -> TriangleMesh:
     """The body of a scene kind.
 
     Parameters

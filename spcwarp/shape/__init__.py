@@ -1,9 +1,12 @@
-"""Shape models: the ICQ grid (labels, seams, normals, densify), mesh import by ray casting, exact ICQ recovery, and physical properties (Eq. 13-14).
+"""Shape models: algorithms on the ICQ grid (normals, densify, grid neighbours), mesh import by ray casting, exact ICQ recovery, and physical properties (Eq. 13-14); the model type is spcwarp.core.shapemodel, its files spcwarp.io.icq and spcwarp.io.mesh.
 
 Public API (loaded on first use, so importing the package is cheap and free of cycles):
 
-- ``icq``: ``UNITS``, ``unit_scale``, ``label``, ``cube_points_int``, ``cube_points``, ``distinct_index``, ``quad_labels``, ``ShapeModel``, ``icq_directions``, ``DEFAULT_SEAM_RTOL``, ``SeamReport``, ``seam_report``, ``read_icq``, ``write_icq``, ``grid_neighbours``, ``vertex_normals``, ``densify``, ``MESH_SUFFIXES``, ``is_mesh_path``, ``read_mesh``, ``check_closed``, ``write_mesh``, ``ImportReport``, ``MAX_Q``, ``ImportSettings``, ``import_mesh``, ``recover_icq``
-- ``properties``: ``Properties``, ``properties_from_sums``, ``triangle_sums``, ``mesh_properties``, ``property_sums``, ``cell_geometry``
+- ``spcwarp.shape.icq``: ``grid_neighbours``, ``vertex_normals``, ``densify``, ``check_closed``, ``ImportReport``, ``MAX_Q``, ``ImportSettings``, ``import_mesh``, ``recover_icq``
+- ``spcwarp.shape.properties``: ``Properties``, ``properties_from_sums``, ``triangle_sums``, ``mesh_properties``, ``property_sums``, ``cell_geometry``
+- ``spcwarp.core.shapemodel``: ``UNITS``, ``unit_scale``, ``label``, ``cube_points_int``, ``cube_points``, ``distinct_index``, ``quad_labels``, ``ShapeModel``, ``icq_directions``, ``DEFAULT_SEAM_RTOL``, ``SeamReport``, ``seam_report``
+- ``spcwarp.io.icq``: ``read_icq``, ``write_icq``
+- ``spcwarp.io.mesh``: ``MESH_SUFFIXES``, ``is_mesh_path``, ``read_mesh``, ``write_mesh``
 """
 
 from __future__ import annotations
@@ -12,39 +15,39 @@ import importlib
 from typing import Any
 
 _API = {
-    "UNITS": "icq",
-    "unit_scale": "icq",
-    "label": "icq",
-    "cube_points_int": "icq",
-    "cube_points": "icq",
-    "distinct_index": "icq",
-    "quad_labels": "icq",
-    "ShapeModel": "icq",
-    "icq_directions": "icq",
-    "DEFAULT_SEAM_RTOL": "icq",
-    "SeamReport": "icq",
-    "seam_report": "icq",
-    "read_icq": "icq",
-    "write_icq": "icq",
-    "grid_neighbours": "icq",
-    "vertex_normals": "icq",
-    "densify": "icq",
-    "MESH_SUFFIXES": "icq",
-    "is_mesh_path": "icq",
-    "read_mesh": "icq",
-    "check_closed": "icq",
-    "write_mesh": "icq",
-    "ImportReport": "icq",
-    "MAX_Q": "icq",
-    "ImportSettings": "icq",
-    "import_mesh": "icq",
-    "recover_icq": "icq",
-    "Properties": "properties",
-    "properties_from_sums": "properties",
-    "triangle_sums": "properties",
-    "mesh_properties": "properties",
-    "property_sums": "properties",
-    "cell_geometry": "properties",
+    "grid_neighbours": "spcwarp.shape.icq",
+    "vertex_normals": "spcwarp.shape.icq",
+    "densify": "spcwarp.shape.icq",
+    "check_closed": "spcwarp.shape.icq",
+    "ImportReport": "spcwarp.shape.icq",
+    "MAX_Q": "spcwarp.shape.icq",
+    "ImportSettings": "spcwarp.shape.icq",
+    "import_mesh": "spcwarp.shape.icq",
+    "recover_icq": "spcwarp.shape.icq",
+    "Properties": "spcwarp.shape.properties",
+    "properties_from_sums": "spcwarp.shape.properties",
+    "triangle_sums": "spcwarp.shape.properties",
+    "mesh_properties": "spcwarp.shape.properties",
+    "property_sums": "spcwarp.shape.properties",
+    "cell_geometry": "spcwarp.shape.properties",
+    "UNITS": "spcwarp.core.shapemodel",
+    "unit_scale": "spcwarp.core.shapemodel",
+    "label": "spcwarp.core.shapemodel",
+    "cube_points_int": "spcwarp.core.shapemodel",
+    "cube_points": "spcwarp.core.shapemodel",
+    "distinct_index": "spcwarp.core.shapemodel",
+    "quad_labels": "spcwarp.core.shapemodel",
+    "ShapeModel": "spcwarp.core.shapemodel",
+    "icq_directions": "spcwarp.core.shapemodel",
+    "DEFAULT_SEAM_RTOL": "spcwarp.core.shapemodel",
+    "SeamReport": "spcwarp.core.shapemodel",
+    "seam_report": "spcwarp.core.shapemodel",
+    "read_icq": "spcwarp.io.icq",
+    "write_icq": "spcwarp.io.icq",
+    "MESH_SUFFIXES": "spcwarp.io.mesh",
+    "is_mesh_path": "spcwarp.io.mesh",
+    "read_mesh": "spcwarp.io.mesh",
+    "write_mesh": "spcwarp.io.mesh",
 }
 
 __all__ = sorted(_API)
@@ -54,7 +57,7 @@ def __getattr__(name: str) -> Any:
     module = _API.get(name)
     if module is None:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+    value = getattr(importlib.import_module(module), name)
     globals()[name] = value
     return value
 

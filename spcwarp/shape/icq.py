@@ -1,508 +1,44 @@
-"""ICQ shape models (docs/method.md section 7): labels, cube points, seams, facets and the ``ShapeModel`` type.
+"""Algorithms on ICQ shape models (docs/method.md section 7): grid neighbours, vertex normals,
+densification, import of a closed triangle mesh, and exact recovery of an ICQ model written as triangles.
 
-Grid layout used everywhere in spcwarp: ``vectors[f - 1, j, i]`` is v(i, j, f), shape
-``(6, q + 1, q + 1, 3)``; flattening that array in C order gives label order
-``Lv(i, j, f) - 1 = i + (q + 1) j + (q + 1)^2 (f - 1)`` (i fastest), which is the file order.
+The model type itself (labels, cube points, seams, facets, triangles) is
+:class:`spcwarp.core.shapemodel.ShapeModel`; its files are read and written by :mod:`spcwarp.io.icq`
+and :mod:`spcwarp.io.mesh`. Contents: per-vertex normals (:func:`vertex_normals`, corners included,
+over :func:`grid_neighbours`); densification q -> 2q (:func:`densify`); the closed-mesh check
+(:func:`check_closed`); import of a closed mesh at any q by radial ray casting on the device
+(:func:`import_mesh`, float64 numpy reference :func:`spcwarp.shape.reference.import_mesh_reference`);
+exact relabelling of an ICQ model that was written as a triangle mesh (:func:`recover_icq`). Physical
+properties are in :mod:`spcwarp.shape.properties`.
 
-Contents: ICQ files (:func:`read_icq` with a :class:`SeamReport`, :func:`write_icq`); seam deduplication
-(:func:`distinct_index`, ``ShapeModel.distinct_vertices``); facets and triangles; per-vertex normals
-(:func:`vertex_normals`, corners included); densification q -> 2q (:func:`densify`); triangle-mesh
-files (:func:`read_mesh`, :func:`write_mesh`, :func:`check_closed`); import of a closed mesh at any q
-by radial ray casting on the device (:func:`import_mesh`, float64 numpy reference
-:func:`import_mesh_reference`); exact relabelling of an ICQ model that was written as a triangle mesh
-(:func:`recover_icq`). Physical properties are in :mod:`spcwarp.shape.properties`.
+Units: every model states its ``unit`` ("m" or "km"); mesh import takes the unit of the mesh
+coordinates, which mesh files do not record.
 
-Units: an ICQ file records none, so every reader takes ``unit`` ("m" or "km"); published Gaskell models
-are in km.
+Examples
+--------
+>>> from spcwarp.core.shapemodel import ShapeModel
+>>> from spcwarp.shape.icq import densify, vertex_normals
+>>> m = ShapeModel.ellipsoid(4, 3.0, 2.0, 1.0)
+>>> densify(m).q, vertex_normals(m).shape
+(8, (6, 5, 5, 3))
 """
 
 from __future__ import annotations
 
-import functools
-import os
-import warnings
-from dataclasses import dataclass, field
-from pathlib import Path
+from dataclasses import dataclass
 
 import numpy as np
 
-from spcwarp.core.atomic import atomic_path
-from spcwarp.core.errors import InputFileError, SpcwarpError
+from spcwarp.core.errors import SpcwarpError
+from spcwarp.core.shapemodel import (
+    ShapeModel,
+    _distinct_index,
+    cube_points_int,
+    icq_directions,
+    quad_labels,
+    unit_scale,
+)
 from spcwarp.core.validate import bounded, check_bounds
-
-UNITS: dict[str, float] = {"m": 1.0, "km": 1000.0}
-"""Length units an ICQ model may be stated in, with their size in metres."""
-
-
-def unit_scale(unit: str) -> float:
-    """Metres per ``unit`` (``"m"`` or ``"km"``); raises ``ValueError`` for anything else."""
-    if unit not in UNITS:
-        raise SpcwarpError(f"unknown length unit {unit!r}; use one of {', '.join(UNITS)}")
-    return UNITS[unit]
-
-
-def label(i: int | np.ndarray, j: int | np.ndarray, f: int | np.ndarray, q: int) -> int | np.ndarray:
-    """Vector label Lv(i, j, f) = 1 + i + (q + 1) j + (q + 1)^2 (f - 1) (1-based, faces 1..6)."""
-    return 1 + i + (q + 1) * j + (q + 1) ** 2 * (f - 1)
-
-
-def cube_points_int(q: int) -> np.ndarray:
-    """Cube points scaled by q, exactly, as integers: ``(6, q + 1, q + 1, 3)`` int64 with entries in [-q, q].
-
-    With A = q a = 2 i - q and B = q b = 2 j - q the faces are (docs/method.md section 7):
-    f1 = (A, -B, q), f2 = (A, -q, -B), f3 = (-q, -A, -B), f4 = (-A, q, -B), f5 = (q, A, -B),
-    f6 = (A, B, -q).
-    """
-    if int(q) <= 0:
-        raise SpcwarpError(f"q must be a positive integer, got {q}")
-    q = int(q)
-    j, i = np.meshgrid(np.arange(q + 1), np.arange(q + 1), indexing="ij")
-    A = 2 * i - q
-    B = 2 * j - q
-    Q = np.full_like(A, q)
-    faces = [
-        (A, -B, Q),
-        (A, -Q, -B),
-        (-Q, -A, -B),
-        (-A, Q, -B),
-        (Q, A, -B),
-        (A, B, -Q),
-    ]
-    return np.stack([np.stack(f, axis=-1) for f in faces]).astype(np.int64)
-
-
-def cube_points(q: int) -> np.ndarray:
-    """Cube points of every label on the cube [-1, 1]^3: ``(6, q + 1, q + 1, 3)`` float64."""
-    return cube_points_int(q).astype(np.float64) / q
-
-
-def distinct_index(q: int) -> tuple[np.ndarray, int]:
-    """Seam deduplication: the distinct-vertex id of every label (a fresh copy; see :func:`_distinct_index`).
-
-    Returns
-    -------
-    index : (6, q + 1, q + 1) int64
-        Id in 0 .. n - 1 of the distinct vector each label stands for (labels sharing a cube point
-        share an id; ids follow the first label at which each cube point appears).
-    n : int
-        Number of distinct vectors, 6 q^2 + 2.
-    """
-    index, n = _distinct_index(int(q))
-    return index.copy(), n
-
-
-@functools.lru_cache(maxsize=8)
-def _distinct_index(q: int) -> tuple[np.ndarray, int]:
-    """Seam deduplication: the distinct-vertex id of every label.
-
-    Returns
-    -------
-    index : (6, q + 1, q + 1) int64
-        Id in 0 .. n - 1 of the distinct vector each label stands for (labels sharing a cube point
-        share an id; ids follow the first label at which each cube point appears).
-    n : int
-        Number of distinct vectors, 6 q^2 + 2.
-    """
-    pts = cube_points_int(q).reshape(-1, 3)
-    _, first, inverse = np.unique(pts, axis=0, return_index=True, return_inverse=True)
-    inverse = inverse.reshape(-1)
-    # renumber so ids follow label order of first appearance
-    order = np.argsort(first)
-    rank = np.empty_like(order)
-    rank[order] = np.arange(order.size)
-    ids = rank[inverse].reshape(6, q + 1, q + 1).astype(np.int64)
-    ids.setflags(write=False)
-    return ids, int(order.size)
-
-
-def quad_labels(q: int) -> np.ndarray:
-    """Facet corners in right-hand (outward) order: ``(6, q, q, 4)`` 0-based labels.
-
-    Facet (i, j, f), i, j = 1..q, has corners Lv(i, j), Lv(i, j - 1), Lv(i - 1, j - 1), Lv(i - 1, j);
-    entry ``[f - 1, j - 1, i - 1]`` holds them as 0-based label indices (``Lv - 1``).
-    """
-    return _quad_labels(int(q)).copy()
-
-
-@functools.lru_cache(maxsize=4)
-def _quad_labels(q: int) -> np.ndarray:
-    """Cached, read-only :func:`quad_labels`."""
-    f, j, i = np.meshgrid(np.arange(1, 7), np.arange(1, q + 1), np.arange(1, q + 1), indexing="ij")
-    corners = [label(i, j, f, q), label(i, j - 1, f, q), label(i - 1, j - 1, f, q), label(i - 1, j, f, q)]
-    out = np.stack(corners, axis=-1).astype(np.int64) - 1
-    out.setflags(write=False)
-    return out
-
-
-@dataclass(frozen=True)
-class ShapeModel:
-    """An ICQ shape model: the vectors of all labels, in a stated length unit.
-
-    Attributes
-    ----------
-    vectors : (6, q + 1, q + 1, 3) float64, in ``unit``
-        ``vectors[f - 1, j, i]`` = v(i, j, f), body frame (origin at the centre of figure).
-    unit : str
-        ``"m"`` or ``"km"``: the unit of ``vectors`` (and of every derived length).
-    albedo : (6, q + 1, q + 1) float64 or None
-        Optional fourth column of an ICQ file, kept through read/write.
-    """
-
-    vectors: np.ndarray
-    unit: str = "m"
-    albedo: np.ndarray | None = field(default=None)
-
-    def __post_init__(self) -> None:
-        v = np.asarray(self.vectors, dtype=np.float64)
-        if v.ndim != 4 or v.shape[0] != 6 or v.shape[1] != v.shape[2] or v.shape[3] != 3 or v.shape[1] < 2:
-            raise SpcwarpError(f"ICQ vectors must have shape (6, q+1, q+1, 3), got {v.shape}")
-        if not np.all(np.isfinite(v)):
-            raise SpcwarpError("ICQ vectors contain NaN or infinite values")
-        unit_scale(self.unit)
-        object.__setattr__(self, "vectors", v)
-        if self.albedo is not None:
-            a = np.asarray(self.albedo, dtype=np.float64).reshape(v.shape[:3])
-            object.__setattr__(self, "albedo", a)
-
-    @property
-    def q(self) -> int:
-        """Grid resolution q (each face has q x q facets)."""
-        return self.vectors.shape[1] - 1
-
-    @property
-    def n_vertices(self) -> int:
-        """Distinct vectors after seam deduplication, 6 q^2 + 2."""
-        return 6 * self.q**2 + 2
-
-    @property
-    def n_facets(self) -> int:
-        """Quadrilateral facets, 6 q^2."""
-        return 6 * self.q**2
-
-    @property
-    def n_triangles(self) -> int:
-        """Triangles when each facet is split along a diagonal, 12 q^2."""
-        return 12 * self.q**2
-
-    def in_unit(self, unit: str) -> ShapeModel:
-        """The same model with vectors expressed in ``unit``."""
-        s = unit_scale(self.unit) / unit_scale(unit)
-        return ShapeModel(self.vectors * s, unit, self.albedo)
-
-    @classmethod
-    def ellipsoid(cls, q: int, a: float, b: float, c: float, *, unit: str = "m") -> ShapeModel:
-        """Tri-axial ellipsoid x^2/a^2 + y^2/b^2 + z^2/c^2 = 1 sampled along the ICQ directions.
-
-        Parameters
-        ----------
-        q : int, grid resolution
-        a, b, c : float, semi-axes in ``unit``
-        """
-        if min(a, b, c) <= 0:
-            raise SpcwarpError("ellipsoid semi-axes must be positive")
-        d = cube_points(q)
-        d /= np.linalg.norm(d, axis=-1, keepdims=True)
-        r = 1.0 / np.sqrt((d[..., 0] / a) ** 2 + (d[..., 1] / b) ** 2 + (d[..., 2] / c) ** 2)
-        return cls(d * r[..., None], unit)
-
-    @classmethod
-    def from_cube(cls, q: int, half_size: float, *, unit: str = "m") -> ShapeModel:
-        """An axis-aligned cube of half-edge ``half_size``: the cube points scaled (exact)."""
-        return cls(cube_points(q) * float(half_size), unit)
-
-    def distinct_vertices(self) -> tuple[np.ndarray, np.ndarray]:
-        """Deduplicated vertices: ``(vertices (6q^2+2, 3) float64, index (6, q+1, q+1) int64)``.
-
-        Each distinct vertex is the mean of the labels that share its cube point (published models
-        differ slightly along seams); ``index`` maps every label to its vertex.
-        """
-        index, n = distinct_index(self.q)
-        flat = index.reshape(-1)
-        v = self.vectors.reshape(-1, 3)
-        sums = np.stack([np.bincount(flat, weights=v[:, k], minlength=n) for k in range(3)], axis=1)
-        counts = np.bincount(flat, minlength=n).astype(np.float64)
-        return sums / counts[:, None], index
-
-    def quads(self) -> np.ndarray:
-        """Facets as distinct-vertex indices in right-hand order: ``(6 q^2, 4)`` int64."""
-        index, _ = _distinct_index(self.q)
-        return index.reshape(-1)[_quad_labels(self.q).reshape(-1, 4)]
-
-    def triangles(self) -> np.ndarray:
-        """Facets split along the (corner 0, corner 2) diagonal: ``(12 q^2, 3)`` int64, outward."""
-        qd = self.quads()
-        t = np.empty((qd.shape[0], 2, 3), dtype=np.int64)
-        t[:, 0] = qd[:, [0, 1, 2]]
-        t[:, 1] = qd[:, [0, 2, 3]]
-        return t.reshape(-1, 3)
-
-    def to_trimesh(self):
-        """The triangulated model as a ``trimesh.Trimesh`` (distinct vertices, in ``unit``)."""
-        import trimesh
-
-        verts, _ = self.distinct_vertices()
-        return trimesh.Trimesh(verts, self.triangles(), process=False)
-
-    def vertex_normals(self) -> np.ndarray:
-        """Outward unit normal at every label: ``(6, q + 1, q + 1, 3)`` float64 (see :func:`vertex_normals`)."""
-        return vertex_normals(self)
-
-    def densify(self) -> ShapeModel:
-        """The model at 2q by bilinear interpolation within each cell (see :func:`densify`)."""
-        return densify(self)
-
-    def seam_report(self, *, rtol: float = 1e-3) -> SeamReport:
-        """Duplicated seam vectors that disagree by more than ``rtol`` x mean radius (see :class:`SeamReport`)."""
-        return seam_report(self, rtol=rtol)
-
-
-def icq_directions(q: int) -> np.ndarray:
-    """Unit direction of every label (the normalised cube point): ``(6, q + 1, q + 1, 3)`` float64."""
-    d = cube_points(q)
-    return d / np.linalg.norm(d, axis=-1, keepdims=True)
-
-
-# ---------------------------------------------------------------------------------------------
-# Seam check
-# ---------------------------------------------------------------------------------------------
-
-DEFAULT_SEAM_RTOL = 1e-3
-"""Default seam tolerance, as a fraction of the model's mean radius.
-
-Published Gaskell models repeat seam vectors that differ by up to ~1e-4 of the body radius (rounding
-of the written digits and independent updates of the faces); 1e-3 lets those through and flags seams
-that are really torn (a wrong face order, a corrupted file).
-"""
-
-
-@dataclass(frozen=True)
-class SeamReport:
-    """Duplicated seam vectors of an ICQ model that disagree with the first label of their cube point.
-
-    Attributes
-    ----------
-    rtol : float
-        Tolerance as a fraction of the mean radius.
-    tolerance : float
-        The same tolerance as a length, in the model's unit.
-    n_duplicates : int
-        Labels that repeat an earlier label's cube point (6 (q+1)^2 - (6 q^2 + 2)).
-    max_difference : float
-        Largest distance between a duplicate and the first label of its cube point, model unit.
-    mismatches : tuple of (int, int, float)
-        ``(label, first_label, distance)`` for every duplicate beyond ``tolerance``; labels are 1-based
-        Lv numbers (the line of a vector in the file is Lv + 1).
-    """
-
-    rtol: float
-    tolerance: float
-    n_duplicates: int
-    max_difference: float
-    mismatches: tuple[tuple[int, int, float], ...]
-
-    @property
-    def ok(self) -> bool:
-        """True when every duplicated seam vector agrees within the tolerance."""
-        return not self.mismatches
-
-    def summary(self) -> str:
-        """One line describing the result."""
-        if self.ok:
-            return (
-                f"seams agree: {self.n_duplicates} duplicated vectors within {self.tolerance:.3g} "
-                f"(max difference {self.max_difference:.3g})"
-            )
-        lab, first, dist = self.mismatches[0]
-        return (
-            f"{len(self.mismatches)} of {self.n_duplicates} duplicated seam vectors disagree by more than "
-            f"{self.tolerance:.3g} ({self.rtol:g} x mean radius); max {self.max_difference:.3g}, "
-            f"first: label {lab} (line {lab + 1}) vs label {first} (line {first + 1}), {dist:.3g}"
-        )
-
-
-def seam_report(model: ShapeModel, *, rtol: float = DEFAULT_SEAM_RTOL) -> SeamReport:
-    """Compare every duplicated seam vector with the first label of its cube point.
-
-    Parameters
-    ----------
-    model : ShapeModel
-    rtol : float, tolerance as a fraction of the mean radius of the distinct vertices
-
-    Returns
-    -------
-    SeamReport
-    """
-    index, n = _distinct_index(model.q)
-    flat = index.reshape(-1)
-    _, first = np.unique(flat, return_index=True)
-    v = model.vectors.reshape(-1, 3)
-    ref_label = first[flat]
-    dup = ref_label != np.arange(flat.size)
-    dist = np.linalg.norm(v - v[ref_label], axis=1)
-    mean_radius = float(np.mean(np.linalg.norm(v[first], axis=1)))
-    tol = rtol * mean_radius
-    bad = np.nonzero(dup & (dist > tol))[0]
-    mism = tuple((int(b) + 1, int(ref_label[b]) + 1, float(dist[b])) for b in bad)
-    return SeamReport(
-        rtol=float(rtol),
-        tolerance=tol,
-        n_duplicates=int(dup.sum()),
-        max_difference=float(dist[dup].max()) if dup.any() else 0.0,
-        mismatches=mism,
-    )
-
-
-# ---------------------------------------------------------------------------------------------
-# ICQ files
-# ---------------------------------------------------------------------------------------------
-
-
-def _fields_per_line(text: str, n: int) -> np.ndarray:
-    """Whitespace-separated fields on each of the ``n`` lines of ``text`` (vectorised over bytes)."""
-    b = np.frombuffer(text.encode(), dtype=np.uint8)
-    ws = (b == 32) | (b == 9) | (b == 10) | (b == 13) | (b == 11) | (b == 12)
-    starts = np.flatnonzero(~ws & np.concatenate(([True], ws[:-1])))
-    newlines = np.flatnonzero(b == 10)
-    return np.bincount(np.searchsorted(newlines, starts), minlength=n)[:n]
-
-
-def _parse_floats(text: str, count: int) -> np.ndarray | None:
-    """All ``count`` numbers of ``text`` as float64, or None when some field is not a number."""
-    import warnings as _w
-
-    with _w.catch_warnings():
-        _w.simplefilter("ignore")
-        try:
-            values = np.fromstring(text, dtype=np.float64, sep=" ")
-        except ValueError:
-            values = None
-    if values is None or values.size != count:
-        try:
-            values = np.array(text.split(), dtype=np.float64)
-        except ValueError:
-            return None
-    return values if values.size == count else None
-
-
-def read_icq(
-    path: str | os.PathLike,
-    *,
-    unit: str,
-    return_report: bool = False,
-    seam_rtol: float = DEFAULT_SEAM_RTOL,
-) -> ShapeModel | tuple[ShapeModel, SeamReport]:
-    """Read an ICQ file: q on the first line, then 6 (q+1)^2 vectors "x y z [albedo]" in label order.
-
-    Fortran ``D`` exponents (``1.0D+00``) are accepted; a fourth column is kept as ``albedo``.
-
-    Parameters
-    ----------
-    path : path of the file
-    unit : ``"m"`` or ``"km"``, the length unit the file is written in (ICQ files carry none;
-        published Gaskell models are in km)
-    return_report : bool, also return the :class:`SeamReport`; otherwise a ``UserWarning`` is issued
-        when duplicated seam vectors disagree
-    seam_rtol : float, seam tolerance as a fraction of the mean radius
-
-    Returns
-    -------
-    ShapeModel, or (ShapeModel, SeamReport) when ``return_report``
-
-    Raises
-    ------
-    InputFileError
-        Naming the file and line: empty or truncated file, wrong vector count for the stated q,
-        q not a positive integer, wrong number of fields, non-numeric fields, NaN or infinite values.
-    """
-    unit_scale(unit)
-    path = Path(path)
-    try:
-        text = path.read_text()
-    except UnicodeDecodeError as exc:
-        raise InputFileError(path, f"not a text ICQ file ({exc.reason})") from None
-    lines = text.splitlines()
-    if not lines or not lines[0].strip():
-        raise InputFileError(path, "empty first line; an ICQ file starts with q", 1)
-    head = lines[0].split()
-    if len(head) != 1:
-        raise InputFileError(path, f"the first line must hold q alone, found {lines[0].strip()!r}", 1)
-    try:
-        q = int(head[0])
-    except ValueError:
-        raise InputFileError(path, f"q must be a positive integer, found {head[0]!r}", 1) from None
-    if q <= 0:
-        raise InputFileError(path, f"q must be a positive integer, found {q}", 1)
-    n = 6 * (q + 1) ** 2
-    body = lines[1:]
-    while body and not body[-1].strip():
-        body.pop()
-    if len(body) < n:
-        raise InputFileError(
-            path,
-            f"truncated: q = {q} needs {n} vectors, the file ends after {len(body)}",
-            len(body) + 1,
-        )
-    if len(body) > n:
-        raise InputFileError(
-            path,
-            f"wrong vector count: q = {q} needs {n} vectors, found {len(body)} lines of vectors "
-            f"(first extra line shown)",
-            n + 2,
-        )
-    text_body = "\n".join(body).replace("D", "E").replace("d", "e") + "\n"
-    ncols = _fields_per_line(text_body, n)
-    ncol = int(ncols[0])
-    if ncol not in (3, 4):
-        raise InputFileError(path, f"expected 3 fields (x y z) or 4 (x y z albedo), found {ncol}", 2)
-    odd = np.nonzero(ncols != ncol)[0]
-    if odd.size:
-        k = int(odd[0])
-        raise InputFileError(path, f"expected {ncol} fields like line 2, found {ncols[k]}", k + 2)
-    values = _parse_floats(text_body, n * ncol)
-    if values is None:  # locate the first field that is not a number
-        for k, row in enumerate(text_body.split("\n")):
-            for c, x in enumerate(row.split()):
-                try:
-                    float(x)
-                except ValueError:
-                    raise InputFileError(
-                        path, f"field {c + 1} is not a number: {body[k].split()[c]!r}", k + 2
-                    ) from None
-        raise InputFileError(path, "cannot parse the vectors as numbers")
-    values = values.reshape(n, ncol)
-    bad = np.nonzero(~np.isfinite(values).all(axis=1))[0]
-    if bad.size:
-        k = int(bad[0])
-        raise InputFileError(path, f"NaN or infinite value: {body[k].strip()!r}", k + 2)
-    vectors = values[:, :3].reshape(6, q + 1, q + 1, 3)
-    albedo = values[:, 3].reshape(6, q + 1, q + 1) if ncol == 4 else None
-    model = ShapeModel(vectors, unit, albedo)
-    report = seam_report(model, rtol=seam_rtol)
-    if return_report:
-        return model, report
-    if not report.ok:
-        warnings.warn(f"{path}: {report.summary()}", UserWarning, stacklevel=2)
-    return model
-
-
-def write_icq(model: ShapeModel, path: str | os.PathLike) -> None:
-    """Write ``model`` as an ICQ file (atomically): q, then 6 (q+1)^2 lines "x y z [albedo]".
-
-    Values are written with 17 significant digits (``%.16e``), so a read gives back the same float64
-    numbers; the file is in ``model.unit`` (not recorded in the file).
-    """
-    q = model.q
-    data = model.vectors.reshape(-1, 3)
-    if model.albedo is not None:
-        data = np.column_stack([data, model.albedo.reshape(-1)])
-    with atomic_path(path) as tmp:
-        line = " ".join(["% .16e"] * data.shape[1]) + "\n"
-        with open(tmp, "w") as f:
-            f.write(f"{q:10d}\n")
-            for s in range(0, data.shape[0], 65536):
-                block = data[s : s + 65536]
-                f.write((line * block.shape[0]) % tuple(block.ravel()))
-
+from spcwarp.shape.properties import mesh_properties
 
 # ---------------------------------------------------------------------------------------------
 # Normals and densification
@@ -594,96 +130,8 @@ def densify(model: ShapeModel) -> ShapeModel:
 
 
 # ---------------------------------------------------------------------------------------------
-# Triangle meshes (OBJ, PLY, ...)
+# Closed triangle meshes
 # ---------------------------------------------------------------------------------------------
-
-MESH_SUFFIXES = (".obj", ".ply", ".stl", ".off")
-"""File suffixes read and written as triangle meshes (by trimesh); any other file is an ICQ file."""
-
-
-def is_mesh_path(path: str | os.PathLike) -> bool:
-    """True when ``path`` names a triangle-mesh file (by suffix, see :data:`MESH_SUFFIXES`)."""
-    return Path(path).suffix.lower() in MESH_SUFFIXES
-
-
-def _utf8(data: bytes) -> bytes:
-    """``data`` itself when it is valid UTF-8, else the same text with each undecodable byte as U+FFFD."""
-    try:
-        data.decode("utf-8")
-    except UnicodeDecodeError:
-        return data.decode("utf-8", errors="replace").encode("utf-8")
-    return data
-
-
-def _mesh_text_bytes(data: bytes, suffix: str) -> bytes:
-    """The bytes of a mesh file with the text parts (comments, headers) made valid UTF-8.
-
-    trimesh decodes text as UTF-8 and, when that fails, asks the optional ``charset_normalizer`` for
-    the encoding (or, for PLY headers, fails outright). Mesh geometry is ASCII in every text format,
-    so a byte that is not UTF-8 can only sit in a comment or a name: it is replaced by U+FFFD here and
-    the numbers are untouched. Binary parts (binary PLY bodies, binary STL triangles) are left as they
-    are; only the 80-byte header of a binary STL is text. Returns ``data`` itself when nothing changed.
-    """
-    if suffix == ".stl":
-        if len(data) >= 84:
-            count = int.from_bytes(data[80:84], "little")
-            if len(data) == 84 + 50 * count:  # binary STL: only the header is text
-                head = bytes(b if b < 0x80 else 0x20 for b in data[:80])
-                return data if head == data[:80] else head + data[80:]
-        return _utf8(data)
-    if suffix == ".ply":
-        end = data.find(b"end_header")
-        if end < 0:
-            return _utf8(data)
-        eol = data.find(b"\n", end)
-        eol = len(data) if eol < 0 else eol + 1
-        head = data[:eol]
-        if b"ascii" in head[:200].lower():
-            return _utf8(data)
-        clean = _utf8(head)
-        return data if clean is head else clean + data[eol:]
-    return _utf8(data)  # OBJ, OFF: text
-
-
-def read_mesh(path: str | os.PathLike):
-    """Read a triangle mesh (OBJ, PLY, STL, OFF) as a ``trimesh.Trimesh``, vertices as stored.
-
-    Comments and headers may be in any encoding (bytes that are not UTF-8 are replaced, see
-    :func:`_mesh_text_bytes`); the geometry must be readable.
-
-    Raises
-    ------
-    InputFileError
-        When trimesh cannot read the file, it has no triangles, or it holds NaN/inf coordinates.
-    """
-    import io
-
-    import trimesh
-
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(2, "no such file", str(path))
-    data = path.read_bytes()
-    suffix = path.suffix.lower()
-    clean = _mesh_text_bytes(data, suffix)
-    try:
-        if clean is data:
-            mesh = trimesh.load(str(path), force="mesh", process=False)
-        else:
-            mesh = trimesh.load(
-                io.BytesIO(clean),
-                file_type=suffix.lstrip("."),
-                force="mesh",
-                process=False,
-                resolver=trimesh.resolvers.FilePathResolver(str(path)),
-            )
-    except Exception as exc:  # trimesh raises many types for bad files
-        raise InputFileError(path, f"cannot read as a triangle mesh: {exc}") from None
-    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
-        raise InputFileError(path, "no triangles found")
-    if not np.all(np.isfinite(mesh.vertices)):
-        raise InputFileError(path, "vertex coordinates contain NaN or infinite values")
-    return mesh
 
 
 def check_closed(mesh, *, name: str = "mesh") -> None:
@@ -698,20 +146,6 @@ def check_closed(mesh, *, name: str = "mesh") -> None:
         raise SpcwarpError(f"{name}: the triangle mesh's faces are not consistently oriented")
     if merged.volume <= 0:
         raise SpcwarpError(f"{name}: the triangle mesh faces inward (negative volume); flip its faces")
-
-
-def write_mesh(shape, path: str | os.PathLike) -> None:
-    """Write a ``ShapeModel`` (triangulated, distinct vertices) or a ``trimesh.Trimesh`` to OBJ/PLY/STL/OFF.
-
-    The format follows the suffix of ``path``; the file is written atomically. Coordinates are in the
-    model's unit (mesh files record none).
-    """
-    if not is_mesh_path(path):
-        raise SpcwarpError(f"{path}: not a mesh file suffix; use one of {', '.join(MESH_SUFFIXES)}")
-    mesh = shape.to_trimesh() if isinstance(shape, ShapeModel) else shape
-    kwargs = {"include_normals": False} if Path(path).suffix.lower() == ".obj" else {}
-    with atomic_path(path) as tmp:
-        mesh.export(str(tmp), **kwargs)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -776,8 +210,6 @@ def _import_setup(mesh, q: int, center):
     verts = np.asarray(mesh.vertices, dtype=np.float64)
     faces = np.asarray(mesh.faces, dtype=np.int64)
     if center is None:
-        from spcwarp.shape.properties import mesh_properties
-
         center = mesh_properties(verts, faces).center_of_mass
     center = np.asarray(center, dtype=np.float64).reshape(3)
     if not np.all(np.isfinite(center)):

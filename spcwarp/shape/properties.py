@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from spcwarp.core.errors import SpcwarpError
-from spcwarp.shape.icq import ShapeModel, unit_scale
+from spcwarp.core.shapemodel import ShapeModel, unit_scale
 
 _PARTIAL_ROWS = 16384
 """Upper bound on threads of the property reduction (rows of float64 partial sums)."""

@@ -7,7 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from spcwarp.shape.icq import ImportReport, ShapeModel, _import_finish, _import_setup, unit_scale
+from spcwarp.core.shapemodel import ShapeModel, unit_scale
+from spcwarp.shape.icq import ImportReport, _import_finish, _import_setup
 from spcwarp.shape.properties import Properties, properties_from_sums, triangle_sums
 
 

@@ -2,7 +2,8 @@
 
 Public API (loaded on first use, so importing the package is cheap and free of cycles):
 
-- ``figures``: ``lmap_figure``, ``comparison_figure``, ``history_figure``
+- ``spcwarp.viz.figures``: ``lmap_figure``, ``comparison_figure``, ``history_figure``
+- ``spcwarp.viz.gravity``: ``SURFACE_MAPS``, ``surface_figures``, ``anomaly_figure``
 """
 
 from __future__ import annotations
@@ -11,9 +12,12 @@ import importlib
 from typing import Any
 
 _API = {
-    "lmap_figure": "figures",
-    "comparison_figure": "figures",
-    "history_figure": "figures",
+    "lmap_figure": "spcwarp.viz.figures",
+    "comparison_figure": "spcwarp.viz.figures",
+    "history_figure": "spcwarp.viz.figures",
+    "SURFACE_MAPS": "spcwarp.viz.gravity",
+    "surface_figures": "spcwarp.viz.gravity",
+    "anomaly_figure": "spcwarp.viz.gravity",
 }
 
 __all__ = sorted(_API)
@@ -23,7 +27,7 @@ def __getattr__(name: str) -> Any:
     module = _API.get(name)
     if module is None:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+    value = getattr(importlib.import_module(module), name)
     globals()[name] = value
     return value
 
