@@ -50,6 +50,17 @@ class DemoSettings:
     noise : bool, apply the sensor's shot and read noise
 
     The terrain patch these imply (:meth:`terrain_size`) may not exceed :data:`MAX_TERRAIN_M`.
+
+    Examples
+    --------
+    >>> from spcwarp.demo import DemoSettings
+    >>> s = DemoSettings()
+    >>> s.layout(), s.terrain_size()  # map side and centre spacing (m), maps per grid side; patch (m)
+    ((99.0, 34.65, 2), 344.85)
+    >>> DemoSettings(maps=64, half_size=128, scale=4.0)
+    Traceback (most recent call last):
+    ...
+    spcwarp.core.errors.SpcwarpError: maps 64, half-size 128, scale 4 m and image size 192 need a 4391 m terrain patch; ...
     """
 
     maps: int = bounded(4, lo=1, hi=64, integer=True, doc="number of L-maps")
@@ -85,7 +96,14 @@ class DemoSettings:
 
 
 def map_centres(n: int, spacing: float) -> np.ndarray:
-    """``n`` centres (x, y, 0) on a square grid of ``spacing`` metres around the origin, (n, 3)."""
+    """``n`` centres (x, y, 0) on a square grid of ``spacing`` metres around the origin, (n, 3).
+
+    Examples
+    --------
+    >>> from spcwarp.demo import map_centres
+    >>> map_centres(3, 10.0).tolist()  # the first 3 of a 2 x 2 grid
+    [[-5.0, -5.0, 0.0], [5.0, -5.0, 0.0], [-5.0, 5.0, 0.0]]
+    """
     side = int(np.ceil(np.sqrt(n)))
     k = (np.arange(side) - (side - 1) / 2.0) * spacing
     xx, yy = np.meshgrid(k, k)
@@ -118,6 +136,27 @@ def run_demo(
     progress : tqdm bars for rendering and iterations
     log : callable for progress lines (``None``: silent)
     overwrite : bool, replace an earlier demo output
+
+    Returns
+    -------
+    dict, also written to ``out/demo.json``: ``settings``, ``device``, ``scene``, ``timings``, ``maps``
+    (per map: height and albedo errors against truth, iterations, history) and ``figures``.
+
+    References
+    ----------
+    Gaskell et al. (2008): the L-maps of Eq. 2-5, the figures of its Fig. 2 and Fig. 4.
+
+    Examples
+    --------
+    A small demo (one 49 x 49 map from 6 images; about 15 s on 2 CPU cores, so not run here):
+
+    >>> import pathlib, tempfile
+    >>> from spcwarp.demo import DemoSettings, run_demo
+    >>> out = pathlib.Path(tempfile.mkdtemp()) / "demo"
+    >>> summary = run_demo(out, settings=DemoSettings(maps=1, half_size=24, images=6), device="cpu",
+    ...                    log=None)  # doctest: +SKIP
+    >>> summary["figures"], sorted(summary["maps"][0])[:4]  # doctest: +SKIP
+    (['convergence.png', 'images_00.png', 'lmap_00.png'], ['albedo_rms', 'center_m', 'converged', 'height_rms_gsd'])
     """
     from spcwarp.core.atomic import output_directory
 

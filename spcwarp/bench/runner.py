@@ -43,6 +43,12 @@ class Timing:
     seconds : float, median wall time of one call (device synchronised)
     best : float, fastest call, seconds
     repeats : int, timed calls
+
+    Examples
+    --------
+    >>> from spcwarp.bench.runner import Timing
+    >>> Timing(seconds=0.5, best=0.4, repeats=3)
+    Timing(seconds=0.5, best=0.4, repeats=3)
     """
 
     seconds: float
@@ -56,6 +62,13 @@ def time_call(
     """Median wall time of ``fn()`` on ``device``, synchronising before and after every call.
 
     Warm-up calls (kernel compilation, allocation) are not timed; stops early after ``max_seconds``.
+
+    Examples
+    --------
+    >>> from spcwarp.bench.runner import time_call
+    >>> t = time_call(lambda: sum(range(1000)), "cpu", repeats=3)
+    >>> t.repeats, 0.0 < t.best <= t.seconds
+    (3, True)
     """
     init()
     for _ in range(warmup):
@@ -80,6 +93,15 @@ def memory_limit(device: str) -> tuple[str, float]:
     CPU: a numpy streaming copy of a 256 MiB float64 array. CUDA: a device-to-device ``wp.copy`` of
     1 GiB (bytes read + written / time), the practical ceiling; the card's nominal figure from
     :data:`NOMINAL_BANDWIDTH` is named in the label where the card is known.
+
+    Examples
+    --------
+    Copies 256 MiB five times, so not run here:
+
+    >>> from spcwarp.bench.runner import memory_limit
+    >>> label, bandwidth = memory_limit("cpu")  # doctest: +SKIP
+    >>> label  # doctest: +SKIP
+    'numpy streaming copy (measured, same run)'
     """
     if device in _MEMORY_LIMITS:
         return _MEMORY_LIMITS[device]
@@ -141,6 +163,14 @@ def record(
     unit : str, the name of that unit per second (``"rays/s"``)
     baseline, baseline_throughput : name and throughput (same unit) of a baseline measured in the same run
     limit, limit_throughput : name and throughput of the hardware limit (e.g. memory bandwidth)
+
+    Examples
+    --------
+    >>> from spcwarp.bench.runner import Timing, record
+    >>> r = record("demo.sum", "cpu", sizes={"n": 1000}, timing=Timing(0.5, 0.4, 3), work=1000.0,
+    ...            unit="items/s", baseline="numpy", baseline_throughput=500.0)
+    >>> r["throughput"], r["ratio_to_baseline"], r["device_name"]
+    (2000.0, 4.0, '... (cpu)')
     """
     thr = work / timing.seconds if timing.seconds > 0 else float("inf")
     rec = {
@@ -175,6 +205,20 @@ def run_benchmarks(
     Returns
     -------
     dict with ``host``, ``warp_version`` and ``records`` (list of :func:`record` dicts)
+
+    Examples
+    --------
+    Even the quick cases take minutes, so not run here:
+
+    >>> from spcwarp.bench.runner import run_benchmarks, to_markdown
+    >>> result = run_benchmarks(["cpu"], only=["shape"], quick=True, progress=False)  # doctest: +SKIP
+    >>> print(to_markdown(result))  # doctest: +SKIP
+    | case | device | sizes | time (s) | throughput | vs baseline | vs limit |
+    ...
+    >>> run_benchmarks(["cpu"], only=["physics"])
+    Traceback (most recent call last):
+    ...
+    spcwarp.core.errors.SpcwarpError: unknown benchmark 'physics'; known: shape, render, lmap, gravity, harmonics
     """
     init()
     records: list[dict] = []
@@ -204,7 +248,15 @@ def run_benchmarks(
 
 def to_json(result: dict) -> str:
     """JSON text of a :func:`run_benchmarks` result: strict JSON (a non-finite throughput is ``null``
-    and listed under ``"nonfinite"``, see :func:`spcwarp.core.jsonsafe.dumps`)."""
+    and listed under ``"nonfinite"``, see :func:`spcwarp.core.jsonsafe.dumps`).
+
+    Examples
+    --------
+    >>> import json
+    >>> from spcwarp.bench.runner import to_json
+    >>> json.loads(to_json({"records": [{"name": "a", "throughput": float("inf")}]}))
+    {'records': [{'name': 'a', 'throughput': None}], 'nonfinite': ['records[0].throughput']}
+    """
     return jsonsafe.dumps(result, indent=2)
 
 
@@ -226,6 +278,21 @@ def load_result(path: str) -> dict:
     ------
     InputFileError
         Naming the file (and the record and field) when it is not text, not JSON, or not a result.
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> from spcwarp.bench.runner import Timing, load_result, record, to_json
+    >>> r = record("demo.sum", "cpu", sizes={"n": 1000}, timing=Timing(0.5, 0.4, 3), work=1000.0, unit="items/s")
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "bench.json"
+    >>> _ = path.write_text(to_json({"records": [r]}))
+    >>> load_result(str(path))["records"][0]["name"]
+    'demo.sum'
+    >>> _ = path.write_text('{"records": [{"name": "demo.sum"}]}')
+    >>> load_result(str(path))
+    Traceback (most recent call last):
+    ...
+    spcwarp.core.errors.InputFileError: ...bench.json: records[0] has no field 'device_name'
     """
     from pathlib import Path
 
@@ -267,7 +334,18 @@ def _num(value: object, fmt: str) -> str:
 
 def to_markdown(result: dict) -> str:
     """A Markdown table of a :func:`run_benchmarks` result (one row per record); ``n/a`` for a missing
-    or non-finite number."""
+    or non-finite number.
+
+    Examples
+    --------
+    >>> from spcwarp.bench.runner import Timing, record, to_markdown
+    >>> r = record("demo.sum", "cpu", sizes={"n": 1000}, timing=Timing(0.5, 0.4, 3), work=1000.0,
+    ...            unit="items/s", baseline="numpy", baseline_throughput=500.0)
+    >>> print(to_markdown({"records": [r]}))
+    | case | device | sizes | time (s) | throughput | vs baseline | vs limit |
+    | --- | --- | --- | --- | --- | --- | --- |
+    | demo.sum | ... (cpu) | n=1000 | 0.5 | 2e+03 items/s | 4x numpy |  |
+    """
     rows = [
         "| case | device | sizes | time (s) | throughput | vs baseline | vs limit |",
         "| --- | --- | --- | --- | --- | --- | --- |",

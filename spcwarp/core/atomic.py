@@ -52,7 +52,14 @@ def _umask() -> int:
 
 
 def is_temporary(name: str) -> bool:
-    """True for a file or folder name that spcwarp uses for work in progress (temporaries, locks)."""
+    """True for a file or folder name that spcwarp uses for work in progress (temporaries, locks).
+
+    Examples
+    --------
+    >>> from spcwarp.core.atomic import is_temporary
+    >>> is_temporary(".out.usda.1a2b3c4d.spcwarp-tmp.usda"), is_temporary("out.usda")
+    (True, False)
+    """
     return name.startswith(".") and (TEMP_TAG in name or PARTIAL_TAG in name or name.endswith(LOCK_TAG))
 
 
@@ -108,6 +115,18 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     ------
     Path
         The temporary to write to (it does not exist yet).
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> from spcwarp.core.atomic import atomic_path
+    >>> folder = pathlib.Path(tempfile.mkdtemp())
+    >>> with atomic_path(folder / "table.csv") as tmp:
+    ...     _ = tmp.write_text("x,y,z\\n")
+    ...     tmp.suffix, (folder / "table.csv").exists()  # nothing at the final name yet
+    ('.csv', False)
+    >>> [p.name for p in folder.iterdir()]
+    ['table.csv']
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -125,7 +144,17 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
 
 
 def write_text(path: str | os.PathLike, text: str) -> None:
-    """Write ``text`` to ``path`` atomically (see :func:`atomic_path`)."""
+    """Write ``text`` to ``path`` atomically (see :func:`atomic_path`).
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> from spcwarp.core.atomic import write_text
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "notes" / "a.txt"  # missing folders are made
+    >>> write_text(path, "hello")
+    >>> path.read_text()
+    'hello'
+    """
     with atomic_path(path) as tmp:
         tmp.write_text(text)
 
@@ -420,6 +449,17 @@ def output_directory(
     ------
     Path
         The temporary folder.
+
+    Examples
+    --------
+    >>> import json, pathlib, tempfile
+    >>> from spcwarp.core.atomic import output_directory
+    >>> out = pathlib.Path(tempfile.mkdtemp()) / "result"
+    >>> with output_directory(out, kind="example", marker="summary.json", expect=["a.txt"]) as tmp:
+    ...     _ = (tmp / "a.txt").write_text("a")
+    ...     _ = (tmp / "summary.json").write_text(json.dumps({"format": "example"}))
+    >>> sorted(p.name for p in out.iterdir())
+    ['a.txt', 'summary.json']
     """
     inputs = list(inputs)
     kw = dict(inputs=inputs, overwrite=overwrite, directory=True, marker=marker, kind=kind, option=option)

@@ -34,6 +34,22 @@ class Camera:
     width, height : int, pixels
     principal_point : (2,) float, pixels
         (s0, l0) in continuous pixel coordinates; defaults to the image centre.
+
+    References
+    ----------
+    Gaskell et al. (2008), Eq. 1.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.core.camera import Camera
+    >>> cam = Camera([0.0, 0.0, 1000.0], np.diag([1.0, -1.0, -1.0]), 0.1, 1e-5, 64, 48)
+    >>> cam.principal_point, cam.ifov
+    ((32.0, 24.0), 0.0001)
+    >>> Camera([0.0, 0.0, 1000.0], 2 * np.eye(3), 0.1, 1e-5, 64, 48)
+    Traceback (most recent call last):
+    ...
+    spcwarp.core.errors.SpcwarpError: camera axes must be a proper rotation (orthonormal rows, det +1)
     """
 
     position: np.ndarray
@@ -80,7 +96,28 @@ class Camera:
         height: int,
         principal_point: tuple[float, float] = (math.nan, math.nan),
     ) -> Camera:
-        """Camera at ``position`` (metres) looking at ``target`` with image "up" (-c2) near ``up``."""
+        """Camera at ``position`` (metres) looking at ``target`` with image "up" (-c2) near ``up``.
+
+        Parameters
+        ----------
+        position, target : (3,) float, metres, body frame
+        up : (3,) float, keyword-only; the body direction shown upwards in the image (replaced by
+            the x or y axis when it is parallel to the boresight)
+        focal_length, pixel_pitch : float, metres, keyword-only
+        width, height : int, pixels, keyword-only
+        principal_point : (2,) float, pixels, keyword-only; default the image centre
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> from spcwarp.core.camera import Camera
+        >>> cam = Camera.look_at([1000.0, 0.0, 0.0], [0.0, 0.0, 0.0], focal_length=0.1,
+        ...                      pixel_pitch=1e-5, width=100, height=100)
+        >>> np.round(cam.axes, 6) + 0.0  # rows c1 (+y), c2 (-z: image up is +z), c3 (the boresight)
+        array([[ 0.,  1.,  0.],
+               [ 0.,  0., -1.],
+               [-1.,  0.,  0.]])
+        """
         position = np.asarray(position, dtype=np.float64)
         c3 = np.asarray(target, dtype=np.float64) - position
         n = np.linalg.norm(c3)
@@ -110,7 +147,16 @@ class Camera:
         return self.pixel_pitch / self.focal_length
 
     def gsd(self, distance: float) -> float:
-        """Ground sample distance (metres per pixel) at ``distance`` metres along the boresight."""
+        """Ground sample distance (metres per pixel) at ``distance`` metres along the boresight.
+
+        Examples
+        --------
+        >>> from spcwarp.core.camera import Camera
+        >>> cam = Camera.look_at([1000.0, 0.0, 0.0], [0.0, 0.0, 0.0], focal_length=0.1,
+        ...                      pixel_pitch=1e-5, width=100, height=100)
+        >>> cam.gsd(1000.0), cam.gsd(250.0)
+        (0.1, 0.025)
+        """
         return distance * self.ifov
 
     # -- float64 reference --------------------------------------------------------------------
@@ -126,6 +172,19 @@ class Camera:
         (n, 3) float64
             (sample, line, depth); depth is (P - W) . c3 in metres, sample/line are NaN where
             depth <= 0 (behind the camera).
+
+        References
+        ----------
+        Gaskell et al. (2008), Eq. 1.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> from spcwarp.core.camera import Camera
+        >>> cam = Camera.look_at([1000.0, 0.0, 0.0], [0.0, 0.0, 0.0], focal_length=0.1,
+        ...                      pixel_pitch=1e-5, width=100, height=100)
+        >>> np.round(cam.project([[0.0, 0.0, 0.0], [0.0, 1.0, 0.5], [2000.0, 0.0, 0.0]]), 6).tolist()
+        [[50.0, 50.0, 1000.0], [60.0, 45.0, 1000.0], [nan, nan, -1000.0]]
         """
         d = np.atleast_2d(np.asarray(points, dtype=np.float64)) - self.position
         z = d @ self.axes[2]
@@ -157,6 +216,10 @@ class Camera:
         d_attitude : (n, 2, 3) float64, pixels per radian
             d(sample, line) / dtheta.
 
+        References
+        ----------
+        Gaskell et al. (2008), Eq. 1 and the geometry solves of Eq. 6-11.
+
         Examples
         --------
         >>> cam = Camera.look_at([0, 0, 1000.0], [0, 0, 0], focal_length=0.1, pixel_pitch=1e-5,
@@ -164,10 +227,6 @@ class Camera:
         >>> dp, dw, da = cam.jacobians(np.zeros((1, 3)))
         >>> round(float(dp[0, 0] @ cam.axes[0]), 3)  # pixels per metre across the boresight
         10.0
-
-        References
-        ----------
-        Gaskell et al. (2008), Eq. 1 and the geometry solves of Eq. 6-11.
         """
         d = np.atleast_2d(np.asarray(points, dtype=np.float64)) - self.position
         x = d @ self.axes.T  # (n, 3) camera-frame coordinates X1, X2, X3
@@ -192,6 +251,21 @@ class Camera:
         Returns
         -------
         (n, 3) float64 unit vectors
+
+        References
+        ----------
+        Gaskell et al. (2008), Eq. 1 (inverted: the line of sight of a pixel).
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> from spcwarp.core.camera import Camera
+        >>> cam = Camera.look_at([1000.0, 0.0, 0.0], [0.0, 0.0, 0.0], focal_length=0.1,
+        ...                      pixel_pitch=1e-5, width=100, height=100)
+        >>> np.round(cam.rays([[50.0, 50.0], [60.0, 45.0]]), 6).tolist()
+        [[-1.0, 0.0, 0.0], [-0.999999, 0.001, 0.0005]]
+        >>> np.round(cam.project(cam.position + 500.0 * cam.rays([[60.0, 45.0]])), 6)[0, :2].tolist()
+        [60.0, 45.0]
         """
         px = np.atleast_2d(np.asarray(pixels, dtype=np.float64))
         x1 = (px[:, 0] - self.principal_point[0]) * self.pixel_pitch
@@ -200,7 +274,17 @@ class Camera:
         return d / np.linalg.norm(d, axis=1, keepdims=True)
 
     def pixel_centers(self) -> np.ndarray:
-        """(height, width, 2) float64 continuous coordinates (sample, line) of every pixel centre."""
+        """(height, width, 2) float64 continuous coordinates (sample, line) of every pixel centre.
+
+        Examples
+        --------
+        >>> from spcwarp.core.camera import Camera
+        >>> cam = Camera.look_at([1000.0, 0.0, 0.0], [0.0, 0.0, 0.0], focal_length=0.1,
+        ...                      pixel_pitch=1e-5, width=4, height=3)
+        >>> c = cam.pixel_centers()
+        >>> c.shape, c[0, 0].tolist(), c[2, 3].tolist()  # [row, col] -> (col + 0.5, row + 0.5)
+        ((3, 4, 2), [0.5, 0.5], [3.5, 2.5])
+        """
         s, l = np.meshgrid(np.arange(self.width) + 0.5, np.arange(self.height) + 0.5)
         return np.stack([s, l], axis=-1)
 
@@ -237,7 +321,19 @@ class Camera:
 
     @classmethod
     def from_dict(cls, d: dict) -> Camera:
-        """Inverse of :meth:`to_dict`; raises ``KeyError``/``ValueError`` naming a bad field."""
+        """Inverse of :meth:`to_dict`; raises ``KeyError``/``ValueError`` naming a bad field.
+
+        Examples
+        --------
+        >>> import json
+        >>> import numpy as np
+        >>> from spcwarp.core.camera import Camera
+        >>> cam = Camera.look_at([1000.0, 0.0, 0.0], [0.0, 0.0, 0.0], focal_length=0.1,
+        ...                      pixel_pitch=1e-5, width=100, height=100)
+        >>> back = Camera.from_dict(json.loads(json.dumps(cam.to_dict())))
+        >>> bool(np.array_equal(back.axes, cam.axes)), back.principal_point
+        (True, (50.0, 50.0))
+        """
         for key in ("position_m", "axes", "focal_length_m", "pixel_pitch_m", "width", "height"):
             if key not in d:
                 raise FieldError(f"camera field {key!r} missing")
@@ -264,6 +360,23 @@ def project_points(camera: Camera, points: wp.array, *, origin: np.ndarray | Non
     Returns
     -------
     wp.array of vec3, (n,): (sample, line, depth)
+
+    References
+    ----------
+    Gaskell et al. (2008), Eq. 1.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import warp as wp
+    >>> from spcwarp.core.camera import Camera, project_points
+    >>> from spcwarp.core.runtime import init
+    >>> init()
+    >>> cam = Camera.look_at([1000.0, 0.0, 0.0], [0.0, 0.0, 0.0], focal_length=0.1,
+    ...                      pixel_pitch=1e-5, width=100, height=100)
+    >>> points = wp.array(np.array([[0.0, 1.0, 0.5]], np.float32), dtype=wp.vec3, device="cpu")
+    >>> np.round(project_points(cam, points).numpy(), 3).tolist()  # float32 on the device
+    [[60.0, 45.0, 1000.0]]
     """
     out = wp.empty(points.shape[0], dtype=wp.vec3, device=points.device)
     wp.launch(
@@ -285,6 +398,19 @@ def pixel_rays(camera: Camera, pixels: wp.array) -> wp.array:
     Returns
     -------
     wp.array of vec3, (n,), unit directions in the body frame
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import warp as wp
+    >>> from spcwarp.core.camera import Camera, pixel_rays
+    >>> from spcwarp.core.runtime import init
+    >>> init()
+    >>> cam = Camera.look_at([1000.0, 0.0, 0.0], [0.0, 0.0, 0.0], focal_length=0.1,
+    ...                      pixel_pitch=1e-5, width=100, height=100)
+    >>> pixels = wp.array(np.array([[50.0, 50.0]], np.float32), dtype=wp.vec2, device="cpu")
+    >>> np.round(pixel_rays(cam, pixels).numpy(), 6).tolist()
+    [[-1.0, 0.0, 0.0]]
     """
     out = wp.empty(pixels.shape[0], dtype=wp.vec3, device=pixels.device)
     wp.launch(

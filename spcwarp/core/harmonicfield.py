@@ -28,7 +28,14 @@ MGAL = 1e-5
 
 
 def normalisation(n: int, m: int) -> float:
-    """N_nm = sqrt((2 - delta_m0)(2n + 1)(n - m)! / (n + m)!): unnormalised = normalised * N_nm."""
+    """N_nm = sqrt((2 - delta_m0)(2n + 1)(n - m)! / (n + m)!): unnormalised = normalised * N_nm.
+
+    Examples
+    --------
+    >>> from spcwarp.core.harmonicfield import normalisation
+    >>> round(normalisation(2, 0), 12), round(normalisation(2, 2), 12)  # sqrt(5), sqrt(5 / 12)
+    (2.2360679775, 0.645497224368)
+    """
     lg = math.lgamma(n - m + 1) - math.lgamma(n + m + 1)
     return math.sqrt((2.0 - (m == 0)) * (2 * n + 1) * math.exp(lg))
 
@@ -93,7 +100,16 @@ class HarmonicField:
         return self.C.shape[0] - 1
 
     def truncated(self, degree: int) -> HarmonicField:
-        """The same field up to ``degree`` (<= N) only."""
+        """The same field up to ``degree`` (<= N) only.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> from spcwarp.core.harmonicfield import HarmonicField
+        >>> f = HarmonicField(gm=2.4, ref_radius=300.0, C=np.eye(4), S=np.zeros((4, 4)))
+        >>> f.truncated(2).degree, f.truncated(2).C.shape
+        (2, (3, 3))
+        """
         if not 0 <= degree <= self.degree:
             raise SpcwarpError(f"cannot truncate a degree-{self.degree} field to degree {degree}")
         k = degree + 1

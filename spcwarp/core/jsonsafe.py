@@ -24,6 +24,14 @@ def sanitize(obj: Any, path: str = "", found: list[str] | None = None) -> Any:
         Path of ``obj`` within the document (for the report).
     found : list of str, optional
         Receives the paths of the replaced values.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.core.jsonsafe import sanitize
+    >>> found = []
+    >>> sanitize({"g": np.array([9.8, np.inf]), "n": np.int64(3)}, found=found), found
+    ({'g': [9.8, None], 'n': 3}, ['g[1]'])
     """
     if found is None:
         found = []

@@ -47,6 +47,14 @@ def area_weighted_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.nda
     Returns
     -------
     (n, 3) float64
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.core.mesh import area_weighted_normals
+    >>> v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [5, 5, 5]], float)
+    >>> area_weighted_normals(v, np.array([[0, 1, 2]])).tolist()  # the last vertex is unused
+    [[0.0, 0.0, 1.0], [0.0, 0.0, 1.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]]
     """
     tri = vertices[triangles]
     cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])

@@ -22,7 +22,18 @@ MODELS: dict[str, int] = {
 
 
 def model_id(name: str) -> int:
-    """Kernel id of a photometric model name; raises ``ValueError`` listing the known names."""
+    """Kernel id of a photometric model name; raises ``ValueError`` listing the known names.
+
+    Examples
+    --------
+    >>> from spcwarp.core.photometry import model_id
+    >>> model_id("gaskell"), model_id("Lunar_Lambert")
+    (0, 3)
+    >>> model_id("hapke")
+    Traceback (most recent call last):
+    ...
+    spcwarp.core.errors.SpcwarpError: unknown photometric model 'hapke'; known: gaskell, lambert, ...
+    """
     key = str(name).strip().lower().replace("_", "-")
     if key not in MODELS:
         raise SpcwarpError(f"unknown photometric model {name!r}; known: {', '.join(MODELS)}")
@@ -41,6 +52,24 @@ def reflectance(model: int | str, mu0: wp.array, mu: wp.array, alpha: wp.array) 
     Returns
     -------
     wp.array of vec3, (n,): (R, dR/dmu0, dR/dmu)
+
+    References
+    ----------
+    Gaskell et al. (2008), Eq. 4 (``"gaskell"``: R = (1 - L) mu0 + L mu0 / (mu0 + mu),
+    L = exp(-alpha / 60 deg)).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import warp as wp
+    >>> from spcwarp.core.photometry import reflectance
+    >>> from spcwarp.core.runtime import init
+    >>> init()
+    >>> def f32(*values):
+    ...     return wp.array(np.array(values, np.float32), dtype=float, device="cpu")
+    >>> out = reflectance("gaskell", f32(1.0, 0.5, -0.2), f32(1.0, 1.0, 1.0), f32(0.0, 0.0, 0.0))
+    >>> np.round(out.numpy().astype(float), 4).tolist()  # (R, dR/dmu0, dR/dmu); 0 where unlit
+    [[0.5, 0.25, -0.25], [0.3333, 0.4444, -0.2222], [0.0, 0.0, 0.0]]
     """
     init()
     mid = model_id(model) if isinstance(model, str) else int(model)

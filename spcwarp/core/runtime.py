@@ -10,7 +10,17 @@ _initialised = False
 
 
 def init() -> None:
-    """Initialise Warp once, quietly (no banner, no per-module compile messages)."""
+    """Initialise Warp once, quietly (no banner, no per-module compile messages).
+
+    Examples
+    --------
+    >>> import warp as wp
+    >>> from spcwarp.core.runtime import init
+    >>> init()
+    >>> init()  # again: nothing happens
+    >>> wp.config.quiet
+    True
+    """
     global _initialised
     if not _initialised:
         wp.config.quiet = True
@@ -57,6 +67,12 @@ def devices() -> list[str]:
     Returns
     -------
     list of str
+
+    Examples
+    --------
+    >>> from spcwarp.core.runtime import devices
+    >>> devices()[0]
+    'cpu'
     """
     init()
     return [str(d) for d in wp.get_devices()]
@@ -69,6 +85,16 @@ def resolve_device(name: str | None = None) -> str:
     ------
     ValueError
         When the device does not exist on this machine; the message lists the ones that do.
+
+    Examples
+    --------
+    >>> from spcwarp.core.runtime import resolve_device
+    >>> resolve_device("cpu")
+    'cpu'
+    >>> resolve_device("tpu:0")
+    Traceback (most recent call last):
+    ...
+    spcwarp.core.errors.SpcwarpError: unknown device 'tpu:0'; available: cpu...
     """
     init()
     if name is None:
@@ -80,7 +106,14 @@ def resolve_device(name: str | None = None) -> str:
 
 
 def device_description(name: str) -> str:
-    """Human-readable name of a device (GPU model, or the CPU's name), for benchmark records."""
+    """Human-readable name of a device (GPU model, or the CPU's name), for benchmark records.
+
+    Examples
+    --------
+    >>> from spcwarp.core.runtime import device_description
+    >>> device_description("cpu")  # e.g. 'AMD EPYC 7763 64-Core Processor x2 (cpu)'
+    '... (cpu)'
+    """
     init()
     dev = wp.get_device(name)
     if dev.is_cuda:

@@ -44,14 +44,32 @@ UNITS: dict[str, float] = {"m": 1.0, "km": 1000.0}
 
 
 def unit_scale(unit: str) -> float:
-    """Metres per ``unit`` (``"m"`` or ``"km"``); raises ``SpcwarpError`` (a ``ValueError``) for anything else."""
+    """Metres per ``unit`` (``"m"`` or ``"km"``); raises ``SpcwarpError`` (a ``ValueError``) for anything else.
+
+    Examples
+    --------
+    >>> from spcwarp.core.shapemodel import unit_scale
+    >>> unit_scale("km"), unit_scale("m")
+    (1000.0, 1.0)
+    >>> unit_scale("au")
+    Traceback (most recent call last):
+    ...
+    spcwarp.core.errors.SpcwarpError: unknown length unit 'au'; use one of m, km
+    """
     if unit not in UNITS:
         raise SpcwarpError(f"unknown length unit {unit!r}; use one of {', '.join(UNITS)}")
     return UNITS[unit]
 
 
 def label(i: int | np.ndarray, j: int | np.ndarray, f: int | np.ndarray, q: int) -> int | np.ndarray:
-    """Vector label Lv(i, j, f) = 1 + i + (q + 1) j + (q + 1)^2 (f - 1) (1-based, faces 1..6)."""
+    """Vector label Lv(i, j, f) = 1 + i + (q + 1) j + (q + 1)^2 (f - 1) (1-based, faces 1..6).
+
+    Examples
+    --------
+    >>> from spcwarp.core.shapemodel import label
+    >>> label(0, 0, 1, q=4), label(4, 4, 6, q=4)  # first and last of 6 (q + 1)^2 = 150 labels
+    (1, 150)
+    """
     return 1 + i + (q + 1) * j + (q + 1) ** 2 * (f - 1)
 
 
@@ -61,6 +79,13 @@ def cube_points_int(q: int) -> np.ndarray:
     With A = q a = 2 i - q and B = q b = 2 j - q the faces are (docs/method.md section 7):
     f1 = (A, -B, q), f2 = (A, -q, -B), f3 = (-q, -A, -B), f4 = (-A, q, -B), f5 = (q, A, -B),
     f6 = (A, B, -q).
+
+    Examples
+    --------
+    >>> from spcwarp.core.shapemodel import cube_points_int
+    >>> p = cube_points_int(2)
+    >>> p.shape, p[0, 0, 0].tolist(), p[0, 2, 2].tolist()  # face 1 is z = +q
+    ((6, 3, 3, 3), [-2, 2, 2], [2, -2, 2])
     """
     if int(q) <= 0:
         raise SpcwarpError(f"q must be a positive integer, got {q}")
@@ -81,7 +106,14 @@ def cube_points_int(q: int) -> np.ndarray:
 
 
 def cube_points(q: int) -> np.ndarray:
-    """Cube points of every label on the cube [-1, 1]^3: ``(6, q + 1, q + 1, 3)`` float64."""
+    """Cube points of every label on the cube [-1, 1]^3: ``(6, q + 1, q + 1, 3)`` float64.
+
+    Examples
+    --------
+    >>> from spcwarp.core.shapemodel import cube_points
+    >>> cube_points(2)[0, 0, 0].tolist(), cube_points(2)[0, 1, 1].tolist()
+    ([-1.0, 1.0, 1.0], [0.0, 0.0, 1.0])
+    """
     return cube_points_int(q).astype(np.float64) / q
 
 
@@ -95,6 +127,15 @@ def distinct_index(q: int) -> tuple[np.ndarray, int]:
         share an id; ids follow the first label at which each cube point appears).
     n : int
         Number of distinct vectors, 6 q^2 + 2.
+
+    Examples
+    --------
+    >>> from spcwarp.core.shapemodel import distinct_index
+    >>> index, n = distinct_index(2)
+    >>> index.shape, n
+    ((6, 3, 3), 26)
+    >>> int(index[0, 2, 0]) == int(index[1, 0, 0])  # v(0, q, 1) and v(0, 0, 2) share a cube point
+    True
     """
     index, n = _distinct_index(int(q))
     return index.copy(), n
@@ -129,6 +170,12 @@ def quad_labels(q: int) -> np.ndarray:
 
     Facet (i, j, f), i, j = 1..q, has corners Lv(i, j), Lv(i, j - 1), Lv(i - 1, j - 1), Lv(i - 1, j);
     entry ``[f - 1, j - 1, i - 1]`` holds them as 0-based label indices (``Lv - 1``).
+
+    Examples
+    --------
+    >>> from spcwarp.core.shapemodel import quad_labels
+    >>> quad_labels(2).shape, quad_labels(2)[0, 0, 0].tolist()  # facet (1, 1, 1)
+    ((6, 2, 2, 4), [4, 1, 0, 3])
     """
     return _quad_labels(int(q)).copy()
 
@@ -207,7 +254,15 @@ class ShapeModel:
         return 12 * self.q**2
 
     def in_unit(self, unit: str) -> ShapeModel:
-        """The same model with vectors expressed in ``unit``."""
+        """The same model with vectors expressed in ``unit``.
+
+        Examples
+        --------
+        >>> from spcwarp.core.shapemodel import ShapeModel
+        >>> m = ShapeModel.ellipsoid(4, 1.0, 0.8, 0.6, unit="km")
+        >>> m.in_unit("m").unit, float(m.in_unit("m").vectors.max())
+        ('m', 1000.0)
+        """
         s = unit_scale(self.unit) / unit_scale(unit)
         return ShapeModel(self.vectors * s, unit, self.albedo)
 
@@ -219,6 +274,18 @@ class ShapeModel:
         ----------
         q : int, grid resolution
         a, b, c : float, semi-axes in ``unit``
+        unit : ``"m"`` or ``"km"``, keyword-only
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> from spcwarp.core.shapemodel import ShapeModel
+        >>> m = ShapeModel.ellipsoid(4, 1.0, 0.8, 0.6, unit="km")
+        >>> m.q, m.n_vertices, m.unit
+        (4, 98, 'km')
+        >>> x, y, z = m.vectors.reshape(-1, 3).T
+        >>> bool(np.allclose(x**2 + (y / 0.8) ** 2 + (z / 0.6) ** 2, 1.0))  # every vector on the surface
+        True
         """
         if min(a, b, c) <= 0:
             raise SpcwarpError("ellipsoid semi-axes must be positive")
@@ -229,7 +296,15 @@ class ShapeModel:
 
     @classmethod
     def from_cube(cls, q: int, half_size: float, *, unit: str = "m") -> ShapeModel:
-        """An axis-aligned cube of half-edge ``half_size``: the cube points scaled (exact)."""
+        """An axis-aligned cube of half-edge ``half_size``: the cube points scaled (exact).
+
+        Examples
+        --------
+        >>> from spcwarp.core.shapemodel import ShapeModel
+        >>> cube = ShapeModel.from_cube(2, 0.5, unit="km")
+        >>> cube.vectors[0, 0, 0].tolist(), cube.n_facets
+        ([-0.5, 0.5, 0.5], 24)
+        """
         return cls(cube_points(q) * float(half_size), unit)
 
     def distinct_vertices(self) -> tuple[np.ndarray, np.ndarray]:
@@ -237,6 +312,14 @@ class ShapeModel:
 
         Each distinct vertex is the mean of the labels that share its cube point (published models
         differ slightly along seams); ``index`` maps every label to its vertex.
+
+        Examples
+        --------
+        >>> from spcwarp.core.shapemodel import ShapeModel
+        >>> m = ShapeModel.ellipsoid(4, 1.0, 0.8, 0.6, unit="km")
+        >>> vertices, index = m.distinct_vertices()
+        >>> vertices.shape, index.shape, int(index.max()) + 1
+        ((98, 3), (6, 5, 5), 98)
         """
         index, n = distinct_index(self.q)
         flat = index.reshape(-1)
@@ -246,12 +329,28 @@ class ShapeModel:
         return sums / counts[:, None], index
 
     def quads(self) -> np.ndarray:
-        """Facets as distinct-vertex indices in right-hand order: ``(6 q^2, 4)`` int64."""
+        """Facets as distinct-vertex indices in right-hand order: ``(6 q^2, 4)`` int64.
+
+        Examples
+        --------
+        >>> from spcwarp.core.shapemodel import ShapeModel
+        >>> m = ShapeModel.ellipsoid(4, 1.0, 0.8, 0.6, unit="km")
+        >>> m.quads().shape
+        (96, 4)
+        """
         index, _ = _distinct_index(self.q)
         return index.reshape(-1)[_quad_labels(self.q).reshape(-1, 4)]
 
     def triangles(self) -> np.ndarray:
-        """Facets split along the (corner 0, corner 2) diagonal: ``(12 q^2, 3)`` int64, outward."""
+        """Facets split along the (corner 0, corner 2) diagonal: ``(12 q^2, 3)`` int64, outward.
+
+        Examples
+        --------
+        >>> from spcwarp.core.shapemodel import ShapeModel
+        >>> m = ShapeModel.ellipsoid(4, 1.0, 0.8, 0.6, unit="km")
+        >>> m.triangles().shape
+        (192, 3)
+        """
         qd = self.quads()
         t = np.empty((qd.shape[0], 2, 3), dtype=np.int64)
         t[:, 0] = qd[:, [0, 1, 2]]
@@ -260,7 +359,18 @@ class ShapeModel:
 
     def distinct_albedo(self, index: np.ndarray | None = None) -> np.ndarray | None:
         """Albedo per distinct vertex (the mean of the labels that share it), ``(6 q^2 + 2,)`` float64;
-        None when the model has no albedo. ``index`` is that of :meth:`distinct_vertices` (default: computed)."""
+        None when the model has no albedo. ``index`` is that of :meth:`distinct_vertices` (default: computed).
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> from spcwarp.core.shapemodel import ShapeModel
+        >>> m = ShapeModel.ellipsoid(4, 1.0, 0.8, 0.6, unit="km")
+        >>> ShapeModel(m.vectors, "km", albedo=np.full((6, 5, 5), 0.9)).distinct_albedo().shape
+        (98,)
+        >>> m.distinct_albedo() is None
+        True
+        """
         if self.albedo is None:
             return None
         if index is None:
@@ -303,19 +413,45 @@ class ShapeModel:
 
     def to_trimesh(self):
         """The triangulated model as a ``trimesh.Trimesh`` (distinct vertices, in ``unit``), for code
-        that works with trimesh (mesh files, containment tests); spcwarp's stages take :meth:`to_mesh`."""
+        that works with trimesh (mesh files, containment tests); spcwarp's stages take :meth:`to_mesh`.
+
+        Examples
+        --------
+        >>> from spcwarp.core.shapemodel import ShapeModel
+        >>> m = ShapeModel.ellipsoid(4, 1.0, 0.8, 0.6, unit="km")
+        >>> tm = m.to_trimesh()
+        >>> tm.is_watertight, len(tm.faces), round(float(tm.volume), 4)  # km^3
+        (True, 192, 1.8285)
+        """
         import trimesh
 
         verts, _ = self.distinct_vertices()
         return trimesh.Trimesh(verts, self.triangles(), process=False)
 
     def seam_report(self, *, rtol: float = 1e-3) -> SeamReport:
-        """Duplicated seam vectors that disagree by more than ``rtol`` x mean radius (see :class:`SeamReport`)."""
+        """Duplicated seam vectors that disagree by more than ``rtol`` x mean radius (see :class:`SeamReport`).
+
+        Examples
+        --------
+        >>> from spcwarp.core.shapemodel import ShapeModel
+        >>> m = ShapeModel.ellipsoid(4, 1.0, 0.8, 0.6, unit="km")
+        >>> m.seam_report().ok
+        True
+        """
         return seam_report(self, rtol=rtol)
 
 
 def icq_directions(q: int) -> np.ndarray:
-    """Unit direction of every label (the normalised cube point): ``(6, q + 1, q + 1, 3)`` float64."""
+    """Unit direction of every label (the normalised cube point): ``(6, q + 1, q + 1, 3)`` float64.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.core.shapemodel import icq_directions
+    >>> d = icq_directions(2)
+    >>> d.shape, d[0, 1, 1].tolist(), bool(np.allclose(np.linalg.norm(d, axis=-1), 1.0))
+    ((6, 3, 3, 3), [0.0, 0.0, 1.0], True)
+    """
     d = cube_points(q)
     return d / np.linalg.norm(d, axis=-1, keepdims=True)
 
@@ -350,6 +486,13 @@ class SeamReport:
     mismatches : tuple of (int, int, float)
         ``(label, first_label, distance)`` for every duplicate beyond ``tolerance``; labels are 1-based
         Lv numbers (the line of a vector in the file is Lv + 1).
+
+    Examples
+    --------
+    >>> from spcwarp.core.shapemodel import ShapeModel
+    >>> report = ShapeModel.ellipsoid(4, 1.0, 0.8, 0.6, unit="km").seam_report()
+    >>> report.ok, report.n_duplicates, report.summary()
+    (True, 52, 'seams agree: 52 duplicated vectors within 0.000765 (max difference 0)')
     """
 
     rtol: float
@@ -389,6 +532,19 @@ def seam_report(model: ShapeModel, *, rtol: float = DEFAULT_SEAM_RTOL) -> SeamRe
     Returns
     -------
     SeamReport
+
+    Examples
+    --------
+    A torn seam: label 1, v(0, 0, 1), moved by 10 m off the two labels that repeat its cube point.
+
+    >>> from spcwarp.core.shapemodel import ShapeModel, seam_report
+    >>> v = ShapeModel.ellipsoid(4, 1.0, 0.8, 0.6, unit="km").vectors.copy()
+    >>> v[0, 0, 0] += 0.01
+    >>> report = seam_report(ShapeModel(v, "km"))
+    >>> report.ok, [(lab, first) for lab, first, _ in report.mismatches]
+    (False, [(51, 1), (80, 1)])
+    >>> report.summary()
+    '2 of 52 duplicated seam vectors disagree by more than 0.000765 (0.001 x mean radius); max 0.0173, ...'
     """
     index, n = _distinct_index(model.q)
     flat = index.reshape(-1)

@@ -89,6 +89,16 @@ class GravitySettings:
         level that still fails the angle test (those around a point on the surface) is integrated
         exactly as two flat triangles, so depth 5-6 already reaches ~1e-6 on the surface. 0 disables
         subdivision (every cell by the 2 x 2 Gauss rule).
+
+    Examples
+    --------
+    >>> from spcwarp.gravity.cells import GravitySettings
+    >>> GravitySettings(), GravitySettings(angle=0.1, max_depth=8).max_depth
+    (GravitySettings(angle=0.3, max_depth=6), 8)
+    >>> GravitySettings(angle=0.0)
+    Traceback (most recent call last):
+    ...
+    spcwarp.core.errors.SpcwarpError: --angle: ...
     """
 
     angle: float = bounded(
@@ -125,6 +135,24 @@ class GravityCellModel:
     origin : (3,) float64, metres
         Body centre (mean of the distinct vertices) in the model's frame; the cells are stored relative to it.
     q : int
+
+    References
+    ----------
+    Gaskell et al. (2008), Eq. 13 (``area_vector``), Eq. 16 (``v``) and Eq. 17 (``a``).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.core.shapemodel import ShapeModel
+    >>> from spcwarp.gravity.cells import GravityCellModel
+    >>> m = ShapeModel.ellipsoid(4, 1.0, 0.8, 0.6, unit="km")
+    >>> cells = GravityCellModel.from_shape(m)  # build once, reuse for many gravity_field calls
+    >>> cells.n, cells.v.shape, cells.a.shape
+    (96, (96, 4, 3), (96, 3, 3))
+    >>> round(cells.volume() / 1e9, 6)  # km^3 (the exact ellipsoid: 2.010619)
+    1.828455
+    >>> bool(np.allclose(cells.area_vector.sum(axis=0), 0.0, atol=1e-6))  # a closed surface
+    True
     """
 
     v: np.ndarray
@@ -275,6 +303,22 @@ def gravity_field(
     Returns
     -------
     GravityField
+
+    References
+    ----------
+    Gaskell et al. (2008), Eq. 15 (the cell sums) with the subdivision of Eq. 16-17.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.core.shapemodel import ShapeModel
+    >>> from spcwarp.gravity.cells import gravity_field
+    >>> m = ShapeModel.ellipsoid(4, 1.0, 0.8, 0.6, unit="km")
+    >>> f = gravity_field(m, [[3000.0, 0.0, 0.0], [0.0, 0.0, 2000.0]], density=2000.0, device="cpu")
+    >>> np.round(f.potential, 6).tolist()  # J/kg
+    [-0.0821, -0.119767]
+    >>> np.round(np.linalg.norm(f.acceleration, axis=1), 9).tolist()  # m/s^2, towards the body
+    [2.787e-05, 5.7701e-05]
     """
     init()
     cells = _as_model(model)
@@ -332,6 +376,25 @@ def bilinear_triangulation(model: GravityCellModel | ShapeModel, m: int) -> tupl
     -------
     vertices : (12 q^2 m^2 * 3 / ..., 3) float64, metres; faces : (12 q^2 m^2, 3) int64 (outward).
     Vertices are not shared between triangles (3 per face), which the per-face oracle does not need.
+
+    References
+    ----------
+    Gaskell et al. (2008), Eq. 16 (the bilinear patch of a cell).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.core.shapemodel import ShapeModel
+    >>> from spcwarp.gravity.cells import bilinear_triangulation, gravity_field
+    >>> from spcwarp.gravity.polyhedron import polyhedron_field
+    >>> m = ShapeModel.ellipsoid(4, 1.0, 0.8, 0.6, unit="km")
+    >>> vertices, faces = bilinear_triangulation(m, 2)
+    >>> vertices.shape, faces.shape  # 6 q^2 cells x 2 m^2 triangles x 3 corners
+    ((2304, 3), (768, 3))
+    >>> exact = polyhedron_field(vertices, faces, [[3000.0, 0.0, 0.0]], density=2000.0)
+    >>> cells = gravity_field(m, [[3000.0, 0.0, 0.0]], density=2000.0, device="cpu")
+    >>> round(float(exact.potential[0]), 6), round(float(cells.potential[0]), 6)
+    (-0.0821, -0.0821)
     """
     cells = _as_model(model)
     t = np.linspace(0.0, 1.0, m + 1)
@@ -357,7 +420,16 @@ def bilinear_triangulation(model: GravityCellModel | ShapeModel, m: int) -> tupl
 
 
 def spin_vector(period_hours: float, axis: np.ndarray | tuple = (0.0, 0.0, 1.0)) -> np.ndarray:
-    """Spin vector omega, rad/s: 2 pi / (period in seconds) along the unit ``axis`` (body frame)."""
+    """Spin vector omega, rad/s: 2 pi / (period in seconds) along the unit ``axis`` (body frame).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.gravity.cells import spin_vector
+    >>> w = spin_vector(12.0, axis=(0.0, 0.0, 2.0))
+    >>> bool(np.isclose(w[2], 2 * np.pi / 43200.0)), w[:2].tolist()
+    (True, [0.0, 0.0])
+    """
     if not (period_hours > 0 and math.isfinite(period_hours)):
         raise SpcwarpError(f"spin period must be positive (hours), got {period_hours}")
     ax = np.asarray(axis, dtype=np.float64).reshape(3)
@@ -368,13 +440,29 @@ def spin_vector(period_hours: float, axis: np.ndarray | tuple = (0.0, 0.0, 1.0))
 
 
 def rotational_potential(points: np.ndarray, spin: np.ndarray) -> np.ndarray:
-    """(n,) float64, J/kg: -|omega x R|^2 / 2 at ``points`` (n, 3) metres, ``spin`` (3,) rad/s."""
+    """(n,) float64, J/kg: -|omega x R|^2 / 2 at ``points`` (n, 3) metres, ``spin`` (3,) rad/s.
+
+    Examples
+    --------
+    >>> from spcwarp.gravity.cells import rotational_potential
+    >>> u = rotational_potential([[1000.0, 0.0, 0.0], [0.0, 2000.0, 0.0]], [0.0, 0.0, 1e-4])
+    >>> [round(float(x), 12) for x in u]  # -(omega r)^2 / 2
+    [-0.005, -0.02]
+    """
     c = np.cross(np.asarray(spin, dtype=np.float64), np.atleast_2d(points))
     return -0.5 * np.einsum("ij,ij->i", c, c)
 
 
 def centrifugal_acceleration(points: np.ndarray, spin: np.ndarray) -> np.ndarray:
-    """(n, 3) float64, m/s^2: -grad of the rotational potential, -omega x (omega x R), away from the axis."""
+    """(n, 3) float64, m/s^2: -grad of the rotational potential, -omega x (omega x R), away from the axis.
+
+    Examples
+    --------
+    >>> from spcwarp.gravity.cells import centrifugal_acceleration
+    >>> a = centrifugal_acceleration([[1000.0, 0.0, 0.0]], [0.0, 0.0, 1e-4])
+    >>> round(float(a[0, 0]), 12)  # omega^2 r, outwards
+    1e-05
+    """
     w = np.asarray(spin, dtype=np.float64)
     p = np.atleast_2d(points)
     return -np.cross(w, np.cross(w, p))
@@ -449,6 +537,22 @@ def surface_gravity(
     Returns
     -------
     SurfaceGravity
+
+    References
+    ----------
+    Gaskell et al. (2008), Eq. 15 (evaluated on the surface) and Fig. 11-12 (the surface maps).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.core.shapemodel import ShapeModel
+    >>> from spcwarp.gravity.cells import spin_vector, surface_gravity
+    >>> m = ShapeModel.ellipsoid(4, 1.0, 0.8, 0.6, unit="km")
+    >>> s = surface_gravity(m, density=2000.0, spin=spin_vector(12.0), device="cpu")
+    >>> s.vertices.shape, s.slope.shape  # every distinct vertex, 6 q^2 + 2
+    ((98, 3), (98,))
+    >>> round(float(s.slope.max()), 2), bool((s.potential <= s.gravity_potential).all())  # degrees
+    (7.17, True)
     """
     w = np.asarray(spin, dtype=np.float64).reshape(3)
     verts, index = shape.distinct_vertices()
@@ -490,12 +594,32 @@ def surface_lonlat(surface: SurfaceGravity) -> tuple[np.ndarray, np.ndarray]:
     Returns
     -------
     lon, lat : (n,) float64, degrees; lon in (-180, 180], lat in [-90, 90]
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.core.shapemodel import ShapeModel
+    >>> from spcwarp.gravity.cells import surface_gravity, surface_lonlat
+    >>> m = ShapeModel.ellipsoid(4, 1.0, 0.8, 0.6, unit="km")
+    >>> lon, lat = surface_lonlat(surface_gravity(m, density=2000.0, device="cpu"))
+    >>> lon.shape, float(lat.max()), float(lat.min())  # face 1 and face 6 centres are the poles
+    ((98,), 90.0, -90.0)
     """
     return _lonlat(surface.vertices - surface.vertices.mean(axis=0))
 
 
 def surface_summary(surface: SurfaceGravity) -> dict:
-    """Min / mean / max of the surface products (potential J/kg, slope degrees, |g| m/s^2), JSON-ready."""
+    """Min / mean / max of the surface products (potential J/kg, slope degrees, |g| m/s^2), JSON-ready.
+
+    Examples
+    --------
+    >>> from spcwarp.core.shapemodel import ShapeModel
+    >>> from spcwarp.gravity.cells import surface_gravity, surface_summary
+    >>> m = ShapeModel.ellipsoid(4, 1.0, 0.8, 0.6, unit="km")
+    >>> summary = surface_summary(surface_gravity(m, density=2000.0, device="cpu"))
+    >>> summary["vertices"], sorted(summary["slope_deg"])
+    (98, ['max', 'mean', 'min'])
+    """
 
     def stats(a: np.ndarray) -> dict:
         return {"min": float(a.min()), "mean": float(a.mean()), "max": float(a.max())}

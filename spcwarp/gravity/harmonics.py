@@ -70,12 +70,26 @@ MAX_DEGREE = 200
 
 # -- indexing and recursion tables ------------------------------------------------------------------
 def n_coefficients(degree: int) -> int:
-    """Number of (n, m) pairs with 0 <= m <= n <= degree: (N + 1)(N + 2) / 2."""
+    """Number of (n, m) pairs with 0 <= m <= n <= degree: (N + 1)(N + 2) / 2.
+
+    Examples
+    --------
+    >>> from spcwarp.gravity.harmonics import n_coefficients
+    >>> n_coefficients(0), n_coefficients(2)
+    (1, 6)
+    """
     return (degree + 1) * (degree + 2) // 2
 
 
 def packed_index(n: int | np.ndarray, m: int | np.ndarray) -> int | np.ndarray:
-    """Packed lower-triangle index k = n (n + 1) / 2 + m of coefficient (n, m), m <= n."""
+    """Packed lower-triangle index k = n (n + 1) / 2 + m of coefficient (n, m), m <= n.
+
+    Examples
+    --------
+    >>> from spcwarp.gravity.harmonics import packed_index
+    >>> packed_index(0, 0), packed_index(2, 1), packed_index(2, 2)
+    (0, 4, 5)
+    """
     return n * (n + 1) // 2 + m
 
 
@@ -139,6 +153,15 @@ def triangle_rule(degree: int) -> np.ndarray:
     Returns
     -------
     (k^2, 3) float64 rows (u, v, weight); the weights sum to 1/2 (the triangle's area).
+
+    Examples
+    --------
+    >>> from spcwarp.gravity.harmonics import triangle_rule
+    >>> rule = triangle_rule(3)
+    >>> rule.shape, round(float(rule[:, 2].sum()), 15)
+    ((4, 3), 0.5)
+    >>> round(float((rule[:, 2] * rule[:, 0] ** 3).sum()), 15)  # integral of u^3 over the triangle
+    0.05
     """
     from scipy.special import roots_jacobi, roots_legendre
 
@@ -175,7 +198,14 @@ def _mesh(shape: Any) -> TriangleMesh:
 
 
 def max_model_degree(n_vertices: int) -> int:
-    """Highest degree a model with ``n_vertices`` distinct vertices supports: (N + 1)^2 <= n_vertices."""
+    """Highest degree a model with ``n_vertices`` distinct vertices supports: (N + 1)^2 <= n_vertices.
+
+    Examples
+    --------
+    >>> from spcwarp.gravity.harmonics import max_model_degree
+    >>> max_model_degree(6 * 4**2 + 2), max_model_degree(6 * 512**2 + 2)  # ICQ q = 4; q = 512 is capped
+    (8, 200)
+    """
     return min(MAX_DEGREE, math.isqrt(max(int(n_vertices), 1)) - 1)
 
 
@@ -193,7 +223,16 @@ def _check_request(degree: int, ref_radius: float, n_vertices: int) -> None:
 
 
 def mesh_volume(vertices: np.ndarray, triangles: np.ndarray) -> float:
-    """Signed volume of a closed outward mesh, sum of det(a, b, c) / 6 (float64, unit^3)."""
+    """Signed volume of a closed outward mesh, sum of det(a, b, c) / 6 (float64, unit^3).
+
+    Examples
+    --------
+    >>> from spcwarp.core.shapemodel import ShapeModel
+    >>> from spcwarp.gravity.harmonics import mesh_volume
+    >>> mesh = ShapeModel.from_cube(2, 1.0, unit="km").to_mesh(unit="km")
+    >>> round(mesh_volume(mesh.vertices, mesh.triangles), 12)
+    8.0
+    """
     a, b, c = (vertices[triangles[:, i]] for i in range(3))
     return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
 
@@ -273,6 +312,18 @@ def mesh_coefficients(
     Returns
     -------
     C, S : (N + 1, N + 1) float64, ``[n, m]``, zero for m > n; ``C[0, 0] = 1``, ``S[:, 0] = 0``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.core.shapemodel import ShapeModel
+    >>> from spcwarp.gravity.harmonics import mesh_coefficients
+    >>> m = ShapeModel.ellipsoid(4, 1.0, 0.8, 0.6, unit="km")
+    >>> C, S = mesh_coefficients(m, 2, ref_radius=1.0, device="cpu")  # R = 1 km, the model's unit
+    >>> C.shape, round(float(C[0, 0]), 12), round(float(C[2, 0]), 6), round(float(C[2, 2]), 6)
+    ((3, 3), 1.0, -0.03462, 0.021743)
+    >>> bool(np.allclose(C[1], 0.0) and np.allclose(S, 0.0))  # centred and symmetric
+    True
     """
     init()
     mesh = _mesh(shape)
@@ -384,6 +435,15 @@ def homogeneous_field(
     Returns
     -------
     HarmonicField with GM = G density volume and R in metres.
+
+    Examples
+    --------
+    >>> from spcwarp.core.shapemodel import ShapeModel
+    >>> from spcwarp.gravity.harmonics import homogeneous_field
+    >>> m = ShapeModel.ellipsoid(4, 1.0, 0.8, 0.6, unit="km")
+    >>> field = homogeneous_field(m, 2, ref_radius=1.0, density=2000.0, device="cpu")
+    >>> field.degree, field.ref_radius, round(field.gm, 4)  # m^3/s^2
+    (2, 1000.0, 244.0732)
     """
     if not (np.isfinite(density) and density > 0):
         raise SpcwarpError(f"density must be positive, got {density}")
@@ -430,6 +490,19 @@ def evaluate_field(
     -------
     potential : (p,) float64, J/kg, negative (-GM/r far away)
     acceleration : (p, 3) float64, m/s^2, gravitational acceleration (-grad potential)
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.core.shapemodel import ShapeModel
+    >>> from spcwarp.gravity.harmonics import evaluate_field, homogeneous_field
+    >>> m = ShapeModel.ellipsoid(4, 1.0, 0.8, 0.6, unit="km")
+    >>> field = homogeneous_field(m, 2, ref_radius=1.0, density=2000.0, device="cpu")
+    >>> potential, acceleration = evaluate_field(field, [[3000.0, 0.0, 0.0], [0.0, 0.0, 2000.0]], device="cpu")
+    >>> np.round(potential, 6).tolist(), np.round(np.linalg.norm(acceleration, axis=1), 9).tolist()
+    ([-0.082088, -0.119675], [2.785e-05, 5.7476e-05])
+    >>> round(float(evaluate_field(field, [[3000.0, 0.0, 0.0]], degree=0, device="cpu")[0][0]), 6)  # -GM / r
+    -0.081358
     """
     init()
     p = _points(points) / field.ref_radius
@@ -478,6 +551,15 @@ class AnomalyMap:
     radius : float, metres, radius of the sphere
     measured, model : (nlat, nlon) float64, radial gravity -a . r_hat (m/s^2, positive downwards)
     degree : int, the degree both series were truncated to
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.gravity.harmonics import AnomalyMap
+    >>> amap = AnomalyMap(lon=np.array([0.0]), lat=np.array([0.0]), radius=3000.0,
+    ...                   measured=np.full((1, 1), 3e-5), model=np.full((1, 1), 2e-5), degree=2)
+    >>> round(float(amap.anomaly[0, 0]), 12), round(amap.summary()["anomaly_rms_mgal"], 9)  # 1 mGal
+    (1e-05, 1.0)
     """
 
     lon: np.ndarray
@@ -513,6 +595,13 @@ def sphere_grid(radius: float, *, step_deg: float) -> tuple[np.ndarray, np.ndarr
     Returns
     -------
     lon : (nlon,) degrees; lat : (nlat,) degrees; points : (nlat, nlon, 3) float64 in radius's unit
+
+    Examples
+    --------
+    >>> from spcwarp.gravity.harmonics import sphere_grid
+    >>> lon, lat, points = sphere_grid(3000.0, step_deg=30.0)
+    >>> lon.tolist()[:3], lat.tolist(), points.shape  # cell centres
+    ([-165.0, -135.0, -105.0], [-75.0, -45.0, -15.0, 15.0, 45.0, 75.0], (6, 12, 3))
     """
     if not (np.isfinite(step_deg) and 0 < step_deg <= 90):
         raise SpcwarpError(f"grid step must be in (0, 90] degrees, got {step_deg}")
@@ -528,7 +617,18 @@ def sphere_grid(radius: float, *, step_deg: float) -> tuple[np.ndarray, np.ndarr
 def radial_gravity(
     field: HarmonicField, points: np.ndarray, *, degree: int | None = None, device: str | None = None
 ) -> np.ndarray:
-    """-a . r_hat at points (m/s^2, positive towards the origin): (p,) float64."""
+    """-a . r_hat at points (m/s^2, positive towards the origin): (p,) float64.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.core.shapemodel import ShapeModel
+    >>> from spcwarp.gravity.harmonics import homogeneous_field, radial_gravity
+    >>> m = ShapeModel.ellipsoid(4, 1.0, 0.8, 0.6, unit="km")
+    >>> field = homogeneous_field(m, 2, ref_radius=1.0, density=2000.0, device="cpu")
+    >>> np.round(radial_gravity(field, [[3000.0, 0.0, 0.0], [0.0, 0.0, 2000.0]], device="cpu"), 9).tolist()
+    [2.785e-05, 5.7476e-05]
+    """
     p = _points(points)
     _, acc = evaluate_field(field, p, degree=degree, device=device)
     return -np.einsum("ij,ij->i", acc, p) / np.linalg.norm(p, axis=1)
@@ -556,6 +656,19 @@ def bouguer_anomaly(
     Returns
     -------
     AnomalyMap
+
+    Examples
+    --------
+    A "measured" field of the same shape 5 % denser than the model:
+
+    >>> from spcwarp.core.shapemodel import ShapeModel
+    >>> from spcwarp.gravity.harmonics import bouguer_anomaly, homogeneous_field
+    >>> m = ShapeModel.ellipsoid(4, 1.0, 0.8, 0.6, unit="km")
+    >>> model = homogeneous_field(m, 2, ref_radius=1.0, density=2000.0, device="cpu")
+    >>> measured = homogeneous_field(m, 2, ref_radius=1.0, density=2100.0, device="cpu")
+    >>> amap = bouguer_anomaly(measured, model, radius=3000.0, step_deg=30.0, device="cpu")
+    >>> amap.anomaly.shape, amap.degree, round(amap.summary()["anomaly_mean_mgal"], 4)
+    ((6, 12), 2, 0.1347)
     """
     if not (np.isfinite(radius) and radius > 0):
         raise SpcwarpError(f"radius must be positive, got {radius}")

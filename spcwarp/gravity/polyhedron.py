@@ -40,6 +40,16 @@ class PolyhedronField:
     potential : (n,) float64, J/kg (negative)
     acceleration : (n, 3) float64, m/s^2 (towards the body)
     solid_angle : (n,) float64, sum of the faces' signed solid angles, sr (4 pi inside, 0 outside)
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.core.shapemodel import ShapeModel
+    >>> from spcwarp.gravity.polyhedron import polyhedron_field
+    >>> cube = ShapeModel.from_cube(1, 1.0).to_mesh()  # [-1, 1]^3, metres
+    >>> f = polyhedron_field(cube.vertices, cube.triangles, [[0, 0, 0], [1, 0, 0], [10, 0, 0]], density=1000.0)
+    >>> f.inside.tolist(), np.abs(np.round(f.solid_angle / np.pi, 9)).tolist()  # inside, on a face, outside
+    ([True, False, False], [4.0, 2.0, 0.0])
     """
 
     potential: np.ndarray
@@ -90,6 +100,18 @@ def polyhedron_field(
     Returns
     -------
     PolyhedronField
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.core.shapemodel import ShapeModel
+    >>> from spcwarp.gravity.polyhedron import G, polyhedron_field
+    >>> cube = ShapeModel.from_cube(1, 1.0).to_mesh()  # [-1, 1]^3, metres
+    >>> f = polyhedron_field(cube.vertices, cube.triangles, [[10.0, 0.0, 0.0]], density=1000.0)
+    >>> round(float(f.potential[0] / (-G * 1000.0 * 8.0 / 10.0)), 4)  # nearly a point mass at 10 m
+    1.0
+    >>> bool(f.acceleration[0, 0] < 0)  # towards the body
+    True
     """
     v, f = _check_mesh(vertices, faces)
     pts = np.atleast_2d(np.asarray(points, dtype=np.float64))
@@ -159,6 +181,14 @@ def face_integrals(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> tuple[np.ndar
     u : (...,) float64, m^2, integral of da . (P - R) / |P - R| = h I
     w : (..., 3) float64, m, integral of da / |P - R| = n I
         (U = -(G rho / 2) u and g = -G rho w for the face; degenerate triangles give 0).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.gravity.polyhedron import face_integrals
+    >>> u, w = face_integrals(np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 1.0]), np.array([0.0, 1.0, 1.0]))
+    >>> round(float(u), 9), np.round(w, 9).tolist()  # a triangle 1 m above the field point
+    (0.43699929, [0.0, 0.0, 0.43699929])
     """
     a, b, c = (np.asarray(x, dtype=np.float64) for x in (a, b, c))
     nc = np.cross(b - a, c - a)
@@ -188,7 +218,16 @@ def face_integrals(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> tuple[np.ndar
 
 
 def polyhedron_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
-    """Enclosed volume (signed tetrahedra from the origin), in the cube of the vertices' unit."""
+    """Enclosed volume (signed tetrahedra from the origin), in the cube of the vertices' unit.
+
+    Examples
+    --------
+    >>> from spcwarp.core.shapemodel import ShapeModel
+    >>> from spcwarp.gravity.polyhedron import polyhedron_volume
+    >>> cube = ShapeModel.from_cube(1, 1.0).to_mesh()
+    >>> round(polyhedron_volume(cube.vertices, cube.triangles), 12)
+    8.0
+    """
     v, f = _check_mesh(vertices, faces)
     return float(np.einsum("ij,ij->i", v[f[:, 0]], np.cross(v[f[:, 1]], v[f[:, 2]])).sum() / 6.0)
 
@@ -216,6 +255,17 @@ def prism_potential(
     Returns
     -------
     potential : (n,) float64, J/kg;  acceleration : (n, 3) float64, m/s^2
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.core.shapemodel import ShapeModel
+    >>> from spcwarp.gravity.polyhedron import polyhedron_field, prism_potential
+    >>> points = [[0.0, 0.0, 0.0], [10.0, 0.0, 0.0]]
+    >>> u, g = prism_potential([-1, -1, -1], [1, 1, 1], points, density=1000.0)
+    >>> cube = ShapeModel.from_cube(1, 1.0).to_mesh()
+    >>> bool(np.allclose(u, polyhedron_field(cube.vertices, cube.triangles, points, density=1000.0).potential))
+    True
     """
     lo = np.asarray(lower, dtype=np.float64)
     hi = np.asarray(upper, dtype=np.float64)

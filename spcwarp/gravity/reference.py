@@ -66,6 +66,23 @@ def gravity_field_reference(
 
     Cell-level pairs are vectorised in chunks of ``max_pairs``; pairs that need subdivision are refined
     breadth-first, all pieces of one level at once. Same parameters and result as :func:`gravity_field`.
+
+    References
+    ----------
+    Gaskell et al. (2008), Eq. 15-17.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.core.shapemodel import ShapeModel
+    >>> from spcwarp.gravity.cells import gravity_field
+    >>> from spcwarp.gravity.reference import gravity_field_reference
+    >>> m = ShapeModel.ellipsoid(4, 1.0, 0.8, 0.6, unit="km")
+    >>> points = [[3000.0, 0.0, 0.0], [0.0, 0.0, 2000.0]]
+    >>> ref = gravity_field_reference(m, points, density=2000.0)
+    >>> warp = gravity_field(m, points, density=2000.0, device="cpu")
+    >>> np.round(ref.potential, 6).tolist(), bool(np.allclose(warp.potential, ref.potential, rtol=1e-6))
+    ([-0.0821, -0.119767], True)
     """
     cells = _as_model(model)
     pts = _check_inputs(points, density)
@@ -136,6 +153,14 @@ def solid_harmonics_reference(points: np.ndarray, degree: int) -> tuple[np.ndarr
     Returns
     -------
     ec, es : (p, (N + 1)(N + 2) / 2) float64, packed by :func:`packed_index`
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.gravity.reference import solid_harmonics_reference
+    >>> ec, es = solid_harmonics_reference([[0.0, 0.0, 2.0]], 2)  # on the z axis: m = 0 terms only
+    >>> np.round(ec, 6).tolist(), bool((es == 0).all())  # (0,0), (1,0), (1,1), (2,0), (2,1), (2,2)
+    ([[1.0, 3.464102, 0.0, 8.944272, 0.0, 0.0]], True)
     """
     p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     t = _tables(degree)
@@ -168,6 +193,17 @@ def mesh_coefficients_reference(
     ``rule`` is ``"exact"`` or a rule degree (no ``"auto"``).
 
     Parameters and returns as :func:`mesh_coefficients`. Slow: for tests at small degree.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.core.shapemodel import ShapeModel
+    >>> from spcwarp.gravity.harmonics import mesh_coefficients
+    >>> from spcwarp.gravity.reference import mesh_coefficients_reference
+    >>> m = ShapeModel.ellipsoid(4, 1.0, 0.8, 0.6, unit="km")
+    >>> C, S = mesh_coefficients_reference(m, 2, ref_radius=1.0)
+    >>> round(float(C[2, 0]), 6), bool(np.allclose(C, mesh_coefficients(m, 2, ref_radius=1.0, device="cpu")[0]))
+    (-0.03462, True)
     """
     mesh = _mesh(shape)
     vertices, triangles = mesh.vertices, mesh.triangles
@@ -193,7 +229,18 @@ def mesh_coefficients_reference(
 def evaluate_field_reference(
     field: HarmonicField, points: np.ndarray, *, degree: int | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Numpy float64 reference of :func:`evaluate_field` (same formula)."""
+    """Numpy float64 reference of :func:`evaluate_field` (same formula).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.core.harmonicfield import HarmonicField
+    >>> from spcwarp.gravity.reference import evaluate_field_reference
+    >>> point_mass = HarmonicField(gm=2.4, ref_radius=300.0, C=np.eye(1), S=np.zeros((1, 1)))
+    >>> potential, acceleration = evaluate_field_reference(point_mass, [[600.0, 0.0, 0.0]])
+    >>> round(float(potential[0]), 12), round(float(acceleration[0, 0]), 12)  # -GM / r, -GM / r^2
+    (-0.004, -6.666667e-06)
+    """
     p = _points(points) / field.ref_radius
     nmax, kc, ks, t = _field_arrays(field, degree)
     x, y, z = p[:, 0], p[:, 1], p[:, 2]

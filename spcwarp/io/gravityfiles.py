@@ -94,6 +94,15 @@ def read_points_csv(path: str | Path) -> np.ndarray:
     Raises
     ------
     InputFileError naming the file and line for a missing column, a short row or a non-number.
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> from spcwarp.io.gravityfiles import read_points_csv
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "points.csv"
+    >>> _ = path.write_text("name,z,y,x\\n# a comment\\nP1,0,0,3000\\nP2,2500,0,0\\n")
+    >>> read_points_csv(path).tolist()  # (x, y, z) whatever the column order
+    [[3000.0, 0.0, 0.0], [0.0, 0.0, 2500.0]]
     """
     path = Path(path)
     if not path.is_file():
@@ -128,6 +137,23 @@ def write_surface_csv(
     lon, lat : (n,) float, degrees, of the vertex directions
         (:func:`spcwarp.gravity.cells.surface_lonlat`)
     unit : ``"m"`` or ``"km"``, keyword-only, length unit of the positions written
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> from spcwarp.core.shapemodel import ShapeModel
+    >>> from spcwarp.gravity.cells import surface_gravity, surface_lonlat
+    >>> from spcwarp.io.gravityfiles import write_surface_csv
+    >>> model = ShapeModel.ellipsoid(4, 1.0, 0.8, 0.6, unit="km")
+    >>> surface = surface_gravity(model, density=2000.0, device="cpu")
+    >>> lon, lat = surface_lonlat(surface)
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "vertices.csv"
+    >>> write_surface_csv(path, surface, lon, lat, unit="km")
+    >>> lines = path.read_text().splitlines()
+    >>> lines[0]
+    'x_km,y_km,z_km,lon_deg,lat_deg,potential_J_per_kg,...,slope_deg'
+    >>> len(lines) - 1  # one row per distinct vertex, 6 q^2 + 2
+    98
     """
     pos = np.asarray(surface.vertices, dtype=np.float64) / unit_scale(unit)
     rows = np.column_stack(
@@ -147,6 +173,24 @@ def write_anomaly_csv(path: str | os.PathLike, amap: Any) -> None:
     path : the CSV file
     amap : AnomalyMap (:func:`spcwarp.gravity.harmonics.bouguer_anomaly`): ``lon`` (nlon,) and ``lat``
         (nlat,) degrees, ``measured``, ``model`` and ``anomaly`` (nlat, nlon) m/s^2
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> import numpy as np
+    >>> from spcwarp.core.harmonicfield import HarmonicField
+    >>> from spcwarp.gravity.harmonics import bouguer_anomaly
+    >>> from spcwarp.io.gravityfiles import write_anomaly_csv
+    >>> C = np.zeros((3, 3))
+    >>> C[0, 0], C[2, 0] = 1.0, -0.05
+    >>> measured = HarmonicField(gm=2.4, ref_radius=300.0, C=C, S=np.zeros((3, 3)))
+    >>> model = HarmonicField(gm=2.4, ref_radius=300.0, C=np.eye(1), S=np.zeros((1, 1)))
+    >>> amap = bouguer_anomaly(measured, model, radius=600.0, step_deg=30.0, degree=0, device="cpu")
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "anomaly.csv"
+    >>> write_anomaly_csv(path, amap)
+    >>> lines = path.read_text().splitlines()
+    >>> lines[0], len(lines) - 1  # one row per cell of the 12 x 6 grid
+    ('lon_deg,lat_deg,measured_mgal,model_mgal,anomaly_mgal', 72)
     """
     lo, la = np.meshgrid(amap.lon, amap.lat)
     cols = [lo, la, amap.measured / MGAL, amap.model / MGAL, amap.anomaly / MGAL]

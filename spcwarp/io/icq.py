@@ -85,6 +85,17 @@ def read_icq(
     InputFileError
         Naming the file and line: empty or truncated file, wrong vector count for the stated q,
         q not a positive integer, wrong number of fields, non-numeric fields, NaN or infinite values.
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> from spcwarp.core.shapemodel import ShapeModel
+    >>> from spcwarp.io.icq import read_icq, write_icq
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "ellipsoid.icq"
+    >>> write_icq(ShapeModel.ellipsoid(4, 1.0, 0.8, 0.6, unit="km"), path)
+    >>> model, report = read_icq(path, unit="km", return_report=True)
+    >>> model.q, model.unit, model.vectors.shape, report.ok
+    (4, 'km', (6, 5, 5, 3), True)
     """
     unit_scale(unit)
     path = Path(path)
@@ -162,6 +173,26 @@ def write_icq(model: ShapeModel, path: str | os.PathLike) -> None:
 
     Values are written with 17 significant digits (``%.16e``), so a read gives back the same float64
     numbers; the file is in ``model.unit`` (not recorded in the file).
+
+    Parameters
+    ----------
+    model : ShapeModel
+    path : the file to write
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> import numpy as np
+    >>> from spcwarp.core.shapemodel import ShapeModel
+    >>> from spcwarp.io.icq import read_icq, write_icq
+    >>> model = ShapeModel.ellipsoid(4, 1.0, 0.8, 0.6, unit="km")
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "ellipsoid.icq"
+    >>> write_icq(model, path)
+    >>> lines = path.read_text().splitlines()
+    >>> len(lines), lines[0].strip()  # q, then 6 (q + 1)^2 vectors
+    (151, '4')
+    >>> np.array_equal(read_icq(path, unit="km").vectors, model.vectors)  # exact round trip
+    True
     """
     q = model.q
     data = model.vectors.reshape(-1, 3)

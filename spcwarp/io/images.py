@@ -133,6 +133,23 @@ class SensorModel:
     seed : int in [-2**53, 2**53] (stored as a USD int64); default 0
         Seed of the noise generator (the renderer combines it with the image index), so the same
         seed gives identical images.
+
+    References
+    ----------
+    Gaskell et al. (2008), Eq. 2 (I = Lambda a R + Phi).
+
+    Examples
+    --------
+    >>> from spcwarp.io.images import SensorModel
+    >>> sensor = SensorModel(gain=1000.0, background=10.0, bit_depth=12)
+    >>> sensor.max_dn, sensor.dtype
+    (4095.0, dtype('uint16'))
+    >>> sensor.expected_dn([0.0, 0.5, 1.0]).tolist()  # gain * albedo * R + background
+    [10.0, 510.0, 1010.0]
+    >>> SensorModel(gain=-1.0)
+    Traceback (most recent call last):
+    ...
+    spcwarp.core.errors.SpcwarpError: --gain: ...
     """
 
     gain: float = bounded(
@@ -176,7 +193,18 @@ class SensorModel:
         return np.dtype(np.uint16) if self.bit_depth > 0 else np.dtype(np.float32)
 
     def expected_dn(self, signal: np.ndarray) -> np.ndarray:
-        """Noise-free DN ``gain * signal + background`` for ``signal`` = albedo x reflectance (float64)."""
+        """Noise-free DN ``gain * signal + background`` for ``signal`` = albedo x reflectance (float64).
+
+        References
+        ----------
+        Gaskell et al. (2008), Eq. 2, with Lambda = ``gain`` and Phi = ``background``.
+
+        Examples
+        --------
+        >>> from spcwarp.io.images import SensorModel
+        >>> SensorModel(gain=1000.0, background=10.0).expected_dn([[0.0, 0.25]]).tolist()
+        [[10.0, 260.0]]
+        """
         return self.gain * np.asarray(signal, dtype=np.float64) + self.background
 
     def sigma(self, expected_dn: np.ndarray) -> np.ndarray:
@@ -184,6 +212,15 @@ class SensorModel:
 
         sqrt(read_noise^2 + max(x, 0) / electrons_per_dn + q^2 / 12), q = 1 DN for integer images
         (quantisation), 0 for float images; the shot-noise term is absent when electrons_per_dn = 0.
+
+        Examples
+        --------
+        >>> from spcwarp.io.images import SensorModel
+        >>> sensor = SensorModel(read_noise=2.0, electrons_per_dn=0.0, bit_depth=0)
+        >>> sensor.sigma([0.0, 1000.0]).tolist()  # read noise only
+        [2.0, 2.0]
+        >>> round(float(SensorModel(read_noise=0.0, electrons_per_dn=4.0, bit_depth=0).sigma(100.0)), 6)
+        5.0
         """
         x = np.maximum(np.asarray(expected_dn, dtype=np.float64), 0.0)
         var = np.full_like(x, self.read_noise**2)
@@ -204,6 +241,22 @@ class SensorModel:
         Returns
         -------
         (H, W) ``self.dtype``: uint16 DN for integer sensors, float32 DN otherwise.
+
+        References
+        ----------
+        Gaskell et al. (2008), Eq. 2, plus shot noise, read noise, quantisation and clipping.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> from spcwarp.io.images import SensorModel
+        >>> sensor = SensorModel(gain=1000.0, background=10.0, read_noise=0.0, electrons_per_dn=0.0)
+        >>> sensor.apply_reference(np.array([[0.0, 0.5], [1.0, 9.0]]))  # 9 saturates at 2**12 - 1
+        array([[  10,  510],
+               [1010, 4095]], dtype=uint16)
+        >>> noisy = SensorModel(seed=3).apply_reference(np.full((4, 4), 0.5))
+        >>> np.array_equal(noisy, SensorModel(seed=3).apply_reference(np.full((4, 4), 0.5)))  # seeded
+        True
         """
         rng = np.random.default_rng(self.seed if seed is None else int(seed))
         x = self.expected_dn(signal)
@@ -259,6 +312,18 @@ class ImageMeta:
         Sun-body distance in astronomical units, if known.
     extra : dict
         Free JSON-serialisable extras (renderer settings, scene path, ...).
+
+    Examples
+    --------
+    >>> from spcwarp.core.camera import Camera
+    >>> from spcwarp.io.images import ImageMeta
+    >>> camera = Camera.look_at([0.0, 0.0, 1000.0], [0.0, 0.0, 0.0], focal_length=0.1,
+    ...                         pixel_pitch=1e-5, width=8, height=6)
+    >>> meta = ImageMeta(name="Camera_0000", time_s=0.0, camera=camera, sun_direction=[0.0, 0.6, 0.8])
+    >>> meta.camera.width, meta.photometric_model, meta.sensor.bit_depth
+    (8, 'gaskell', 12)
+    >>> ImageMeta.from_dict(meta.to_dict()).to_dict() == meta.to_dict()  # lossless through JSON
+    True
     """
 
     name: str
@@ -375,6 +440,12 @@ def is_plain_name(name: object) -> bool:
 
     Sidecars name their image and truth files relative to their own folder; a name that is absolute
     or holds a path separator, ``.`` or ``..`` (a path outside that folder) is never trusted.
+
+    Examples
+    --------
+    >>> from spcwarp.io.images import is_plain_name
+    >>> is_plain_name("Camera_0000.png"), is_plain_name("../secret.png"), is_plain_name("/tmp/a.png")
+    (True, False, False)
     """
     if not isinstance(name, str) or name in ("", ".", "..") or "\x00" in name:
         return False
@@ -392,13 +463,30 @@ def _plain(name: object, sidecar: Path, what: str) -> str:
 
 
 def sidecar_path(image_path: str | os.PathLike) -> Path:
-    """The JSON sidecar of an image: ``DIR/NAME.EXT`` -> ``DIR/NAME.json``."""
+    """The JSON sidecar of an image: ``DIR/NAME.EXT`` -> ``DIR/NAME.json``.
+
+    Examples
+    --------
+    >>> from spcwarp.io.images import sidecar_path
+    >>> sidecar_path("images/Camera_0003.png").as_posix()
+    'images/Camera_0003.json'
+    """
     p = Path(image_path)
     return p.with_suffix(".json")
 
 
 def truth_path(image_path: str | os.PathLike, layer: str, dtype: np.dtype) -> Path:
-    """File of truth layer ``layer`` of an image: ``DIR/NAME.truth.LAYER.exr`` or ``.tif`` by dtype."""
+    """File of truth layer ``layer`` of an image: ``DIR/NAME.truth.LAYER.exr`` or ``.tif`` by dtype.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.io.images import truth_path
+    >>> truth_path("images/Camera_0003.png", "range", np.float32).as_posix()
+    'images/Camera_0003.truth.range.exr'
+    >>> truth_path("images/Camera_0003.png", "point", np.float64).name
+    'Camera_0003.truth.point.tif'
+    """
     p = Path(image_path)
     return p.with_name(f"{p.stem}.truth.{layer}{_TRUTH_EXT[np.dtype(dtype)]}")
 
@@ -434,6 +522,23 @@ def write_image(
     Returns
     -------
     Path of the sidecar.
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> import numpy as np
+    >>> from spcwarp.core.camera import Camera
+    >>> from spcwarp.io.images import ImageMeta, write_image
+    >>> camera = Camera.look_at([0.0, 0.0, 1000.0], [0.0, 0.0, 0.0], focal_length=0.1,
+    ...                         pixel_pitch=1e-5, width=8, height=6)
+    >>> meta = ImageMeta(name="Camera_0000", time_s=0.0, camera=camera, sun_direction=[0.0, 0.6, 0.8])
+    >>> folder = pathlib.Path(tempfile.mkdtemp())
+    >>> image = np.arange(48, dtype=np.uint16).reshape(6, 8)
+    >>> sidecar = write_image(folder / "Camera_0000.png", image, meta,
+    ...                       truth={"range": np.full((6, 8), 1000.0, np.float32)})
+    >>> sidecar.name, sorted(p.name for p in folder.iterdir())
+    ('Camera_0000.json',
+     ['Camera_0000.json', 'Camera_0000.png', 'Camera_0000.truth.range.exr'])
     """
     path = Path(path)
     ext = path.suffix.lower()
@@ -527,7 +632,22 @@ def _image_of(path: Path, side: dict) -> Path:
 
 
 def read_meta(path: str | os.PathLike) -> ImageMeta:
-    """The :class:`ImageMeta` of an image (``path`` is the image or its sidecar), without the pixels."""
+    """The :class:`ImageMeta` of an image (``path`` is the image or its sidecar), without the pixels.
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> import numpy as np
+    >>> from spcwarp.core.camera import Camera
+    >>> from spcwarp.io.images import ImageMeta, read_meta, write_image
+    >>> camera = Camera.look_at([0.0, 0.0, 1000.0], [0.0, 0.0, 0.0], focal_length=0.1,
+    ...                         pixel_pitch=1e-5, width=8, height=6)
+    >>> meta = ImageMeta(name="Camera_0000", time_s=0.0, camera=camera, sun_direction=[0.0, 0.6, 0.8])
+    >>> sidecar = write_image(pathlib.Path(tempfile.mkdtemp()) / "Camera_0000.tif",
+    ...                       np.zeros((6, 8), np.float32), meta)
+    >>> read_meta(sidecar).name, read_meta(sidecar).camera.height
+    ('Camera_0000', 6)
+    """
     path = Path(path)
     side = _read_sidecar(path)
     try:
@@ -547,6 +667,21 @@ def read_image(path: str | os.PathLike) -> tuple[np.ndarray, ImageMeta]:
     -------
     image : (H, W) float64, DN (exactly the values written)
     meta : ImageMeta
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> import numpy as np
+    >>> from spcwarp.core.camera import Camera
+    >>> from spcwarp.io.images import ImageMeta, read_image, write_image
+    >>> camera = Camera.look_at([0.0, 0.0, 1000.0], [0.0, 0.0, 0.0], focal_length=0.1,
+    ...                         pixel_pitch=1e-5, width=8, height=6)
+    >>> meta = ImageMeta(name="Camera_0000", time_s=0.0, camera=camera, sun_direction=[0.0, 0.6, 0.8])
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "Camera_0000.png"
+    >>> _ = write_image(path, np.arange(48, dtype=np.uint16).reshape(6, 8), meta)
+    >>> image, back = read_image(path)
+    >>> image.dtype, image[1, :3].tolist(), back.sun_direction.tolist()
+    (dtype('float64'), [8.0, 9.0, 10.0], [0.0, 0.6, 0.8])
     """
     path = Path(path)
     side = _read_sidecar(path)
@@ -566,7 +701,23 @@ def read_image(path: str | os.PathLike) -> tuple[np.ndarray, ImageMeta]:
 
 
 def read_image_raw(path: str | os.PathLike) -> np.ndarray:
-    """The pixels in the dtype they were written with (e.g. uint16), shape (H, W)."""
+    """The pixels in the dtype they were written with (e.g. uint16), shape (H, W).
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> import numpy as np
+    >>> from spcwarp.core.camera import Camera
+    >>> from spcwarp.io.images import ImageMeta, read_image_raw, write_image
+    >>> camera = Camera.look_at([0.0, 0.0, 1000.0], [0.0, 0.0, 0.0], focal_length=0.1,
+    ...                         pixel_pitch=1e-5, width=8, height=6)
+    >>> meta = ImageMeta(name="Camera_0000", time_s=0.0, camera=camera, sun_direction=[0.0, 0.6, 0.8])
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "Camera_0000.png"
+    >>> _ = write_image(path, np.full((6, 8), 4095, np.uint16), meta)
+    >>> raw = read_image_raw(path)
+    >>> raw.dtype, raw.shape, int(raw.max())
+    (dtype('uint16'), (6, 8), 4095)
+    """
     path = Path(path)
     side = _read_sidecar(path)
     ipath = _image_of(path, side)
@@ -580,6 +731,22 @@ def read_truth(path: str | os.PathLike) -> dict[str, np.ndarray]:
     Parameters
     ----------
     path : the image file (or its ``.json`` sidecar)
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> import numpy as np
+    >>> from spcwarp.core.camera import Camera
+    >>> from spcwarp.io.images import ImageMeta, read_truth, write_image
+    >>> camera = Camera.look_at([0.0, 0.0, 1000.0], [0.0, 0.0, 0.0], focal_length=0.1,
+    ...                         pixel_pitch=1e-5, width=8, height=6)
+    >>> meta = ImageMeta(name="Camera_0000", time_s=0.0, camera=camera, sun_direction=[0.0, 0.6, 0.8])
+    >>> truth = {"visible": np.ones((6, 8), bool), "normal": np.zeros((6, 8, 3), np.float32)}
+    >>> sidecar = write_image(pathlib.Path(tempfile.mkdtemp()) / "Camera_0000.png",
+    ...                       np.zeros((6, 8), np.uint16), meta, truth=truth)
+    >>> layers = read_truth(sidecar)
+    >>> sorted(layers), layers["visible"].dtype, layers["normal"].shape
+    (['normal', 'visible'], dtype('bool'), (6, 8, 3))
     """
     path = Path(path)
     side = _read_sidecar(path)
@@ -636,6 +803,25 @@ def read_campaign(
     ------
     InputFileError
         For a bad sidecar (without ``skip_bad``), a folder that is not one, or one without images.
+
+    Examples
+    --------
+    >>> import dataclasses, pathlib, tempfile
+    >>> import numpy as np
+    >>> from spcwarp.core.camera import Camera
+    >>> from spcwarp.io.images import ImageMeta, read_campaign, write_image
+    >>> camera = Camera.look_at([0.0, 0.0, 1000.0], [0.0, 0.0, 0.0], focal_length=0.1,
+    ...                         pixel_pitch=1e-5, width=8, height=6)
+    >>> meta = ImageMeta(name="Camera_0000", time_s=0.0, camera=camera, sun_direction=[0.0, 0.6, 0.8])
+    >>> folder = pathlib.Path(tempfile.mkdtemp())
+    >>> for k in (1, 0):
+    ...     m = dataclasses.replace(meta, name=f"Camera_{k:04d}", time_s=60.0 * k)
+    ...     _ = write_image(folder / f"{m.name}.png", np.full((6, 8), k, np.uint16), m)
+    >>> _ = (folder / "Camera_0002.json").write_text("{")  # a cut sidecar
+    >>> skipped = []
+    >>> images = read_campaign(folder, skip_bad=True, skipped=skipped)
+    >>> [m.name for _, m in images], [pathlib.Path(p).name for p in skipped]  # sorted by time
+    (['Camera_0000', 'Camera_0001'], ['Camera_0002.json'])
     """
 
     from spcwarp.core.atomic import is_temporary

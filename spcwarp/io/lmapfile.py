@@ -58,6 +58,15 @@ def lmap_header(lmap: LMap) -> dict:
     -------
     dict with ``format``, ``version``, ``name``, ``center_m`` (3 floats, metres), ``axes`` (3 x 3),
     ``scale_m`` (metres per pixel), ``half_size`` and ``metadata``
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.core.lmaptype import LMap
+    >>> from spcwarp.io.lmapfile import lmap_header
+    >>> h = lmap_header(LMap(center=[0.0, 0.0, 10.0], axes=np.eye(3), scale=0.5, half_size=4, name="L0001"))
+    >>> h["format"], h["version"], h["center_m"], h["scale_m"], h["half_size"]
+    ('spcwarp-lmap', 1, [0.0, 0.0, 10.0], 0.5, 4)
     """
     return {
         "format": FORMAT_NAME,
@@ -87,6 +96,17 @@ def write_lmap(path: str | os.PathLike, lmap: LMap) -> Path:
     Returns
     -------
     Path, ``path``
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> import numpy as np
+    >>> from spcwarp.core.lmaptype import LMap
+    >>> from spcwarp.io.lmapfile import write_lmap
+    >>> m = LMap(center=[0.0, 0.0, 10.0], axes=np.eye(3), scale=0.5, half_size=4, name="L0001")
+    >>> path = write_lmap(pathlib.Path(tempfile.mkdtemp()) / "L0001.npz", m)
+    >>> sorted(np.load(path).files)
+    ['albedo', 'header', 'heights', 'sigma_h', 'valid']
     """
     path = Path(path)
     arrays = {
@@ -119,6 +139,18 @@ def read_lmap(path: str | os.PathLike) -> LMap:
     InputFileError
         When the file is missing, not an npz archive, of another format/version, or has a
         missing or malformed field (the message names the field).
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> import numpy as np
+    >>> from spcwarp.core.lmaptype import LMap
+    >>> from spcwarp.io.lmapfile import read_lmap, write_lmap
+    >>> heights = np.outer(np.arange(9.0), np.ones(9))  # a slope along u2
+    >>> m = LMap(center=[0.0, 0.0, 10.0], axes=np.eye(3), scale=0.5, half_size=4, heights=heights)
+    >>> back = read_lmap(write_lmap(pathlib.Path(tempfile.mkdtemp()) / "L0001.npz", m))
+    >>> back.size, back.scale, np.array_equal(back.heights, heights)
+    (9, 0.5, True)
     """
     path = Path(path)
     if not path.is_file():

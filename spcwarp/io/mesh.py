@@ -31,7 +31,14 @@ MESH_SUFFIXES = (".obj", ".ply", ".stl", ".off")
 
 
 def is_mesh_path(path: str | os.PathLike) -> bool:
-    """True when ``path`` names a triangle-mesh file (by suffix, see :data:`MESH_SUFFIXES`)."""
+    """True when ``path`` names a triangle-mesh file (by suffix, see :data:`MESH_SUFFIXES`).
+
+    Examples
+    --------
+    >>> from spcwarp.io.mesh import is_mesh_path
+    >>> is_mesh_path("bennu.OBJ"), is_mesh_path("itokawa.icq")
+    (True, False)
+    """
     return Path(path).suffix.lower() in MESH_SUFFIXES
 
 
@@ -84,6 +91,17 @@ def read_mesh(path: str | os.PathLike):
     ------
     InputFileError
         When trimesh cannot read the file, it has no triangles, or it holds NaN/inf coordinates.
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> from spcwarp.core.shapemodel import ShapeModel
+    >>> from spcwarp.io.mesh import read_mesh, write_mesh
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "ellipsoid.ply"
+    >>> write_mesh(ShapeModel.ellipsoid(4, 1.0, 0.8, 0.6, unit="km"), path)
+    >>> mesh = read_mesh(path)
+    >>> mesh.vertices.shape, mesh.faces.shape  # 6 q^2 + 2 vertices, 12 q^2 triangles
+    ((98, 3), (192, 3))
     """
     import io
 
@@ -133,6 +151,17 @@ def write_mesh(shape, path: str | os.PathLike) -> None:
     Notes
     -----
     Mesh files record no length unit.
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> from spcwarp.core.shapemodel import ShapeModel
+    >>> from spcwarp.io.mesh import write_mesh
+    >>> folder = pathlib.Path(tempfile.mkdtemp())
+    >>> mesh = ShapeModel.ellipsoid(4, 1.0, 0.8, 0.6, unit="km").to_mesh()  # metres
+    >>> write_mesh(mesh, folder / "ellipsoid.obj")
+    >>> sum(line.startswith("f ") for line in (folder / "ellipsoid.obj").read_text().splitlines())
+    192
     """
     if not is_mesh_path(path):
         raise SpcwarpError(f"{path}: not a mesh file suffix; use one of {', '.join(MESH_SUFFIXES)}")

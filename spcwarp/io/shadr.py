@@ -95,6 +95,25 @@ def read_shadr(path: str | os.PathLike, *, allow_truncated: bool = False) -> Har
     ------
     InputFileError naming the file and line of a malformed header or row, or naming the missing
     coefficients of a truncated table.
+
+    Examples
+    --------
+    A degree-2 table in km and km^3/s^2, written by hand (degrees 0 and 1 left out):
+
+    >>> import pathlib, tempfile
+    >>> from spcwarp.io.shadr import read_shadr
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "field.tab"
+    >>> _ = path.write_text(
+    ...     "0.3, 2.4e-9, 0.0, 2, 2, 1, 0.0, 0.0\\n"
+    ...     "2, 0, -0.05, 0.0\\n"
+    ...     "2, 1, 0.0, 0.0\\n"
+    ...     "2, 2, 0.02, 0.0\\n"
+    ... )
+    >>> field = read_shadr(path)
+    >>> field.degree, field.ref_radius, round(field.gm, 6)  # SI units
+    (2, 300.0, 2.4)
+    >>> field.C[:, 0].tolist(), field.C[2].tolist()  # C_00 = 1 and the degree-1 terms 0 when left out
+    ([1.0, 0.0, -0.05], [-0.05, 0.0, 0.02])
     """
     path = str(path)
     try:
@@ -189,7 +208,20 @@ def read_shadr(path: str | os.PathLike, *, allow_truncated: bool = False) -> Har
 
 
 def format_shadr(field: HarmonicField) -> str:
-    """SHADR text of a field (fully normalised, km and km^3/s^2, 17 significant digits: exact round trip)."""
+    """SHADR text of a field (fully normalised, km and km^3/s^2, 17 significant digits: exact round trip).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.core.harmonicfield import HarmonicField
+    >>> from spcwarp.io.shadr import format_shadr
+    >>> text = format_shadr(HarmonicField(gm=2.4, ref_radius=300.0, C=np.eye(2), S=np.zeros((2, 2))))
+    >>> header = text.splitlines()[0].split(",")  # R km, GM km^3/s^2, sigma GM, degree, order, state, ...
+    >>> [float(v) for v in header[:2]], [int(v) for v in header[3:6]]
+    ([0.3, 2.4e-09], [1, 1, 1])
+    >>> len(text.splitlines())  # the header and one row per (n, m), n <= 1
+    4
+    """
 
     def e(v: float) -> str:
         return f"{v: .16E}"
@@ -218,5 +250,19 @@ def format_shadr(field: HarmonicField) -> str:
 
 
 def write_shadr(path: str | os.PathLike, field: HarmonicField) -> None:
-    """Write ``field`` as a SHADR table (see :func:`read_shadr`), atomically."""
+    """Write ``field`` as a SHADR table (see :func:`read_shadr`), atomically.
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> import numpy as np
+    >>> from spcwarp.core.harmonicfield import HarmonicField
+    >>> from spcwarp.io.shadr import read_shadr, write_shadr
+    >>> field = HarmonicField(gm=2.4, ref_radius=300.0, C=np.eye(3), S=np.zeros((3, 3)))
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "field.tab"
+    >>> write_shadr(path, field)
+    >>> back = read_shadr(path)
+    >>> back.gm == field.gm, np.array_equal(back.C, field.C)  # exact round trip
+    (True, True)
+    """
     write_text(path, format_shadr(field))

@@ -109,6 +109,17 @@ class Spin:
     pole : (3,) float64, unit vector in the stage frame (the spin axis, right-handed)
     rate : float, rad/s (2 pi / period)
     phase : float, radians, the spin angle at t = 0
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.io.usd import Spin
+    >>> spin = Spin.from_ra_dec(90.0, -67.0, period_s=12.132 * 3600.0)
+    >>> round(2 * np.pi / spin.rate / 3600.0, 6), np.round(spin.pole, 4).tolist()  # period in hours
+    (12.132, [0.0, 0.3907, -0.9205])
+    >>> R = spin.rotation(3600.0)  # body to stage after one hour
+    >>> bool(np.allclose(R @ [0.0, 0.0, 1.0], spin.pole)), round(float(np.linalg.det(R)), 12)
+    (True, 1.0)
     """
 
     pole: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))
@@ -173,6 +184,18 @@ class View:
     time_code : float or None, the USD time code (None: the stage's default time)
     sun_distance_au : float or None
     camera_name : str, the camera prim's name in the stage (views of one camera share its prim)
+
+    Examples
+    --------
+    >>> from spcwarp.core.camera import Camera
+    >>> from spcwarp.io.usd import View
+    >>> camera = Camera.look_at([0.0, 0.0, 1000.0], [0.0, 0.0, 0.0], focal_length=0.1,
+    ...                         pixel_pitch=1e-5, width=32, height=24)
+    >>> view = View(name="Camera_0000", time_s=0.0, camera=camera, sun_direction=[0.0, 3.0, 4.0])
+    >>> view.image_size, view.sun_direction.tolist()  # the Sun direction is normalised
+    ((32, 24), [0.0, 0.6, 0.8])
+    >>> view.to_image_meta(extra={"frame": 0}).extra
+    {'frame': 0}
     """
 
     name: str
@@ -232,6 +255,16 @@ class Scene:
     meters_per_unit : float, the stage's metersPerUnit (writing scales points and distances by it)
     up_axis : str, ``"Z"`` or ``"Y"`` (the stage's up axis; informational for the body frame)
     source : str or None, the file the scene was read from
+
+    Examples
+    --------
+    >>> from spcwarp.scene.generate import Campaign, make_scene
+    >>> scene = make_scene("terrain", seed=0, size=20, resolution=1.0,
+    ...                    campaign=Campaign(n_images=3, image_size=(32, 32), gsd_m=1.0))
+    >>> scene.body.n_triangles, len(scene.views), scene.metadata["kind"]
+    (800, 3, 'terrain')
+    >>> scene.view("Camera_0001").camera.width
+    32
     """
 
     body: TriangleMesh
@@ -449,6 +482,21 @@ def read_scene(path: str | os.PathLike) -> Scene:
     InputFileError
         The file cannot be opened, or has no body mesh, camera or distant light, or a value is invalid
         (the message names the file and the prim/attribute).
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> import numpy as np
+    >>> from spcwarp.scene.generate import Campaign, make_scene
+    >>> from spcwarp.io.usd import read_scene, write_scene
+    >>> scene = make_scene("terrain", seed=0, size=20, resolution=1.0,
+    ...                    campaign=Campaign(n_images=3, image_size=(32, 32), gsd_m=1.0))
+    >>> path = write_scene(scene, pathlib.Path(tempfile.mkdtemp()) / "patch.usda")
+    >>> back = read_scene(path)
+    >>> [v.name for v in back.views], back.metadata["seed"]
+    (['Camera_0000', 'Camera_0001', 'Camera_0002'], 0)
+    >>> bool(np.array_equal(back.body.vertices, scene.body.vertices))  # float32 vertices: exact
+    True
     """
     Gf, Sdf, Tf, Usd, UsdGeom, UsdLux, UsdRender, Vt = _pxr()
     path = str(path)
@@ -750,6 +798,17 @@ def write_scene(scene: Scene, path: str | os.PathLike) -> Path:
     Returns
     -------
     Path written.
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> from spcwarp.scene.generate import Campaign, make_scene
+    >>> from spcwarp.io.usd import write_scene
+    >>> scene = make_scene("terrain", seed=0, size=20, resolution=1.0,
+    ...                    campaign=Campaign(n_images=3, image_size=(32, 32), gsd_m=1.0))
+    >>> path = write_scene(scene, pathlib.Path(tempfile.mkdtemp()) / "patch.usda")
+    >>> path.name, path.read_text().startswith("#usda 1.0")
+    ('patch.usda', True)
     """
     Gf, Sdf, Tf, Usd, UsdGeom, UsdLux, UsdRender, Vt = _pxr()
     path = Path(path)
@@ -905,7 +964,18 @@ def write_scene(scene: Scene, path: str | os.PathLike) -> Path:
 
 
 def with_views(scene: Scene, views: list[View]) -> Scene:
-    """A copy of ``scene`` with other views (e.g. a subset of frames)."""
+    """A copy of ``scene`` with other views (e.g. a subset of frames).
+
+    Examples
+    --------
+    >>> from spcwarp.scene.generate import Campaign, make_scene
+    >>> from spcwarp.io.usd import with_views
+    >>> scene = make_scene("terrain", seed=0, size=20, resolution=1.0,
+    ...                    campaign=Campaign(n_images=3, image_size=(32, 32), gsd_m=1.0))
+    >>> first = with_views(scene, scene.views[:1])
+    >>> len(first.views), len(scene.views), first.body is scene.body
+    (1, 3, True)
+    """
     return replace(scene, views=list(views))
 
 
@@ -917,6 +987,14 @@ def load_usd() -> None:
     arriving then would be lost and the build would run on to completion. With the modules loaded
     beforehand, an interruption during the work unwinds through the output block as it must
     (:func:`spcwarp.core.atomic.check_not_interrupted` also refuses the final rename after one).
+
+    Examples
+    --------
+    >>> import sys
+    >>> from spcwarp.io.usd import load_usd
+    >>> load_usd()
+    >>> "pxr.UsdGeom" in sys.modules
+    True
     """
     from pxr import Gf, Sdf, Sdr, Tf, Usd, UsdGeom, UsdLux, UsdRender, UsdShade, Vt  # noqa: F401
 

@@ -55,6 +55,29 @@ def build_lmap_from_campaign(
     lmap, history, info (dict: ``scale_m``, ``smooth_resolution_m``, ``images`` total,
     ``skipped_sidecars`` count and ``skipped_sidecar_files``); the map's metadata records the
     skipped sidecars too.
+
+    References
+    ----------
+    Gaskell et al. (2008), Eq. 1-5 (extraction, photometry, slopes and heights of one L-map).
+
+    Examples
+    --------
+    A 13 x 13 map from four rendered images of a small terrain patch:
+
+    >>> import pathlib, tempfile
+    >>> from spcwarp.io.usd import write_scene
+    >>> from spcwarp.project.campaign import build_lmap_from_campaign
+    >>> from spcwarp.render.raycast import render_campaign
+    >>> from spcwarp.scene.generate import Campaign, make_scene
+    >>> folder = pathlib.Path(tempfile.mkdtemp())
+    >>> scene = make_scene("terrain", seed=0, size=40, resolution=1.0,
+    ...                    campaign=Campaign(n_images=4, image_size=(32, 32), gsd_m=1.0))
+    >>> scene_path = write_scene(scene, folder / "patch.usda")
+    >>> images = render_campaign(scene_path, folder / "images", device="cpu", progress=False)
+    >>> lmap, history, info = build_lmap_from_campaign(scene_path, images, [0.0, 0.0, 0.0], half_size=6,
+    ...                                                device="cpu")
+    >>> lmap.size, info["images"], round(info["scale_m"], 2), len(history.selected) >= 3
+    (13, 4, 1.0, True)
     """
     from spcwarp.core.errors import SpcwarpError
     from spcwarp.core.mesh import TriangleMesh

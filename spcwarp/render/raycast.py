@@ -147,6 +147,17 @@ class RenderSettings:
         Raise :class:`~spcwarp.core.errors.SpcwarpError` naming the frame when a camera sees no part of the body.
     truth_layers : tuple of str; default :data:`DISK_TRUTH_LAYERS`
         Truth layers :func:`render_campaign` writes to disk (names of the ``RenderedImage.truth`` keys).
+
+    Examples
+    --------
+    >>> from spcwarp.render.raycast import RenderSettings
+    >>> s = RenderSettings(samples=2, noise=False, truth_layers=("range", "face"))
+    >>> s.to_dict()["truth_layers"], s.shading
+    (['range', 'face'], 'flat')
+    >>> RenderSettings(samples=32)
+    Traceback (most recent call last):
+    ...
+    spcwarp.core.errors.SpcwarpError: --samples: must be an integer in [1, 16], got 32
     """
 
     samples: int = bounded(
@@ -261,6 +272,24 @@ def render_radiance(
     dict of wp.array2d on the BVH's device: ``radiance``, ``coverage`` (float32), ``visible``,
     ``shadow_code`` (uint8), ``face`` (int32), ``range``, ``incidence``, ``emission``, ``phase``,
     ``albedo`` (float32), ``normal``, ``point`` (vec3, metres relative to the BVH's ``origin``).
+
+    References
+    ----------
+    Gaskell et al. (2008), Eq. 1 (the camera rays) and Eq. 4 (the reflectance of the ``"gaskell"``
+    model).
+
+    Examples
+    --------
+    >>> from spcwarp.scene.generate import Campaign, make_scene
+    >>> from spcwarp.render.raycast import render_radiance
+    >>> scene = make_scene("terrain", seed=0, size=20, resolution=1.0,
+    ...                    campaign=Campaign(n_images=3, image_size=(32, 32), gsd_m=1.0))
+    >>> view = scene.views[0]
+    >>> out = render_radiance(scene.body.bvh("cpu", origin="center"), view.camera, view.sun_direction)
+    >>> out["radiance"].shape, out["radiance"].device
+    ((32, 32), 'cpu')
+    >>> float(out["radiance"].numpy().max()) <= 1.0  # albedo x R, no sensor
+    True
     """
     init()
     model = _device_mesh(model)
@@ -350,6 +379,25 @@ def render_view(
         When the camera sees no part of the body (and ``settings.require_hit``), naming the frame.
     ValueError
         For an unknown photometric model name.
+
+    References
+    ----------
+    Gaskell et al. (2008), Eq. 2 (DN = Lambda a R + Phi, plus the sensor's noise) and Eq. 4.
+
+    Examples
+    --------
+    >>> from spcwarp.scene.generate import Campaign, make_scene
+    >>> from spcwarp.render.raycast import render_view
+    >>> scene = make_scene("terrain", seed=0, size=20, resolution=1.0,
+    ...                    campaign=Campaign(n_images=3, image_size=(32, 32), gsd_m=1.0))
+    >>> r = render_view(scene.body.bvh("cpu", origin="center"), scene.views[0], index=0)
+    >>> r.image.dtype, r.dn.dtype, r.image.shape, r.meta.name
+    (dtype('float32'), dtype('uint16'), (32, 32), 'Camera_0000')
+    >>> sorted(r.truth)
+    ['albedo', 'coverage', 'emission', 'face', 'incidence', 'normal', 'phase', 'point', 'radiance',
+     'range', 'shadow', 'shadow_code', 'visible']
+    >>> bool(r.truth["visible"].any()), r.truth["point"].dtype, r.meta.extra["frame"]
+    (True, dtype('float64'), 0)
     """
     settings = settings or RenderSettings()
     model = _device_mesh(model)
@@ -424,6 +472,16 @@ def parse_frames(spec: str | Iterable[int] | None, n_views: int) -> list[int]:
     Raises ``ValueError`` naming a bad item or an index outside ``0 .. n_views - 1``. Duplicates are removed,
     order is ascending. A range's ends are checked against ``n_views`` before it is expanded, so
     ``"0-999999999"`` is an error at once, not a billion-item list.
+
+    Examples
+    --------
+    >>> from spcwarp.render.raycast import parse_frames
+    >>> parse_frames("4,0,2-3", 6), parse_frames(None, 3), parse_frames([2, 2, 1], 3)
+    ([0, 2, 3, 4], [0, 1, 2], [1, 2])
+    >>> parse_frames("0-999999999", 6)
+    Traceback (most recent call last):
+    ...
+    spcwarp.core.errors.SpcwarpError: frame(s) [999999999] out of range: the scene has 6 views (0..5)
     """
     if spec is None:
         return list(range(n_views))
@@ -470,7 +528,19 @@ def iter_render_scene(
     progress: bool = False,
     model: TriangleMesh | MeshBVH | None = None,
 ) -> Iterator[RenderedImage]:
-    """Yield the rendered images of a scene's views one by one (see :func:`render_scene`)."""
+    """Yield the rendered images of a scene's views one by one (see :func:`render_scene`).
+
+    Examples
+    --------
+    >>> from spcwarp.scene.generate import Campaign, make_scene
+    >>> from spcwarp.render.raycast import iter_render_scene
+    >>> scene = make_scene("terrain", seed=0, size=20, resolution=1.0,
+    ...                    campaign=Campaign(n_images=3, image_size=(32, 32), gsd_m=1.0))
+    >>> for r in iter_render_scene(scene, frames="1-2", device="cpu"):
+    ...     print(r.meta.name, r.image.shape)
+    Camera_0001 (32, 32)
+    Camera_0002 (32, 32)
+    """
     views = _scene_views(scene)
     idx = parse_frames(frames, len(views))
     settings = settings or RenderSettings()
@@ -512,6 +582,24 @@ def render_scene(
     Returns
     -------
     list of RenderedImage, in frame order; ``meta.extra["frame"]`` is each image's view index.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.scene.generate import Campaign, make_scene
+    >>> from spcwarp.render.raycast import RenderSettings, render_scene
+    >>> scene = make_scene("terrain", seed=0, size=20, resolution=1.0,
+    ...                    campaign=Campaign(n_images=3, image_size=(32, 32), gsd_m=1.0))
+    >>> images = render_scene(scene, device="cpu", progress=False)
+    >>> [r.meta.name for r in images], images[0].image.shape
+    (['Camera_0000', 'Camera_0001', 'Camera_0002'], (32, 32))
+    >>> again = render_scene(scene, frames=[0], device="cpu", progress=False)  # the same seeded noise
+    >>> bool(np.array_equal(again[0].dn, images[0].dn))
+    True
+    >>> clean = render_scene(scene, frames="0", settings=RenderSettings(samples=2, noise=False),
+    ...                      device="cpu", progress=False)
+    >>> clean[0].meta.extra["render"]["samples"]
+    2
     """
     return list(
         iter_render_scene(
@@ -767,6 +855,27 @@ def render_campaign(
         For an output path it refuses (see above) or one that another process is rendering.
     SpcwarpError
         For bad input (scene, frames, format).
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> from spcwarp.scene.generate import Campaign, make_scene
+    >>> from spcwarp.io.images import read_campaign
+    >>> from spcwarp.io.usd import write_scene
+    >>> from spcwarp.render.raycast import render_campaign
+    >>> scene = make_scene("terrain", seed=0, size=20, resolution=1.0,
+    ...                    campaign=Campaign(n_images=3, image_size=(32, 32), gsd_m=1.0))
+    >>> folder = pathlib.Path(tempfile.mkdtemp())
+    >>> scene_path = write_scene(scene, folder / "patch.usda")
+    >>> out = render_campaign(scene_path, folder / "images", device="cpu", progress=False)
+    >>> sorted(p.name for p in out.glob("Camera_0000*"))
+    ['Camera_0000.json', 'Camera_0000.png', 'Camera_0000.truth.albedo.exr',
+     'Camera_0000.truth.emission.exr', 'Camera_0000.truth.incidence.exr',
+     'Camera_0000.truth.normal.exr', 'Camera_0000.truth.phase.exr', 'Camera_0000.truth.point.tif',
+     'Camera_0000.truth.radiance.exr', 'Camera_0000.truth.range.exr', 'Camera_0000.truth.shadow.tif',
+     'Camera_0000.truth.visible.tif']
+    >>> (out / "manifest.json").is_file(), len(read_campaign(out))
+    (True, 3)
     """
     settings = settings or RenderSettings()
     fmt = str(format).lower().lstrip(".")

@@ -38,6 +38,14 @@ def image_seed(seed: int, index: int) -> int:
     Returns
     -------
     int in [0, 2**31)
+
+    Examples
+    --------
+    >>> from spcwarp.render.sensor import image_seed
+    >>> image_seed(0, 0), image_seed(0, 1)
+    (821328062, 1817441348)
+    >>> image_seed(0, 1) == image_seed(0, 1)
+    True
     """
     if int(index) < 0:
         raise SpcwarpError(f"image index must be >= 0, got {index}")
@@ -60,6 +68,23 @@ def apply_sensor_device(
     Returns
     -------
     wp.array2d of float32, (H, W): DN values (integers when ``sensor.bit_depth > 0``)
+
+    References
+    ----------
+    Gaskell et al. (2008), Eq. 2 (the expected DN, Lambda a R + Phi).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import warp as wp
+    >>> from spcwarp.core.runtime import init
+    >>> from spcwarp.io.images import SensorModel
+    >>> from spcwarp.render.sensor import apply_sensor_device
+    >>> init()
+    >>> radiance = wp.array(np.full((2, 2), 0.5, np.float32), dtype=wp.float32, device="cpu")
+    >>> dn = apply_sensor_device(radiance, SensorModel(gain=1000.0, background=10.0), noise=False)
+    >>> dn.device, dn.numpy().tolist()
+    ('cpu', [[510.0, 510.0], [510.0, 510.0]])
     """
     init()
     if radiance.ndim != 2 or radiance.dtype != wp.float32:
@@ -112,6 +137,23 @@ def apply_sensor(
     Returns
     -------
     (H, W) ``sensor.dtype`` (uint16 DN for integer sensors, float32 DN for ``bit_depth = 0``)
+
+    References
+    ----------
+    Gaskell et al. (2008), Eq. 2, plus shot noise, read noise, quantisation and clipping.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.io.images import SensorModel
+    >>> from spcwarp.render.sensor import apply_sensor
+    >>> sensor = SensorModel(gain=1000.0, background=10.0, read_noise=0.0, electrons_per_dn=0.0)
+    >>> apply_sensor(np.array([[0.0, 0.5], [1.0, 9.0]]), sensor, device="cpu")  # 9 saturates
+    array([[  10,  510],
+           [1010, 4095]], dtype=uint16)
+    >>> noisy = apply_sensor(np.full((8, 8), 0.5), SensorModel(seed=1), device="cpu")
+    >>> bool(np.array_equal(noisy, apply_sensor(np.full((8, 8), 0.5), SensorModel(seed=1), device="cpu")))
+    True
     """
     init()
     if isinstance(radiance, wp.array):

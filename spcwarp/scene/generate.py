@@ -67,7 +67,18 @@ vertex spacing in metres for terrain (the grid is further limited to 3 .. 4097 v
 
 
 def check_seed(seed, option: str = "--seed") -> int:
-    """``seed`` as an int, or :class:`~spcwarp.core.errors.SpcwarpError` naming ``option`` (see :data:`SEED_RANGE`)."""
+    """``seed`` as an int, or :class:`~spcwarp.core.errors.SpcwarpError` naming ``option`` (see :data:`SEED_RANGE`).
+
+    Examples
+    --------
+    >>> from spcwarp.scene.generate import check_seed
+    >>> check_seed(7.0)
+    7
+    >>> check_seed(-1)
+    Traceback (most recent call last):
+    ...
+    spcwarp.core.errors.SpcwarpError: --seed: must be an integer in [0, ...], got -1
+    """
     check_value(seed, SEED_RANGE, option)
     return int(seed)
 
@@ -103,6 +114,14 @@ def icosphere(subdivisions: int) -> tuple[np.ndarray, np.ndarray]:
     """Unit icosphere: ``(vertices (n, 3) float64, triangles (m, 3) int64)``, outward, closed.
 
     n = 10 * 4**subdivisions + 2 vertices, m = 20 * 4**subdivisions triangles.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.scene.generate import icosphere
+    >>> v, t = icosphere(1)
+    >>> v.shape, t.shape, bool(np.allclose(np.linalg.norm(v, axis=1), 1.0))
+    ((42, 3), (80, 3), True)
     """
     import trimesh
 
@@ -114,7 +133,16 @@ def icosphere(subdivisions: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def power_law_sizes(rng: np.random.Generator, n: int, lo: float, hi: float, slope: float) -> np.ndarray:
-    """``n`` sizes in [lo, hi] with cumulative distribution N(>D) proportional to D**-slope."""
+    """``n`` sizes in [lo, hi] with cumulative distribution N(>D) proportional to D**-slope.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.scene.generate import power_law_sizes
+    >>> d = power_law_sizes(np.random.default_rng(0), 1000, 1.0, 10.0, 2.0)
+    >>> bool(d.min() >= 1.0 and d.max() <= 10.0), bool(np.median(d) < 1.5)  # mostly small ones
+    (True, True)
+    """
     if not 0 < lo < hi:
         raise SpcwarpError(f"size range must satisfy 0 < lo < hi, got ({lo}, {hi})")
     u = rng.random(int(n))
@@ -127,6 +155,12 @@ def crater_profile(x: np.ndarray, depth: float | np.ndarray, rim: float | np.nda
 
     Parabolic bowl inside (``rim - depth (1 - x^2)``, floor at ``rim - depth``), ejecta blanket outside
     falling as ``x^-3`` and tapered to exactly 0 at x = 3. Continuous at the rim (x = 1, height ``rim``).
+
+    Examples
+    --------
+    >>> from spcwarp.scene.generate import crater_profile
+    >>> crater_profile([0.0, 1.0, 3.0], depth=2.0, rim=0.4).tolist()  # floor, rim, end of the ejecta
+    [-1.6, 0.4, 0.0]
     """
     x = np.asarray(x, dtype=np.float64)
     inside = rim - depth * (1.0 - x**2)
@@ -151,6 +185,14 @@ def sphere_noise(
     directions : (n, 3) float, unit vectors
     base_frequency : waves per unit-sphere radius of the first octave (doubles per octave)
     hurst : amplitude falls as 2**(-hurst * octave)
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.scene.generate import icosphere, sphere_noise
+    >>> noise = sphere_noise(icosphere(2)[0], np.random.default_rng(0))
+    >>> noise.shape, abs(round(float(noise.mean()), 12)), round(float(noise.std()), 12)
+    ((162,), 0.0, 1.0)
     """
     d = np.asarray(directions, dtype=np.float64)
     total = np.zeros(len(d))
@@ -171,6 +213,14 @@ def grid_noise(
     """Periodic fractal noise on an n x n grid by FFT: power spectrum ~ k**-beta between wavelengths.
 
     Returns a (n, n) float64 field with zero mean and unit standard deviation.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.scene.generate import grid_noise
+    >>> f = grid_noise(16, 1.0, np.random.default_rng(0), beta=3.6, wavelength_range=(2.0, 16.0))
+    >>> f.shape, abs(round(float(f.mean()), 12)), round(float(f.std()), 12)
+    ((16, 16), 0.0, 1.0)
     """
     kx = np.fft.fftfreq(n, d=spacing)
     k = np.sqrt(kx[:, None] ** 2 + kx[None, :] ** 2)
@@ -274,6 +324,14 @@ def rubble_pile(
     Returns
     -------
     TriangleMesh, origin at the volume centroid, long axis along x.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.scene.generate import rubble_pile
+    >>> body = rubble_pile(seed=0, subdivisions=2, n_boulders=10)
+    >>> body, round(float(np.ptp(body.vertices[:, 0])), 1), round(float(body.albedo.mean()), 6)
+    (TriangleMesh(320 triangles, 162 vertices), 535.0, 1.0)
     """
     check_body_options("rubble-pile", length, subdivisions)
     dirs, faces = icosphere(subdivisions)
@@ -328,6 +386,17 @@ def elongated(
     crater_diameter : (min, max) metres; default (3 mesh edges, 0.25 length)
     roughness : float, rms relative radial roughness
     albedo_variation : float, maximum relative albedo deviation (mean 1)
+
+    Returns
+    -------
+    TriangleMesh, origin at the volume centroid, long axis along x.
+
+    Examples
+    --------
+    >>> from spcwarp.scene.generate import elongated
+    >>> body = elongated(seed=0, subdivisions=2, n_craters=10)
+    >>> body.n_vertices, body.volume() > 0
+    (162, True)
     """
     check_body_options("elongated", length, subdivisions)
     dirs, faces = icosphere(subdivisions)
@@ -393,6 +462,15 @@ def terrain(
     -------
     TriangleMesh: vertices row-major over (y, x) (vertex ``iy * n + ix``), triangles counter-clockwise
     seen from +z (outward normal up), mean height 0.
+
+    Examples
+    --------
+    >>> from spcwarp.scene.generate import terrain
+    >>> patch = terrain(seed=0, size=20.0, spacing=1.0)  # 21 x 21 vertices
+    >>> patch, float(patch.vertices[:, 0].min()), float(patch.vertices[:, 0].max())
+    (TriangleMesh(800 triangles, 441 vertices), -10.0, 10.0)
+    >>> abs(round(float(patch.vertices[:, 2].mean()), 6))
+    0.0
     """
     check_body_options("terrain", size, spacing)
     n = int(round(float(size) / float(spacing))) + 1
@@ -449,7 +527,14 @@ def terrain(
 
 
 def grid_triangles(n: int) -> np.ndarray:
-    """Triangles of an n x n vertex grid (vertex ``iy * n + ix``), counter-clockwise seen from +z."""
+    """Triangles of an n x n vertex grid (vertex ``iy * n + ix``), counter-clockwise seen from +z.
+
+    Examples
+    --------
+    >>> from spcwarp.scene.generate import grid_triangles
+    >>> grid_triangles(3).shape, grid_triangles(3)[0].tolist()
+    ((8, 3), [0, 1, 4])
+    """
     iy, ix = np.meshgrid(np.arange(n - 1), np.arange(n - 1), indexing="ij")
     v00 = (iy * n + ix).reshape(-1)
     v10 = v00 + 1
@@ -524,6 +609,19 @@ class Campaign:
     sensor : SensorModel; default ``SensorModel()``
     exposure_s : float, seconds, in (0, 1e6]; default 0.1 (informational)
     sun_distance_au : float in (0, 1e6] or None; default 1.0
+
+    Examples
+    --------
+    >>> from spcwarp.scene.generate import Campaign
+    >>> c = Campaign(n_images=3, image_size=(32, 32), gsd_m=1.0)
+    >>> c.n_images, c.image_size, c.incidence_deg, c.sun_azimuths_deg
+    (3, (32, 32), (30.0, 70.0), (45.0, 135.0, 225.0, 315.0))
+    >>> c.to_dict()["sensor"]["bit_depth"]
+    12
+    >>> Campaign(incidence_deg=(70, 30))
+    Traceback (most recent call last):
+    ...
+    spcwarp.core.errors.SpcwarpError: --incidence: must satisfy 0 <= min <= max < 90 degrees, got (70, 30)
     """
 
     n_images: int = bounded(12, lo=1, hi=100_000, integer=True, doc="number of images", option="--images")
@@ -691,6 +789,21 @@ def design_views(
     Returns
     -------
     (views sorted by time, spin or None for terrain)
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.scene.generate import Campaign, design_views, terrain
+    >>> patch = terrain(seed=0, size=20.0, spacing=1.0)
+    >>> c = Campaign(n_images=3, image_size=(32, 32), gsd_m=1.0)
+    >>> views, spin = design_views(patch, c, kind="terrain", seed=0)
+    >>> [v.name for v in views], spin is None
+    (['Camera_0000', 'Camera_0001', 'Camera_0002'], True)
+    >>> [round(v.camera.gsd(float(np.linalg.norm(v.camera.position))), 2) for v in views]  # m/pixel
+    [1.0, 1.0, 1.0]
+    >>> incidence = [np.degrees(np.arccos(v.sun_direction[2])) for v in views]  # the patch faces +z
+    >>> all(30.0 <= i <= 70.0 for i in incidence)
+    True
     """
     c = campaign
     n = int(c.n_images)
@@ -842,6 +955,18 @@ def make_body(
     size : metres: body length (closed bodies) or patch side (terrain); None = the generator default
     resolution : icosphere subdivisions (int, closed bodies) or vertex spacing in metres (terrain)
     kwargs : passed to the generator (:func:`rubble_pile`, :func:`elongated`, :func:`terrain`)
+
+    Examples
+    --------
+    >>> from spcwarp.scene.generate import make_body
+    >>> make_body("terrain", seed=0, size=20, resolution=1.0)
+    TriangleMesh(800 triangles, 441 vertices)
+    >>> make_body("elongated", seed=0, size=1000.0, resolution=2, n_craters=10).n_vertices
+    162
+    >>> make_body("comet")
+    Traceback (most recent call last):
+    ...
+    spcwarp.core.errors.SpcwarpError: unknown scene kind 'comet'; use one of rubble-pile, elongated, terrain
     """
     kind = kind.strip().lower().replace("_", "-")
     if kind in KINDS:
@@ -887,6 +1012,18 @@ def make_scene(
     Returns
     -------
     Scene (write it with :func:`spcwarp.io.usd.write_scene`)
+
+    Examples
+    --------
+    >>> from spcwarp.scene.generate import Campaign, make_scene
+    >>> scene = make_scene("terrain", seed=0, size=20, resolution=1.0,
+    ...                    campaign=Campaign(n_images=3, image_size=(32, 32), gsd_m=1.0))
+    >>> scene.body, len(scene.views), scene.spin is None, scene.metadata["kind"]
+    (TriangleMesh(800 triangles, 441 vertices), 3, True, 'terrain')
+    >>> body = make_scene("rubble-pile", seed=1, resolution=2,
+    ...                   campaign=Campaign(n_images=2, image_size=(16, 16)))
+    >>> body.body.n_vertices, len(body.views), body.spin is not None  # a closed body spins
+    (162, 2, True)
     """
     kind = kind.strip().lower().replace("_", "-")
     seed = check_seed(seed)

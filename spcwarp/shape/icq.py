@@ -64,6 +64,15 @@ def grid_neighbours(q: int) -> np.ndarray:
         Ids of v(i + 1, j), v(i - 1, j), v(i, j + 1), v(i, j - 1) of the label's own face; a step
         over a face edge lands on the adjacent face's grid point one step from that edge. At the
         8 cube corners two of the four steps lead to the same vertex (a corner has three neighbours).
+
+    Examples
+    --------
+    >>> from spcwarp.shape.icq import grid_neighbours
+    >>> nb = grid_neighbours(4)
+    >>> nb.shape, nb[0, 2, 2].tolist()  # v(3, 2), v(1, 2), v(2, 3), v(2, 1) of face 1
+    ((6, 5, 5, 4), [13, 11, 17, 7])
+    >>> len(set(nb[0, 0, 0].tolist()))  # a cube corner has three neighbours
+    3
     """
     cp = cube_points_int(q)
     index, _ = _distinct_index(q)
@@ -98,6 +107,16 @@ def vertex_normals(model: ShapeModel) -> np.ndarray:
     Returns
     -------
     (6, q + 1, q + 1, 3) float64, unit vectors
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.core.shapemodel import ShapeModel
+    >>> from spcwarp.shape.icq import vertex_normals
+    >>> m = ShapeModel.ellipsoid(4, 1.0, 0.8, 0.6, unit="km")
+    >>> n = vertex_normals(m)
+    >>> n.shape, (np.round(n[0, 2, 2], 6) + 0.0).tolist()  # the centre of face 1 is the +z pole
+    ((6, 5, 5, 3), [0.0, 0.0, 1.0])
     """
     verts, _ = model.distinct_vertices()
     nb = grid_neighbours(model.q)
@@ -124,6 +143,18 @@ def densify(model: ShapeModel) -> ShapeModel:
 
     Edge midpoints depend only on the two edge vectors, so seams stay consistent; albedo (if any) is
     interpolated the same way.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.core.shapemodel import ShapeModel
+    >>> from spcwarp.shape.icq import densify
+    >>> m = ShapeModel.ellipsoid(4, 1.0, 0.8, 0.6, unit="km")
+    >>> fine = densify(m)
+    >>> fine.q, fine.n_vertices, bool(np.array_equal(fine.vectors[:, ::2, ::2], m.vectors))
+    (8, 386, True)
+    >>> fine.seam_report().ok
+    True
     """
     alb = None if model.albedo is None else _densify_grid(model.albedo)
     return ShapeModel(_densify_grid(model.vectors), model.unit, alb)
@@ -136,7 +167,19 @@ def densify(model: ShapeModel) -> ShapeModel:
 
 def check_closed(mesh, *, name: str = "mesh") -> None:
     """Raise ``SpcwarpError`` unless the triangle mesh is closed (watertight after merging duplicate vertices)
-    and faces outward (positive signed volume)."""
+    and faces outward (positive signed volume).
+
+    Examples
+    --------
+    >>> import trimesh
+    >>> from spcwarp.shape.icq import check_closed
+    >>> sphere = trimesh.creation.icosphere(subdivisions=2, radius=1.0)  # a closed mesh, in km
+    >>> check_closed(sphere)  # closed and outward: no error
+    >>> check_closed(trimesh.Trimesh(sphere.vertices, sphere.faces[1:]), name="holed.obj")
+    Traceback (most recent call last):
+    ...
+    spcwarp.core.errors.SpcwarpError: holed.obj: the triangle mesh is not closed (it has boundary or non-manifold edges)
+    """
     import trimesh
 
     merged = trimesh.Trimesh(np.asarray(mesh.vertices), np.asarray(mesh.faces), process=True)
@@ -184,6 +227,16 @@ class ImportSettings:
     Attributes
     ----------
     q : int, ICQ resolution, 1 .. :data:`MAX_Q`
+
+    Examples
+    --------
+    >>> from spcwarp.shape.icq import ImportSettings
+    >>> ImportSettings().q
+    64
+    >>> ImportSettings(q=0)
+    Traceback (most recent call last):
+    ...
+    spcwarp.core.errors.SpcwarpError: q: must be an integer in [1, 1024], got 0
     """
 
     q: int = bounded(
@@ -276,6 +329,19 @@ def import_mesh(
     Notes
     -----
     Float32 on the device: mesh points relative to the centre, radii with ~1e-7 relative error.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import trimesh
+    >>> from spcwarp.shape.icq import import_mesh
+    >>> sphere = trimesh.creation.icosphere(subdivisions=2, radius=1.0)  # a closed mesh, in km
+    >>> model, report = import_mesh(sphere, 4, unit="km", device="cpu", return_report=True)
+    >>> model.q, model.unit, report.n_rays, report.n_multiple  # a star-shaped body: one crossing per ray
+    (4, 'km', 98, 0)
+    >>> r = np.linalg.norm(model.vectors, axis=-1)
+    >>> bool(0.98 < r.min() and r.max() <= 1.0 + 1e-6)  # between the facets and the vertices
+    True
     """
     import warp as wp
 
@@ -386,6 +452,19 @@ def recover_icq(mesh, *, unit: str) -> ShapeModel | None:
     Returns
     -------
     ShapeModel or None
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.core.shapemodel import ShapeModel
+    >>> from spcwarp.shape.icq import recover_icq
+    >>> m = ShapeModel.ellipsoid(4, 1.0, 0.8, 0.6, unit="km")
+    >>> back = recover_icq(m.to_trimesh(), unit="km")  # an ICQ model written as triangles
+    >>> back.q, bool(np.array_equal(back.vectors, m.vectors))
+    (4, True)
+    >>> import trimesh
+    >>> recover_icq(trimesh.creation.icosphere(subdivisions=2), unit="km") is None  # not an ICQ grid
+    True
     """
     unit_scale(unit)
     verts = np.asarray(mesh.vertices, dtype=np.float64)

@@ -51,6 +51,16 @@ class Properties:
         each column's largest component positive (the third follows from handedness)
     cell_area : float or None, sum of |dA| (Eq. 13) over ICQ cells, unit^2; None for triangle meshes
     cell_volume : float or None, sum of Vbar . dA / 3 over ICQ cells (Eq. 14 cones), unit^3
+
+    Examples
+    --------
+    >>> from spcwarp.core.shapemodel import ShapeModel
+    >>> from spcwarp.shape.properties import properties
+    >>> p = properties(ShapeModel.ellipsoid(4, 1.0, 0.8, 0.6, unit="km"), device="cpu")
+    >>> p.unit, round(p.volume, 6), round(p.in_unit("m").volume / 1e9, 6)
+    ('km', 1.828455, 1.828455)
+    >>> sorted(p.to_dict())[:4]
+    ['area', 'cell_area', 'cell_volume', 'center_of_mass']
     """
 
     unit: str
@@ -102,6 +112,16 @@ def properties_from_sums(sums: np.ndarray, *, unit: str) -> Properties:
         volume, first moment (3), second moment about the origin xx yy zz xy xz yz (6), area
         [, cell area, cell cone volume]
     unit : str
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.shape.properties import properties_from_sums
+    >>> s = np.zeros(11)
+    >>> s[0], s[4:7], s[10] = 8.0, 8.0 / 3.0, 24.0  # the cube [-1, 1]^3: volume, second moments, area
+    >>> p = properties_from_sums(s, unit="m")
+    >>> p.volume, p.area, np.round(p.principal_moments_per_mass, 12).tolist()  # (b^2 + c^2) / 3 = 2/3
+    (8.0, 24.0, [0.666666666667, 0.666666666667, 0.666666666667])
     """
     s = np.asarray(sums, dtype=np.float64)
     vol = float(s[0])
@@ -132,6 +152,16 @@ def triangle_sums(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     ----------
     vertices : (n, 3) float
     triangles : (m, 3) int, outward (right-hand) order
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.shape.properties import triangle_sums
+    >>> v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float)
+    >>> t = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    >>> s = triangle_sums(v, t)
+    >>> s.shape, round(float(s[0]), 12), np.round(s[1:4] / s[0], 12).tolist()  # volume 1/6, centroid
+    ((11,), 0.166666666667, [0.25, 0.25, 0.25])
     """
     v = np.asarray(vertices, dtype=np.float64)
     t = np.asarray(triangles, dtype=np.int64)
@@ -161,6 +191,15 @@ def mesh_properties(vertices: np.ndarray, triangles: np.ndarray, *, unit: str = 
     vertices : (n, 3) float, in ``unit``
     triangles : (m, 3) int
     unit : str, the unit of ``vertices`` (results are in the same unit)
+
+    Examples
+    --------
+    >>> from spcwarp.core.shapemodel import ShapeModel
+    >>> from spcwarp.shape.properties import mesh_properties
+    >>> mesh = ShapeModel.ellipsoid(4, 1.0, 0.8, 0.6, unit="km").to_mesh(unit="km")
+    >>> p = mesh_properties(mesh.vertices, mesh.triangles, unit="km")
+    >>> round(p.volume, 6), p.cell_area is None  # no ICQ cells for a triangle mesh
+    (1.828455, True)
     """
     unit_scale(unit)
     return properties_from_sums(triangle_sums(vertices, triangles), unit=unit)
@@ -183,6 +222,21 @@ def property_sums(vertices, quads, *, rows: int | None = None) -> np.ndarray:
     vertices : wp.array of vec3d, distinct vertices
     quads : wp.array of vec4i, cells (right-hand order)
     rows : int, threads / partial-sum rows (default min(cells, 16384))
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import warp as wp
+    >>> from spcwarp.core.runtime import init
+    >>> from spcwarp.core.shapemodel import ShapeModel
+    >>> from spcwarp.shape.properties import property_sums
+    >>> init()
+    >>> m = ShapeModel.from_cube(2, 1.0)
+    >>> vertices = wp.array(m.distinct_vertices()[0], dtype=wp.vec3d, device="cpu")
+    >>> quads = wp.array(m.quads().astype(np.int32), dtype=wp.vec4i, device="cpu")
+    >>> s = property_sums(vertices, quads, rows=4)
+    >>> s.shape, round(float(s[0]), 12), round(float(s[10]), 12)  # volume and area of [-1, 1]^3
+    ((13,), 8.0, 24.0)
     """
     import warp as wp
 
@@ -210,6 +264,21 @@ def properties(model: ShapeModel, *, device: str | None = None) -> Properties:
     Notes
     -----
     float64 throughout (inputs, per-cell terms, per-thread and final sums).
+
+    References
+    ----------
+    Gaskell et al. (2008), Eq. 13-14 (``cell_area`` and ``cell_volume``).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.core.shapemodel import ShapeModel
+    >>> from spcwarp.shape.properties import properties
+    >>> p = properties(ShapeModel.ellipsoid(4, 1.0, 0.8, 0.6, unit="km"), device="cpu")
+    >>> round(p.volume, 6), round(p.area, 6), round(p.cell_volume, 6)  # km^3, km^2 (true: 2.010619)
+    (1.828455, 7.583434, 1.828455)
+    >>> np.round(p.principal_moments_per_mass, 6).tolist()  # km^2, ascending
+    [0.19235, 0.248489, 0.297833]
     """
     from spcwarp.core.runtime import init, resolve_device
 
@@ -226,6 +295,21 @@ def cell_geometry(
 
     Same result as :func:`cell_geometry_reference`: ``(area_vectors (6q^2, 3), solid_angles (6q^2,),
     centers (6q^2, 3))`` float64 numpy arrays, cells in ``model.quads()`` order.
+
+    References
+    ----------
+    Gaskell et al. (2008), Eq. 13 (dA) and Eq. 14 (dOmega).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.core.shapemodel import ShapeModel
+    >>> from spcwarp.shape.properties import cell_geometry
+    >>> dA, dOmega, centers = cell_geometry(ShapeModel.from_cube(2, 1.0), device="cpu")
+    >>> dA.shape, dA[0].tolist(), bool(np.allclose(dA.sum(axis=0), 0.0))  # outward; a closed surface
+    ((24, 3), [0.0, 0.0, 1.0], True)
+    >>> bool((dOmega > 0).all())  # every cell seen from the centre from outside
+    True
     """
     import warp as wp
 

@@ -18,6 +18,17 @@ def import_mesh_reference(
     """Float64 numpy reference of :func:`import_mesh`: every ray against every triangle (Moller-Trumbore).
 
     Same arguments and result; cost O(rays x triangles), so meant for small q and small meshes.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import trimesh
+    >>> from spcwarp.shape.icq import import_mesh
+    >>> from spcwarp.shape.reference import import_mesh_reference
+    >>> sphere = trimesh.creation.icosphere(subdivisions=2, radius=1.0)
+    >>> ref = import_mesh_reference(sphere, 4, unit="km")
+    >>> bool(np.allclose(ref.vectors, import_mesh(sphere, 4, unit="km", device="cpu").vectors, atol=1e-6))
+    True
     """
     unit_scale(unit)
     q, rel, faces, center, dirs, index = _import_setup(mesh, q, center)
@@ -57,6 +68,18 @@ def cell_geometry_reference(model: ShapeModel) -> tuple[np.ndarray, np.ndarray, 
     area_vectors : (6 q^2, 3) float64, unit^2, outward, cells in ``quads()`` order
     solid_angles : (6 q^2,) float64, steradians (negative where the radius crosses the surface again)
     centers : (6 q^2, 3) float64, Vbar, unit
+
+    References
+    ----------
+    Gaskell et al. (2008), Eq. 13-14.
+
+    Examples
+    --------
+    >>> from spcwarp.core.shapemodel import ShapeModel
+    >>> from spcwarp.shape.reference import cell_geometry_reference
+    >>> dA, dOmega, centers = cell_geometry_reference(ShapeModel.from_cube(2, 1.0))
+    >>> dA[0].tolist(), round(float(dOmega[0]), 12), centers[0].tolist()  # a quarter of face 1 (z = +1)
+    ([0.0, 0.0, 1.0], 0.544331053952, [-0.5, 0.5, 1.0])
     """
     verts, _ = model.distinct_vertices()
     p = verts[model.quads()]
@@ -68,7 +91,20 @@ def cell_geometry_reference(model: ShapeModel) -> tuple[np.ndarray, np.ndarray, 
 
 
 def properties_reference(model: ShapeModel) -> Properties:
-    """Float64 numpy reference of :func:`properties` (same formula, no Warp)."""
+    """Float64 numpy reference of :func:`properties` (same formula, no Warp).
+
+    References
+    ----------
+    Gaskell et al. (2008), Eq. 13-14 (``cell_area`` and ``cell_volume``).
+
+    Examples
+    --------
+    >>> from spcwarp.core.shapemodel import ShapeModel
+    >>> from spcwarp.shape.reference import properties_reference
+    >>> p = properties_reference(ShapeModel.from_cube(2, 1.0, unit="km"))
+    >>> [round(x, 12) for x in (p.volume, p.area, p.cell_area, p.cell_volume)]  # km^3, km^2
+    [8.0, 24.0, 24.0, 8.0]
+    """
     verts, _ = model.distinct_vertices()
     sums = triangle_sums(verts, model.triangles())
     da, _, vbar = cell_geometry_reference(model)

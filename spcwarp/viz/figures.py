@@ -66,6 +66,18 @@ def lmap_figure(
     height_error : (N, N) float, optional, metres (solved minus truth after mean/plane removal)
     truth_heights : (N, N) float, optional, metres
     title : str
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> import numpy as np
+    >>> from spcwarp.viz.figures import lmap_figure
+    >>> x = np.linspace(-4.0, 4.0, 9)
+    >>> heights = -np.exp(-(x[None, :] ** 2 + x[:, None] ** 2) / 4.0)  # a small crater, 9 x 9 pixels
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "lmap.png"
+    >>> lmap_figure(path, heights, np.ones((9, 9)), scale=0.5, height_error=0.01 * heights, title="L0001")
+    >>> path.read_bytes()[:4]
+    b'\\x89PNG'
     """
     plt = _pyplot()
     heights = np.asarray(heights, dtype=np.float64)
@@ -122,6 +134,17 @@ def comparison_figure(
     valid : (K, N, N) bool, optional; invalid samples (out of frame, hidden, shadowed) drawn black
     labels : K strings, optional (image names)
     max_images : int, at most this many images (evenly chosen) are drawn
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> import numpy as np
+    >>> from spcwarp.viz.figures import comparison_figure
+    >>> extracted = np.random.default_rng(0).random((3, 9, 9))
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "images.png"
+    >>> comparison_figure(path, extracted, 0.9 * extracted, valid=extracted > 0.1, labels=["a", "b", "c"])
+    >>> path.is_file()
+    True
     """
     plt = _pyplot()
     extracted = np.asarray(extracted, np.float64)
@@ -159,6 +182,16 @@ def history_figure(path: str | os.PathLike, histories: Sequence[dict], *, labels
     path : PNG file to write
     histories : list of ``History.to_dict()`` results
     labels : one name per history
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> from spcwarp.viz.figures import history_figure
+    >>> rows = [{"iteration": k, "residual_rms": 2.0 / (k + 1), "height_change_rms_gsd": 0.5**k} for k in range(4)]
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "convergence.png"
+    >>> history_figure(path, [{"iterations": rows}], labels=["L0001"])
+    >>> path.is_file()
+    True
     """
     plt = _pyplot()
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(8, 3.2))

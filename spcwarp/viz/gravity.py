@@ -106,6 +106,20 @@ def anomaly_figure(path: str | os.PathLike, amap: Any, *, title: str = "Bouguer 
     amap : AnomalyMap (:func:`spcwarp.gravity.harmonics.bouguer_anomaly`): ``anomaly`` (nlat, nlon)
         m/s^2, ``radius`` metres, ``degree``
     title : str, keyword-only, title prefix
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> import numpy as np
+    >>> from spcwarp.gravity.harmonics import AnomalyMap, sphere_grid
+    >>> from spcwarp.viz.gravity import anomaly_figure
+    >>> lon, lat, _ = sphere_grid(3000.0, step_deg=30.0)
+    >>> g = 1e-5 * np.cos(np.radians(lat))[:, None] * np.ones(lon.size)  # up to 1 mGal
+    >>> amap = AnomalyMap(lon=lon, lat=lat, radius=3000.0, measured=g, model=0.0 * g, degree=2)
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "anomaly.png"
+    >>> anomaly_figure(path, amap)
+    >>> path.read_bytes()[:4]
+    b'\\x89PNG'
     """
     plt = _pyplot()
     a = amap.anomaly / MGAL
