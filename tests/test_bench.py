@@ -53,3 +53,9 @@ def test_bad_inputs_are_one_line_errors(tmp_path, capsys):
     assert "not a benchmark JSON file" in capsys.readouterr().err
     assert main(["bench", "nosuchstage", "--quick", "--device", "cpu"]) == 2
     assert "unknown benchmark 'nosuchstage'" in capsys.readouterr().err
+    assert main(["bench", "lmap", "--quick", "--device", "cpu", "--size", "nosuchsize=3"]) == 2
+    assert "unknown size 'nosuchsize'" in capsys.readouterr().err
+    assert main(["bench", "lmap", "--quick", "--device", "cpu", "--size", "iteration_maps"]) == 2
+    assert "KEY=VALUE" in capsys.readouterr().err
+    assert main(["bench", "shape", "--quick", "--device", "cpu", "--size", "q=3"]) == 2
+    assert "takes sizes" in capsys.readouterr().err

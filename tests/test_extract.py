@@ -26,7 +26,7 @@ from spcwarp.lmap.extract import (
     predict_brightness,
     select_images,
 )
-from spcwarp.lmap.grid import LMap, MapSurface, ShapeBVH, map_axes
+from spcwarp.lmap.grid import LMap, MapSurface, map_axes, shape_bvh
 from spcwarp.lmap.reference import extract_reference, predict_brightness_reference
 
 GAIN, BG = 1000.0, 10.0
@@ -234,7 +234,7 @@ def test_global_shape_shadows_outside_but_not_inside_the_footprint(device):
     img = np.full((64, 64), 300.0)
     high, low = sun_at(60.0), sun_at(20.0)
     pairs = [(img, meta_for(cam, high)), (img, meta_for(cam, low))]
-    shape = ShapeBVH(global_shape_with_wall(), origin=np.array([1.0, 2.0, 0.0]), device=device)
+    shape = shape_bvh(global_shape_with_wall(), origin=np.array([1.0, 2.0, 0.0]), device=device)
     ex = extract(m, pairs, shape=shape, device=device)
     sh = (ex.flags & FLAG_SHADOWED) != 0
     # high Sun: the wall's shadow ends at x = 30 - 20 / tan 60 = 18.5 (outside the map); the global
@@ -293,7 +293,7 @@ def test_many_maps_in_one_launch_equal_single_extractions(device):
         pairs.append((rng.uniform(100, 900, (64, 64)), meta_for(cam, sun)))
     stack = ImageStack(pairs, device=device)
     indices = [[0, 2], [1, 2, 0]]
-    shape = ShapeBVH(global_shape_with_wall(), device=device)
+    shape = shape_bvh(global_shape_with_wall(), device=device)
     many = extract_many(maps, stack, indices, shape=shape)
     for m, ix, got in zip(maps, indices, many, strict=True):
         one = extract(m, stack, ix, shape=shape)
@@ -331,6 +331,83 @@ def test_predict_brightness_kernel_matches_reference(device):
         rtol=2e-5,
         atol=1e-3,
     )
+
+
+def test_one_prediction_function_and_kernel_on_device_arrays(device):
+    """The prediction of the outer iteration (device arrays in the kernels' layout, written in place)
+    is the function and kernel of the figures and tests, and matches the float64 reference."""
+    import pathlib
+
+    import warp as wp
+
+    from spcwarp.lmap import slopes as S
+    from spcwarp.lmap.extract import predict_brightness as predict_from_extract
+
+    assert predict_from_extract is S.predict_brightness
+    kernels = pathlib.Path(__file__).resolve().parents[1] / "kernels" / "lmap"
+    assert sum(f.read_text().count("def predict_kernel(") for f in kernels.glob("*.py")) == 1
+    rng = np.random.default_rng(12)
+    q, n, k = 5, 11, 3
+    maps, exts = [], []
+    sun = sun_at(35.0, 80.0)
+    cams = [Camera.look_at([a, -15.0, 130.0], [0, 0, 0], up=[0, 1, 0], focal_length=0.05, pixel_pitch=1e-4,
+                           width=64, height=64) for a in (-30.0, 10.0, 45.0)]  # fmt: skip
+    pairs = [(np.full((64, 64), 100.0), meta_for(c, sun)) for c in cams]
+    for _ in range(2):
+        m = LMap(np.zeros(3), np.eye(3), 1.0, q, heights=rng.normal(0, 0.3, (n, n)),
+                 albedo=rng.uniform(0.7, 1.3, (n, n)))  # fmt: skip
+        maps.append(m)
+        exts.append(extract(m, pairs, device=device))
+    gain = rng.uniform(900, 1100, (2, k))
+    bg = rng.uniform(0, 10, (2, k))
+    p = n * n
+    out = wp.zeros((2, k, p), dtype=wp.float32, device=device)
+    got = S.predict_brightness(
+        wp.array(np.stack([e.sun for e in exts]), dtype=wp.vec3, device=device),
+        wp.array(np.stack([e.view.reshape(k, p, 3) for e in exts]), dtype=wp.vec3, device=device),
+        wp.array(np.stack([np.moveaxis(m.finite_difference_slopes(), 0, -1).reshape(p, 2) for m in maps])
+                 .astype(np.float32), dtype=wp.vec2, device=device),
+        wp.array(np.stack([m.albedo.ravel() for m in maps]).astype(np.float32), dtype=wp.float32, device=device),
+        wp.array(gain.astype(np.float32), dtype=wp.float32, device=device),
+        wp.array(bg.astype(np.float32), dtype=wp.float32, device=device),
+        model=wp.array(np.zeros((2, k), np.int32), dtype=wp.int32, device=device),
+        out=out,
+    )  # fmt: skip
+    assert got is out
+    for i, (m, ex) in enumerate(zip(maps, exts, strict=True)):
+        ref = predict_brightness_reference(m, ex, gain[i], bg[i], model="gaskell")
+        np.testing.assert_allclose(got.numpy()[i].reshape(k, n, n), ref, rtol=2e-5, atol=1e-3)
+
+
+def test_extraction_plan_and_sample_stack(device):
+    """The vectorised footprint tables equal footprint_geometry pair by pair; padding slots stay invalid."""
+    from spcwarp.lmap.extract import ExtractionPlan, SampleStack, _subsamples, footprint_geometry
+
+    rng = np.random.default_rng(13)
+    sun = sun_at(50.0, 20.0)
+    cams = [nadir_camera(200.0, g, 48, xy=(x, 1.0)) for g, x in ((0.3, 0.0), (1.5, 2.0), (0.6, -1.0))]
+    pairs = [(rng.uniform(100, 900, (48, 48)), meta_for(c, sun)) for c in cams]
+    stack = ImageStack(pairs, device=device)
+    maps = [
+        LMap(np.array([1.0, 0.5, 0.0]), np.eye(3), 1.0, 4, heights=rng.normal(0, 0.5, (9, 9))),
+        LMap(np.array([-1.0, 0.0, 0.0]), map_axes(unit([0.1, -0.2, 1.0])), 0.8, 4),
+    ]
+    cfg = ExtractionSettings()
+    plan = ExtractionPlan(maps, stack, [[0, 1, 2], [2]], cfg, device=device)
+    plan.update_footprints(np.array([m.heights[4, 4] for m in maps]))
+    assert plan.kmax == 3 and list(plan.n_images) == [3, 1] and list(plan.image[1]) == [2, -1, -1]
+    for mi, (m, ix) in enumerate(zip(maps, ([0, 1, 2], [2]), strict=True)):
+        for k, kk in enumerate(ix):
+            step, area, gsd = footprint_geometry(m, cams[kk])
+            nsub = _subsamples(step, cfg)
+            assert plan.subsamples[mi, k] == nsub
+            assert plan.noise_scale[mi, k] == np.float32(1.0 / np.sqrt(max(1.0, area)) if nsub > 1 else 1.0)
+            assert plan.gsd[mi, k] == pytest.approx(gsd, rel=1e-12)
+    assert plan.subsamples.max() > 1  # the fine image is footprint-averaged
+    samples = SampleStack(2, plan.kmax, 81, device=device)
+    exts = extract_many(maps, stack, [[0, 1, 2], [2]])
+    assert exts[1].n_images == 1 and exts[0].n_images == 3
+    assert not samples.valid.numpy().any() and (samples.sigma.numpy() == 1.0).all()
 
 
 def test_select_images_reasons():

@@ -12,7 +12,7 @@ import pytest
 from spcwarp.core.camera import Camera
 from spcwarp.io.images import ImageMeta, SensorModel
 from spcwarp.lmap.extract import FLAG_SHADOWED, FLAG_UNLIT, extract, predict_brightness, select_images
-from spcwarp.lmap.grid import ShapeBVH, create_lmap
+from spcwarp.lmap.grid import create_lmap, shape_bvh
 from spcwarp.lmap.truth import truth_for_lmap
 
 render = pytest.importorskip("spcwarp.render.raycast")
@@ -55,7 +55,7 @@ def test_rendered_terrain_extracts_to_the_predicted_brightness(device):
     lm = lm.replace(heights=truth.heights - truth.heights[16, 16], albedo=truth.albedo / truth.albedo.mean())
     sel = select_images(lm, [p[1] for p in pairs])
     assert all(s.accepted for s in sel[:4]), [s.reason for s in sel]
-    ex = extract(lm, pairs, shape=ShapeBVH(body, origin=lm.center, device=device), device=device)
+    ex = extract(lm, pairs, shape=shape_bvh(body, origin=lm.center, device=device), device=device)
     pred = predict_brightness(lm, ex, GAIN * truth.albedo.mean(), BG, device=device)
     ok = ex.valid.astype(bool)
     ok[4:] = False  # brightness is compared at incidence 40-60 deg only

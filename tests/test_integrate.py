@@ -167,6 +167,37 @@ def test_warp_arrays_in_warp_arrays_out(device):
     np.testing.assert_allclose(res.heights.numpy(), solve_direct(t, scale=1.0), atol=1e-6)
 
 
+def test_integrator_is_reused_and_its_graph_replays_the_cycles(device):
+    """A HeightIntegrator keeps its levels across solves; the V-cycle replayed as a captured graph
+    (CUDA; forced here on CPU where Warp can capture there) gives the directly launched result."""
+    from spcwarp.lmap.integrate import HeightIntegrator
+
+    rng = np.random.default_rng(9)
+    m, n = 2, 17
+    w = np.array([0.0, 0.02])[:, None, None] * np.ones((m, n, n))
+    hc = rng.normal(size=(m, n, n))
+    problems = [
+        (rng.normal(size=(m, n, n, 2)).astype(np.float32), rng.normal(size=(m, n, n))) for _ in range(2)
+    ]
+    fw = lambda x: wp.array(np.ascontiguousarray(x, np.float64), dtype=wp.float64, device=device)  # noqa: E731
+    for graphs in (False, True):
+        solver = HeightIntegrator(m, n, n, device=device, max_checks=61)
+        solver.use_graphs = graphs
+        solver.set_weights(fw(w))
+        for t, h0 in problems:
+            try:
+                solver.solve(
+                    wp.array(t, dtype=wp.vec2, device=device), fw([1.0, 0.5]), fw(hc), h0=fw(h0), tol=1e-8
+                )
+            except RuntimeError as exc:
+                pytest.skip(f"graph capture unavailable: {exc}")
+            ref = integrate_heights(
+                t, scale=np.array([1.0, 0.5]), h_c=hc, w_c=w, h0=h0, tol=1e-8, device=device
+            )
+            np.testing.assert_array_equal(solver.heights.numpy(), ref.heights)
+            assert int(solver.counts.numpy()[0]) == ref.cycles > 0
+
+
 def test_bad_input():
     t = np.zeros((5, 5, 2))
     t[2, 2, 0] = np.nan

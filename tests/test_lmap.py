@@ -10,12 +10,11 @@ from spcwarp.core.errors import InputFileError
 from spcwarp.lmap.grid import (
     LMap,
     MapSurface,
-    ShapeBVH,
     cast_heights,
     create_lmap,
     heightfield_triangles,
     map_axes,
-    shape_triangles,
+    shape_bvh,
 )
 
 
@@ -185,25 +184,45 @@ def test_cast_heights_matches_analytic_paraboloid(device):
     # z = 0.01 (x^2 + y^2) sampled finely; cast from a flat map frame
     v, f = plane_mesh(20.0, 81)
     v[:, 2] = 0.01 * (v[:, 0] ** 2 + v[:, 1] ** 2)
-    bvh = ShapeBVH((v, f), origin=np.zeros(3), device=device)
+    bvh = shape_bvh((v, f), origin=np.zeros(3), device=device)
     h, hit = cast_heights(bvh, np.zeros(3), np.eye(3), 1.5, 6)
     x1, x2 = LMap(np.zeros(3), np.eye(3), 1.5, 6).coordinates()
     assert hit.all()
     np.testing.assert_allclose(h, 0.01 * (x1**2 + x2**2), atol=0.02)  # mesh chord error <= 0.01*0.5^2*2
 
 
-def test_shape_triangles_inputs():
-    v, f = plane_mesh(1.0, 3)
+def test_shape_inputs_become_the_one_mesh_type(device):
+    """Every shape the L-map functions accept is a TriangleMesh, its BVH built once per (device, origin)."""
     import trimesh
 
+    from spcwarp.core.mesh import MeshBVH, TriangleMesh
+    from spcwarp.io.usd import BodyMesh
+    from spcwarp.shape.icq import ShapeModel
+
+    v, f = plane_mesh(1.0, 3)
     tm = trimesh.Trimesh(v, f, process=False)
-    for s in ((v, f), tm):
-        vv, ff = shape_triangles(s)
+    for s in ((v, f), tm, BodyMesh(v, f)):
+        mesh = TriangleMesh.coerce(s)
+        vv, ff = mesh.vertices, mesh.triangles
         assert vv.dtype == np.float64 and ff.dtype == np.int32 and ff.shape == f.shape
-    with pytest.raises(ValueError, match="range"):
-        shape_triangles((v, f + 100))
-    with pytest.raises(TypeError):
-        shape_triangles(3)
+    assert TriangleMesh.coerce(BodyMesh(v, f, albedo=np.full(len(v), 0.5))).albedo.max() == 0.5
+    with pytest.raises(ValueError, match="0.."):
+        TriangleMesh.coerce((v, f + 100))
+    with pytest.raises(ValueError, match="triangle mesh"):
+        TriangleMesh.coerce(3)
+    # an ICQ model converts once, to metres, with the distinct vertices and the grid's triangles
+    icq = ShapeModel.ellipsoid(4, 1.0, 0.8, 0.6, unit="km")
+    mesh = icq.to_mesh(unit="m")
+    assert mesh.n_vertices == icq.n_vertices and mesh.n_triangles == icq.n_triangles
+    tri = icq.to_trimesh()
+    np.testing.assert_allclose(mesh.vertices, 1000.0 * tri.vertices)
+    np.testing.assert_array_equal(mesh.triangles, tri.faces)
+    # the BVH of a TriangleMesh is cached per (device, origin); a MeshBVH passes through
+    mesh = TriangleMesh(v, f)
+    before = MeshBVH.builds
+    a = shape_bvh(mesh, origin=np.zeros(3), device=device)
+    assert shape_bvh(mesh, origin=np.zeros(3), device=device) is a and shape_bvh(a) is a
+    assert MeshBVH.builds == before + 1
 
 
 def test_map_surface_refit(device):
@@ -220,13 +239,37 @@ def test_map_surface_refit(device):
     # the refitted BVH answers ray queries at the new heights
     surf.update(wp.array(np.full(49, 2.0, np.float32), device=device))
     flat = m.replace(heights=np.full((7, 7), 2.0))
-    bvh = ShapeBVH((surf.points.astype(np.float64), tri), origin=np.zeros(3), device=device)
+    bvh = shape_bvh((surf.points.astype(np.float64), tri), origin=np.zeros(3), device=device)
     h, hit = cast_heights(bvh, np.zeros(3), m.axes, m.scale, 2, ray_height=10.0)
     assert hit.all()
     np.testing.assert_allclose(h, 2.0, atol=1e-4)
     with pytest.raises(ValueError):
         surf.update(np.zeros((3, 3)))
     del flat
+
+
+def test_map_surface_batch_refits_from_the_device_heights(device):
+    """M height fields sharing one flat device heights array: one launch fills every vertex (as each
+    map's own MapSurface would), refits only the active maps, and the BVHs answer at the new heights."""
+    from spcwarp.lmap.grid import MapSurfaceBatch
+
+    maps = [sample_lmap(q=3), sample_lmap(q=3).replace(center=np.array([5.0, 0.0, 0.0]))]
+    flat = np.concatenate([m.heights.ravel() for m in maps]).astype(np.float32)
+    heights = wp.array(flat, dtype=wp.float32, device=device)
+    batch = MapSurfaceBatch(maps, heights)
+    for m, s in zip(maps, batch.surfaces, strict=True):
+        np.testing.assert_array_equal(s.points, MapSurface(m, device=device).points)
+        assert s.heights.ptr != 0
+    heights.assign(flat + np.repeat(np.array([1.0, 2.0], np.float32), 49))
+    batch.refit(np.array([True, False]))
+    np.testing.assert_allclose(batch.surfaces[0].points.reshape(7, 7, 3), maps[0].local_points(maps[0].heights + 1.0),
+                               atol=1e-5)  # fmt: skip
+    np.testing.assert_array_equal(batch.surfaces[1].points, MapSurface(maps[1], device=device).points)
+    tri = heightfield_triangles(3)
+    bvh = shape_bvh((batch.surfaces[0].points.astype(np.float64), tri), origin=np.zeros(3), device=device)
+    h, hit = cast_heights(bvh, np.zeros(3), maps[0].axes, maps[0].scale, 2, ray_height=20.0)
+    assert hit.all()
+    np.testing.assert_allclose(h, maps[0].heights[1:-1, 1:-1] + 1.0, atol=1e-4)
 
 
 def test_create_lmap_on_coarse_icq_ellipsoid(device):

@@ -83,14 +83,19 @@ def test_history_to_dict_round_trips_json():
 
 def test_lmap_benchmark_quick_records():
     """The quick L-map benchmark runs every stage and reports throughput, baselines and bandwidth."""
-    from spcwarp.bench.lmap import memory_limit, run
+    from spcwarp.bench.lmap import bench_sizes, memory_limit, run
+    from spcwarp.lmap.loop import STAGES
 
-    recs = run("cpu", quick=True)
+    # the whole-iteration cases at reduced sizes (the --size mechanism); the stage cases as quick
+    small = {"iteration_maps": "2,3", "baseline_maps": "2", "extract_maps": "2", "build_maps": "2"}
+    recs = run("cpu", quick=True, sizes=small)
     names = {r["name"] for r in recs}
     assert {"lmap.extract", "lmap.solve_slopes", "lmap.integrate.jacobi", "lmap.integrate.multigrid"} <= names
-    assert "lmap.iteration" in names
+    assert {"lmap.iteration", "lmap.iteration.stages", "lmap.extract.samples", "lmap.build"} <= names
     for r in recs:
-        assert r["throughput"] > 0 and r["throughput_unit"] == "maps/s"
+        unit = "samples/s" if r["name"] == "lmap.extract.samples" else "maps/s"
+        assert r["throughput"] > 0 and r["throughput_unit"] == unit
+        assert "cpu" in r["device_name"]
     solve = [r for r in recs if r["name"] == "lmap.solve_slopes"]
     assert all(r["bandwidth_bytes_per_s"] > 0 and r["ratio_to_baseline"] > 0 for r in solve)
     mg = [r for r in recs if r["name"] == "lmap.integrate.multigrid"]
@@ -100,3 +105,13 @@ def test_lmap_benchmark_quick_records():
     assert max(r["sweeps"] for r in mg) * 20 < min(r["sweeps"] for r in jac)
     label, bw = memory_limit("cpu")
     assert bw > 1e8 and "measured" in label
+    # the whole iteration: the host path as the in-run baseline where asked for, and the stage split
+    it = {r["sizes"]["maps"]: r for r in recs if r["name"] == "lmap.iteration"}
+    assert set(it) == {2, 3} and it[2]["ratio_to_baseline"] > 0 and "ratio_to_baseline" not in it[3]
+    for r in recs:
+        if r["name"] == "lmap.iteration.stages":
+            assert set(r["stage_seconds"]) == set(STAGES)
+            assert abs(sum(r["stage_fractions"].values()) - 1.0) < 1e-9
+    assert bench_sizes(False)["iteration_maps"] == (64, 1024)
+    with pytest.raises(ValueError, match="unknown size"):
+        bench_sizes(True, {"maps": "3"})

@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from spcwarp.core.mesh import TriangleMesh
 from spcwarp.lmap.grid import LMap, map_axes
-from spcwarp.lmap.truth import TruthBVH, score_arrays, score_lmap, truth_for_lmap
+from spcwarp.lmap.truth import score_arrays, score_lmap, truth_for_lmap
 
 
 def grid_mesh(half, n, height_fn, albedo_fn):
@@ -44,7 +45,7 @@ def test_truth_of_tilted_plane_with_linear_albedo(device):
 def test_truth_paraboloid_is_footprint_averaged(device):
     c = 0.02
     v, t, a = grid_mesh(30.0, 241, lambda x, y: c * (x**2 + y**2), lambda x, y: 1.0 + 0.1 * np.sin(x))
-    truth = TruthBVH((v, t, a), origin=np.zeros(3), device=device)
+    truth = TriangleMesh(v, t, a).bvh(device, origin=np.zeros(3))
     s = 2.0
     m = LMap(np.zeros(3), np.eye(3), s, 6)
     tr = truth_for_lmap(m, truth)
@@ -126,5 +127,5 @@ def test_truth_misses_and_bad_albedo(device):
     assert not tr.hit[(np.abs(x1) >= 6) | (np.abs(x2) >= 6)].any()
     sc = score_lmap(m, (v, t, a), device=device)
     assert sc.valid_fraction == pytest.approx(tr.hit.mean())
-    with pytest.raises(ValueError, match="one value per vertex"):
-        TruthBVH((v, t, a[:-1]), device=device)
+    with pytest.raises(ValueError, match="albedo has"):
+        truth_for_lmap(m, (v, t, a[:-1]), device=device)

@@ -12,6 +12,8 @@ the L-map centre for map work) so that no kernel sees a large absolute coordinat
 
 import warp as wp
 
+wp.set_module_options({"enable_backward": False})
+
 
 @wp.struct
 class CameraView:

@@ -13,6 +13,8 @@ radians.
 
 import warp as wp
 
+wp.set_module_options({"enable_backward": False})
+
 MODEL_GASKELL = wp.constant(0)
 MODEL_LAMBERT = wp.constant(1)
 MODEL_LOMMEL_SEELIGER = wp.constant(2)

@@ -18,6 +18,8 @@ each (sub)cell's four Gauss terms are summed in float32 and the sum over cells i
 
 import warp as wp
 
+wp.set_module_options({"enable_backward": False})
+
 MAX_DEPTH = 12
 """Deepest subdivision level the stack supports (a level-d sub-cell has edge 2^-d of the cell)."""
 

@@ -17,6 +17,8 @@ Conventions shared with :mod:`spcwarp.gravity.harmonics` (which documents them i
 
 import warp as wp
 
+wp.set_module_options({"enable_backward": False})
+
 
 @wp.func
 def sectoral(sect: wp.array(dtype=wp.float64), m: int, px: wp.float64, py: wp.float64) -> wp.vec2d:

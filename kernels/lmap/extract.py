@@ -1,9 +1,10 @@
-"""Warp kernels of extraction / ortho-rectification (docs/method.md section 2) and of predicted map brightness.
+"""Warp kernels of extraction / ortho-rectification (docs/method.md section 2).
 
-One launch covers every (map pixel, image) pair of one map or of many: the pairs (map m, image k)
-are numbered p = 0..P-1 and pair p owns the samples ``pair_start[p] .. pair_start[p + 1] - 1``, one
-per map pixel in the map's array order (flat element ``(j + Q) * N + (i + Q)``). A thread finds its
-pair by binary search in ``pair_start``.
+One launch covers every (map pixel, image) pair of M maps of one size: launch dim (M, Kmax, P), the
+layout of the solver's sample stack (map m, its image slot k < Kmax, pixel p = row * N + col, i.e.
+flat element ``(j + Q) * N + (i + Q)`` of map pixel (i, j)). Slots k >= K_m of a map with fewer
+images (``pair_image[m, k] < 0``) and inactive maps (``active[m] == 0``) are skipped: their samples
+keep what they held (the padding written once at allocation: invalid).
 
 Frames: map-local float32 positions ``P - V`` in body-frame components; each pair's camera view is
 relative to its map's centre V; the global shape's BVH is relative to its own origin and each map
@@ -12,7 +13,8 @@ carries ``offset = V - origin``. Output view vectors are in map axes (components
 
 import warp as wp
 from spcwarp.kernels.core.camera import CameraView, camera_in_frame, camera_project
-from spcwarp.kernels.core.photometry import reflectance
+
+wp.set_module_options({"enable_backward": False})
 
 FLAG_OUT_OF_FRAME = wp.constant(1)
 FLAG_HIDDEN = wp.constant(2)
@@ -62,20 +64,6 @@ class ImageView:
     inv_electrons: float
     quant_var: float
     max_dn: float
-
-
-@wp.func
-def find_pair(pair_start: wp.array(dtype=int), n_pairs: int, tid: int) -> int:
-    """Index p with pair_start[p] <= tid < pair_start[p + 1] (binary search)."""
-    lo = wp.int32(0)
-    hi = wp.int32(n_pairs)
-    while hi - lo > 1:
-        mid = (lo + hi) // 2
-        if pair_start[mid] <= tid:
-            lo = mid
-        else:
-            hi = mid
-    return lo
 
 
 @wp.func
@@ -173,12 +161,10 @@ def extract_kernel(
     maps: wp.array(dtype=MapView),
     images: wp.array(dtype=ImageView),
     cams: wp.array(dtype=CameraView),
-    pair_start: wp.array(dtype=int),
-    pair_map: wp.array(dtype=int),
-    pair_image: wp.array(dtype=int),
-    pair_nsub: wp.array(dtype=int),
-    pair_noise_scale: wp.array(dtype=float),
-    n_pairs: int,
+    pair_image: wp.array2d(dtype=int),
+    pair_nsub: wp.array2d(dtype=int),
+    pair_noise_scale: wp.array2d(dtype=float),
+    active: wp.array(dtype=wp.uint8),
     heights: wp.array(dtype=float),
     pixels: wp.array(dtype=float),
     shape: wp.uint64,
@@ -186,22 +172,27 @@ def extract_kernel(
     check_hidden: int,
     check_shadow: int,
     ray_offset: float,
-    brightness: wp.array(dtype=float),
-    sigma: wp.array(dtype=float),
-    valid: wp.array(dtype=wp.uint8),
-    flags: wp.array(dtype=wp.uint8),
-    view: wp.array(dtype=wp.vec3),
-    phase: wp.array(dtype=float),
+    sigma_floor: float,
+    brightness: wp.array3d(dtype=float),
+    sigma: wp.array3d(dtype=float),
+    valid: wp.array3d(dtype=wp.uint8),
+    flags: wp.array3d(dtype=wp.uint8),
+    view: wp.array3d(dtype=wp.vec3),
+    phase: wp.array3d(dtype=float),
 ):
-    """One (map pixel, image) sample: footprint-averaged DN, its sigma, validity and geometry."""
-    tid = wp.tid()
-    p = find_pair(pair_start, n_pairs, tid)
-    m = maps[pair_map[p]]
-    img = images[pair_image[p]]
-    cam = cams[p]
+    """One (map pixel, image) sample: footprint-averaged DN, its sigma (at least ``sigma_floor``),
+    validity and geometry. ``cams`` holds pair (m, k) at ``m * Kmax + k``. Launch dim (M, Kmax, P)."""
+    mi, k, local = wp.tid()
+    if active[mi] == wp.uint8(0):
+        return
+    ii = pair_image[mi, k]
+    if ii < 0:
+        return
+    m = maps[mi]
+    img = images[ii]
+    cam = cams[mi * pair_image.shape[1] + k]
     q = m.half_size
     n = 2 * q + 1
-    local = tid - pair_start[p]
     row = local // n
     col = local - row * n
     s = m.scale
@@ -219,8 +210,8 @@ def extract_kernel(
     sun = img.sun
     mu0 = wp.dot(nrm, sun)
     mu = wp.dot(nrm, e)
-    view[tid] = wp.vec3(wp.dot(e, m.u1), wp.dot(e, m.u2), wp.dot(e, m.u3))
-    phase[tid] = wp.acos(wp.clamp(wp.dot(e, sun), -1.0, 1.0))
+    view[mi, k, local] = wp.vec3(wp.dot(e, m.u1), wp.dot(e, m.u2), wp.dot(e, m.u3))
+    phase[mi, k, local] = wp.acos(wp.clamp(wp.dot(e, sun), -1.0, 1.0))
 
     f = wp.int32(0)
     if mu0 <= 0.0:
@@ -229,7 +220,7 @@ def extract_kernel(
         f = f | FLAG_UNSEEN
 
     # footprint sampling: n_sub x n_sub bilinear taps over the map pixel's square (heights bilinear)
-    nsub = pair_nsub[p]
+    nsub = pair_nsub[mi, k]
     acc = wp.float32(0.0)
     peak = wp.float32(0.0)
     inside = wp.int32(1)
@@ -276,37 +267,10 @@ def extract_kernel(
             f = f | FLAG_SHADOWED
 
     var = img.read_var + wp.max(acc, 0.0) * img.inv_electrons + img.quant_var
-    brightness[tid] = acc
-    sigma[tid] = wp.sqrt(var) * pair_noise_scale[p]
-    flags[tid] = wp.uint8(f)
+    brightness[mi, k, local] = acc
+    sigma[mi, k, local] = wp.max(wp.sqrt(var) * pair_noise_scale[mi, k], sigma_floor)
+    flags[mi, k, local] = wp.uint8(f)
     if f == 0:
-        valid[tid] = wp.uint8(1)
+        valid[mi, k, local] = wp.uint8(1)
     else:
-        valid[tid] = wp.uint8(0)
-
-
-@wp.kernel
-def predict_kernel(
-    model: wp.array(dtype=int),
-    slopes: wp.array(dtype=wp.vec2),
-    albedo: wp.array(dtype=float),
-    sun: wp.array(dtype=wp.vec3),
-    view: wp.array(dtype=wp.vec3),
-    phase: wp.array(dtype=float),
-    gain: wp.array(dtype=float),
-    background: wp.array(dtype=float),
-    n_pixels: int,
-    out: wp.array(dtype=float),
-):
-    """I_k = Lambda_k a R(cos i, cos e, alpha) + Phi_k for sample tid = k * n_pixels + pixel (map axes)."""
-    tid = wp.tid()
-    k = tid // n_pixels
-    px = tid - k * n_pixels
-    t = slopes[px]
-    s = sun[k]
-    e = view[tid]
-    norm = wp.sqrt(1.0 + t[0] * t[0] + t[1] * t[1])
-    mu0 = (s[2] - s[0] * t[0] - s[1] * t[1]) / norm
-    mu = (e[2] - e[0] * t[0] - e[1] * t[1]) / norm
-    r = reflectance(model[k], mu0, mu, phase[tid])
-    out[tid] = gain[k] * albedo[px] * r + background[k]
+        valid[mi, k, local] = wp.uint8(0)

@@ -7,6 +7,8 @@ shape, the map centre V for the height field. Map pixel ``(i, j)`` is flat eleme
 
 import warp as wp
 
+wp.set_module_options({"enable_backward": False})
+
 NUDGE = wp.constant(1.0e-3)
 """Lateral nudge, as a fraction of the map scale, of the retries of a ray that missed: a ray that passes
 exactly through a mesh vertex or edge (map pixels often sit on the vertices of a regular grid) can slip
@@ -82,6 +84,30 @@ def heightfield_points_kernel(
     i = tid % n - half_size
     j = tid // n - half_size
     points[tid] = (float(i) * scale) * u1 + (float(j) * scale) * u2 + heights[tid] * u3
+
+
+@wp.kernel
+def heightfield_points_batch_kernel(
+    heights: wp.array(dtype=float),
+    u1: wp.array(dtype=wp.vec3),
+    u2: wp.array(dtype=wp.vec3),
+    u3: wp.array(dtype=wp.vec3),
+    scale: wp.array(dtype=float),
+    half_size: int,
+    active: wp.array(dtype=wp.uint8),
+    points: wp.array(dtype=wp.vec3),
+):
+    """:func:`heightfield_points_kernel` for M maps of one size at once (flat ``m * N * N + pixel``
+    arrays, per-map axes and scale); maps with ``active[m] == 0`` are left as they are. Dim (M, N*N)."""
+    m, p = wp.tid()
+    if active[m] == wp.uint8(0):
+        return
+    n = 2 * half_size + 1
+    i = p % n - half_size
+    j = p // n - half_size
+    tid = m * n * n + p
+    s = scale[m]
+    points[tid] = (float(i) * s) * u1[m] + (float(j) * s) * u2[m] + heights[tid] * u3[m]
 
 
 @wp.kernel

@@ -16,6 +16,8 @@ exactly Eq. 5 rearranged, with b_p = sum_q -d_pq . (t_p + t_q) / 2 + w_p h_c(p).
 
 import warp as wp
 
+wp.set_module_options({"enable_backward": False})
+
 
 @wp.kernel
 def rhs_kernel(
@@ -200,3 +202,68 @@ def shift_kernel(x: wp.array3d(dtype=wp.float64), offset: wp.array(dtype=wp.floa
     """x[m] += offset[m]."""
     m, r, c = wp.tid()
     x[m, r, c] = x[m, r, c] + offset[m]
+
+
+@wp.kernel
+def convergence_kernel(
+    norms: wp.array2d(dtype=wp.float64),
+    active: wp.array(dtype=wp.uint8),
+    tol: wp.float64,
+    first: int,
+    increment: int,
+    limit: int,
+    denom: wp.array(dtype=wp.float64),
+    counts: wp.array(dtype=wp.int32),
+    history: wp.array2d(dtype=wp.float64),
+    cond: wp.array(dtype=wp.int32),
+):
+    """The convergence test after a residual evaluation, on the device; launch dim 1 (loops the maps).
+
+    ``norms[m] = (||b - A h||^2, ||b||^2)``. ``first != 0`` (the initial guess): the per-map
+    denominators ``||b||`` (or the initial residual where b = 0, or 1) are set and the counters reset;
+    otherwise ``counts[0] += increment`` (V-cycles or sweeps done). ``counts[1]`` numbers the checks;
+    the relative residuals of check c go to ``history[c]`` (while rows last). ``cond[0] = 1`` while
+    some active map's relative residual exceeds ``tol`` and ``counts[0] < limit``, else 0.
+    """
+    if first != 0:
+        counts[0] = 0
+        counts[1] = 0
+    else:
+        counts[0] = counts[0] + increment
+        counts[1] = counts[1] + 1
+    row = counts[1]
+    zero = wp.float64(0.0)
+    more = int(0)  # noqa: UP018 (Warp: dynamic loop variable)
+    for m in range(norms.shape[0]):
+        r = wp.sqrt(norms[m, 0])
+        if first != 0:
+            b = wp.sqrt(norms[m, 1])
+            d = wp.float64(1.0)
+            if b > zero:
+                d = b
+            elif r > zero:
+                d = r
+            denom[m] = d
+        rel = r / denom[m]
+        if row < history.shape[0]:
+            history[row, m] = rel
+        if active[m] != wp.uint8(0) and rel > tol:
+            more = 1
+    if more != 0 and counts[0] < limit:
+        cond[0] = 1
+    else:
+        cond[0] = 0
+
+
+@wp.kernel
+def mean_shift_kernel(
+    x: wp.array3d(dtype=wp.float64),
+    target_sums: wp.array(dtype=wp.float64),
+    sums: wp.array(dtype=wp.float64),
+    singular: wp.array(dtype=wp.uint8),
+    n_pixels: wp.float64,
+):
+    """x[m] += target_sums[m] / n - sums[m] / n on the maps flagged singular (their mean becomes the target's)."""
+    m, r, c = wp.tid()
+    if singular[m] != wp.uint8(0):
+        x[m, r, c] = x[m, r, c] + (target_sums[m] / n_pixels - sums[m] / n_pixels)

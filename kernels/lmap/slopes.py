@@ -12,6 +12,8 @@ phase angle alpha = acos(s . e). R and its partials come from :mod:`spcwarp.kern
 import warp as wp
 from spcwarp.kernels.core import photometry as kphot
 
+wp.set_module_options({"enable_backward": False})
+
 FLAG_FEW_SAMPLES = wp.constant(wp.uint8(1))
 FLAG_ILL_CONDITIONED = wp.constant(wp.uint8(2))
 FLAG_NOT_CONVERGED = wp.constant(wp.uint8(4))
@@ -122,6 +124,7 @@ def scaled_inverse(A: wp.mat33, cond_limit: float) -> wp.mat33:
 
 @wp.kernel
 def solve_slopes_kernel(
+    active: wp.array(dtype=wp.uint8),
     model: wp.array2d(dtype=wp.int32),
     iterations: int,
     min_valid: int,
@@ -143,8 +146,13 @@ def solve_slopes_kernel(
     covariance: wp.array2d(dtype=wp.mat33),
     chi2: wp.array2d(dtype=float),
 ):
-    """Gauss-Newton with step halving for (t1, t2, a) at pixel p of map m; launch dim (M, P)."""
+    """Gauss-Newton with step halving for (t1, t2, a) at pixel p of map m; launch dim (M, P).
+
+    Maps with ``active[m] == 0`` are skipped (their outputs keep what they held).
+    """
     m, p = wp.tid()
+    if active[m] == wp.uint8(0):
+        return
     t0 = slopes0[m, p]
     a0 = albedo0[m, p]
     n = int(0)  # noqa: UP018 (Warp: dynamic loop variable)
@@ -237,24 +245,97 @@ def gain_sums_kernel(
     slopes: wp.array2d(dtype=wp.vec2),
     albedo: wp.array2d(dtype=float),
     pixel_ok: wp.array2d(dtype=wp.uint8),
+    chunks: int,
     sums: wp.array3d(dtype=wp.float64),
 ):
-    """Weighted sums (w, w x, w x^2, w E, w x E), x = a R, of image k of map m; launch dim (M, K, P)."""
-    m, k, p = wp.tid()
-    if pixel_ok[m, p] == wp.uint8(0):
+    """Weighted sums (w, w x, w x^2, w E, w x E), x = a R, of image k of map m; launch dim (M, K, chunks).
+
+    Thread c sums the pixels c, c + chunks, c + 2 chunks, ... (neighbouring threads read neighbouring
+    pixels) in float64 and adds its five partial sums atomically: ``chunks`` atomics per (m, k)
+    instead of one per sample.
+    """
+    m, k, c = wp.tid()
+    n_pix = brightness.shape[2]
+    s0 = wp.float64(0.0)
+    s1 = wp.float64(0.0)
+    s2 = wp.float64(0.0)
+    s3 = wp.float64(0.0)
+    s4 = wp.float64(0.0)
+    used = int(0)  # noqa: UP018 (Warp: dynamic loop variable)
+    for p in range(c, n_pix, chunks):
+        if pixel_ok[m, p] != wp.uint8(0):
+            w = sample_weight(brightness, sigma, valid, m, k, p)
+            if w > 0.0:
+                rp = model_partials(model[m, k], sun[m, k], view[m, k, p], slopes[m, p])
+                x = wp.float64(albedo[m, p] * rp[0])
+                e = wp.float64(brightness[m, k, p])
+                wd = wp.float64(w)
+                s0 += wd
+                s1 += wd * x
+                s2 += wd * x * x
+                s3 += wd * e
+                s4 += wd * x * e
+                used += 1
+    if used > 0:
+        wp.atomic_add(sums, m, k, 0, s0)
+        wp.atomic_add(sums, m, k, 1, s1)
+        wp.atomic_add(sums, m, k, 2, s2)
+        wp.atomic_add(sums, m, k, 3, s3)
+        wp.atomic_add(sums, m, k, 4, s4)
+
+
+@wp.kernel
+def gain_from_sums_kernel(
+    sums: wp.array3d(dtype=wp.float64),
+    fit_background: int,
+    gain: wp.array2d(dtype=wp.float64),
+    background: wp.array2d(dtype=wp.float64),
+):
+    """Weighted least squares E = Lambda x + Phi of image k of map m from its sums, Phi >= 0 (float64).
+
+    Without usable samples (w or w x^2 zero) both keep their values. ``fit_background == 0``: Phi is
+    kept and Lambda fitted alone (with Phi clipped at 0). Otherwise (Lambda, Phi) are fitted together
+    where x varies enough to separate them (det > 1e-9 sxx s1), else Phi is kept; a fit with Phi < 0
+    becomes Phi = 0 and Lambda fitted through the origin. Launch dim (M, K).
+    """
+    m, k = wp.tid()
+    s1 = sums[m, k, 0]
+    sx = sums[m, k, 1]
+    sxx = sums[m, k, 2]
+    se = sums[m, k, 3]
+    sxe = sums[m, k, 4]
+    zero = wp.float64(0.0)
+    if not (s1 > zero and sxx > zero):
         return
-    w = sample_weight(brightness, sigma, valid, m, k, p)
-    if w <= 0.0:
+    phi_keep = wp.max(background[m, k], zero)
+    lam_keep = (sxe - phi_keep * sx) / sxx
+    if fit_background == 0:
+        gain[m, k] = lam_keep
         return
-    rp = model_partials(model[m, k], sun[m, k], view[m, k, p], slopes[m, p])
-    x = wp.float64(albedo[m, p] * rp[0])
-    e = wp.float64(brightness[m, k, p])
-    wd = wp.float64(w)
-    wp.atomic_add(sums, m, k, 0, wd)
-    wp.atomic_add(sums, m, k, 1, wd * x)
-    wp.atomic_add(sums, m, k, 2, wd * x * x)
-    wp.atomic_add(sums, m, k, 3, wd * e)
-    wp.atomic_add(sums, m, k, 4, wd * x * e)
+    det = sxx * s1 - sx * sx
+    lam = lam_keep
+    phi = phi_keep
+    if det > wp.float64(1.0e-9) * sxx * s1:
+        lam = (s1 * sxe - sx * se) / det
+        phi = (sxx * se - sx * sxe) / det
+    if phi < zero:
+        phi = zero
+        lam = sxe / sxx
+    gain[m, k] = lam
+    background[m, k] = phi
+
+
+@wp.kernel
+def cast_gain_kernel(
+    gain: wp.array2d(dtype=wp.float64),
+    background: wp.array2d(dtype=wp.float64),
+    gain32: wp.array2d(dtype=float),
+    background32: wp.array2d(dtype=float),
+):
+    """The float32 copies of (Lambda_k, Phi_k) the per-sample kernels read; launch dim (M, K)."""
+    m, k = wp.tid()
+    gain32[m, k] = float(gain[m, k])
+    background32[m, k] = float(background[m, k])
 
 
 @wp.kernel
@@ -268,7 +349,8 @@ def predict_kernel(
     background: wp.array2d(dtype=float),
     out: wp.array3d(dtype=float),
 ):
-    """Predicted brightness I = gain a R + background of every sample; launch dim (M, K, P)."""
+    """Predicted brightness I = gain a R(cos i, cos e, alpha) + background of every sample, the model
+    the solve fits (alpha = acos(s . e)); the one prediction kernel of the L-map code. Dim (M, K, P)."""
     m, k, p = wp.tid()
     rp = model_partials(model[m, k], sun[m, k], view[m, k, p], slopes[m, p])
     out[m, k, p] = gain[m, k] * albedo[m, p] * rp[0] + background[m, k]
@@ -285,11 +367,31 @@ def albedo_sum_kernel(
         wp.atomic_add(sums, m, 1, wp.float64(1.0))
 
 
+@wp.func
+def albedo_mean(sums: wp.array2d(dtype=wp.float64), m: int) -> wp.float64:
+    """Mean albedo of map m from (sum, count); 1 without pixels or for a non-positive (or NaN) mean."""
+    one = wp.float64(1.0)
+    mean = one
+    if sums[m, 1] > wp.float64(0.0):
+        mean = sums[m, 0] / wp.max(sums[m, 1], one)
+    if not (mean > wp.float64(0.0)):
+        mean = one
+    return mean
+
+
 @wp.kernel
-def scale_albedo_kernel(albedo: wp.array2d(dtype=float), factor: wp.array(dtype=float)):
-    """albedo[m] *= factor[m]; launch dim (M, P)."""
+def normalise_albedo_kernel(albedo: wp.array2d(dtype=float), sums: wp.array2d(dtype=wp.float64)):
+    """albedo[m] *= float32(1 / mean[m]) (mean from :func:`albedo_mean`); launch dim (M, P)."""
     m, p = wp.tid()
-    albedo[m, p] = albedo[m, p] * factor[m]
+    factor = float(wp.float64(1.0) / albedo_mean(sums, m))
+    albedo[m, p] = albedo[m, p] * factor
+
+
+@wp.kernel
+def scale_gain_kernel(gain: wp.array2d(dtype=wp.float64), sums: wp.array2d(dtype=wp.float64)):
+    """gain[m] *= mean albedo of map m (so that gain * albedo is unchanged); launch dim (M, K)."""
+    m, k = wp.tid()
+    gain[m, k] = gain[m, k] * albedo_mean(sums, m)
 
 
 @wp.kernel

@@ -7,6 +7,8 @@ Positions are float32 relative to the truth BVH's origin; ``center`` is V minus 
 import warp as wp
 from spcwarp.kernels.lmap.grid import NUDGE, nudge_direction
 
+wp.set_module_options({"enable_backward": False})
+
 
 @wp.kernel
 def truth_sample_kernel(

@@ -7,6 +7,8 @@ about 1e-7 of the body size), which the host turns into float64 vectors.
 
 import warp as wp
 
+wp.set_module_options({"enable_backward": False})
+
 
 @wp.func
 def _outermost_along(mesh: wp.uint64, d: wp.vec3, r_far: float) -> float:

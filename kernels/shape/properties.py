@@ -19,6 +19,8 @@ thread sums its cells in float64 and writes one row of partial sums, which the h
 
 import warp as wp
 
+wp.set_module_options({"enable_backward": False})
+
 N_SUMS = 13
 """Columns of the partial-sum rows: volume, first moment (3), second moment xx yy zz xy xz yz (6),
 triangle area, cell area |dA|, cone volume Vbar . dA / 3."""

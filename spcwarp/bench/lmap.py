@@ -1,15 +1,34 @@
-"""L-map benchmarks: extraction, slope solve, integration, a whole map iteration.
+"""L-map benchmarks: extraction, slope solve, integration, the whole outer iteration and its stages.
 
-Every case runs on 99 x 99 maps (Q = 49; ``quick``: Q = 12) with 30 images (``quick``: 8), batching
-1, 16 and 64 maps per launch (``quick``: 1 and 4), and reports maps per second. The slope solve also
-reports its achieved memory bandwidth (bytes read + written per call / time) against the device's
-limit: on CPU a numpy streaming copy measured in the same run, on CUDA the card's nominal bandwidth
-(H100 SXM 3.35 TB/s, H100 PCIe 2.0 TB/s, H200 4.8 TB/s, by device name). Baselines measured in the
-same run: the float64 numpy reference of the per-pixel solve, and red-black Jacobi against multigrid.
+Sizes (every one can be changed, see :data:`SIZES` and ``spcwarp bench lmap --size KEY=VALUE``):
+99 x 99 maps (Q = 49; ``quick``: Q = 12) with 30 images (``quick``: 8) for the stage cases, batching
+1, 16 and 64 maps per launch (``quick``: 1 and 4); the whole iteration at 64 and 1024 maps per launch
+(``quick``: 4 and 16 maps of 33 x 33 pixels, 12 images). Records report maps per second, extraction
+also (map pixel, image) samples per second. The slope solve also reports its achieved memory
+bandwidth (bytes read + written per call / time) against the device's limit: on CPU a numpy
+streaming copy measured in the same run, on CUDA the card's nominal bandwidth (H100 SXM 3.35 TB/s,
+H100 PCIe 2.0 TB/s, H200 4.8 TB/s, by device name). Baselines measured in the same run: the float64
+numpy reference of the per-pixel solve, red-black Jacobi against multigrid, and for the whole
+iteration the host path it replaced (:class:`spcwarp.lmap.reference.HostLoopReference`).
+
+Cases:
+
+- ``lmap.extract``: :func:`~spcwarp.lmap.extract.extract_many` (device launch plus the copy to
+  numpy ``Extraction`` objects), maps/s;
+- ``lmap.extract.samples``: one extraction launch into a device-resident sample stack
+  (:func:`~spcwarp.lmap.extract.extract_into`: footprint sampling and both occlusion rays per
+  sample), (map pixel, image) samples/s;
+- ``lmap.solve_slopes``, ``lmap.integrate.jacobi``, ``lmap.integrate.multigrid``: the stages alone;
+- ``lmap.iteration``: one steady-state outer iteration of :class:`~spcwarp.lmap.loop.MapLoop`
+  (after the first; on CUDA the captured graphs), maps/s, against one iteration of the host path on
+  the same maps in the same run;
+- ``lmap.iteration.stages``: the per-stage split of one device iteration (extract, solve, predict,
+  integrate, refit, host; each stage synchronised, no graphs) and of the host path's;
+- ``lmap.build``: :func:`~spcwarp.lmap.mapping.build_lmaps` with one iteration, set-up included.
 
 The scene is synthetic and built here without the renderer: images of a smooth sinusoidal terrain
 are made by the float64 reference photometry on the map grid itself (no file I/O), so the timings
-are of the solver stages only.
+are of the solver stages only. In the iteration cases every map keeps iterating (no convergence stop).
 """
 
 from __future__ import annotations
@@ -92,39 +111,115 @@ def _plane_shape(half: float, spacing: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 # ---------------------------------------------------------------------------------------------------
-# cases
+
+
+# ---------------------------------------------------------------------------------------------------
+# sizes
 # ---------------------------------------------------------------------------------------------------
 
+SIZES = {
+    "q": (49, 12),
+    "images": (30, 8),
+    "image_size": (256, 96),
+    "batches": ((1, 16, 64), (1, 4)),
+    "iteration_q": (49, 16),
+    "iteration_images": (30, 12),
+    "iteration_maps": ((64, 1024), (4, 16)),
+    "baseline_maps": ((64, 1024), (4, 16)),
+    "extract_maps": ((64,), (16,)),
+    "build_maps": ((64,), (4,)),
+    "repeats": (3, 2),
+}
+"""Benchmark sizes: key -> (full, quick) default. ``q``, ``images``, ``image_size``, ``batches``: the
+stage cases (Q, images, image pixels a side, maps per launch); ``iteration_q``, ``iteration_images``,
+``iteration_maps``: the whole-iteration cases (Q, images, maps per launch); ``baseline_maps``: those
+of ``iteration_maps`` also timed by the host path; ``extract_maps``: maps of the device extraction
+case (at the iteration sizes); ``build_maps``: maps of the end-to-end case; ``repeats``: timed repeats.
+An empty list skips a case (``--size baseline_maps=``)."""
 
-def run(device: str, *, quick: bool) -> list[dict]:
-    """L-map stage benchmarks on ``device`` (see the module docstring); list of :func:`record` dicts."""
-    from spcwarp.lmap.extract import ImageStack, extract_many
-    from spcwarp.lmap.grid import LMap, MapSurface, ShapeBVH
-    from spcwarp.lmap.integrate import integrate_heights
-    from spcwarp.lmap.mapping import MappingSettings, build_lmaps
-    from spcwarp.lmap.reference import solve_direct, solve_slopes_albedo_reference
-    from spcwarp.lmap.slopes import sample_pass_bytes, solve_slopes_albedo
 
-    q = 12 if quick else 49
-    n = 2 * q + 1
-    k_images = 8 if quick else 30
-    batches = (1, 4) if quick else (1, 16, 64)
-    repeats = 2 if quick else 3
-    size = 96 if quick else 256
-    records: list[dict] = []
-    images = synthetic_campaign(k_images, size=size)
-    stack = ImageStack(images, device=device)
-    shape = ShapeBVH(_plane_shape(size * 0.75, 2.0), origin=np.zeros(3), device=device)
-    rng = np.random.default_rng(3)
-    spread = 0.1 * size
-    mmax = max(batches)
+def bench_sizes(quick: bool, sizes: dict | None = None) -> dict:
+    """The sizes of a run: :data:`SIZES` defaults with ``sizes`` overrides (ints or comma-separated lists).
+
+    Raises
+    ------
+    SpcwarpError
+        On an unknown key or a value that is not an integer (list).
+    """
+    from spcwarp.core.errors import SpcwarpError
+
+    out = {key: val[1 if quick else 0] for key, val in SIZES.items()}
+    for key, val in (sizes or {}).items():
+        if key not in SIZES:
+            raise SpcwarpError(f"bench lmap: unknown size {key!r}; known: {', '.join(SIZES)}")
+        try:
+            if isinstance(out[key], tuple):
+                vals = val if isinstance(val, (list, tuple)) else str(val).split(",")
+                out[key] = tuple(int(v) for v in vals if str(v).strip() != "")
+            else:
+                out[key] = int(val)
+        except ValueError:
+            raise SpcwarpError(f"bench lmap: size {key}={val!r} is not an integer (list)") from None
+    return out
+
+
+def _bench_maps(m: int, q: int, spread: float, seed: int = 3) -> list:
+    """M maps of half-size Q on the benchmark terrain, centres within +-spread metres."""
+    from spcwarp.lmap.grid import LMap
+
+    rng = np.random.default_rng(seed)
     lmaps = []
-    for _ in range(mmax):
+    for _ in range(m):
         c = np.array([*rng.uniform(-spread, spread, 2), 0.0])
         lm = LMap(center=c, axes=np.eye(3), scale=1.0, half_size=q)
         x1, x2 = lm.coordinates()
         h, _, _ = _terrain(x1 + c[0], x2 + c[1])
         lmaps.append(lm.replace(heights=0.5 * h))
+    return lmaps
+
+
+# ---------------------------------------------------------------------------------------------------
+# cases
+# ---------------------------------------------------------------------------------------------------
+
+
+def run(device: str, *, quick: bool, sizes: dict | None = None) -> list[dict]:
+    """L-map benchmarks on ``device`` (see the module docstring); list of :func:`record` dicts.
+
+    Parameters
+    ----------
+    device : str
+    quick : bool, the reduced sizes
+    sizes : dict, optional, overrides of :data:`SIZES`
+    """
+    sz = bench_sizes(quick, sizes)
+    return _stage_cases(device, sz) + _iteration_cases(device, sz)
+
+
+def _stage_cases(device: str, sz: dict) -> list[dict]:
+    """Extraction (to numpy), the slope solve and the two integrators, each alone."""
+    from spcwarp.core.mesh import TriangleMesh
+    from spcwarp.lmap.extract import ImageStack, extract_many
+    from spcwarp.lmap.grid import MapSurface
+    from spcwarp.lmap.integrate import integrate_heights
+    from spcwarp.lmap.reference import solve_direct, solve_slopes_albedo_reference
+    from spcwarp.lmap.slopes import sample_pass_bytes, solve_slopes_albedo
+
+    q = sz["q"]
+    n = 2 * q + 1
+    k_images = sz["images"]
+    batches = sz["batches"]
+    repeats = sz["repeats"]
+    size = sz["image_size"]
+    quick = q <= 16
+    records: list[dict] = []
+    if not batches:
+        return records
+    images = synthetic_campaign(k_images, size=size)
+    stack = ImageStack(images, device=device)
+    shape = TriangleMesh(*_plane_shape(size * 0.75, 2.0)).bvh(device, origin=np.zeros(3))
+    mmax = max(batches)
+    lmaps = _bench_maps(mmax, q, 0.1 * size)
     surfaces = [MapSurface(lm, device=device) for lm in lmaps]
     idx = [list(range(k_images))] * mmax
     base = {"pixels": n * n, "images": k_images}
@@ -251,18 +346,133 @@ def run(device: str, *, quick: bool) -> list[dict]:
                 )
             )  # fmt: skip
 
-    # 4. one whole outer iteration (extract, gain/solve rounds, integrate, refit) per batch of maps
-    cfg = MappingSettings(max_iterations=1)
-    one = None
-    for m in batches:
-        tm = time_call(
-            lambda m=m: build_lmaps(lmaps[:m], stack, shape, settings=cfg, device=device),
-            device,
-            repeats=repeats,
+    return records
+
+
+def _iteration_cases(device: str, sz: dict) -> list[dict]:
+    """The whole outer iteration (device loop against the host path), its stage split, end to end."""
+    from spcwarp.core.mesh import TriangleMesh
+    from spcwarp.lmap.extract import (
+        ExtractionPlan,
+        ExtractionSettings,
+        ImageStack,
+        SampleStack,
+        extract_into,
+        map_views,
+    )
+    from spcwarp.lmap.grid import MapSurfaceBatch
+    from spcwarp.lmap.loop import MapLoop
+    from spcwarp.lmap.mapping import MappingSettings, build_lmaps
+    from spcwarp.lmap.reference import HostLoopReference
+
+    q = sz["iteration_q"]
+    n = 2 * q + 1
+    k_images = sz["iteration_images"]
+    size = 256 if q > 16 else 128
+    repeats = sz["repeats"]
+    records: list[dict] = []
+    if not (sz["iteration_maps"] or sz["extract_maps"] or sz["build_maps"]):
+        return records
+    images = synthetic_campaign(k_images, size=size)
+    stack = ImageStack(images, device=device)
+    shape = TriangleMesh(*_plane_shape(size * 0.75, 2.0)).bvh(device, origin=np.zeros(3))
+    base = {"pixels": n * n, "images": k_images}
+    # every map keeps iterating: a tolerance no height change reaches
+    cfg = MappingSettings(height_tolerance=1e-300)
+    w_c = cfg.w_c(1.0)
+
+    def loop_of(kind, lmaps):
+        m = len(lmaps)
+        return kind(
+            lmaps, stack, shape, [list(range(k_images))] * m, [lm.heights for lm in lmaps],
+            [np.full((n, n), w_c) for _ in lmaps], [np.zeros(k_images)] * m, cfg, device=device,
+        )  # fmt: skip
+
+    # device extraction throughput: one launch into a persistent sample stack
+    ext_cfg = ExtractionSettings()
+    for m in sz["extract_maps"]:
+        lmaps = _bench_maps(m, q, 0.1 * size)
+        plan = ExtractionPlan(lmaps, stack, [list(range(k_images))] * m, ext_cfg, device=device)
+        plan.update_footprints(np.array([lm.heights[q, q] for lm in lmaps]))
+        heights = wp.array(
+            np.concatenate([lm.heights.astype(np.float32).ravel() for lm in lmaps]),
+            dtype=wp.float32,
+            device=device,
         )
-        one = one or (1.0 / tm.seconds)
+        surf = MapSurfaceBatch(lmaps, heights)
+        views = map_views(lmaps, [s.id for s in surf.surfaces], shape.origin, device=device)
+        samples = SampleStack(m, plan.kmax, n * n, device=device)
+        active = wp.ones(m, dtype=wp.uint8, device=device)
+        tm = time_call(
+            lambda samples=samples, plan=plan, heights=heights, views=views, active=active: extract_into(
+                samples, plan, stack, heights, views, shape, ext_cfg, active=active
+            ),
+            device,
+            repeats=max(repeats, 3),
+        )
+        nsamp = m * k_images * n * n
         records.append(
-            record("lmap.iteration", device, sizes={**base, "maps": m}, timing=tm, work=m, unit="maps/s",
-                   baseline="the same with 1 map per launch", baseline_throughput=one)
+            record(
+                "lmap.extract.samples", device, sizes={**base, "maps": m}, timing=tm, work=nsamp,
+                unit="samples/s",
+                extra={"maps_per_s": m / tm.seconds, "samples": nsamp,
+                       "mean_footprint_taps": float((plan.subsamples.astype(np.float64) ** 2).mean()),
+                       "note": "footprint taps, a visibility and a shadow ray per sample against the map "
+                       "height fields and the global shape; the samples stay on the device"},
+            )
+        )  # fmt: skip
+        del samples, surf
+
+    # the whole iteration, device loop vs host path, and the stage split
+    for m in sz["iteration_maps"]:
+        lmaps = _bench_maps(m, q, 0.1 * size)
+        loop = loop_of(MapLoop, lmaps)
+        loop.iterate()  # the first iteration (compiles, fits the first gains): untimed
+        tm = time_call(loop.iterate, device, repeats=repeats, warmup=1)
+        stages: dict[str, float] = {}
+        loop.iterate(stage_times=stages)
+        graphs = bool(loop.use_graphs)
+        del loop
+        base_thr, base_stages = None, None
+        if m in sz["baseline_maps"]:
+            ref = loop_of(HostLoopReference, lmaps)
+            ref.iterate()
+            t_ref = time_call(ref.iterate, device, repeats=1 if m > 64 else repeats, warmup=0)
+            base_thr = m / t_ref.seconds
+            base_stages = {}
+            ref.iterate(stage_times=base_stages)
+            del ref
+        records.append(
+            record(
+                "lmap.iteration", device, sizes={**base, "maps": m}, timing=tm, work=m, unit="maps/s",
+                baseline="host path (HostLoopReference), same maps, same run" if base_thr else None,
+                baseline_throughput=base_thr,
+                extra={"cuda_graphs": graphs, "note": "one steady-state outer iteration (extract, gain/solve "
+                       "rounds, predict and residuals, integrate, refit) of every map, all state on the device"},
+            )
+        )  # fmt: skip
+        total = sum(stages.values())
+        records.append(
+            record(
+                "lmap.iteration.stages", device, sizes={**base, "maps": m}, timing=_timing_from(total), work=m,
+                unit="maps/s",
+                extra={"stage_seconds": stages, "stage_fractions": {k: v / total for k, v in stages.items()},
+                       "baseline_stage_seconds": base_stages,
+                       "note": "each stage followed by wp.synchronize_device, no CUDA graphs"},
+            )
+        )  # fmt: skip
+
+    # end to end: build_lmaps with one iteration (set-up, selection, constraints, BVHs included)
+    one = MappingSettings(max_iterations=1)
+    for m in sz["build_maps"]:
+        lmaps = _bench_maps(m, q, 0.1 * size)
+        tm = time_call(
+            lambda lmaps=lmaps: build_lmaps(lmaps, stack, shape, settings=one, device=device), device,
+            repeats=repeats,
+        )  # fmt: skip
+        records.append(
+            record("lmap.build", device, sizes={**base, "maps": m}, timing=tm, work=m, unit="maps/s",
+                   extra={"note": "build_lmaps(max_iterations=1): set-up (selection, constraints, BVHs, "
+                          "allocation) and one iteration"})
         )  # fmt: skip
     return records

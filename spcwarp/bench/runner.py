@@ -9,6 +9,7 @@ device, the sizes, the time, the throughput and its ratio to a baseline measured
 from __future__ import annotations
 
 import importlib
+import inspect
 import json
 import platform
 import time
@@ -166,30 +167,51 @@ def record(
 
 
 def run_benchmarks(
-    devices: list[str], *, only: list[str] | None = None, quick: bool = False, progress: bool = True
+    devices: list[str],
+    *,
+    only: list[str] | None = None,
+    quick: bool = False,
+    progress: bool = True,
+    sizes: dict[str, str] | None = None,
 ) -> dict:
     """Run the benchmark cases of every module in ``only`` (default all) on each device.
 
+    Parameters
+    ----------
+    devices : Warp device names
+    only : case modules (default :data:`CASE_MODULES`)
+    quick : bool, reduced sizes
+    progress : bool, a line per module and device
+    sizes : dict, optional, size overrides (``KEY -> VALUE`` strings) handed to the modules whose
+        ``run`` takes ``sizes`` (e.g. :data:`spcwarp.bench.lmap.SIZES`); an error when none does
+
     Returns
     -------
-    dict with ``host``, ``warp_version`` and ``records`` (list of :func:`record` dicts)
+    dict with ``host``, ``warp_version``, ``sizes`` and ``records`` (list of :func:`record` dicts)
     """
     init()
     records: list[dict] = []
+    mods = []
     for mod_name in only or CASE_MODULES:
         try:
-            mod = importlib.import_module(f"spcwarp.bench.{mod_name}")
+            mods.append((mod_name, importlib.import_module(f"spcwarp.bench.{mod_name}")))
         except ModuleNotFoundError as exc:
             raise SpcwarpError(f"unknown benchmark {mod_name!r}; known: {', '.join(CASE_MODULES)}") from exc
+    takes = {name: "sizes" in inspect.signature(mod.run).parameters for name, mod in mods}
+    if sizes and not any(takes.values()):
+        raise SpcwarpError(f"--size: none of {', '.join(n for n, _ in mods)} takes sizes")
+    for mod_name, mod in mods:
         for dev in devices:
             if progress:
                 print(f"bench {mod_name} on {dev} ...", flush=True)
-            records.extend(mod.run(dev, quick=quick))
+            kw = {"sizes": sizes} if sizes and takes[mod_name] else {}
+            records.extend(mod.run(dev, quick=quick, **kw))
     return {
         "host": platform.node(),
         "python": platform.python_version(),
         "warp_version": wp.config.version,
         "quick": quick,
+        "sizes": dict(sizes or {}),
         "records": records,
     }
 

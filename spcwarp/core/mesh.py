@@ -179,8 +179,24 @@ class TriangleMesh:
 
     @classmethod
     def coerce(cls, shape: Any) -> TriangleMesh:
-        """``shape`` as a TriangleMesh: a TriangleMesh (itself), a BVH of one, an ICQ ``ShapeModel``
-        (converted to metres), a ``trimesh.Trimesh``, or a ``(vertices, triangles[, albedo])`` tuple."""
+        """``shape`` as a TriangleMesh.
+
+        Parameters
+        ----------
+        shape : TriangleMesh (returned as is, so its BVH cache is kept), MeshBVH (its mesh), an ICQ
+            ``ShapeModel`` (anything with ``to_mesh(unit="m")``), a ``trimesh.Trimesh`` (``vertices``,
+            ``faces``), an object with ``vertices`` and ``triangles`` arrays and optionally ``albedo``
+            (a scene's ``BodyMesh``), or a ``(vertices, triangles[, albedo])`` tuple; vertices in metres.
+
+        Returns
+        -------
+        TriangleMesh
+
+        Raises
+        ------
+        SpcwarpError
+            When ``shape`` is none of these, or its arrays are malformed (see :class:`TriangleMesh`).
+        """
         if isinstance(shape, TriangleMesh):
             return shape
         if isinstance(shape, MeshBVH):
@@ -189,8 +205,10 @@ class TriangleMesh:
             return shape.to_mesh(unit="m")
         if isinstance(shape, tuple) and len(shape) in (2, 3):
             return cls(*shape)
-        if hasattr(shape, "vertices") and hasattr(shape, "faces"):
+        if hasattr(shape, "vertices") and hasattr(shape, "faces"):  # trimesh: its .triangles are corners
             return cls(shape.vertices, shape.faces)
+        if hasattr(shape, "vertices") and hasattr(shape, "triangles") and not callable(shape.triangles):
+            return cls(shape.vertices, shape.triangles, getattr(shape, "albedo", None))
         raise SpcwarpError(f"cannot use a {type(shape).__name__} as a triangle mesh")
 
     # -- sizes and derived data ---------------------------------------------------------------------

@@ -2,12 +2,16 @@
 
 Public API (loaded on first use, so importing the package is cheap and free of cycles):
 
-- ``extract``: ``FLAG_OUT_OF_FRAME``, ``FLAG_HIDDEN``, ``FLAG_SHADOWED``, ``FLAG_UNLIT``, ``FLAG_UNSEEN``, ``FLAG_SATURATED``, ``FLAG_NAMES``, ``SelectionSettings``, ``ImageSelection``, ``select_images``, ``accepted_indices``, ``ExtractionSettings``, ``ImageStack``, ``Extraction``, ``footprint_geometry``, ``extract_many``, ``predict_brightness``
-- ``grid``: ``FORMAT_NAME``, ``FORMAT_VERSION``, ``LMap``, ``shape_triangles``, ``ShapeBVH``, ``vertex_normals``, ``closest_surface_point``, ``surface_normal``, ``map_axes``, ``cast_heights``, ``create_lmap``, ``heightfield_triangles``, ``MapSurface``
-- ``integrate``: ``METHODS``, ``IntegrationResult``, ``integrate_heights``
+- ``extract``: ``FLAG_OUT_OF_FRAME``, ``FLAG_HIDDEN``, ``FLAG_SHADOWED``, ``FLAG_UNLIT``, ``FLAG_UNSEEN``, ``FLAG_SATURATED``, ``FLAG_NAMES``, ``SelectionSettings``, ``ImageSelection``, ``select_images``, ``accepted_indices``, ``ExtractionSettings``, ``ImageStack``, ``Extraction``, ``footprint_geometry``, ``ExtractionPlan``, ``SampleStack``, ``extract_into``, ``extract_many``, ``predict_brightness``
+- ``grid``: ``FORMAT_NAME``, ``FORMAT_VERSION``, ``LMap``, ``shape_bvh``, ``closest_surface_point``, ``surface_normal``, ``map_axes``, ``cast_heights``, ``create_lmap``, ``heightfield_triangles``, ``MapSurface``, ``MapSurfaceBatch``
+- ``integrate``: ``METHODS``, ``IntegrationResult``, ``HeightIntegrator``, ``integrate_heights``
+- ``loop``: ``MapBatch``, ``MapLoop``
 - ``mapping``: ``MappingSettings``, ``IterationRecord``, ``History``, ``smooth_mesh``, ``constraint_weight_map``, ``constraint_heights``, ``build_lmaps``, ``build_lmap``, ``build_lmap_from_campaign``
-- ``slopes``: ``FLAG_FEW_SAMPLES``, ``FLAG_ILL_CONDITIONED``, ``FLAG_NOT_CONVERGED``, ``SlopeSolution``, ``PhotometrySolution``, ``solve_slopes_albedo``, ``estimate_gain_background``, ``normalize_albedo``, ``solve_photometry``, ``sample_pass_bytes``
-- ``truth``: ``TruthBVH``, ``TruthMap``, ``truth_subsamples``, ``truth_for_lmap``, ``Score``, ``score_arrays``, ``score_lmap``
+- ``slopes``: ``FLAG_FEW_SAMPLES``, ``FLAG_ILL_CONDITIONED``, ``FLAG_NOT_CONVERGED``, ``SlopeSolution``, ``PhotometrySolution``, ``PhotometryWorkspace``, ``solve_slopes_albedo``, ``estimate_gain_background``, ``normalize_albedo``, ``solve_photometry``, ``predict_brightness``, ``sample_pass_bytes``
+- ``truth``: ``TruthMap``, ``truth_subsamples``, ``truth_for_lmap``, ``Score``, ``score_arrays``, ``score_lmap``
+
+The global shape, truth meshes and every other triangle shape are :class:`spcwarp.core.mesh.TriangleMesh`
+(their BVHs :class:`spcwarp.core.mesh.MeshBVH`, see :func:`spcwarp.lmap.grid.shape_bvh`).
 """
 
 from __future__ import annotations
@@ -31,14 +35,15 @@ _API = {
     "ImageStack": "extract",
     "Extraction": "extract",
     "footprint_geometry": "extract",
+    "ExtractionPlan": "extract",
+    "SampleStack": "extract",
+    "extract_into": "extract",
     "extract_many": "extract",
-    "predict_brightness": "extract",
+    "predict_brightness": "slopes",
     "FORMAT_NAME": "grid",
     "FORMAT_VERSION": "grid",
     "LMap": "grid",
-    "shape_triangles": "grid",
-    "ShapeBVH": "grid",
-    "vertex_normals": "grid",
+    "shape_bvh": "grid",
     "closest_surface_point": "grid",
     "surface_normal": "grid",
     "map_axes": "grid",
@@ -46,8 +51,12 @@ _API = {
     "create_lmap": "grid",
     "heightfield_triangles": "grid",
     "MapSurface": "grid",
+    "MapSurfaceBatch": "grid",
     "METHODS": "integrate",
     "IntegrationResult": "integrate",
+    "HeightIntegrator": "integrate",
+    "MapBatch": "loop",
+    "MapLoop": "loop",
     "integrate_heights": "integrate",
     "MappingSettings": "mapping",
     "IterationRecord": "mapping",
@@ -63,12 +72,12 @@ _API = {
     "FLAG_NOT_CONVERGED": "slopes",
     "SlopeSolution": "slopes",
     "PhotometrySolution": "slopes",
+    "PhotometryWorkspace": "slopes",
     "solve_slopes_albedo": "slopes",
     "estimate_gain_background": "slopes",
     "normalize_albedo": "slopes",
     "solve_photometry": "slopes",
     "sample_pass_bytes": "slopes",
-    "TruthBVH": "truth",
     "TruthMap": "truth",
     "truth_subsamples": "truth",
     "truth_for_lmap": "truth",

@@ -18,7 +18,7 @@ Choices (documented, since the method leaves them open)
 - cos i and cos e use the normal of the map's current heights (central differences).
 - Hidden / shadowed: one ray from P towards W (up to W) and one towards the Sun (unbounded), started
   ``ray_offset * s`` along the ray, against the map's own height-field BVH
-  (:class:`~spcwarp.lmap.grid.MapSurface`) and the global shape's BVH (:class:`~spcwarp.lmap.grid.ShapeBVH`);
+  (:class:`~spcwarp.lmap.grid.MapSurface`) and the global shape's BVH (:class:`~spcwarp.core.mesh.MeshBVH`);
   global-shape hits inside the map footprint (``|x1|, |x2| <= (Q + 1/2) s``) do not count (there the
   map itself stands for the terrain), nor do back-face hits (a ray leaving the global shape from
   inside, where the map's surface lies below the smoothed global surface near its border).
@@ -41,10 +41,12 @@ import numpy as np
 import warp as wp
 
 from spcwarp.core.errors import SpcwarpError
+from spcwarp.core.mesh import MeshBVH
 from spcwarp.core.photometry import model_id
 from spcwarp.core.runtime import init
 from spcwarp.kernels.lmap import extract as kext
-from spcwarp.lmap.grid import LMap, MapSurface, ShapeBVH
+from spcwarp.lmap import slopes as _slopes
+from spcwarp.lmap.grid import LMap, MapSurface, shape_bvh
 
 FLAG_OUT_OF_FRAME = 1
 """Reason bit: a footprint tap falls outside the image."""
@@ -377,16 +379,284 @@ def _subsamples(step: float, cfg: ExtractionSettings) -> int:
     return int(min(cfg.max_subsamples, math.ceil(step - 1e-9)))
 
 
-def _map_view(lmap: LMap, start: int, surface: MapSurface, origin: np.ndarray) -> kext.MapView:
-    v = kext.MapView()
-    a = lmap.axes.astype(np.float32)
-    v.offset = wp.vec3(*(lmap.center - origin).astype(np.float32))
-    v.u1, v.u2, v.u3 = wp.vec3(*a[0]), wp.vec3(*a[1]), wp.vec3(*a[2])
-    v.scale = float(lmap.scale)
-    v.half_size = int(lmap.half_size)
-    v.start = int(start)
-    v.surface = wp.uint64(surface.id)
+def _upload(dst: wp.array, staging: wp.array) -> None:
+    """Copy a host staging array (cpu, aliasing a numpy array) into its device array (no-op on cpu)."""
+    if dst.ptr != staging.ptr:
+        wp.copy(dst, staging)
+
+
+def _table(host: np.ndarray, dtype, device: str) -> tuple[wp.array, wp.array]:
+    """(device array, cpu staging array aliasing ``host``) of a small per-pair table."""
+    staging = wp.array(host, dtype=dtype, device="cpu", copy=False)
+    if str(wp.get_device(device)) == "cpu":
+        return staging, staging
+    return wp.array(host, dtype=dtype, device=device), staging
+
+
+def map_views(
+    lmaps: Sequence[LMap], surface_ids: Sequence[int], origin: np.ndarray, *, device: str
+) -> wp.array:
+    """The kernel views (:class:`spcwarp.kernels.lmap.extract.MapView`) of M same-size maps.
+
+    Parameters
+    ----------
+    lmaps : M LMap of one size N; map m's heights start at element ``m * N * N`` of the flat heights
+    surface_ids : M ``wp.Mesh`` ids of the maps' height-field BVHs (:class:`MapSurface`)
+    origin : (3,) float, metres, the global shape BVH's origin (zeros without one)
+    device : str
+
+    Returns
+    -------
+    wp.array of MapView, (M,)
+    """
+    m = len(lmaps)
+    v = np.zeros(m, dtype=kext.MapView.numpy_dtype())
+    p = lmaps[0].size ** 2 if m else 0
+    for i, lm in enumerate(lmaps):
+        a = lm.axes.astype(np.float32)
+        v["offset"][i] = (lm.center - origin).astype(np.float32)
+        v["u1"][i], v["u2"][i], v["u3"][i] = a[0], a[1], a[2]
+        v["scale"][i] = np.float32(lm.scale)
+        v["half_size"][i] = int(lm.half_size)
+        v["start"][i] = i * p
+        v["surface"][i] = int(surface_ids[i])
+    return wp.array(v, dtype=kext.MapView, device=device)
+
+
+def _camera_views(cameras: Sequence[Any], centers: np.ndarray) -> np.ndarray:
+    """Structured (n,) CameraView records of cameras relative to per-pair origins (as ``Camera.to_warp``)."""
+    v = np.zeros(len(cameras), dtype=kext.CameraView.numpy_dtype())
+    for i, (cam, c) in enumerate(zip(cameras, centers, strict=True)):
+        v["position"][i] = (cam.position - c).astype(np.float32)
+        ax = cam.axes.astype(np.float32)
+        v["c1"][i], v["c2"][i], v["c3"][i] = ax[0], ax[1], ax[2]
+        v["focal_length"][i] = float(cam.focal_length)
+        v["pixel_pitch"][i] = float(cam.pixel_pitch)
+        v["s0"][i] = float(cam.principal_point[0])
+        v["l0"][i] = float(cam.principal_point[1])
+        v["width"][i] = int(cam.width)
+        v["height"][i] = int(cam.height)
     return v
+
+
+class ExtractionPlan:
+    """The (map, image) pairs of one extraction launch over M maps of one size, padded to Kmax images.
+
+    Slot k of map m samples image ``image[m, k]`` of the stack (-1: padding, for maps with fewer than
+    Kmax images). Built once per map batch; :meth:`update_footprints` recomputes the footprint
+    sub-sampling and noise scale from the maps' current centre heights (host float64, as
+    :func:`footprint_geometry`) and copies the two small tables to the device.
+
+    Parameters
+    ----------
+    lmaps : M LMap of one size (their centres and axes; the heights only through :meth:`update_footprints`)
+    stack : ImageStack
+    indices : per map, the image indices to sample
+    settings : ExtractionSettings
+    device : str
+
+    Attributes
+    ----------
+    m, kmax : int; n_images : (M,) int, K_m
+    image : (M, Kmax) int32; subsamples : (M, Kmax) int32, n of the n x n taps; noise_scale : (M, Kmax) float32
+    gsd : (M, Kmax) float64, image GSD at the map centre, m/pixel
+    sun : (M, Kmax, 3) float32, Sun vectors in map axes (as :attr:`Extraction.sun`); sun_unit : normalised
+    models : (M, Kmax) int32, photometric model ids (padding: the map's first image's)
+    cams, d_image, d_subsamples, d_noise_scale, d_sun, d_models : the device tables
+    """
+
+    def __init__(
+        self,
+        lmaps: Sequence[LMap],
+        stack: ImageStack,
+        indices: Sequence[Sequence[int]],
+        settings: ExtractionSettings,
+        *,
+        device: str,
+    ) -> None:
+        self.lmaps = list(lmaps)
+        self.settings = settings
+        self.device = str(device)
+        self.m = len(self.lmaps)
+        self.indices = [list(map(int, ix)) for ix in indices]
+        self.n_images = np.array([len(ix) for ix in self.indices], np.int64)
+        self.kmax = int(max(1, self.n_images.max(initial=0)))
+        m, kmax = self.m, self.kmax
+        self.image = np.full((m, kmax), -1, np.int32)
+        self.sun = np.zeros((m, kmax, 3), np.float32)
+        self.sun_unit = np.tile(np.array([0.0, 0.0, 1.0], np.float32), (m, kmax, 1))
+        self.models = np.zeros((m, kmax), np.int32)
+        self.subsamples = np.ones((m, kmax), np.int32)
+        self.noise_scale = np.ones((m, kmax), np.float32)
+        self.gsd = np.zeros((m, kmax), np.float64)
+        self.metas = stack.metas
+        cams, centres = [], []
+        for mi, (lm, ix) in enumerate(zip(self.lmaps, self.indices, strict=True)):
+            k = len(ix)
+            self.image[mi, :k] = ix
+            if k:
+                sun = np.array([lm.axes @ stack.metas[kk].sun_direction for kk in ix], dtype=np.float32)
+                self.sun[mi, :k] = sun
+                self.sun_unit[mi, :k] = sun / np.linalg.norm(sun, axis=-1, keepdims=True)
+                ids = [model_id(getattr(stack.metas[kk], "photometric_model", "gaskell")) for kk in ix]
+                self.models[mi, :k] = ids
+                self.models[mi, k:] = ids[0]
+            for kk in range(kmax):
+                cams.append(stack.metas[ix[kk]].camera if kk < k else stack.metas[0].camera)
+                centres.append(lm.center)
+        dev = self.device
+        self.cams = wp.array(_camera_views(cams, np.array(centres)), dtype=kext.CameraView, device=dev)
+        self.d_image = wp.array(self.image, dtype=wp.int32, device=dev)
+        self.d_sun = wp.array(self.sun_unit, dtype=wp.vec3, device=dev)
+        self.d_models = wp.array(self.models, dtype=wp.int32, device=dev)
+        self.d_subsamples, self._s_subsamples = _table(self.subsamples, wp.int32, dev)
+        self.d_noise_scale, self._s_noise_scale = _table(self.noise_scale, wp.float32, dev)
+        # per image: the pairs that use it, for the vectorised footprint geometry
+        self._by_image: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        for kk in np.unique(self.image[self.image >= 0]):
+            mm, ss = np.nonzero(self.image == kk)
+            self._by_image[int(kk)] = (mm, ss)
+        self._centers = np.array([lm.center for lm in self.lmaps])
+        self._axes = np.array([lm.axes for lm in self.lmaps])
+        self._scale = np.array([lm.scale for lm in self.lmaps], np.float64)
+
+    def update_footprints(self, centre_heights: np.ndarray) -> None:
+        """Footprint taps, noise scale and GSD of every pair at the maps' current centre heights.
+
+        Parameters
+        ----------
+        centre_heights : (M,) float, metres along u3, each map's height at pixel (0, 0)
+        """
+        h = np.asarray(centre_heights, np.float64).reshape(self.m)
+        cfg = self.settings
+        for kk, (mm, ss) in self._by_image.items():
+            cam = self.metas[kk].camera
+            c = self._centers[mm] + h[mm, None] * self._axes[mm, 2]
+            sc = self._scale[mm, None]
+            pts = np.concatenate([c, c + sc * self._axes[mm, 0], c + sc * self._axes[mm, 1]])
+            pix = cam.project(pts).reshape(3, len(mm), 3)
+            gsd = np.linalg.norm(cam.position - c, axis=1) * cam.ifov
+            ok = np.all(np.isfinite(pix[:, :, :2]), axis=(0, 2))
+            j1 = pix[1, :, :2] - pix[0, :, :2]
+            j2 = pix[2, :, :2] - pix[0, :, :2]
+            step = np.where(ok, np.maximum(np.linalg.norm(j1, axis=1), np.linalg.norm(j2, axis=1)), 1.0)
+            area = np.where(ok, np.abs(j1[:, 0] * j2[:, 1] - j1[:, 1] * j2[:, 0]), 1.0)
+            nsub = np.array([_subsamples(float(st), cfg) for st in step], np.int32)
+            self.subsamples[mm, ss] = nsub
+            noise = np.where(nsub > 1, 1.0 / np.sqrt(np.maximum(1.0, area)), 1.0)
+            self.noise_scale[mm, ss] = noise.astype(np.float32)
+            self.gsd[mm, ss] = gsd
+        _upload(self.d_subsamples, self._s_subsamples)
+        _upload(self.d_noise_scale, self._s_noise_scale)
+
+
+class SampleStack:
+    """The samples of M maps x Kmax image slots x P pixels, on the device, in the solver's layout.
+
+    Arrays are (M, Kmax, P) with P = N * N in the maps' array order; allocated once and overwritten by
+    every extraction (:func:`extract_into`) of the maps that are active. Padding slots (and
+    never-extracted samples) are invalid: brightness 0, sigma 1, view (0, 0, 1).
+
+    Parameters
+    ----------
+    m, kmax, p : int
+    device : str
+
+    Attributes
+    ----------
+    brightness : float32 DN; sigma : float32 DN (floored, see :func:`extract_into`); valid : uint8
+    (1 where usable); flags : uint8 reason bits; view : vec3, unit P -> W in map axes; phase : float32 rad
+    sun : vec3 (M, Kmax), unit Sun vectors in map axes; models : int32 (M, Kmax), photometric model ids
+    """
+
+    def __init__(self, m: int, kmax: int, p: int, *, device: str) -> None:
+        init()
+        self.m, self.kmax, self.p = int(m), int(kmax), int(p)
+        self.device = str(device)
+        shape = (self.m, self.kmax, self.p)
+        dev = self.device
+        self.brightness = wp.zeros(shape, dtype=wp.float32, device=dev)
+        self.sigma = wp.full(shape, 1.0, dtype=wp.float32, device=dev)
+        self.valid = wp.zeros(shape, dtype=wp.uint8, device=dev)
+        self.flags = wp.zeros(shape, dtype=wp.uint8, device=dev)
+        self.view = wp.full(shape, wp.vec3(0.0, 0.0, 1.0), dtype=wp.vec3, device=dev)
+        self.phase = wp.zeros(shape, dtype=wp.float32, device=dev)
+        self.sun: wp.array | None = None
+        self.models: wp.array | None = None
+
+    def set_images(self, plan: ExtractionPlan) -> None:
+        """Take the per-image Sun vectors and photometric models of ``plan`` (device arrays, shared)."""
+        self.sun = plan.d_sun
+        self.models = plan.d_models
+
+    def arrays(self) -> tuple[wp.array, ...]:
+        """(brightness, sigma, valid, sun, view): the sample arguments of the solver kernels."""
+        return (self.brightness, self.sigma, self.valid, self.sun, self.view)
+
+    def to_extractions(self, plan: ExtractionPlan) -> list[Extraction]:
+        """Host copies as one :class:`Extraction` per map (for tests and figures; one read of each array)."""
+        b, sg, v, fl, vw, ph = (
+            a.numpy() for a in (self.brightness, self.sigma, self.valid, self.flags, self.view, self.phase)
+        )
+        n = int(round(math.sqrt(self.p)))
+        out = []
+        for mi in range(self.m):
+            k = int(plan.n_images[mi])
+            out.append(
+                Extraction(
+                    image_indices=np.array(plan.indices[mi], np.int64),
+                    brightness=b[mi, :k].reshape(k, n, n).copy(),
+                    sigma=sg[mi, :k].reshape(k, n, n).copy(),
+                    valid=v[mi, :k].reshape(k, n, n).copy(),
+                    flags=fl[mi, :k].reshape(k, n, n).copy(),
+                    sun=plan.sun[mi, :k].reshape(k, 3).copy(),
+                    view=vw[mi, :k].reshape(k, n, n, 3).copy(),
+                    phase=ph[mi, :k].reshape(k, n, n).copy(),
+                    gsd=plan.gsd[mi, :k].copy(),
+                    subsamples=plan.subsamples[mi, :k].copy(),
+                    models=plan.models[mi, :k].copy(),
+                )
+            )
+        return out
+
+
+def extract_into(
+    samples: SampleStack,
+    plan: ExtractionPlan,
+    stack: ImageStack,
+    heights: wp.array,
+    maps: wp.array,
+    shape: MeshBVH | None,
+    settings: ExtractionSettings,
+    *,
+    active: wp.array,
+    sigma_floor: float = 0.0,
+) -> None:
+    """One launch of the extraction kernel over the (M, Kmax, P) samples (device arrays only).
+
+    Parameters
+    ----------
+    samples : SampleStack (written in place: the active maps' non-padding samples)
+    plan : ExtractionPlan of the same maps (its footprint tables current)
+    stack : ImageStack on the same device
+    heights : wp.array float32 (M * N * N,), metres along u3, map m from element ``m * N * N``
+    maps : wp.array of MapView (:func:`map_views`), their height-field BVHs refitted to ``heights``
+    shape : MeshBVH of the global shape (occluder outside the footprints) or None
+    settings : ExtractionSettings
+    active : wp.array uint8 (M,), maps to extract
+    sigma_floor : float, DN; the sigma written is max(sigma, sigma_floor) (0: the sensor-model sigma)
+    """
+    wp.launch(
+        kext.extract_kernel,
+        dim=(samples.m, samples.kmax, samples.p),
+        inputs=[
+            maps, stack.views, plan.cams, plan.d_image, plan.d_subsamples, plan.d_noise_scale, active,
+            heights, stack.pixels, wp.uint64(shape.id if shape is not None else 0), int(shape is not None),
+            int(settings.check_hidden), int(settings.check_shadow), float(settings.ray_offset), float(sigma_floor),
+        ],
+        outputs=[samples.brightness, samples.sigma, samples.valid, samples.flags, samples.view, samples.phase],
+        device=samples.device,
+    )  # fmt: skip
 
 
 def extract_many(
@@ -394,21 +664,25 @@ def extract_many(
     images: ImageStack | Sequence[Any],
     indices: Sequence[Sequence[int]] | None = None,
     *,
-    shape: ShapeBVH | Any | None = None,
+    shape: MeshBVH | Any | None = None,
     surfaces: Sequence[MapSurface] | None = None,
     settings: ExtractionSettings | None = None,
     device: str | None = None,
 ) -> list[Extraction]:
-    """Extract the selected images onto many L-maps in one batched Warp launch.
+    """Extract the selected images onto many L-maps, one batched Warp launch per map size.
+
+    The device path of the outer iteration (:class:`ExtractionPlan`, :class:`SampleStack`,
+    :func:`extract_into`) with the results copied to the host, for tests and figures.
 
     Parameters
     ----------
     lmaps : sequence of M LMap (their current heights are used)
     images : ImageStack, or ``(image, meta)`` pairs (packed on ``device``)
     indices : per map, the image indices to extract (default: every image for every map)
-    shape : ShapeBVH or a triangle shape (see :func:`spcwarp.lmap.grid.shape_triangles`), optional
+    shape : MeshBVH or a triangle shape (anything :func:`spcwarp.lmap.grid.shape_bvh` accepts), optional
         The global shape for visibility/shadow rays outside the map footprints; None: only the maps'
-        own height fields occlude.
+        own height fields occlude. A shape that is not a MeshBVH gets its BVH with origin at the mean
+        of the map centres.
     surfaces : per map a MapSurface on the same device, optional (built when omitted). The caller
         keeps them across iterations and calls ``surface.update(heights)`` after height updates.
     settings : ExtractionSettings, optional
@@ -438,11 +712,7 @@ def extract_many(
         raise SpcwarpError("one MapSurface per map is needed")
     bvh = None
     if shape is not None:
-        bvh = (
-            shape
-            if isinstance(shape, ShapeBVH)
-            else ShapeBVH(shape, origin=np.mean([m.center for m in lmaps], axis=0), device=dev)
-        )
+        bvh = shape_bvh(shape, origin=np.mean([m.center for m in lmaps], axis=0), device=dev)
     origin = bvh.origin if bvh is not None else np.zeros(3)
     for what, d in [("shape BVH", bvh.device if bvh is not None else dev)] + [
         ("MapSurface", sf.device) for sf in surfaces
@@ -451,112 +721,29 @@ def extract_many(
             raise SpcwarpError(
                 f"the {what} is on {d!r} but the images are on {dev!r}; build both on one device"
             )
-
-    # flat heights of all maps and their views
-    starts, hs, views = [], [], []
-    total = 0
-    for m, surf in zip(lmaps, surfaces, strict=True):
-        starts.append(total)
-        hs.append(m.heights.astype(np.float32).ravel())
-        views.append(_map_view(m, total, surf, origin))
-        total += m.size * m.size
-    # pairs
-    pair_start, pair_map, pair_image, pair_nsub, pair_noise, cams = [0], [], [], [], [], []
-    per_map_meta = []
-    for mi, (m, ix) in enumerate(zip(lmaps, indices, strict=True)):
-        gsd, nsub = [], []
-        for k in ix:
-            meta = stack.metas[k]
-            step, area, g = footprint_geometry(m, meta.camera)
-            n = _subsamples(step, cfg)
-            pair_map.append(mi)
-            pair_image.append(k)
-            pair_nsub.append(n)
-            pair_noise.append(1.0 / math.sqrt(max(1.0, area)) if n > 1 else 1.0)
-            cams.append(meta.camera.to_warp(origin=m.center))
-            pair_start.append(pair_start[-1] + m.size * m.size)
-            gsd.append(g)
-            nsub.append(n)
-        per_map_meta.append((np.array(gsd, np.float64), np.array(nsub, np.int32)))
-    n_pairs = len(pair_map)
-    n_samples = pair_start[-1]
-    results = []
-    if n_samples > 0:
-        arr = lambda a, dt: wp.array(np.asarray(a), dtype=dt, device=dev)  # noqa: E731
-        brightness = wp.zeros(n_samples, dtype=wp.float32, device=dev)
-        sigma = wp.zeros(n_samples, dtype=wp.float32, device=dev)
-        valid = wp.zeros(n_samples, dtype=wp.uint8, device=dev)
-        flags = wp.zeros(n_samples, dtype=wp.uint8, device=dev)
-        view = wp.zeros(n_samples, dtype=wp.vec3, device=dev)
-        phase = wp.zeros(n_samples, dtype=wp.float32, device=dev)
-        wp.launch(
-            kext.extract_kernel,
-            dim=n_samples,
-            inputs=[
-                wp.array(views, dtype=kext.MapView, device=dev),
-                stack.views,
-                wp.array(cams, dtype=kext.CameraView, device=dev),
-                arr(np.array(pair_start, np.int32), wp.int32),
-                arr(np.array(pair_map, np.int32), wp.int32),
-                arr(np.array(pair_image, np.int32), wp.int32),
-                arr(np.array(pair_nsub, np.int32), wp.int32),
-                arr(np.array(pair_noise, np.float32), wp.float32),
-                n_pairs,
-                arr(np.concatenate(hs), wp.float32),
-                stack.pixels,
-                wp.uint64(bvh.id if bvh is not None else 0),
-                int(bvh is not None),
-                int(cfg.check_hidden),
-                int(cfg.check_shadow),
-                float(cfg.ray_offset),
-            ],
-            outputs=[brightness, sigma, valid, flags, view, phase],
+    results: list[Extraction | None] = [None] * len(lmaps)
+    groups: dict[int, list[int]] = {}
+    for i, m in enumerate(lmaps):
+        groups.setdefault(m.size, []).append(i)
+    for ids in groups.values():
+        group = [lmaps[i] for i in ids]
+        q = group[0].half_size
+        plan = ExtractionPlan(group, stack, [indices[i] for i in ids], cfg, device=dev)
+        plan.update_footprints(np.array([lm.heights[q, q] for lm in group]))
+        heights = wp.array(
+            np.concatenate([lm.heights.astype(np.float32).ravel() for lm in group]),
+            dtype=wp.float32,
             device=dev,
         )
-        b, sg, v, fl, vw, ph = (a.numpy() for a in (brightness, sigma, valid, flags, view, phase))
-    pos = 0
-    for m, ix, (gsd, nsub) in zip(lmaps, indices, per_map_meta, strict=True):
-        n, k = m.size, len(ix)
-        sl = slice(pos, pos + k * n * n)
-        pos += k * n * n
-        sun = np.array([m.axes @ stack.metas[kk].sun_direction for kk in ix], dtype=np.float32).reshape(k, 3)
-        models = np.array(
-            [model_id(getattr(stack.metas[kk], "photometric_model", "gaskell")) for kk in ix], np.int32
-        )
-        if k == 0:
-            e = lambda *sh, dt=np.float32, n=n: np.zeros((0, n, n) + sh, dt)  # noqa: E731
-            results.append(
-                Extraction(
-                    np.zeros(0, np.int64),
-                    e(),
-                    e(),
-                    e(dt=np.uint8),
-                    e(dt=np.uint8),
-                    sun,
-                    e(3),
-                    e(),
-                    gsd,
-                    nsub,
-                    models,
-                )
-            )
-            continue
-        results.append(
-            Extraction(
-                image_indices=np.array(ix, np.int64),
-                brightness=b[sl].reshape(k, n, n),
-                sigma=sg[sl].reshape(k, n, n),
-                valid=v[sl].reshape(k, n, n),
-                flags=fl[sl].reshape(k, n, n),
-                sun=sun,
-                view=vw[sl].reshape(k, n, n, 3),
-                phase=ph[sl].reshape(k, n, n),
-                gsd=gsd,
-                subsamples=nsub,
-                models=models,
-            )
-        )
-    return results
+        views = map_views(group, [surfaces[i].id for i in ids], origin, device=dev)
+        samples = SampleStack(len(group), plan.kmax, group[0].size ** 2, device=dev)
+        samples.set_images(plan)
+        if plan.n_images.max(initial=0) > 0:
+            active = wp.ones(len(group), dtype=wp.uint8, device=dev)
+            extract_into(samples, plan, stack, heights, views, bvh, cfg, active=active)
+        for i, ex in zip(ids, samples.to_extractions(plan), strict=True):
+            results[i] = ex
+    return results  # type: ignore[return-value]
 
 
 def extract(
@@ -564,7 +751,7 @@ def extract(
     images: ImageStack | Sequence[Any],
     indices: Sequence[int] | None = None,
     *,
-    shape: ShapeBVH | Any | None = None,
+    shape: MeshBVH | Any | None = None,
     surface: MapSurface | None = None,
     settings: ExtractionSettings | None = None,
     device: str | None = None,
@@ -576,7 +763,7 @@ def extract(
     lmap : LMap
     images : ImageStack or ``(image, meta)`` pairs
     indices : image indices (default all), e.g. :func:`accepted_indices` of :func:`select_images`
-    shape : global shape (ShapeBVH or triangles), optional
+    shape : global shape (MeshBVH or a triangle shape), optional
     surface : the map's MapSurface, optional (kept by the caller and updated between iterations)
     settings : ExtractionSettings, optional
     device : str, optional
@@ -597,88 +784,6 @@ def extract(
     )[0]
 
 
-# -- references and predictions ---------------------------------------------------------------
-
-
-def _map_slopes(lmap: LMap, slopes: np.ndarray | None) -> np.ndarray:
-    if slopes is not None:
-        t = np.asarray(slopes, dtype=np.float64)
-    elif lmap.slopes is not None:
-        t = lmap.slopes
-    else:
-        t = lmap.finite_difference_slopes()
-    if t.shape != (2, lmap.size, lmap.size):
-        raise SpcwarpError(f"slopes must have shape {(2, lmap.size, lmap.size)}, got {t.shape}")
-    return t
-
-
-def _predict_args(extraction: Extraction, gain: Any, background: Any, model: str | int | None):
-    k = extraction.n_images
-    gain = np.broadcast_to(np.asarray(gain, np.float64), (k,))
-    background = np.broadcast_to(np.asarray(background, np.float64), (k,))
-    if model is None:
-        models = np.asarray(extraction.models, np.int32)
-    else:
-        models = np.full(k, model_id(model) if isinstance(model, str) else int(model), np.int32)
-    return gain, background, models
-
-
-def predict_brightness(
-    lmap: LMap,
-    extraction: Extraction,
-    gain: Any,
-    background: Any,
-    *,
-    model: str | int | None = None,
-    slopes: np.ndarray | None = None,
-    device: str | None = None,
-) -> np.ndarray:
-    """The map's predicted brightness under each extracted image's geometry (docs/method.md section 3).
-
-    ``I_k(x) = Lambda_k a(x) R(cos i, cos e, alpha) + Phi_k`` with cos i, cos e from the map's slopes
-    and the extraction's Sun/view vectors (map axes) and phase: the "render the L-map" of the solver
-    side (no renderer involved). One Warp launch over all (image, pixel) samples, float32.
-
-    Parameters
-    ----------
-    lmap : LMap (albedo, and slopes: ``slopes`` if given, else ``lmap.slopes``, else finite
-        differences of the heights)
-    extraction : Extraction (its ``sun``, ``view``, ``phase``, ``models``)
-    gain : float or (K,) float, Lambda_k, DN
-    background : float or (K,) float, Phi_k, DN
-    model : photometric model name/id for every image, optional (default: each image's own)
-    slopes : (2, N, N) float, optional
-    device : str, optional
-
-    Returns
-    -------
-    (K, N, N) float32, DN (``Phi_k`` where unlit or unseen, R = 0 there)
-    """
-    init()
-    gain, background, models = _predict_args(extraction, gain, background, model)
-    t = _map_slopes(lmap, slopes)
-    k, n = extraction.n_images, lmap.size
-    if k == 0:
-        return np.zeros((0, n, n), np.float32)
-    dev = str(wp.get_device(device))
-    out = wp.zeros(k * n * n, dtype=wp.float32, device=dev)
-    wp.launch(
-        kext.predict_kernel,
-        dim=k * n * n,
-        inputs=[
-            wp.array(models, dtype=wp.int32, device=dev),
-            wp.array(
-                np.stack([t[0].ravel(), t[1].ravel()], -1).astype(np.float32), dtype=wp.vec2, device=dev
-            ),
-            wp.array(lmap.albedo.astype(np.float32).ravel(), dtype=wp.float32, device=dev),
-            wp.array(np.asarray(extraction.sun, np.float32).reshape(k, 3), dtype=wp.vec3, device=dev),
-            wp.array(np.asarray(extraction.view, np.float32).reshape(-1, 3), dtype=wp.vec3, device=dev),
-            wp.array(np.asarray(extraction.phase, np.float32).ravel(), dtype=wp.float32, device=dev),
-            wp.array(gain.astype(np.float32), dtype=wp.float32, device=dev),
-            wp.array(background.astype(np.float32), dtype=wp.float32, device=dev),
-            n * n,
-        ],
-        outputs=[out],
-        device=dev,
-    )
-    return out.numpy().reshape(k, n, n)
+# -- predictions --------------------------------------------------------------------------------
+# the one prediction function (and kernel) of the L-map code lives with the solver; re-exported here
+predict_brightness = _slopes.predict_brightness

@@ -48,6 +48,7 @@ import warp as wp
 
 from spcwarp.core.atomic import atomic_path
 from spcwarp.core.errors import InputFileError, SpcwarpError
+from spcwarp.core.mesh import MeshBVH, TriangleMesh
 from spcwarp.core.runtime import init
 from spcwarp.kernels.lmap import grid as klmap
 
@@ -332,105 +333,30 @@ class LMap:
 
 
 # -- shapes -----------------------------------------------------------------------------------
-def shape_triangles(shape: Any) -> tuple[np.ndarray, np.ndarray]:
-    """The triangles of a shape, whatever it is given as.
+def shape_bvh(shape: Any, *, origin: np.ndarray | str | None = None, device: str | None = None) -> MeshBVH:
+    """The BVH of a shape on a device: the one mesh type's cached :meth:`TriangleMesh.bvh`.
 
     Parameters
     ----------
-    shape : a ``(vertices, triangles)`` pair, an object with ``vertices`` and ``triangles``
-        (a scene's ``BodyMesh``) or ``faces`` (a ``trimesh.Trimesh``), or an object with
-        ``to_trimesh()`` (an ICQ ``ShapeModel``, converted to metres first when it has ``in_unit``).
+    shape : MeshBVH (returned as is, on its own device and origin) or anything
+        :meth:`spcwarp.core.mesh.TriangleMesh.coerce` accepts: a TriangleMesh (its BVH cache is used,
+        so a BVH is built once per (mesh, device, origin)), a ``(vertices, triangles[, albedo])``
+        tuple, a scene's ``BodyMesh``, a ``trimesh.Trimesh`` or an ICQ ``ShapeModel`` (in metres)
+    origin : (3,) float, metres, ``"center"`` or None
+        Origin of the float32 device vertices (None: the bounding-box centre). Choose one near the
+        maps queried against it (docs/method.md section 11) for full float32 precision.
+    device : str, optional (Warp's default)
 
     Returns
     -------
-    vertices : (n, 3) float64, metres
-    triangles : (m, 3) int32, counter-clockwise seen from outside
+    MeshBVH
     """
-    if isinstance(shape, tuple) and len(shape) == 2:
-        vertices, triangles = shape
-    elif hasattr(shape, "vertices") and hasattr(shape, "faces"):  # trimesh (its .triangles are corners)
-        vertices, triangles = shape.vertices, shape.faces
-    elif hasattr(shape, "vertices") and hasattr(shape, "triangles") and not callable(shape.triangles):
-        vertices, triangles = shape.vertices, shape.triangles
-    elif hasattr(shape, "to_trimesh"):
-        if hasattr(shape, "in_unit"):
-            shape = shape.in_unit("m")
-        tm = shape.to_trimesh()
-        vertices, triangles = tm.vertices, tm.faces
-    else:
-        raise TypeError(f"cannot read triangles from a {type(shape).__name__}")
-    vertices = np.asarray(vertices, dtype=np.float64)
-    triangles = np.asarray(triangles)
-    if vertices.ndim != 2 or vertices.shape[1] != 3 or triangles.ndim != 2 or triangles.shape[1] != 3:
-        raise SpcwarpError("a shape needs vertices (n, 3) and triangles (m, 3)")
-    if len(triangles) == 0:
-        raise SpcwarpError("a shape needs at least one triangle")
-    if triangles.min() < 0 or triangles.max() >= len(vertices):
-        raise SpcwarpError("shape triangle indices out of range")
-    if not np.all(np.isfinite(vertices)):
-        raise SpcwarpError("shape vertices must be finite")
-    return vertices, triangles.astype(np.int32)
+    if isinstance(shape, MeshBVH):
+        return shape
+    return TriangleMesh.coerce(shape).bvh(device, origin=origin)
 
 
-class ShapeBVH:
-    """A Warp BVH (``wp.Mesh``) of a triangle shape, with float32 vertices relative to ``origin``.
-
-    Parameters
-    ----------
-    shape : anything :func:`shape_triangles` accepts
-    origin : (3,) float, metres, optional
-        The point the float32 vertices are relative to (default: the mean of the vertices). Choose
-        one near the maps queried against it (docs/method.md section 11) for full float32 precision.
-    device : str, optional (Warp's default)
-
-    Attributes
-    ----------
-    mesh : wp.Mesh
-    origin : (3,) float64
-    vertices : (n, 3) float64; triangles : (m, 3) int32
-    """
-
-    def __init__(self, shape: Any, *, origin: np.ndarray | None = None, device: str | None = None) -> None:
-        init()
-        self.vertices, self.triangles = shape_triangles(shape)
-        self.origin = (
-            self.vertices.mean(axis=0) if origin is None else np.asarray(origin, dtype=np.float64).reshape(3)
-        )
-        self.device = str(wp.get_device(device))
-        pts = (self.vertices - self.origin).astype(np.float32)
-        self._points = wp.array(pts, dtype=wp.vec3, device=self.device)
-        self._indices = wp.array(self.triangles.reshape(-1), dtype=wp.int32, device=self.device)
-        self.mesh = wp.Mesh(points=self._points, indices=self._indices)
-
-    @property
-    def id(self) -> int:
-        """The ``wp.Mesh`` id kernels query."""
-        return self.mesh.id
-
-    def mean_edge_length(self, center: np.ndarray | None = None, radius: float | None = None) -> float:
-        """Mean triangle edge length (metres) of the whole shape, or of triangles within ``radius`` of ``center``."""
-        tri = self.vertices[self.triangles]
-        if center is not None and radius is not None:
-            c = tri.mean(axis=1)
-            near = np.linalg.norm(c - np.asarray(center, dtype=np.float64), axis=1) <= radius
-            if near.any():
-                tri = tri[near]
-        e = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2)
-        return float(e.mean())
-
-
-def vertex_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
-    """Unit area-weighted vertex normals (float64, (n, 3)); zero for unused vertices."""
-    tri = vertices[triangles]
-    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    vn = np.zeros_like(vertices)
-    for c in range(3):
-        np.add.at(vn, triangles[:, c], cross)
-    norm = np.linalg.norm(vn, axis=1, keepdims=True)
-    return np.divide(vn, norm, out=np.zeros_like(vn), where=norm > 0)
-
-
-def closest_surface_point(bvh: ShapeBVH, point: np.ndarray) -> tuple[np.ndarray, int, tuple[float, float]]:
+def closest_surface_point(bvh: MeshBVH, point: np.ndarray) -> tuple[np.ndarray, int, tuple[float, float]]:
     """The closest point of the shape to ``point`` (Warp BVH query).
 
     Returns
@@ -465,7 +391,7 @@ def surface_normal(
     radius: float,
     *,
     min_triangles: int = 8,
-    bvh: ShapeBVH | None = None,
+    bvh: MeshBVH | None = None,
 ) -> np.ndarray:
     """The shape's outward normal around a point, float64.
 
@@ -480,7 +406,7 @@ def surface_normal(
     point : (3,) float, metres
     radius : float, metres
     min_triangles : int
-    bvh : ShapeBVH of the same shape, optional
+    bvh : MeshBVH of the same shape, optional
 
     Returns
     -------
@@ -494,7 +420,7 @@ def surface_normal(
         n = cross[near].sum(axis=0)
     elif bvh is not None:
         _, f, (u, v) = closest_surface_point(bvh, point)
-        vn = vertex_normals(bvh.vertices, bvh.triangles)[bvh.triangles[f]]
+        vn = bvh.source.vertex_normals()[bvh.triangles[f]]
         n = u * vn[0] + v * vn[1] + (1.0 - u - v) * vn[2]
     else:
         n = cross[np.argsort(dist)[:min_triangles]].sum(axis=0)
@@ -527,7 +453,7 @@ def map_axes(u3: np.ndarray) -> np.ndarray:
 
 
 def cast_heights(
-    bvh: ShapeBVH,
+    bvh: MeshBVH,
     center: np.ndarray,
     axes: np.ndarray,
     scale: float,
@@ -539,7 +465,7 @@ def cast_heights(
 
     Parameters
     ----------
-    bvh : ShapeBVH
+    bvh : MeshBVH (see :func:`shape_bvh`)
     center : (3,) float, metres (V); axes : (3, 3) float, rows u1, u2, u3
     scale : float, metres per pixel; half_size : int (Q)
     ray_height : float, metres, optional
@@ -602,7 +528,7 @@ def create_lmap(
 
     Parameters
     ----------
-    shape : ShapeBVH or anything :func:`shape_triangles` accepts (e.g. a ``BodyMesh``)
+    shape : MeshBVH or anything :func:`shape_bvh` accepts (e.g. a ``BodyMesh``)
     point : (3,) float, metres, body frame; the map goes to the closest surface point
     scale : float, metres per pixel (s)
     half_size : int (Q), default 49 (99 x 99 pixels)
@@ -621,7 +547,7 @@ def create_lmap(
         When the ray through the centre misses the shape.
     """
     point = np.asarray(point, dtype=np.float64).reshape(3)
-    bvh = shape if isinstance(shape, ShapeBVH) else ShapeBVH(shape, origin=point, device=device)
+    bvh = shape_bvh(shape, origin=point, device=device)
     q = int(half_size)
     radius = (q + 0.5) * scale * math.sqrt(2.0) if normal_radius is None else float(normal_radius)
     # start at the closest surface point; two passes: the normal there gives a ray along -u3 to the
@@ -678,19 +604,39 @@ class MapSurface:
     ----------
     lmap : LMap (its geometry and current heights)
     device : str, optional
+    heights : wp.array of float32, (N*N,), optional, keyword-only
+        A device buffer to use as the surface's own heights (shared, not copied: e.g. one map's slice
+        of a batch's flat heights, see :class:`MapSurfaceBatch`); it must hold the map's current
+        heights (metres along u3). Default: a new buffer filled from ``lmap.heights``.
+    points : wp.array of vec3, (N*N,), optional, keyword-only
+        A device buffer for the vertices (shared likewise); default: a new one.
     """
 
-    def __init__(self, lmap: LMap, *, device: str | None = None) -> None:
+    def __init__(
+        self,
+        lmap: LMap,
+        *,
+        device: str | None = None,
+        heights: wp.array | None = None,
+        points: wp.array | None = None,
+    ) -> None:
         init()
         self.device = str(wp.get_device(device))
         self.axes = lmap.axes.copy()
         self.scale = lmap.scale
         self.half_size = lmap.half_size
         n = lmap.size
-        self._heights = wp.array(
-            lmap.heights.astype(np.float32).ravel(), dtype=wp.float32, device=self.device
-        )
-        self._points = wp.zeros(n * n, dtype=wp.vec3, device=self.device)
+        for name, buf, dtype in (("heights", heights, wp.float32), ("points", points, wp.vec3)):
+            if buf is not None and (
+                buf.dtype != dtype or buf.size != n * n or str(buf.device) != self.device
+            ):
+                raise SpcwarpError(
+                    f"MapSurface {name}: need a {dtype.__name__} array of {n * n} elements on {self.device}"
+                )
+        if heights is None:
+            heights = wp.array(lmap.heights.astype(np.float32).ravel(), dtype=wp.float32, device=self.device)
+        self._heights = heights
+        self._points = wp.zeros(n * n, dtype=wp.vec3, device=self.device) if points is None else points
         self._indices = wp.array(
             heightfield_triangles(lmap.half_size).ravel(), dtype=wp.int32, device=self.device
         )
@@ -724,17 +670,123 @@ class MapSurface:
         """(N*N, 3) float32 current vertex positions P - V (a host copy)."""
         return self._points.numpy()
 
+    @property
+    def heights(self) -> wp.array:
+        """The device buffer of the current heights, (N*N,) float32 metres (not a copy)."""
+        return self._heights
+
     def update(self, heights: np.ndarray | wp.array) -> None:
-        """Set new heights ((N, N) metres, numpy or a flat float32 Warp array) and refit the BVH."""
+        """Set new heights and refit the BVH.
+
+        Parameters
+        ----------
+        heights : (N, N) float numpy array, metres along u3, or a Warp float32 array of N*N elements
+            on the surface's device (copied on the device, no host copy; the surface's own
+            :attr:`heights` buffer is used in place)
+        """
         n = 2 * self.half_size + 1
         if isinstance(heights, wp.array):
             if heights.size != n * n:
                 raise SpcwarpError(f"heights must have {n * n} elements")
-            wp.copy(self._heights, heights.flatten() if heights.ndim > 1 else heights)
+            flat = heights.flatten() if heights.ndim > 1 else heights
+            if flat.ptr != self._heights.ptr:
+                wp.copy(self._heights, flat)
         else:
             h = np.asarray(heights, dtype=np.float32)
             if h.shape != (n, n):
                 raise SpcwarpError(f"heights must have shape {(n, n)}, got {h.shape}")
             self._heights.assign(h.ravel())
+        self.refit()
+
+    def refit(self) -> None:
+        """Recompute the vertices from the :attr:`heights` buffer and refit the BVH."""
         self._fill()
         self.mesh.refit()
+
+
+class MapSurfaceBatch:
+    """The height-field BVHs of M maps of one size whose heights live in one flat device array.
+
+    Each map's :class:`MapSurface` uses its slice of ``heights`` and of one flat vertex array as its
+    own buffers; :meth:`refit` recomputes the vertices of all (active) maps in one launch and refits
+    their BVHs, with no host copy.
+
+    Parameters
+    ----------
+    lmaps : M LMap of one size N (geometry; the heights are read from ``heights``)
+    heights : wp.array of float32, (M * N * N,), metres along u3, map m's pixels at
+        ``m * N * N ...``; must hold the current heights
+    device : str, optional (default: the device of ``heights``)
+
+    Attributes
+    ----------
+    surfaces : list of M MapSurface
+    points : wp.array of vec3, (M * N * N,), vertices P - V of every map
+    """
+
+    def __init__(self, lmaps: list[LMap], heights: wp.array, *, device: str | None = None) -> None:
+        init()
+        self.device = str(heights.device if device is None else wp.get_device(device))
+        self.m = len(lmaps)
+        if self.m == 0:
+            raise SpcwarpError("MapSurfaceBatch needs at least one map")
+        n = lmaps[0].size
+        if any(lm.size != n for lm in lmaps):
+            raise SpcwarpError("MapSurfaceBatch: all maps must have the same size")
+        self.n = n
+        self.half_size = lmaps[0].half_size
+        p = n * n
+        if heights.dtype != wp.float32 or heights.size != self.m * p or str(heights.device) != self.device:
+            raise SpcwarpError(
+                f"MapSurfaceBatch heights: need float32 of {self.m * p} elements on {self.device}"
+            )
+        self.heights = heights
+        self.points = wp.zeros(self.m * p, dtype=wp.vec3, device=self.device)
+        axes = np.stack([lm.axes for lm in lmaps]).astype(np.float32)
+        self._u = [
+            wp.array(np.ascontiguousarray(axes[:, r]), dtype=wp.vec3, device=self.device) for r in range(3)
+        ]
+        self._scale = wp.array(
+            np.array([lm.scale for lm in lmaps], np.float32), dtype=wp.float32, device=self.device
+        )
+        self.surfaces = [
+            MapSurface(
+                lm,
+                device=self.device,
+                heights=heights[i * p : (i + 1) * p],
+                points=self.points[i * p : (i + 1) * p],
+            )
+            for i, lm in enumerate(lmaps)
+        ]
+
+    def fill(self, active: wp.array | None = None) -> None:
+        """Recompute the vertices of the maps with ``active[m] != 0`` (all when None); one launch."""
+        if active is None:
+            active = wp.ones(self.m, dtype=wp.uint8, device=self.device)
+        wp.launch(
+            klmap.heightfield_points_batch_kernel,
+            dim=(self.m, self.n * self.n),
+            inputs=[self.heights, *self._u, self._scale, int(self.half_size), active],
+            outputs=[self.points],
+            device=self.device,
+        )
+
+    def refit(self, active: np.ndarray | None = None, active_device: wp.array | None = None) -> None:
+        """Recompute the vertices (one launch) and refit the BVHs of the active maps.
+
+        Parameters
+        ----------
+        active : (M,) bool, maps to refit (default all)
+        active_device : wp.array of uint8, (M,), the same mask on the device (default: made from ``active``)
+        """
+        mask = np.ones(self.m, bool) if active is None else np.asarray(active, bool)
+        if active_device is None:
+            active_device = wp.array(mask.astype(np.uint8), dtype=wp.uint8, device=self.device)
+        self.fill(active_device)
+        self.refit_meshes(mask)
+
+    def refit_meshes(self, active: np.ndarray | None = None) -> None:
+        """Refit the BVHs of the active maps (their vertices already recomputed by :meth:`fill`)."""
+        for i, surf in enumerate(self.surfaces):
+            if active is None or active[i]:
+                surf.mesh.refit()

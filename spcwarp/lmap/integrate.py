@@ -44,6 +44,7 @@ in metres along u3. A leading axis ``(M, N, N)`` holds many maps, solved by the 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import warp as wp
@@ -243,6 +244,191 @@ def _vcycle(levels: list[_Level], li: int, pre: int, post: int, coarse_sweeps: i
 
 
 # --------------------------------------------------------------------------------------------------
+# the device solver
+
+
+def _capturing(device: str) -> bool:
+    d = wp.get_device(device)
+    return bool(d.is_cuda and d.is_capturing)
+
+
+class HeightIntegrator:
+    """Eq. 5 for M maps of one size on a device: every level allocated once, solved many times.
+
+    The outer L-map iteration keeps one per map batch ("allocate once, launch many"); every array
+    (heights, right-hand sides, residuals, the multigrid levels, the convergence state) stays on the
+    device, and a convergence check reads back one int (:func:`warp.capture_while` on ``cond``). On
+    CUDA, one V-cycle with its residual and convergence test is captured as a CUDA graph the first
+    time it runs (``use_graphs``) and replayed for every later cycle; inside an enclosing capture the
+    whole loop becomes a conditional graph node (CUDA 12.4+). On CPU the same launches run directly.
+
+    Parameters
+    ----------
+    m, rows, cols : int, maps and their size
+    method : ``"multigrid"`` or ``"jacobi"``
+    coarsest, pre_sweeps, post_sweeps, coarse_sweeps : see :func:`integrate_heights`
+    max_checks : int, rows of :attr:`history` (convergence checks recorded)
+    device : str
+    use_graphs : bool, capture the V-cycle as a CUDA graph (CUDA only; ignored on CPU)
+
+    Attributes
+    ----------
+    heights : wp.array float64 (M, rows, cols), metres: the solution of the last :meth:`solve`
+    counts : wp.array int32 (2,): V-cycles (multigrid) or sweeps (jacobi) done, and convergence checks
+    history : wp.array float64 (max_checks, M), relative residuals per check (row 0: the initial guess)
+    """
+
+    def __init__(
+        self,
+        m: int,
+        rows: int,
+        cols: int,
+        *,
+        method: str = "multigrid",
+        coarsest: int = 1,
+        pre_sweeps: int = 2,
+        post_sweeps: int = 2,
+        coarse_sweeps: int = 4,
+        max_checks: int = 64,
+        device: str | None = None,
+        use_graphs: bool = True,
+    ) -> None:
+        init()
+        if method not in METHODS:
+            raise SpcwarpError(f"method: unknown {method!r}; known: {', '.join(METHODS)}")
+        self.device = str(wp.get_device(device))
+        self.m, self.rows, self.cols = int(m), int(rows), int(cols)
+        self.method = method
+        self.pre, self.post, self.coarse_sweeps = int(pre_sweeps), int(post_sweeps), int(coarse_sweeps)
+        dev = self.device
+        self.fine = _Level(self.m, _Axis.fine(self.cols, dev), _Axis.fine(self.rows, dev), dev)
+        self.levels = (
+            _build_levels(self.fine, max(1, int(coarsest))) if method == "multigrid" else [self.fine]
+        )
+        self.heights = self.fine.h
+        self.denom = wp.zeros(self.m, dtype=wp.float64, device=dev)
+        self.counts = wp.zeros(2, dtype=wp.int32, device=dev)
+        self.cond = wp.zeros(1, dtype=wp.int32, device=dev)
+        self.history = wp.zeros((max(1, int(max_checks)), self.m), dtype=wp.float64, device=dev)
+        self.all_maps = wp.ones(self.m, dtype=wp.uint8, device=dev)
+        self.singular = wp.zeros(self.m, dtype=wp.uint8, device=dev)
+        self.any_singular = False
+        self._sums = wp.zeros(self.m, dtype=wp.float64, device=dev)
+        self._target = wp.zeros(self.m, dtype=wp.float64, device=dev)
+        self.use_graphs = bool(use_graphs) and wp.get_device(dev).is_cuda
+        self._graphs: dict[tuple, Any] = {}
+        self._sweeps_done = 0
+
+    # -- set-up ------------------------------------------------------------------------------------
+    def set_weights(self, w: wp.array) -> None:
+        """Take the constraint weights w_c (float64 (M, rows, cols), >= 0) and restrict them to the
+        coarse levels; maps with w_c = 0 everywhere are singular (their mean is kept from h0). Reads
+        back M sums once."""
+        wp.copy(self.fine.w, w.reshape(self.fine.shape))
+        for prev, lev in zip(self.levels[:-1], self.levels[1:], strict=True):
+            wp.launch(kint.restrict_kernel, dim=lev.shape, inputs=[prev.w, lev.w], device=self.device)
+        sums = _map_sums(self.fine.w)
+        sing = sums <= 0.0
+        self.any_singular = bool(np.any(sing))
+        self.singular.assign(sing.astype(np.uint8))
+
+    # -- one solve -----------------------------------------------------------------------------------
+    def _check(self, active: wp.array, tol: float, first: bool, increment: int, limit: int) -> None:
+        self.fine.residual()
+        wp.launch(
+            kint.convergence_kernel,
+            dim=1,
+            inputs=[
+                self.fine.norms, active, wp.float64(tol), int(first), int(increment), int(limit), self.denom,
+                self.counts, self.history, self.cond,
+            ],
+            device=self.device,
+        )  # fmt: skip
+
+    def _cycle(self, active: wp.array, tol: float, limit: int) -> None:
+        _vcycle(self.levels, 0, self.pre, self.post, self.coarse_sweeps)
+        self._check(active, tol, False, 1, limit)
+
+    def _cycle_graph(self, active: wp.array, tol: float, limit: int):
+        key = (active.ptr, float(tol), int(limit))
+        graph = self._graphs.get(key)
+        if graph is None:
+            with wp.ScopedCapture(device=self.device) as cap:
+                self._cycle(active, tol, limit)
+            graph = self._graphs[key] = cap.graph
+        return graph
+
+    def solve(
+        self,
+        slopes: wp.array,
+        scale: wp.array,
+        h_c: wp.array,
+        *,
+        h0: wp.array | None = None,
+        tol: float = 1e-9,
+        max_sweeps: int = 200_000,
+        max_cycles: int = 60,
+        check_every: int = 25,
+        active: wp.array | None = None,
+    ) -> None:
+        """Solve Eq. 5 into :attr:`heights` (device arrays only; launches, one int read per check).
+
+        Parameters
+        ----------
+        slopes : wp.array vec2 (M, rows, cols) (or (M, rows * cols)), (t1, t2)
+        scale : wp.array float64 (M,), metres per pixel
+        h_c : wp.array float64 (M, rows, cols), metres (the weights are those of :meth:`set_weights`)
+        h0 : wp.array float64 (M, rows, cols), metres, initial heights (None: 0)
+        tol, max_sweeps, max_cycles, check_every : see :func:`integrate_heights`
+        active : wp.array uint8 (M,), the maps whose residuals decide convergence (default all);
+            all maps are iterated alike
+        """
+        dev = self.device
+        fine = self.fine
+        act = self.all_maps if active is None else active
+        t = slopes.reshape(fine.shape)
+        if h0 is None:
+            fine.h.zero_()
+        else:
+            wp.copy(fine.h, h0.reshape(fine.shape))
+        wp.launch(
+            kint.rhs_kernel,
+            dim=fine.shape,
+            inputs=[t, scale, fine.w, h_c.reshape(fine.shape), fine.b],
+            device=dev,
+        )
+        if self.any_singular:
+            self._target.zero_()
+            wp.launch(kint.map_sum_kernel, dim=fine.shape, inputs=[fine.h, self._target], device=dev)
+        if self.method == "jacobi":
+            self._check(act, tol, True, 0, max_sweeps)
+            self._sweeps_done = 0
+
+            def body() -> None:
+                n = min(int(check_every), int(max_sweeps) - self._sweeps_done)
+                fine.sweep(n)
+                self._sweeps_done += n
+                self._check(act, tol, False, n, max_sweeps)
+
+            wp.capture_while(self.cond, body)
+        else:
+            self._check(act, tol, True, 0, max_cycles)
+            if self.use_graphs and not _capturing(dev):
+                wp.capture_while(self.cond, self._cycle_graph(act, tol, max_cycles))
+            else:
+                wp.capture_while(self.cond, self._cycle, active=act, tol=tol, limit=max_cycles)
+        if self.any_singular:
+            self._sums.zero_()
+            wp.launch(kint.map_sum_kernel, dim=fine.shape, inputs=[fine.h, self._sums], device=dev)
+            wp.launch(
+                kint.mean_shift_kernel,
+                dim=fine.shape,
+                inputs=[fine.h, self._target, self._sums, self.singular, wp.float64(self.rows * self.cols)],
+                device=dev,
+            )
+
+
+# --------------------------------------------------------------------------------------------------
 # public API
 
 
@@ -265,6 +451,10 @@ def integrate_heights(
     device: str | None = None,
 ) -> IntegrationResult:
     """Integrate slopes into heights by Eq. 5 with red-black Jacobi or multigrid (Warp kernels).
+
+    Everything runs on the device (:class:`HeightIntegrator`): the V-cycles and red-black sweeps
+    never leave it and each convergence check reads back one int. Given ``wp.array`` slopes, the
+    heights come back as a device array (and every other ``wp.array`` input is used in place).
 
     Parameters
     ----------
@@ -312,52 +502,29 @@ def integrate_heights(
     s = _scale_to_wp(scale, m, dev)
     w = _field_to_wp(w_c, "w_c", m, nr, nc, dev)
     hc = _field_to_wp(h_c, "h_c", m, nr, nc, dev)
-    fine = _Level(m, _Axis.fine(nc, dev), _Axis.fine(nr, dev), dev, w=w)
-    if h0 is not None:
-        wp.copy(fine.h, _field_to_wp(h0, "h0", m, nr, nc, dev))
-    wp.launch(kint.rhs_kernel, dim=fine.shape, inputs=[t, s, w, hc, fine.b], device=dev)
-
-    npix = float(nr * nc)
-    singular = _map_sums(w) <= 0.0
-    target_mean = _map_sums(fine.h) / npix if np.any(singular) else None
-
-    def rel_residual() -> np.ndarray:
-        fine.residual()
-        n = fine.norms.numpy()
-        return np.sqrt(n[:, 0]), np.sqrt(n[:, 1])
-
-    r0, bnorm = rel_residual()
-    denom = np.where(bnorm > 0, bnorm, np.where(r0 > 0, r0, 1.0))
-    history = [r0 / denom]
-    sweeps = cycles = 0
-    if method == "jacobi":
-        while np.any(history[-1] > tol) and sweeps < max_sweeps:
-            n = min(check_every, max_sweeps - sweeps)
-            fine.sweep(n)
-            sweeps += n
-            history.append(rel_residual()[0] / denom)
-    else:
-        levels = _build_levels(fine, max(1, coarsest))
-        while np.any(history[-1] > tol) and cycles < max_cycles:
-            _vcycle(levels, 0, pre_sweeps, post_sweeps, coarse_sweeps)
-            cycles += 1
-            sweeps += pre_sweeps + post_sweeps
-            history.append(rel_residual()[0] / denom)
-
-    if target_mean is not None:
-        offset = np.where(singular, target_mean - _map_sums(fine.h) / npix, 0.0)
-        wp.launch(
-            kint.shift_kernel,
-            dim=fine.shape,
-            inputs=[fine.h, wp.array(offset, dtype=wp.float64, device=dev)],
-            device=dev,
-        )
-    hist = np.array(history)
+    h0w = None if h0 is None else _field_to_wp(h0, "h0", m, nr, nc, dev)
+    checks = (max_sweeps // max(1, check_every) + 2) if method == "jacobi" else max_cycles + 1
+    solver = HeightIntegrator(
+        m, nr, nc, method=method, coarsest=coarsest, pre_sweeps=pre_sweeps, post_sweeps=post_sweeps,
+        coarse_sweeps=coarse_sweeps, max_checks=checks, device=dev,
+    )  # fmt: skip
+    solver.set_weights(w)
+    solver.solve(
+        t, s, hc, h0=h0w, tol=tol, max_sweeps=max_sweeps, max_cycles=max_cycles, check_every=check_every
+    )
+    counts = solver.counts.numpy()
+    n_checks = int(counts[1]) + 1
+    hist = solver.history.numpy()[:n_checks]
     converged = hist[-1] <= tol
-    if isinstance(slopes, wp.array):
-        heights = fine.h if had_m else fine.h.reshape((nr, nc))
+    if method == "jacobi":
+        sweeps, cycles = int(counts[0]), 0
     else:
-        heights = fine.h.numpy()
+        cycles = int(counts[0])
+        sweeps = cycles * (pre_sweeps + post_sweeps)
+    if isinstance(slopes, wp.array):
+        heights = solver.heights if had_m else solver.heights.reshape((nr, nc))
+    else:
+        heights = solver.heights.numpy()
         if not had_m:
             heights = heights[0]
     return IntegrationResult(heights, sweeps, cycles, hist, converged)

@@ -7,9 +7,14 @@ weight w_c) -> refit the map's BVH with the new heights -> re-extract. It stops 
 height change of an iteration falls below ``MappingSettings.height_tolerance`` (in map pixels s), or
 after ``max_iterations``; every iteration is recorded in a :class:`History`.
 
+The iteration runs on the device (:class:`spcwarp.lmap.loop.MapLoop`, one per map size): the maps'
+state and their samples stay there across iterations, and each iteration reads back only per-map
+scalars for the convergence test and the :class:`IterationRecord`. The host path it replaced is kept
+as the reference :class:`spcwarp.lmap.reference.HostLoopReference`.
+
 This module is host code only: the kernels live in the stage modules it calls
-(:mod:`spcwarp.lmap.extract`, :mod:`spcwarp.lmap.slopes`, :mod:`spcwarp.lmap.integrate`, :mod:`spcwarp.lmap.grid`).
-It never imports the renderer.
+(:mod:`spcwarp.lmap.loop`, :mod:`spcwarp.lmap.extract`, :mod:`spcwarp.lmap.slopes`,
+:mod:`spcwarp.lmap.integrate`, :mod:`spcwarp.lmap.grid`). It never imports the renderer.
 """
 
 from __future__ import annotations
@@ -23,17 +28,16 @@ from typing import Any
 import numpy as np
 
 from spcwarp.core.errors import SpcwarpError
+from spcwarp.core.mesh import MeshBVH
 from spcwarp.core.runtime import init, resolve_device
 from spcwarp.lmap.extract import (
-    ExtractionSettings,
     ImageStack,
     SelectionSettings,
     accepted_indices,
-    extract_many,
     select_images,
 )
-from spcwarp.lmap.grid import LMap, MapSurface, ShapeBVH, cast_heights
-from spcwarp.lmap.integrate import integrate_heights
+from spcwarp.lmap.grid import LMap, cast_heights, shape_bvh
+from spcwarp.lmap.loop import MapLoop
 
 # ---------------------------------------------------------------------------------------------------
 # settings and history
@@ -89,6 +93,9 @@ class MappingSettings:
         Image-selection settings handed to :func:`spcwarp.lmap.extract.select_images` (None: its defaults).
     extraction : object or None
         Extraction settings handed to :func:`spcwarp.lmap.extract.extract` (None: its defaults).
+    cuda_graphs : bool
+        On CUDA devices, capture the launch sequence of an iteration (and the multigrid V-cycle) as
+        CUDA graphs and replay them (default True); no effect on CPU. The results do not depend on it.
     """
 
     max_iterations: int = 8
@@ -105,6 +112,7 @@ class MappingSettings:
     sigma_floor: float = 1.0
     selection: object | None = None
     extraction: object | None = None
+    cuda_graphs: bool = True
 
     def __post_init__(self) -> None:
         if int(self.max_iterations) < 1:
@@ -285,14 +293,16 @@ def constraint_heights(lmap: LMap, shape: Any, *, device: str | None = None) -> 
     Parameters
     ----------
     lmap : LMap (its centre, axes, scale and size)
-    shape : ShapeBVH or any triangle shape (see :func:`spcwarp.lmap.grid.shape_triangles`)
+    shape : MeshBVH or any triangle shape (see :func:`spcwarp.lmap.grid.shape_bvh`; its BVH is taken
+        with origin at the map centre)
+    device : str, optional
 
     Returns
     -------
     h_c : (N, N) float64, metres along u3 relative to the map's plane through V (0 where no hit)
     hit : (N, N) bool, where the ray met the shape
     """
-    bvh = shape if isinstance(shape, ShapeBVH) else ShapeBVH(shape, origin=lmap.center, device=device)
+    bvh = shape_bvh(shape, origin=lmap.center, device=device)
     return cast_heights(bvh, lmap.center, lmap.axes, lmap.scale, lmap.half_size)
 
 
@@ -311,17 +321,21 @@ def build_lmaps(
     device: str | None = None,
     progress: bool | Callable[[int, int], None] = False,
 ) -> tuple[list[LMap], list[History]]:
-    """Build many L-maps together: every stage runs as one batched launch over all maps.
+    """Build many L-maps together: every stage runs as one batched launch over all maps of a size.
 
     The maps iterate in lock-step; a map whose height change fell below the tolerance is frozen
-    (kept, no longer extracted) while the others go on.
+    (kept, no longer extracted) while the others go on. All state lives on the device across the
+    iterations (:class:`spcwarp.lmap.loop.MapLoop`, one per map size): an iteration reads back only
+    per-map scalars for the convergence test and the history records.
 
     Parameters
     ----------
     lmaps : M LMap, created on the global shape (their heights are the starting heights)
     images : ``(image, meta)`` pairs ((H, W) DN arrays and ImageMeta), or an ImageStack
-    shape : the global shape (ShapeBVH or triangles, e.g. a smoothed scene body): occluder of the
-        visibility and shadow rays outside the map footprints, and the source of h_c where not given
+    shape : the global shape (a TriangleMesh, a MeshBVH, or any triangle shape that
+        :func:`spcwarp.lmap.grid.shape_bvh` accepts, e.g. a smoothed scene body): occluder of the
+        visibility and shadow rays outside the map footprints, and the source of h_c where not given;
+        its BVH is built once per build (origin: the mean map centre), or taken as is from a MeshBVH
     h_c : per map (N, N) constraining heights in metres along u3 (None: cast from ``shape``)
     settings : MappingSettings
     device : Warp device
@@ -341,157 +355,7 @@ def build_lmaps(
     ValueError
         When fewer than 3 images pass the selection for a map (the message lists rejection reasons).
     """
-    init()
-    cfg = settings or MappingSettings()
-    dev = resolve_device(device)
-    lmaps = list(lmaps)
-    m_count = len(lmaps)
-    if m_count == 0:
-        return [], []
-    stack = images if isinstance(images, ImageStack) else ImageStack(list(images), device=dev)
-    bvh = (
-        shape
-        if isinstance(shape, ShapeBVH)
-        else ShapeBVH(shape, origin=np.mean([m.center for m in lmaps], axis=0), device=dev)
-    )
-    sel_cfg = cfg.selection if cfg.selection is not None else SelectionSettings()
-    ext_cfg = cfg.extraction if cfg.extraction is not None else ExtractionSettings()
-
-    histories = [History() for _ in lmaps]
-    indices = []
-    for lm, hist in zip(lmaps, histories, strict=True):
-        sel = select_images(lm, stack.metas, sel_cfg)
-        ix = accepted_indices(sel)
-        hist.selected = ix
-        hist.rejected = {s.index: s.reason for s in sel if not s.accepted}
-        if len(ix) < 3:
-            raise SpcwarpError(
-                f"L-map {lm.name or '(unnamed)'}: only {len(ix)} images pass selection (need >= 3); "
-                + "; ".join(f"{k}: {r}" for k, r in list(hist.rejected.items())[:6])
-            )
-        indices.append(ix)
-
-    # constraining heights
-    hcs, wcs = [], []
-    for mi, lm in enumerate(lmaps):
-        given = None if h_c is None else h_c[mi]
-        if given is None:
-            hc, hit = constraint_heights(lm, bvh)
-            hc, w = constraint_weight_map(hc, hit, cfg.w_c(lm.scale))
-        else:
-            hc, w = constraint_weight_map(given, None, cfg.w_c(lm.scale))
-        hcs.append(hc)
-        wcs.append(w)
-
-    surfaces = [MapSurface(lm, device=dev) for lm in lmaps]
-    state = [_MapState(lm, lm.heights.copy(), lm.albedo.copy()) for lm in lmaps]
-    for st, ix in zip(state, indices, strict=True):
-        st.background = np.array([_prior_background(stack.metas[k]) for k in ix], np.float64)
-    active = list(range(m_count))
-    bar = None
-    if progress is True:
-        from tqdm import tqdm
-
-        bar = tqdm(total=cfg.max_iterations, desc="L-map iterations", unit="it", leave=False)
-    try:
-        for it in range(1, cfg.max_iterations + 1):
-            t0 = time.perf_counter()
-            current = [
-                state[i].lmap.replace(heights=state[i].heights, albedo=state[i].albedo) for i in active
-            ]
-            exts = extract_many(
-                current,
-                stack,
-                [indices[i] for i in active],
-                shape=bvh,
-                surfaces=[surfaces[i] for i in active],
-                settings=ext_cfg,
-                device=dev,
-            )
-            # group the active maps by size: one batched solve and integration per group
-            groups: dict[int, list[int]] = {}
-            for pos, i in enumerate(active):
-                groups.setdefault(lmaps[i].size, []).append(pos)
-            done = []
-            for poss in groups.values():
-                ids = [active[p] for p in poss]
-                gexts = [exts[p] for p in poss]
-                kmax = max(ex.n_images for ex in gexts)
-                t_nom = np.stack([np.moveaxis(current[p].finite_difference_slopes(), 0, -1) for p in poss])
-                alb0 = np.stack([state[i].albedo for i in ids])
-                gain0 = np.ones((len(ids), kmax))
-                bg0 = np.zeros((len(ids), kmax))
-                for r, i in enumerate(ids):
-                    k = gexts[r].n_images
-                    bg0[r, :k] = state[i].background
-                    if state[i].gain is not None:
-                        gain0[r, :k] = state[i].gain
-                if it == 1:
-                    gain0 = _initial_gain(gexts, t_nom, alb0, bg0, cfg, dev)
-                sol = _solve_maps(gexts, t_nom, alb0, gain0, bg0, cfg, dev)
-                res = integrate_heights(
-                    sol["slopes"],
-                    scale=np.array([lmaps[i].scale for i in ids]),
-                    h_c=np.stack([hcs[i] for i in ids]),
-                    w_c=np.stack([wcs[i] for i in ids]),
-                    h0=np.stack([state[i].heights for i in ids]),
-                    method=cfg.integration,
-                    tol=cfg.integration_tolerance,
-                    max_sweeps=cfg.integration_max_sweeps,
-                    device=dev,
-                )
-                sweeps = res.cycles if cfg.integration == "multigrid" else res.sweeps
-                new_h = np.asarray(res.heights, dtype=np.float64)
-                for r, i in enumerate(ids):
-                    st, ex, lm = state[i], gexts[r], lmaps[i]
-                    k = ex.n_images
-                    dh = np.abs(new_h[r] - st.heights) / lm.scale
-                    st.heights = new_h[r].copy()
-                    st.albedo = sol["albedo"][r].copy()
-                    st.gain = sol["gain"][r, :k].copy()
-                    st.background = sol["background"][r, :k].copy()
-                    st.ok = sol["ok"][r].copy()
-                    st.slopes = np.moveaxis(sol["slopes"][r], -1, 0).copy()
-                    st.sigma_t = sol["sigma_t"][r].copy()
-                    surfaces[i].update(st.heights)
-                    rec = IterationRecord(
-                        iteration=it,
-                        images=int(np.count_nonzero(ex.valid.reshape(k, -1).any(axis=1))),
-                        residual_rms=float(sol["residual_rms"][r]),
-                        residual_rms_dn=float(sol["residual_rms_dn"][r]),
-                        height_change_rms_gsd=float(np.sqrt(np.mean(dh**2))),
-                        height_change_max_gsd=float(dh.max()),
-                        integration_sweeps=int(sweeps),
-                        solved_fraction=float(st.ok.mean()),
-                        seconds=0.0,
-                    )
-                    histories[i].iterations.append(rec)
-                    if rec.height_change_rms_gsd < cfg.height_tolerance:
-                        histories[i].converged = True
-                        done.append(i)
-            dt = (time.perf_counter() - t0) / max(1, len(active))
-            for i in active:
-                r = histories[i].iterations[-1]
-                histories[i].iterations[-1] = IterationRecord(**{**asdict(r), "seconds": dt})
-            active = [i for i in active if i not in done]
-            if bar is not None:
-                bar.update(1)
-                bar.set_postfix(maps_left=len(active))
-            elif callable(progress):
-                progress(it, cfg.max_iterations)
-            if not active:
-                break
-    finally:
-        if bar is not None:
-            bar.close()
-
-    out = []
-    for i, lm in enumerate(lmaps):
-        st = state[i]
-        histories[i].gain = np.asarray(st.gain)
-        histories[i].background = np.asarray(st.background)
-        out.append(st.final(lm, histories[i]))
-    return out, histories
+    return _build(lmaps, images, shape, h_c=h_c, settings=settings, device=device, progress=progress)
 
 
 def build_lmap(
@@ -536,143 +400,181 @@ def build_lmap(
 
 
 @dataclass
-class _MapState:
-    lmap: LMap
-    heights: np.ndarray
-    albedo: np.ndarray
-    gain: np.ndarray | None = None
-    background: np.ndarray | None = None
-    ok: np.ndarray | None = None
-    slopes: np.ndarray | None = None
-    sigma_t: np.ndarray | None = None
+class _Setup:
+    """What every outer-iteration driver needs besides the maps (made once by :func:`_prepare`)."""
 
-    def final(self, lm: LMap, hist: History) -> LMap:
-        ok = (np.zeros((lm.size, lm.size), bool) if self.ok is None else self.ok) & lm.valid
-        sigma_h = np.full((lm.size, lm.size), np.inf)
-        if self.sigma_t is not None:
-            sigma_h = np.where(ok & np.isfinite(self.sigma_t), self.sigma_t * lm.scale, np.inf)
-        last = hist.iterations[-1] if hist.iterations else None
-        meta = dict(lm.metadata)
-        meta.update(
-            {
-                "built_by": "spcwarp.lmap.mapping.build_lmap",
-                "iterations": len(hist.iterations),
-                "converged": bool(hist.converged),
-                "images": [int(k) for k in hist.selected],
-                "residual_rms": None if last is None else last.residual_rms,
-            }
-        )
-        return lm.replace(
-            heights=self.heights,
-            albedo=self.albedo,
-            valid=ok,
-            sigma_h=sigma_h,
-            slopes=self.slopes if self.slopes is not None else lm.finite_difference_slopes(self.heights),
-            metadata=meta,
-        )
+    stack: ImageStack
+    bvh: MeshBVH
+    histories: list[History]
+    indices: list[list[int]]
+    h_c: list[np.ndarray]
+    w_c: list[np.ndarray]
+    backgrounds: list[np.ndarray]
 
 
-def _pad_samples(exts: Sequence[Any], sigma_floor: float) -> dict[str, np.ndarray]:
-    """Stack M extractions into (M, Kmax, ...) arrays (padding images are invalid); sigma floored."""
-    m = len(exts)
-    kmax = max(ex.n_images for ex in exts)
-    n = exts[0].brightness.shape[-1]
-    out = {
-        "brightness": np.zeros((m, kmax, n, n), np.float32),
-        "sigma": np.ones((m, kmax, n, n), np.float32),
-        "valid": np.zeros((m, kmax, n, n), np.uint8),
-        "sun": np.tile(np.array([0.0, 0.0, 1.0], np.float32), (m, kmax, 1)),
-        "view": np.tile(np.array([0.0, 0.0, 1.0], np.float32), (m, kmax, n, n, 1)),
-        "models": np.zeros((m, kmax), np.int32),
-    }
-    for i, ex in enumerate(exts):
-        k = ex.n_images
-        out["brightness"][i, :k] = ex.brightness
-        out["sigma"][i, :k] = np.maximum(ex.sigma, sigma_floor)
-        out["valid"][i, :k] = ex.valid
-        sun = np.asarray(ex.sun, np.float32)
-        out["sun"][i, :k] = sun / np.linalg.norm(sun, axis=-1, keepdims=True)
-        out["view"][i, :k] = ex.view
-        out["models"][i, :k] = ex.models
-        if k:
-            out["models"][i, k:] = ex.models[0]
-    return out
-
-
-def _solve_maps(
-    exts: Sequence[Any],
-    t_nom: np.ndarray,
-    albedo: np.ndarray,
-    gain: np.ndarray,
-    background: np.ndarray,
+def _prepare(
+    lmaps: list[LMap],
+    images: Sequence[tuple[np.ndarray, Any]] | ImageStack,
+    shape: Any,
+    h_c: Sequence[np.ndarray | None] | None,
     cfg: MappingSettings,
-    device: str,
-) -> dict[str, np.ndarray]:
-    """The photometric solve of one outer iteration for M maps at once (D1's batched Warp kernels).
+    dev: str,
+) -> _Setup:
+    """Images on the device, the global shape's BVH (built once), selection, constraints, priors."""
+    stack = images if isinstance(images, ImageStack) else ImageStack(list(images), device=dev)
+    bvh = shape_bvh(shape, origin=np.mean([m.center for m in lmaps], axis=0), device=dev)
+    sel_cfg = cfg.selection if cfg.selection is not None else SelectionSettings()
+    histories = [History() for _ in lmaps]
+    indices = []
+    for lm, hist in zip(lmaps, histories, strict=True):
+        sel = select_images(lm, stack.metas, sel_cfg)
+        ix = accepted_indices(sel)
+        hist.selected = ix
+        hist.rejected = {s.index: s.reason for s in sel if not s.accepted}
+        if len(ix) < 3:
+            raise SpcwarpError(
+                f"L-map {lm.name or '(unnamed)'}: only {len(ix)} images pass selection (need >= 3); "
+                + "; ".join(f"{k}: {r}" for k, r in list(hist.rejected.items())[:6])
+            )
+        indices.append(ix)
+    hcs, wcs = [], []
+    for mi, lm in enumerate(lmaps):
+        given = None if h_c is None else h_c[mi]
+        if given is None:
+            hc, hit = constraint_heights(lm, bvh)
+            hc, w = constraint_weight_map(hc, hit, cfg.w_c(lm.scale))
+        else:
+            hc, w = constraint_weight_map(given, None, cfg.w_c(lm.scale))
+        hcs.append(hc)
+        wcs.append(w)
+    backgrounds = [np.array([_prior_background(stack.metas[k]) for k in ix], np.float64) for ix in indices]
+    return _Setup(stack, bvh, histories, indices, hcs, wcs, backgrounds)
 
-    :func:`spcwarp.lmap.slopes.solve_photometry` alternates the per-pixel Gauss-Newton solve of
-    (t1, t2, a) started at the nominal (curl-free) slopes ``t_nom`` and the previous albedo, the
-    albedo normalisation (mean 1 over solved pixels, Lambda_k rescaled) and the Lambda_k (and, if
-    ``cfg.fit_background``, Phi_k) refit, ``cfg.gain_rounds`` times. The map's mean tilt is taken
-    from the nominal slopes (``tilt="nominal"``): a tilt and the per-image gains cannot be told
-    apart photometrically. Flagged pixels keep the nominal slopes and the previous albedo.
 
-    Parameters
-    ----------
-    exts : M Extraction (may differ in K; padded)
-    t_nom : (M, N, N, 2) nominal slopes; albedo : (M, N, N)
-    gain, background : (M, Kmax) starting Lambda_k, Phi_k
+def _build(
+    lmaps: Sequence[LMap],
+    images: Sequence[tuple[np.ndarray, Any]] | ImageStack,
+    shape: Any,
+    *,
+    h_c: Sequence[np.ndarray | None] | None,
+    settings: MappingSettings | None,
+    device: str | None,
+    progress: bool | Callable[[int, int], None],
+    loop_type: Callable[..., Any] = MapLoop,
+) -> tuple[list[LMap], list[History]]:
+    """The outer iteration of :func:`build_lmaps`, driving one ``loop_type`` per map size.
 
-    Returns
-    -------
-    dict with slopes (M, N, N, 2), albedo (M, N, N), ok (M, N, N) bool, gain, background (M, Kmax),
-    sigma_t (M, N, N) (RMS of the two slope standard deviations; inf where unsolved),
-    residual_rms (M,) in sigma units and residual_rms_dn (M,) over valid samples
+    ``loop_type`` is :class:`spcwarp.lmap.loop.MapLoop` (the device loop) or, for tests and the
+    benchmark baseline, :class:`spcwarp.lmap.reference.HostLoopReference` (the host path); both
+    take the same arguments and give the same per-map records.
     """
-    from spcwarp.lmap.slopes import predict_brightness as predict_samples
-    from spcwarp.lmap.slopes import solve_photometry
+    init()
+    cfg = settings or MappingSettings()
+    dev = resolve_device(device)
+    lmaps = list(lmaps)
+    if not lmaps:
+        return [], []
+    setup = _prepare(lmaps, images, shape, h_c, cfg, dev)
+    histories = setup.histories
+    groups: dict[int, list[int]] = {}
+    for i, lm in enumerate(lmaps):
+        groups.setdefault(lm.size, []).append(i)
+    loops = []
+    for ids in groups.values():
+        loop = loop_type(
+            [lmaps[i] for i in ids],
+            setup.stack,
+            setup.bvh,
+            [setup.indices[i] for i in ids],
+            [setup.h_c[i] for i in ids],
+            [setup.w_c[i] for i in ids],
+            [setup.backgrounds[i] for i in ids],
+            cfg,
+            device=dev,
+        )
+        loops.append((ids, loop))
+    active = np.ones(len(lmaps), bool)
+    bar = None
+    if progress is True:
+        from tqdm import tqdm
 
-    smp = _pad_samples(exts, cfg.sigma_floor)
-    sol = solve_photometry(
-        smp["brightness"],
-        smp["sigma"],
-        smp["valid"],
-        smp["sun"],
-        smp["view"],
-        t_nom,
-        albedo,
-        gain,
-        background,
-        model=smp["models"],
-        rounds=cfg.gain_rounds,
-        iterations=cfg.solve_iterations,
-        fit_background=cfg.fit_background,
-        device=device,
+        bar = tqdm(total=cfg.max_iterations, desc="L-map iterations", unit="it", leave=False)
+    try:
+        for it in range(1, cfg.max_iterations + 1):
+            t0 = time.perf_counter()
+            running = np.flatnonzero(active)
+            for ids, loop in loops:
+                mask = active[ids]
+                if not mask.any():
+                    continue
+                loop.set_active(mask)
+                res = loop.iterate()
+                for r, i in enumerate(ids):
+                    if not active[i]:
+                        continue
+                    rec = IterationRecord(
+                        iteration=it,
+                        images=int(res["images"][r]),
+                        residual_rms=float(res["residual_rms"][r]),
+                        residual_rms_dn=float(res["residual_rms_dn"][r]),
+                        height_change_rms_gsd=float(res["height_change_rms_gsd"][r]),
+                        height_change_max_gsd=float(res["height_change_max_gsd"][r]),
+                        integration_sweeps=int(res["integration_sweeps"][r]),
+                        solved_fraction=float(res["solved_fraction"][r]),
+                        seconds=0.0,
+                    )
+                    histories[i].iterations.append(rec)
+                    if rec.height_change_rms_gsd < cfg.height_tolerance:
+                        histories[i].converged = True
+                        active[i] = False
+            dt = (time.perf_counter() - t0) / max(1, len(running))
+            for i in running:
+                r = histories[i].iterations[-1]
+                histories[i].iterations[-1] = IterationRecord(**{**asdict(r), "seconds": dt})
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(maps_left=int(active.sum()))
+            elif callable(progress):
+                progress(it, cfg.max_iterations)
+            if not active.any():
+                break
+    finally:
+        if bar is not None:
+            bar.close()
+
+    out: list[LMap | None] = [None] * len(lmaps)
+    for ids, loop in loops:
+        for i, st in zip(ids, loop.final(), strict=True):
+            histories[i].gain = np.asarray(st["gain"])
+            histories[i].background = np.asarray(st["background"])
+            out[i] = _final_lmap(lmaps[i], histories[i], st)
+    return out, histories  # type: ignore[return-value]
+
+
+def _final_lmap(lm: LMap, hist: History, st: dict[str, np.ndarray]) -> LMap:
+    """The built LMap from a map's final state (``heights``, ``albedo``, ``ok``, ``sigma_t``, ``slopes``)."""
+    ok = np.asarray(st["ok"], bool) & lm.valid
+    sigma_t = st["sigma_t"]
+    sigma_h = np.where(ok & np.isfinite(sigma_t), sigma_t * lm.scale, np.inf)
+    last = hist.iterations[-1] if hist.iterations else None
+    meta = dict(lm.metadata)
+    meta.update(
+        {
+            "built_by": "spcwarp.lmap.mapping.build_lmap",
+            "iterations": len(hist.iterations),
+            "converged": bool(hist.converged),
+            "images": [int(k) for k in hist.selected],
+            "residual_rms": None if last is None else last.residual_rms,
+        }
     )
-    ps = sol.solution
-    ok = np.asarray(ps.flags) == 0
-    slopes = np.where(ok[..., None], np.asarray(ps.slopes, np.float64), t_nom)
-    alb = np.where(ok, np.asarray(ps.albedo, np.float64), albedo)
-    sig = np.asarray(ps.sigma, np.float64)
-    sigma_t = np.where(ok, np.sqrt(0.5 * (sig[..., 0] ** 2 + sig[..., 1] ** 2)), np.inf)
-    pred = predict_samples(
-        smp["sun"], smp["view"], slopes, alb, sol.gain, sol.background, model=smp["models"], device=device
+    return lm.replace(
+        heights=st["heights"],
+        albedo=st["albedo"],
+        valid=ok,
+        sigma_h=sigma_h,
+        slopes=st["slopes"],
+        metadata=meta,
     )
-    v = smp["valid"] > 0
-    d = np.where(v, smp["brightness"] - pred, 0.0)
-    cnt = np.maximum(v.sum(axis=(1, 2, 3)), 1)
-    rms_dn = np.sqrt((d**2).sum(axis=(1, 2, 3)) / cnt)
-    rms = np.sqrt(((d / smp["sigma"]) ** 2).sum(axis=(1, 2, 3)) / cnt)
-    return {
-        "slopes": slopes,
-        "albedo": alb,
-        "ok": ok,
-        "gain": np.asarray(sol.gain, np.float64),
-        "background": np.asarray(sol.background, np.float64),
-        "sigma_t": sigma_t,
-        "residual_rms": rms,
-        "residual_rms_dn": rms_dn,
-    }
 
 
 def _prior_background(meta: Any) -> float:
@@ -680,35 +582,6 @@ def _prior_background(meta: Any) -> float:
     sensor = getattr(meta, "sensor", None)
     bg = float(getattr(sensor, "background", 0.0) or 0.0) if sensor is not None else 0.0
     return max(bg, 0.0)
-
-
-def _initial_gain(
-    exts: Sequence[Any],
-    t_nom: np.ndarray,
-    albedo: np.ndarray,
-    background: np.ndarray,
-    cfg: MappingSettings,
-    device: str,
-) -> np.ndarray:
-    """Lambda_k of the first iteration: fitted to the nominal slopes and albedo with Phi_k held at its prior."""
-    from spcwarp.lmap.slopes import estimate_gain_background
-
-    smp = _pad_samples(exts, cfg.sigma_floor)
-    gain, _ = estimate_gain_background(
-        smp["brightness"],
-        smp["sigma"],
-        smp["valid"],
-        smp["sun"],
-        smp["view"],
-        t_nom,
-        albedo,
-        model=smp["models"],
-        gain0=np.ones_like(background),
-        background0=background,
-        fit_background=False,
-        device=device,
-    )
-    return np.asarray(gain, np.float64)
 
 
 def build_lmap_from_campaign(

@@ -1,4 +1,4 @@
-"""Float64 numpy (and scipy) references of the L-map stages: extraction, brightness prediction, the per-pixel slope/albedo solve and the direct sparse solve of Eq. 5.
+"""Float64 numpy (and scipy) references of the L-map stages: extraction, brightness prediction, the per-pixel slope/albedo solve, the direct sparse solve of Eq. 5, and the host path of the outer iteration that the device loop replaced.
 
 The production code never calls these; tests check the Warp kernels against them and benchmarks time them as baselines.
 """
@@ -24,9 +24,7 @@ from spcwarp.lmap.extract import (
     FLAG_UNSEEN,
     Extraction,
     ExtractionSettings,
-    _map_slopes,
     _noise_params,
-    _predict_args,
     _subsamples,
     footprint_geometry,
 )
@@ -37,7 +35,9 @@ from spcwarp.lmap.slopes import (
     FLAG_NOT_CONVERGED,
     SlopeSolution,
     _check_options,
+    _map_slopes,
     _model_ids,
+    _predict_args,
 )
 
 
@@ -456,3 +456,319 @@ def solve_direct(slopes: np.ndarray, *, scale, h_c=None, w_c=0.0, h0=None) -> np
             h += h0a[k].mean() - h.mean()
         out[k] = h
     return out[0] if one else out
+
+
+# --------------------------------------------------------------------------------------------------
+# the host path of the outer iteration (before the device loop), for tests and benchmark baselines
+
+
+def _pad_samples(exts: Sequence[Extraction], sigma_floor: float) -> dict[str, np.ndarray]:
+    """Stack M extractions into (M, Kmax, ...) arrays (padding images are invalid); sigma floored."""
+    m = len(exts)
+    kmax = max(ex.n_images for ex in exts)
+    n = exts[0].brightness.shape[-1]
+    out = {
+        "brightness": np.zeros((m, kmax, n, n), np.float32),
+        "sigma": np.ones((m, kmax, n, n), np.float32),
+        "valid": np.zeros((m, kmax, n, n), np.uint8),
+        "sun": np.tile(np.array([0.0, 0.0, 1.0], np.float32), (m, kmax, 1)),
+        "view": np.tile(np.array([0.0, 0.0, 1.0], np.float32), (m, kmax, n, n, 1)),
+        "models": np.zeros((m, kmax), np.int32),
+    }
+    for i, ex in enumerate(exts):
+        k = ex.n_images
+        out["brightness"][i, :k] = ex.brightness
+        out["sigma"][i, :k] = np.maximum(ex.sigma, sigma_floor)
+        out["valid"][i, :k] = ex.valid
+        sun = np.asarray(ex.sun, np.float32)
+        out["sun"][i, :k] = sun / np.linalg.norm(sun, axis=-1, keepdims=True)
+        out["view"][i, :k] = ex.view
+        out["models"][i, :k] = ex.models
+        if k:
+            out["models"][i, k:] = ex.models[0]
+    return out
+
+
+def _solve_maps(
+    smp: dict[str, np.ndarray],
+    t_nom: np.ndarray,
+    albedo: np.ndarray,
+    gain: np.ndarray,
+    background: np.ndarray,
+    cfg: Any,
+    device: str,
+) -> dict[str, np.ndarray]:
+    """The photometric solve of one outer iteration for M maps on host arrays (the host path).
+
+    :func:`spcwarp.lmap.slopes.solve_photometry` from the nominal slopes and the previous albedo,
+    then flagged pixels keep the nominal slopes and the previous albedo; the prediction and the
+    residuals (in float32 numpy, as the host path did).
+
+    Returns
+    -------
+    dict with slopes (M, N, N, 2), albedo (M, N, N), ok (M, N, N) bool, gain, background (M, Kmax),
+    sigma_t (M, N, N), residual_rms (M,) in sigma units and residual_rms_dn (M,) over valid samples
+    """
+    from spcwarp.lmap.slopes import predict_brightness, solve_photometry
+
+    sol = solve_photometry(
+        smp["brightness"],
+        smp["sigma"],
+        smp["valid"],
+        smp["sun"],
+        smp["view"],
+        t_nom,
+        albedo,
+        gain,
+        background,
+        model=smp["models"],
+        rounds=cfg.gain_rounds,
+        iterations=cfg.solve_iterations,
+        fit_background=cfg.fit_background,
+        device=device,
+    )
+    ps = sol.solution
+    ok = np.asarray(ps.flags) == 0
+    slopes = np.where(ok[..., None], np.asarray(ps.slopes, np.float64), t_nom)
+    alb = np.where(ok, np.asarray(ps.albedo, np.float64), albedo)
+    sig = np.asarray(ps.sigma, np.float64)
+    sigma_t = np.where(ok, np.sqrt(0.5 * (sig[..., 0] ** 2 + sig[..., 1] ** 2)), np.inf)
+    pred = predict_brightness(
+        smp["sun"], smp["view"], slopes, alb, sol.gain, sol.background, model=smp["models"], device=device
+    )
+    v = smp["valid"] > 0
+    d = np.where(v, smp["brightness"] - pred, 0.0)
+    cnt = np.maximum(v.sum(axis=(1, 2, 3)), 1)
+    rms_dn = np.sqrt((d**2).sum(axis=(1, 2, 3)) / cnt)
+    rms = np.sqrt(((d / smp["sigma"]) ** 2).sum(axis=(1, 2, 3)) / cnt)
+    return {
+        "slopes": slopes,
+        "albedo": alb,
+        "ok": ok,
+        "gain": np.asarray(sol.gain, np.float64),
+        "background": np.asarray(sol.background, np.float64),
+        "sigma_t": sigma_t,
+        "residual_rms": rms,
+        "residual_rms_dn": rms_dn,
+    }
+
+
+def _initial_gain(
+    smp: dict[str, np.ndarray], t_nom: np.ndarray, albedo: np.ndarray, background: np.ndarray, device: str
+) -> np.ndarray:
+    """Lambda_k of the first iteration: fitted to the nominal slopes and albedo with Phi_k held at its prior."""
+    from spcwarp.lmap.slopes import estimate_gain_background
+
+    gain, _ = estimate_gain_background(
+        smp["brightness"],
+        smp["sigma"],
+        smp["valid"],
+        smp["sun"],
+        smp["view"],
+        t_nom,
+        albedo,
+        model=smp["models"],
+        gain0=np.ones_like(background),
+        background0=background,
+        fit_background=False,
+        device=device,
+    )
+    return np.asarray(gain, np.float64)
+
+
+class HostLoopReference:
+    """The outer iteration as it ran before the device loop: numpy state on the host, every stage's
+    inputs uploaded and its outputs copied back (extraction to numpy :class:`Extraction`, padding,
+    the photometric solve, the prediction and residuals, the integration, the BVH refit from host
+    heights). Same arguments and results as :class:`spcwarp.lmap.loop.MapLoop`; for the equivalence
+    tests and as the benchmark baseline.
+    """
+
+    def __init__(
+        self,
+        lmaps: Sequence[LMap],
+        stack: Any,
+        shape: Any,
+        indices: Sequence[Sequence[int]],
+        h_c: Sequence[np.ndarray],
+        w_c: Sequence[np.ndarray],
+        backgrounds: Sequence[np.ndarray],
+        settings: Any,
+        *,
+        device: str,
+        use_graphs: bool | None = None,
+    ) -> None:
+        from spcwarp.lmap.grid import MapSurface
+
+        self.lmaps = list(lmaps)
+        self.stack = stack
+        self.shape = shape
+        self.indices = [list(ix) for ix in indices]
+        self.h_c = [np.asarray(h, np.float64) for h in h_c]
+        self.w_c = [np.asarray(w, np.float64) for w in w_c]
+        self.cfg = settings
+        self.ext_cfg = settings.extraction if settings.extraction is not None else ExtractionSettings()
+        self.device = device
+        self.m = len(self.lmaps)
+        self.surfaces = [MapSurface(lm, device=device) for lm in self.lmaps]
+        self.heights = [lm.heights.copy() for lm in self.lmaps]
+        self.albedo = [lm.albedo.copy() for lm in self.lmaps]
+        self.gain: list[np.ndarray | None] = [None] * self.m
+        self.background = [np.asarray(b, np.float64).copy() for b in backgrounds]
+        self.ok: list[np.ndarray | None] = [None] * self.m
+        self.slopes: list[np.ndarray | None] = [None] * self.m
+        self.sigma_t: list[np.ndarray | None] = [None] * self.m
+        self._active = np.ones(self.m, bool)
+        self.iterations = 0
+
+    def set_active(self, mask: np.ndarray) -> None:
+        """Freeze the maps with ``mask[m] == False``."""
+        self._active = np.asarray(mask, bool).copy()
+
+    def iterate(self, stage_times: dict[str, float] | None = None) -> dict[str, np.ndarray]:
+        """One outer iteration of the active maps by the host path (see :meth:`MapLoop.iterate`)."""
+        import time
+
+        from spcwarp.lmap.extract import extract_many
+        from spcwarp.lmap.integrate import integrate_heights
+
+        self.iterations += 1
+        cfg, dev = self.cfg, self.device
+        times = {} if stage_times is None else stage_times
+        clock = [time.perf_counter()]
+
+        def lap(name: str) -> None:
+            import warp as wp
+
+            if stage_times is not None:
+                wp.synchronize_device(dev)
+            now = time.perf_counter()
+            times[name] = times.get(name, 0.0) + now - clock[0]
+            clock[0] = now
+
+        act = np.flatnonzero(self._active)
+        current = [self.lmaps[i].replace(heights=self.heights[i], albedo=self.albedo[i]) for i in act]
+        lap("host")
+        exts = extract_many(
+            current,
+            self.stack,
+            [self.indices[i] for i in act],
+            shape=self.shape,
+            surfaces=[self.surfaces[i] for i in act],
+            settings=self.ext_cfg,
+            device=dev,
+        )
+        lap("extract")
+        kmax = max(ex.n_images for ex in exts)
+        t_nom = np.stack([np.moveaxis(c.finite_difference_slopes(), 0, -1) for c in current])
+        alb0 = np.stack([self.albedo[i] for i in act])
+        gain0 = np.ones((len(act), kmax))
+        bg0 = np.zeros((len(act), kmax))
+        for r, i in enumerate(act):
+            k = exts[r].n_images
+            bg0[r, :k] = self.background[i]
+            if self.gain[i] is not None:
+                gain0[r, :k] = self.gain[i]
+        smp = _pad_samples(exts, cfg.sigma_floor)
+        lap("host")
+        if self.iterations == 1:
+            gain0 = _initial_gain(smp, t_nom, alb0, bg0, dev)
+        sol = _solve_maps(smp, t_nom, alb0, gain0, bg0, cfg, dev)
+        lap("solve")
+        res = integrate_heights(
+            sol["slopes"],
+            scale=np.array([self.lmaps[i].scale for i in act]),
+            h_c=np.stack([self.h_c[i] for i in act]),
+            w_c=np.stack([self.w_c[i] for i in act]),
+            h0=np.stack([self.heights[i] for i in act]),
+            method=cfg.integration,
+            tol=cfg.integration_tolerance,
+            max_sweeps=cfg.integration_max_sweeps,
+            device=dev,
+        )
+        lap("integrate")
+        sweeps = res.cycles if cfg.integration == "multigrid" else res.sweeps
+        new_h = np.asarray(res.heights, dtype=np.float64)
+        out = {
+            key: np.zeros(self.m, dt)
+            for key, dt in (
+                ("images", np.int64),
+                ("residual_rms", np.float64),
+                ("residual_rms_dn", np.float64),
+                ("height_change_rms_gsd", np.float64),
+                ("height_change_max_gsd", np.float64),
+                ("integration_sweeps", np.int64),
+                ("solved_fraction", np.float64),
+            )
+        }
+        for r, i in enumerate(act):
+            ex, lm = exts[r], self.lmaps[i]
+            k = ex.n_images
+            dh = np.abs(new_h[r] - self.heights[i]) / lm.scale
+            self.heights[i] = new_h[r].copy()
+            self.albedo[i] = sol["albedo"][r].copy()
+            self.gain[i] = sol["gain"][r, :k].copy()
+            self.background[i] = sol["background"][r, :k].copy()
+            self.ok[i] = sol["ok"][r].copy()
+            self.slopes[i] = np.moveaxis(sol["slopes"][r], -1, 0).copy()
+            self.sigma_t[i] = sol["sigma_t"][r].copy()
+            self.surfaces[i].update(self.heights[i])
+            out["images"][i] = int(np.count_nonzero(ex.valid.reshape(k, -1).any(axis=1)))
+            out["residual_rms"][i] = float(sol["residual_rms"][r])
+            out["residual_rms_dn"][i] = float(sol["residual_rms_dn"][r])
+            out["height_change_rms_gsd"][i] = float(np.sqrt(np.mean(dh**2)))
+            out["height_change_max_gsd"][i] = float(dh.max())
+            out["integration_sweeps"][i] = int(sweeps)
+            out["solved_fraction"][i] = float(self.ok[i].mean())
+        lap("refit")
+        return out
+
+    def final(self) -> list[dict[str, np.ndarray]]:
+        """The final state of every map (see :meth:`MapLoop.final`)."""
+        out = []
+        for i, lm in enumerate(self.lmaps):
+            ok = np.zeros((lm.size, lm.size), bool) if self.ok[i] is None else self.ok[i]
+            sig = np.full((lm.size, lm.size), np.inf) if self.sigma_t[i] is None else self.sigma_t[i]
+            slopes = (
+                lm.finite_difference_slopes(self.heights[i]) if self.slopes[i] is None else self.slopes[i]
+            )
+            gain = np.ones(len(self.indices[i])) if self.gain[i] is None else self.gain[i]
+            out.append(
+                {
+                    "heights": self.heights[i],
+                    "albedo": self.albedo[i],
+                    "ok": ok,
+                    "sigma_t": sig,
+                    "slopes": slopes,
+                    "gain": gain,
+                    "background": self.background[i],
+                }
+            )
+        return out
+
+
+def build_lmaps_reference(
+    lmaps: Sequence[LMap],
+    images: Any,
+    shape: Any,
+    *,
+    h_c: Sequence[np.ndarray | None] | None = None,
+    settings: Any = None,
+    device: str | None = None,
+) -> tuple[list[LMap], list]:
+    """:func:`spcwarp.lmap.mapping.build_lmaps` driven by the host path (:class:`HostLoopReference`).
+
+    Same arguments (``settings`` a MappingSettings) and results; for tests of the device loop.
+    """
+    from spcwarp.lmap.mapping import _build
+
+    return _build(
+        lmaps,
+        images,
+        shape,
+        h_c=h_c,
+        settings=settings,
+        device=device,
+        progress=False,
+        loop_type=HostLoopReference,
+    )

@@ -42,6 +42,7 @@ its device (slopes as ``wp.vec2``, covariance as ``wp.mat33``, shaped ``(M, N*N)
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, overload
 
 import numpy as np
 import warp as wp
@@ -50,6 +51,10 @@ from spcwarp.core.errors import SpcwarpError
 from spcwarp.core.photometry import MODELS, model_id
 from spcwarp.core.runtime import init
 from spcwarp.kernels.lmap import slopes as kslopes
+
+if TYPE_CHECKING:
+    from spcwarp.lmap.extract import Extraction
+    from spcwarp.lmap.grid import LMap
 
 FLAG_FEW_SAMPLES = 1
 """Fewer than ``min_valid`` usable samples: nominal slopes and albedo kept."""
@@ -198,6 +203,10 @@ class _Samples:
         a = np.ascontiguousarray(a.reshape(*flat, *inner))
         return wp.array(a, dtype=dtype, device=self.device)
 
+    def arrays(self) -> tuple[wp.array, ...]:
+        """(brightness, sigma, valid, sun, view) as the kernels take them."""
+        return (self.brightness, self.sigma, self.valid, self.sun, self.view)
+
     def models(self, model) -> wp.array:
         return wp.array(_model_ids(model, self.m, self.k), dtype=wp.int32, device=self.device)
 
@@ -239,39 +248,12 @@ def _solve(
     cond_limit: float,
     xtol: float,
 ) -> tuple[wp.array, ...]:
-    dev = s.device
-    shape = (s.m, s.p)
-    out = (
-        wp.empty(shape, dtype=wp.vec2, device=dev),
-        wp.empty(shape, dtype=wp.float32, device=dev),
-        wp.empty(shape, dtype=wp.uint8, device=dev),
-        wp.empty(shape, dtype=wp.int32, device=dev),
-        wp.empty(shape, dtype=wp.mat33, device=dev),
-        wp.empty(shape, dtype=wp.float32, device=dev),
-    )
-    wp.launch(
-        kslopes.solve_slopes_kernel,
-        dim=shape,
-        inputs=[
-            model,
-            int(iterations),
-            int(min_valid),
-            float(cond_limit),
-            float(xtol),
-            s.brightness,
-            s.sigma,
-            s.valid,
-            s.sun,
-            s.view,
-            gain,
-            background,
-            slopes0,
-            albedo0,
-            *out,
-        ],
-        device=dev,
-    )
-    return out
+    ws = PhotometryWorkspace(s.m, s.k, s.p, device=s.device)
+    ws.solve_pixels(
+        s.arrays(), model, slopes0, albedo0, gain, background,
+        iterations=iterations, min_valid=min_valid, cond_limit=cond_limit, xtol=xtol,
+    )  # fmt: skip
+    return ws.outputs
 
 
 def _to_solution(s: _Samples, out: tuple[wp.array, ...]) -> SlopeSolution:
@@ -361,47 +343,213 @@ def solve_slopes_albedo(
     return _to_solution(s, out)
 
 
-def _gain_from_sums(
-    sums: np.ndarray, gain0: np.ndarray, bg0: np.ndarray, fit_background: bool = True
-) -> tuple[np.ndarray, np.ndarray]:
-    """Solve the (M, K) 2x2 weighted least-squares problems E = Lambda x + Phi, Phi >= 0 (float64).
+GAIN_SUM_CHUNKS = 256
+"""Most threads per (map, image) of the gain/background sums (each sums every chunks-th pixel)."""
 
-    With ``fit_background=False`` Phi stays at ``bg0`` and Lambda alone is fitted.
+
+class PhotometryWorkspace:
+    """Device arrays of the photometric solve of M maps x K images x P pixels, allocated once.
+
+    The outer L-map iteration keeps one and calls :meth:`solve` every iteration ("allocate once,
+    launch many"); :func:`solve_photometry` makes one per call. Everything stays on the device: the
+    per-image (Lambda_k, Phi_k) are float64 device arrays updated in place, the albedo normalisation
+    and the gain/background refit are kernels, nothing is read back.
+
+    Parameters
+    ----------
+    m, k, p : int, maps, images (per map, padded), pixels per map
+    device : str
+
+    Attributes
+    ----------
+    slopes : wp.array vec2 (M, P); albedo : float32 (M, P); flags : uint8 (M, P);
+    n_valid : int32 (M, P); covariance : mat33 (M, P); chi2 : float32 (M, P)
+        the per-pixel solution (see :class:`SlopeSolution`), albedo normalised after :meth:`solve`
+    ok : uint8 (M, P), 1 where ``flags == 0``
+    gain32, background32 : float32 (M, K), the float32 (Lambda_k, Phi_k) the kernels last used
     """
-    s1, sx, sxx, se, sxe = (sums[..., i] for i in range(5))
-    gain = np.array(gain0, dtype=np.float64, copy=True)
-    bg = np.array(bg0, dtype=np.float64, copy=True)
-    has = (s1 > 0) & (sxx > 0)
-    det = sxx * s1 - sx * sx
-    # x must vary over the map for Lambda and Phi to be separable
-    sep = has & (det > 1e-9 * sxx * s1) & fit_background
-    with np.errstate(divide="ignore", invalid="ignore"):
-        lam2 = (s1 * sxe - sx * se) / det
-        phi2 = (sxx * se - sx * sxe) / det
-        phi_keep = np.maximum(bg, 0.0)
-        lam_keep = (sxe - phi_keep * sx) / sxx
-        lam0 = sxe / sxx
-    phi = np.where(sep, phi2, phi_keep)
-    lam = np.where(sep, lam2, lam_keep)
-    neg = phi < 0
-    phi = np.where(neg, 0.0, phi)
-    lam = np.where(neg, lam0, lam)
-    if not fit_background:
-        phi, lam = bg, lam_keep
-    gain = np.where(has, lam, gain)
-    bg = np.where(has, phi, bg)
-    return gain, bg
 
+    def __init__(self, m: int, k: int, p: int, *, device: str) -> None:
+        init()
+        self.m, self.k, self.p = int(m), int(k), int(p)
+        self.device = str(device)
+        dev, shape = self.device, (self.m, self.p)
+        self.slopes = wp.zeros(shape, dtype=wp.vec2, device=dev)
+        self.albedo = wp.zeros(shape, dtype=wp.float32, device=dev)
+        self.flags = wp.zeros(shape, dtype=wp.uint8, device=dev)
+        self.n_valid = wp.zeros(shape, dtype=wp.int32, device=dev)
+        self.covariance = wp.zeros(shape, dtype=wp.mat33, device=dev)
+        self.chi2 = wp.zeros(shape, dtype=wp.float32, device=dev)
+        self.ok = wp.zeros(shape, dtype=wp.uint8, device=dev)
+        self.shifted = wp.zeros(shape, dtype=wp.vec2, device=dev)
+        self.albedo_sums = wp.zeros((self.m, 2), dtype=wp.float64, device=dev)
+        self.tilt_sums = wp.zeros((self.m, 3), dtype=wp.float64, device=dev)
+        self.gain_sums = wp.zeros((self.m, self.k, 5), dtype=wp.float64, device=dev)
+        self.gain32 = wp.zeros((self.m, self.k), dtype=wp.float32, device=dev)
+        self.background32 = wp.zeros((self.m, self.k), dtype=wp.float32, device=dev)
+        self.all_maps = wp.ones(self.m, dtype=wp.uint8, device=dev)
+        self._all_pixels: wp.array | None = None
 
-def _gain_sums(s: _Samples, slopes: wp.array, albedo: wp.array, ok: wp.array, model: wp.array) -> np.ndarray:
-    sums = wp.zeros((s.m, s.k, 5), dtype=wp.float64, device=s.device)
-    wp.launch(
-        kslopes.gain_sums_kernel,
-        dim=(s.m, s.k, s.p),
-        inputs=[model, s.brightness, s.sigma, s.valid, s.sun, s.view, slopes, albedo, ok, sums],
-        device=s.device,
-    )
-    return sums.numpy()
+    @property
+    def outputs(self) -> tuple[wp.array, ...]:
+        """(slopes, albedo, flags, n_valid, covariance, chi2), the order of :class:`SlopeSolution`."""
+        return (self.slopes, self.albedo, self.flags, self.n_valid, self.covariance, self.chi2)
+
+    def all_pixels(self) -> wp.array:
+        """A (M, P) uint8 mask of ones (allocated on first use)."""
+        if self._all_pixels is None:
+            self._all_pixels = wp.ones((self.m, self.p), dtype=wp.uint8, device=self.device)
+        return self._all_pixels
+
+    def cast_gain(self, gain: wp.array, background: wp.array) -> None:
+        """:attr:`gain32`, :attr:`background32` from float64 (M, K) device arrays."""
+        wp.launch(
+            kslopes.cast_gain_kernel,
+            dim=(self.m, self.k),
+            inputs=[gain, background, self.gain32, self.background32],
+            device=self.device,
+        )
+
+    def solve_pixels(
+        self,
+        samples: tuple[wp.array, ...],
+        model: wp.array,
+        slopes0: wp.array,
+        albedo0: wp.array,
+        gain32: wp.array,
+        background32: wp.array,
+        *,
+        iterations: int,
+        min_valid: int,
+        cond_limit: float,
+        xtol: float,
+        active: wp.array | None = None,
+    ) -> None:
+        """One launch of the per-pixel Gauss-Newton solve (results in :attr:`outputs`).
+
+        Parameters
+        ----------
+        samples : (brightness, sigma, valid) float32/float32/uint8 (M, K, P), sun vec3 (M, K), view vec3 (M, K, P)
+        model : int32 (M, K); slopes0 : vec2 (M, P); albedo0 : float32 (M, P)
+        gain32, background32 : float32 (M, K)
+        iterations, min_valid, cond_limit, xtol : see :func:`solve_slopes_albedo`
+        active : uint8 (M,), maps to solve (default all); the others keep their outputs
+        """
+        wp.launch(
+            kslopes.solve_slopes_kernel,
+            dim=(self.m, self.p),
+            inputs=[
+                self.all_maps if active is None else active, model, int(iterations), int(min_valid),
+                float(cond_limit), float(xtol), *samples, gain32, background32, slopes0, albedo0, *self.outputs,
+            ],
+            device=self.device,
+        )  # fmt: skip
+
+    def gain_background(
+        self,
+        samples: tuple[wp.array, ...],
+        model: wp.array,
+        slopes: wp.array,
+        albedo: wp.array,
+        pixel_ok: wp.array,
+        gain: wp.array,
+        background: wp.array,
+        *,
+        fit_background: bool,
+    ) -> None:
+        """Refit float64 (Lambda_k, Phi_k) in place from the usable samples of the ``pixel_ok`` pixels.
+
+        See :func:`estimate_gain_background` (two launches: float64 sums, then the 2x2 solves).
+        """
+        chunks = max(1, min(self.p, GAIN_SUM_CHUNKS))
+        self.gain_sums.zero_()
+        wp.launch(
+            kslopes.gain_sums_kernel,
+            dim=(self.m, self.k, chunks),
+            inputs=[model, *samples, slopes, albedo, pixel_ok, chunks, self.gain_sums],
+            device=self.device,
+        )
+        wp.launch(
+            kslopes.gain_from_sums_kernel,
+            dim=(self.m, self.k),
+            inputs=[self.gain_sums, int(bool(fit_background)), gain, background],
+            device=self.device,
+        )
+
+    def solve(
+        self,
+        samples: tuple[wp.array, ...],
+        model: wp.array,
+        slopes0: wp.array,
+        albedo0: wp.array,
+        gain: wp.array,
+        background: wp.array,
+        *,
+        rounds: int,
+        iterations: int,
+        min_valid: int,
+        cond_limit: float,
+        xtol: float,
+        tilt: str,
+        fit_background: bool,
+        active: wp.array | None = None,
+    ) -> None:
+        """The alternation of :func:`solve_photometry` on device arrays; launches only.
+
+        Parameters
+        ----------
+        samples, model, slopes0, albedo0 : as in :meth:`solve_pixels`
+        gain, background : float64 (M, K) device arrays, the starting (Lambda_k, Phi_k), updated in
+            place to the final ones (consistent with the normalised albedo in :attr:`albedo`)
+        rounds, iterations, min_valid, cond_limit, xtol, tilt, fit_background : see :func:`solve_photometry`
+        active : uint8 (M,), maps whose pixels are solved (default all)
+        """
+        dim = (self.m, self.p)
+        dev = self.device
+        opts = dict(
+            iterations=iterations, min_valid=min_valid, cond_limit=cond_limit, xtol=xtol, active=active
+        )
+
+        def solve_and_normalise() -> None:
+            self.cast_gain(gain, background)
+            self.solve_pixels(samples, model, slopes0, albedo0, self.gain32, self.background32, **opts)
+            wp.launch(kslopes.flags_ok_kernel, dim=dim, inputs=[self.flags, self.ok], device=dev)
+            self.albedo_sums.zero_()
+            wp.launch(
+                kslopes.albedo_sum_kernel,
+                dim=dim,
+                inputs=[self.albedo, self.ok, self.albedo_sums],
+                device=dev,
+            )
+            wp.launch(
+                kslopes.normalise_albedo_kernel, dim=dim, inputs=[self.albedo, self.albedo_sums], device=dev
+            )
+            wp.launch(
+                kslopes.scale_gain_kernel, dim=(self.m, self.k), inputs=[gain, self.albedo_sums], device=dev
+            )
+
+        for _ in range(int(rounds)):
+            solve_and_normalise()
+            t_fit = self.slopes
+            if tilt == "nominal":
+                self.tilt_sums.zero_()
+                wp.launch(
+                    kslopes.slope_offset_sum_kernel,
+                    dim=dim,
+                    inputs=[self.slopes, slopes0, self.ok, self.tilt_sums],
+                    device=dev,
+                )
+                wp.launch(
+                    kslopes.shift_slopes_kernel,
+                    dim=dim,
+                    inputs=[self.slopes, self.tilt_sums, self.shifted],
+                    device=dev,
+                )
+                t_fit = self.shifted
+            self.gain_background(
+                samples, model, t_fit, self.albedo, self.ok, gain, background, fit_background=fit_background
+            )
+        solve_and_normalise()
 
 
 def estimate_gain_background(
@@ -442,18 +590,22 @@ def estimate_gain_background(
     gain : (M?, K) float64, background : (M?, K) float64
     """
     s = _Samples(brightness, sigma, valid, sun, view, device)
-    mid = s.models(model)
-    sums = _gain_sums(
-        s,
+    g0 = np.broadcast_to(np.asarray(1.0 if gain0 is None else gain0, np.float64), (s.m, s.k))
+    b0 = np.broadcast_to(np.asarray(0.0 if background0 is None else background0, np.float64), (s.m, s.k))
+    gain = wp.array(np.ascontiguousarray(g0), dtype=wp.float64, device=s.device)
+    bg = wp.array(np.ascontiguousarray(b0), dtype=wp.float64, device=s.device)
+    ws = PhotometryWorkspace(s.m, s.k, s.p, device=s.device)
+    ws.gain_background(
+        s.arrays(),
+        s.models(model),
         s.per_pixel_slopes(slopes, "slopes"),
         s.per_pixel(albedo, "albedo"),
         s.pixel_mask(pixel_mask, "pixel_mask"),
-        mid,
+        gain,
+        bg,
+        fit_background=fit_background,
     )
-    g0 = np.broadcast_to(np.asarray(1.0 if gain0 is None else gain0, np.float64), (s.m, s.k))
-    b0 = np.broadcast_to(np.asarray(0.0 if background0 is None else background0, np.float64), (s.m, s.k))
-    gain, bg = _gain_from_sums(sums, g0, b0, fit_background)
-    return s.out_images(gain), s.out_images(bg)
+    return s.out_images(gain.numpy()), s.out_images(bg.numpy())
 
 
 def normalize_albedo(albedo: np.ndarray, gain: np.ndarray, *, mask=None) -> tuple[np.ndarray, np.ndarray]:
@@ -512,6 +664,8 @@ def solve_photometry(
     unflagged pixels. A final per-pixel solve and normalisation follow the last round, so the returned
     solution, gain and background are consistent. Arguments as in :func:`solve_slopes_albedo`;
     ``rounds`` >= 0 refits (0: one solve with the given gain and background, then normalisation).
+    Every step runs on the device (:class:`PhotometryWorkspace`); gain and background are read back
+    once at the end.
 
     ``tilt``: a tilt of the whole map changes every image's brightness by a factor that depends on
     its Sun direction, exactly like errors of the per-image gains, so photometry alone cannot tell
@@ -528,70 +682,165 @@ def solve_photometry(
     PhotometrySolution
     """
     _check_options(iterations, min_valid, cond_limit)
+    if tilt not in ("nominal", "free"):
+        raise SpcwarpError(f"tilt: expected 'nominal' or 'free', got {tilt!r}")
     s = _Samples(brightness, sigma, valid, sun, view, device)
     mid = s.models(model)
     t0 = s.per_pixel_slopes(slopes0, "slopes0")
     a0 = s.per_pixel(albedo0, "albedo0")
-    gain = np.array(np.broadcast_to(np.asarray(gain0, np.float64), (s.m, s.k)))
-    bg = np.array(np.broadcast_to(np.asarray(background0, np.float64), (s.m, s.k)))
-    if tilt not in ("nominal", "free"):
-        raise SpcwarpError(f"tilt: expected 'nominal' or 'free', got {tilt!r}")
-    opts = dict(model=mid, iterations=iterations, min_valid=min_valid, cond_limit=cond_limit, xtol=xtol)
-    ok = wp.empty((s.m, s.p), dtype=wp.uint8, device=s.device)
-    sums = wp.zeros((s.m, 2), dtype=wp.float64, device=s.device)
-
-    def solve_and_normalise():
-        nonlocal gain
-        out = _solve(s, s.per_image(gain, "gain"), s.per_image(bg, "background"), t0, a0, **opts)
-        wp.launch(kslopes.flags_ok_kernel, dim=(s.m, s.p), inputs=[out[2], ok], device=s.device)
-        sums.zero_()
-        wp.launch(kslopes.albedo_sum_kernel, dim=(s.m, s.p), inputs=[out[1], ok, sums], device=s.device)
-        sm = sums.numpy()
-        mean = np.where(sm[:, 1] > 0, sm[:, 0] / np.maximum(sm[:, 1], 1.0), 1.0)
-        mean = np.where(mean > 0, mean, 1.0)
-        factor = wp.array((1.0 / mean).astype(np.float32), dtype=wp.float32, device=s.device)
-        wp.launch(kslopes.scale_albedo_kernel, dim=(s.m, s.p), inputs=[out[1], factor], device=s.device)
-        gain = gain * mean[:, None]
-        return out
-
-    shifted = wp.empty((s.m, s.p), dtype=wp.vec2, device=s.device)
-    tsum = wp.zeros((s.m, 3), dtype=wp.float64, device=s.device)
-    for _ in range(int(rounds)):
-        out = solve_and_normalise()
-        t_fit = out[0]
-        if tilt == "nominal":
-            tsum.zero_()
-            dim = (s.m, s.p)
-            wp.launch(
-                kslopes.slope_offset_sum_kernel, dim=dim, inputs=[out[0], t0, ok, tsum], device=s.device
-            )
-            wp.launch(kslopes.shift_slopes_kernel, dim=dim, inputs=[out[0], tsum, shifted], device=s.device)
-            t_fit = shifted
-        gain, bg = _gain_from_sums(_gain_sums(s, t_fit, out[1], ok, mid), gain, bg, fit_background)
-    out = solve_and_normalise()
-    return PhotometrySolution(_to_solution(s, out), s.out_images(gain), s.out_images(bg), int(rounds))
+    gain = wp.array(
+        np.ascontiguousarray(np.broadcast_to(np.asarray(gain0, np.float64), (s.m, s.k))),
+        dtype=wp.float64,
+        device=s.device,
+    )
+    bg = wp.array(
+        np.ascontiguousarray(np.broadcast_to(np.asarray(background0, np.float64), (s.m, s.k))),
+        dtype=wp.float64,
+        device=s.device,
+    )
+    ws = PhotometryWorkspace(s.m, s.k, s.p, device=s.device)
+    ws.solve(
+        s.arrays(), mid, t0, a0, gain, bg, rounds=rounds, iterations=iterations, min_valid=min_valid,
+        cond_limit=cond_limit, xtol=xtol, tilt=tilt, fit_background=fit_background,
+    )  # fmt: skip
+    return PhotometrySolution(
+        _to_solution(s, ws.outputs), s.out_images(gain.numpy()), s.out_images(bg.numpy()), int(rounds)
+    )
 
 
+@overload
 def predict_brightness(
-    sun, view, slopes, albedo, gain, background, *, model: int | str = "gaskell", device: str | None = None
-) -> np.ndarray:
-    """Model brightness I_k = Lambda_k a R + Phi_k of every sample with the Warp kernel (float32).
+    lmap: LMap,
+    extraction: Extraction,
+    gain: float | np.ndarray,
+    background: float | np.ndarray,
+    *,
+    model: str | int | None = None,
+    slopes: np.ndarray | None = None,
+    device: str | None = None,
+) -> np.ndarray: ...
 
-    Parameters
-    ----------
-    sun : (M?, K, 3), view : (M?, K, N, N, 3), slopes : (M?, N, N, 2), albedo : (M?, N, N),
-    gain, background : (M?, K); as in :func:`solve_slopes_albedo` (numpy)
 
-    Returns
-    -------
-    (M?, K, N, N) float32 (numpy)
+@overload
+def predict_brightness(
+    sun: np.ndarray | wp.array,
+    view: np.ndarray | wp.array,
+    slopes: np.ndarray | wp.array,
+    albedo: np.ndarray | wp.array,
+    gain: np.ndarray | wp.array,
+    background: np.ndarray | wp.array,
+    *,
+    model: int | str | np.ndarray | wp.array = "gaskell",
+    device: str | None = None,
+    out: wp.array | None = None,
+) -> np.ndarray | wp.array: ...
+
+
+def predict_brightness(*args: Any, **kwargs: Any) -> np.ndarray | wp.array:
+    """Model brightness I_k = Lambda_k a R(cos i, cos e, alpha) + Phi_k of every sample (docs/method.md
+    section 3): the "render the L-map" of the solver side, no renderer involved. One function and one
+    Warp kernel (float32) serve the outer iteration, the figures and the tests.
+
+    cos i, cos e come from the slopes and the Sun/view vectors in map axes, alpha = acos(s . e); R = 0
+    (I = Phi_k) where unlit or unseen. Two call forms:
+
+    ``predict_brightness(lmap, extraction, gain, background, *, model=None, slopes=None, device=None)``
+        lmap : LMap (its albedo, and slopes: ``slopes`` (2, N, N) if given, else ``lmap.slopes``,
+        else finite differences of its heights); extraction : Extraction (its ``sun``, ``view``,
+        ``models``); gain, background : float or (K,) float, DN; model : a name/id for every image
+        (default each image's own). Returns (K, N, N) float32 numpy, DN.
+
+    ``predict_brightness(sun, view, slopes, albedo, gain, background, *, model="gaskell", device=None, out=None)``
+        sun (M?, K, 3), view (M?, K, N, N, 3), slopes (M?, N, N, 2), albedo (M?, N, N), gain and
+        background (M?, K), model a name/id or per-image ids (K,) or (M, K): numpy, as in
+        :func:`solve_slopes_albedo`; returns (M?, K, N, N) float32 numpy. Or device arrays in the
+        kernels' layout (no copies): sun vec3 (M, K), view vec3 (M, K, P), slopes vec2 (M, P),
+        albedo float32 (M, P), gain and background float32 (M, K), model int32 (M, K); writes and
+        returns ``out`` (float32 (M, K, P), allocated when None).
     """
+    if args and hasattr(args[0], "finite_difference_slopes"):
+        return _predict_map(*args, **kwargs)
+    return _predict_samples(*args, **kwargs)
+
+
+def _map_slopes(lmap: LMap, slopes: np.ndarray | None) -> np.ndarray:
+    """(2, N, N) float64 slopes of a map: ``slopes`` if given, else ``lmap.slopes``, else finite differences."""
+    if slopes is not None:
+        t = np.asarray(slopes, dtype=np.float64)
+    elif lmap.slopes is not None:
+        t = lmap.slopes
+    else:
+        t = lmap.finite_difference_slopes()
+    if t.shape != (2, lmap.size, lmap.size):
+        raise SpcwarpError(f"slopes must have shape {(2, lmap.size, lmap.size)}, got {t.shape}")
+    return t
+
+
+def _predict_args(
+    extraction: Extraction, gain: Any, background: Any, model: str | int | None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(K,) float64 gain and background and (K,) int32 model ids of the map call form."""
+    k = extraction.n_images
+    gain = np.broadcast_to(np.asarray(gain, np.float64), (k,))
+    background = np.broadcast_to(np.asarray(background, np.float64), (k,))
+    if model is None:
+        models = np.asarray(extraction.models, np.int32)
+    else:
+        models = np.full(k, model_id(model) if isinstance(model, str) else int(model), np.int32)
+    return gain, background, models
+
+
+def _predict_map(
+    lmap: LMap,
+    extraction: Extraction,
+    gain: Any,
+    background: Any,
+    *,
+    model: str | int | None = None,
+    slopes: np.ndarray | None = None,
+    device: str | None = None,
+) -> np.ndarray:
+    g, b, models = _predict_args(extraction, gain, background, model)
+    t = _map_slopes(lmap, slopes)
+    k, n = extraction.n_images, lmap.size
+    if k == 0:
+        return np.zeros((0, n, n), np.float32)
+    return _predict_samples(
+        np.asarray(extraction.sun, np.float32).reshape(k, 3),
+        extraction.view,
+        np.moveaxis(t, 0, -1),
+        lmap.albedo,
+        g,
+        b,
+        model=models,
+        device=device,
+    )
+
+
+def _predict_samples(
+    sun, view, slopes, albedo, gain, background, *, model="gaskell", device: str | None = None, out=None
+) -> np.ndarray | wp.array:
+    init()
+    if isinstance(view, wp.array):
+        m, k, p = view.shape
+        dev = str(view.device)
+        if out is None:
+            out = wp.empty((m, k, p), dtype=wp.float32, device=dev)
+        if not isinstance(model, wp.array):
+            model = wp.array(_model_ids(model, m, k), dtype=wp.int32, device=dev)
+        wp.launch(
+            kslopes.predict_kernel,
+            dim=(m, k, p),
+            inputs=[model, sun, view, slopes, albedo, gain, background, out],
+            device=dev,
+        )
+        return out
     v = np.asarray(view)
     shape = v.shape[:-1]
     s = _Samples(
         np.zeros(shape, np.float32), np.ones(shape, np.float32), np.ones(shape, np.uint8), sun, view, device
     )
-    out = wp.empty((s.m, s.k, s.p), dtype=wp.float32, device=s.device)
+    res = wp.empty((s.m, s.k, s.p), dtype=wp.float32, device=s.device)
     wp.launch(
         kslopes.predict_kernel,
         dim=(s.m, s.k, s.p),
@@ -603,11 +852,11 @@ def predict_brightness(
             s.per_pixel(albedo, "albedo"),
             s.per_image(gain, "gain"),
             s.per_image(background, "background"),
-            out,
+            res,
         ],
         device=s.device,
     )
-    x = out.numpy().reshape(s.m, s.k, s.nr, s.nc)
+    x = res.numpy().reshape(s.m, s.k, s.nr, s.nc)
     return x if s.had_m else x[0]
 
 
@@ -620,7 +869,3 @@ def sample_pass_bytes(m: int, k: int, n: int) -> int:
     bounds the traffic of a solve that converges in ``iterations`` full steps; for bandwidth figures.
     """
     return int(m) * int(k) * int(n) * int(n) * 21
-
-
-# --------------------------------------------------------------------------------------------------
-# float64 numpy reference of the same algorithm

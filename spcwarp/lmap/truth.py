@@ -24,43 +24,9 @@ import numpy as np
 import warp as wp
 
 from spcwarp.core.errors import SpcwarpError
-from spcwarp.core.runtime import init
+from spcwarp.core.mesh import MeshBVH
 from spcwarp.kernels.lmap import truth as ktruth
-from spcwarp.lmap.grid import LMap, ShapeBVH
-
-
-class TruthBVH:
-    """A truth mesh ready for sampling: its BVH plus the per-vertex albedo on the device.
-
-    Parameters
-    ----------
-    mesh : a ``BodyMesh`` (``vertices``, ``triangles``, ``albedo``) or a ``(vertices, triangles[, albedo])`` tuple
-    origin : (3,) float, metres, optional; origin of the float32 BVH (default: the vertex mean);
-        choose one near the maps sampled for full precision
-    device : str, optional
-    """
-
-    def __init__(self, mesh: Any, *, origin: np.ndarray | None = None, device: str | None = None) -> None:
-        init()
-        if isinstance(mesh, tuple):
-            shape = (mesh[0], mesh[1])
-            albedo = mesh[2] if len(mesh) > 2 else None
-        else:
-            shape = mesh
-            albedo = getattr(mesh, "albedo", None)
-        self.bvh = ShapeBVH(shape, origin=origin, device=device)
-        n = len(self.bvh.vertices)
-        a = np.ones(n) if albedo is None else np.asarray(albedo, dtype=np.float64).reshape(-1)
-        if a.shape != (n,):
-            raise SpcwarpError(f"truth albedo must have one value per vertex ({n}), got {a.shape}")
-        if not np.all(np.isfinite(a)):
-            raise SpcwarpError("truth albedo must be finite")
-        self.albedo = wp.array(a.astype(np.float32), dtype=wp.float32, device=self.bvh.device)
-        self.indices = wp.array(self.bvh.triangles.reshape(-1), dtype=wp.int32, device=self.bvh.device)
-
-    @property
-    def device(self) -> str:
-        return self.bvh.device
+from spcwarp.lmap.grid import LMap, shape_bvh
 
 
 @dataclass(frozen=True)
@@ -81,9 +47,20 @@ class TruthMap:
     subsamples: int
 
 
-def truth_subsamples(truth: TruthBVH, lmap: LMap, *, max_subsamples: int = 8) -> int:
-    """n of the n x n sub-rays: ``ceil(s / e)`` for mean truth edge length ``e`` near the map, in 1..max."""
-    edge = truth.bvh.mean_edge_length(lmap.center, radius=lmap.extent * math.sqrt(2.0))
+def truth_subsamples(truth: MeshBVH, lmap: LMap, *, max_subsamples: int = 8) -> int:
+    """n of the n x n sub-rays: ``ceil(s / e)`` for mean truth edge length ``e`` near the map, in 1..max.
+
+    Parameters
+    ----------
+    truth : MeshBVH of the truth mesh (see :func:`spcwarp.lmap.grid.shape_bvh`)
+    lmap : LMap
+    max_subsamples : int
+
+    Returns
+    -------
+    int
+    """
+    edge = truth.mean_edge_length(lmap.center, radius=lmap.extent * math.sqrt(2.0))
     if not edge > 0:
         return 1
     return int(min(max_subsamples, max(1, math.ceil(lmap.scale / edge - 1e-9))))
@@ -103,7 +80,9 @@ def truth_for_lmap(
     Parameters
     ----------
     lmap : LMap (its centre and axes define the grid)
-    truth_mesh : TruthBVH, or a BodyMesh / tuple accepted by :class:`TruthBVH` (built with origin V)
+    truth_mesh : MeshBVH of the truth mesh, or anything :func:`spcwarp.lmap.grid.shape_bvh` accepts
+        (a ``BodyMesh`` with per-vertex albedo, a TriangleMesh, a ``(vertices, triangles[, albedo])``
+        tuple; its BVH is taken with origin V, cached on a TriangleMesh)
     subsamples : int, optional; n of the n x n sub-rays (default :func:`truth_subsamples`)
     max_subsamples : int, cap for the default
     ray_height : float, metres, optional; rays start H above the map plane (default ``4 Q s``,
@@ -114,11 +93,7 @@ def truth_for_lmap(
     -------
     TruthMap
     """
-    truth = (
-        truth_mesh
-        if isinstance(truth_mesh, TruthBVH)
-        else TruthBVH(truth_mesh, origin=lmap.center, device=device)
-    )
+    truth = shape_bvh(truth_mesh, origin=lmap.center, device=device)
     nsub = (
         truth_subsamples(truth, lmap, max_subsamples=max_subsamples)
         if subsamples is None
@@ -137,10 +112,10 @@ def truth_for_lmap(
         ktruth.truth_sample_kernel,
         dim=n * n,
         inputs=[
-            truth.bvh.id,
+            truth.id,
             truth.indices,
             truth.albedo,
-            wp.vec3(*(lmap.center - truth.bvh.origin).astype(np.float32)),
+            wp.vec3(*(lmap.center - truth.origin).astype(np.float32)),
             wp.vec3(*a[0]),
             wp.vec3(*a[1]),
             wp.vec3(*a[2]),
@@ -288,7 +263,7 @@ def score_lmap(
     Parameters
     ----------
     lmap : LMap
-    truth_mesh : BodyMesh (vertices, triangles, per-vertex albedo), TruthBVH, or a tuple for TruthBVH
+    truth_mesh : BodyMesh (vertices, triangles, per-vertex albedo), MeshBVH, TriangleMesh or a tuple
     margin : int, border pixels left out (default 0)
     subsamples : int, optional; truth sub-rays per axis (default from the truth mesh's resolution)
     device : str, optional

@@ -23,11 +23,15 @@ import os
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from spcwarp.core.atomic import atomic_path
 from spcwarp.core.errors import InputFileError, SpcwarpError
+
+if TYPE_CHECKING:
+    from spcwarp.core.mesh import TriangleMesh
 
 UNITS: dict[str, float] = {"m": 1.0, "km": 1000.0}
 """Length units an ICQ model may be stated in, with their size in metres."""
@@ -234,6 +238,32 @@ class ShapeModel:
         t[:, 0] = qd[:, [0, 1, 2]]
         t[:, 1] = qd[:, [0, 2, 3]]
         return t.reshape(-1, 3)
+
+    def to_mesh(self, *, unit: str = "m") -> TriangleMesh:
+        """The triangulated model as the one mesh type of spcwarp.
+
+        Parameters
+        ----------
+        unit : str, keyword-only
+            Length unit of the mesh's vertices (default metres, what every stage expects).
+
+        Returns
+        -------
+        TriangleMesh
+            The distinct (seam-deduplicated) vertices in ``unit`` and the triangles of the ICQ grid
+            (:meth:`triangles`, outward), as :meth:`to_trimesh`; with the model's albedo per distinct
+            vertex (the mean over the labels sharing it) when it has one that is finite and >= 0.
+        """
+        from spcwarp.core.mesh import TriangleMesh
+
+        model = self if unit == self.unit else self.in_unit(unit)
+        verts, index = model.distinct_vertices()
+        albedo = None
+        if model.albedo is not None and np.all(np.isfinite(model.albedo)) and model.albedo.min() >= 0:
+            flat = index.reshape(-1)
+            counts = np.bincount(flat, minlength=len(verts)).astype(np.float64)
+            albedo = np.bincount(flat, weights=model.albedo.reshape(-1), minlength=len(verts)) / counts
+        return TriangleMesh(verts, model.triangles(), albedo)
 
     def to_trimesh(self):
         """The triangulated model as a ``trimesh.Trimesh`` (distinct vertices, in ``unit``)."""
