@@ -185,17 +185,17 @@ def test_integrator_is_reused_and_its_graph_replays_the_cycles(device):
         solver.use_graphs = graphs
         solver.set_weights(fw(w))
         for t, h0 in problems:
-            try:
-                solver.solve(
-                    wp.array(t, dtype=wp.vec2, device=device), fw([1.0, 0.5]), fw(hc), h0=fw(h0), tol=1e-8
-                )
-            except RuntimeError as exc:
-                pytest.skip(f"graph capture unavailable: {exc}")
+            solver.solve(
+                wp.array(t, dtype=wp.vec2, device=device), fw([1.0, 0.5]), fw(hc), h0=fw(h0), tol=1e-8
+            )
             ref = integrate_heights(
                 t, scale=np.array([1.0, 0.5]), h_c=hc, w_c=w, h0=h0, tol=1e-8, device=device
             )
             np.testing.assert_array_equal(solver.heights.numpy(), ref.heights)
             assert int(solver.counts.numpy()[0]) == ref.cycles > 0
+        if graphs and device == "cpu" and not solver.use_graphs:
+            pytest.skip("this Warp cannot capture graphs on CPU (the solver fell back to launches)")
+        assert solver.use_graphs == graphs  # the capture worked (it falls back to launches otherwise)
 
 
 def test_bad_input():

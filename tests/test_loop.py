@@ -154,14 +154,14 @@ def test_captured_graphs_replay_the_same_launches(scene, device):
     direct = _loop(scene, specs, device, use_graphs=False)
     graphed = _loop(scene, specs, device, use_graphs=True)
     graphed.use_graphs = True  # on CPU too: the same code path as CUDA's
-    try:
-        for _ in range(3):
-            a = direct.iterate()
-            b = graphed.iterate()
-            for key in a:
-                np.testing.assert_array_equal(a[key], b[key], err_msg=key)
-    except RuntimeError as exc:  # a Warp that cannot capture on this device
-        pytest.skip(f"graph capture unavailable: {exc}")
+    for _ in range(3):
+        a = direct.iterate()
+        b = graphed.iterate()
+        for key in a:
+            np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+    assert (
+        graphed.use_graphs and graphed._graphs is not None
+    )  # captured (it falls back to launches otherwise)
     fa, fb = direct.batch.to_numpy(), graphed.batch.to_numpy()
     for key in fa:
         np.testing.assert_array_equal(fa[key], fb[key], err_msg=key)

@@ -349,12 +349,22 @@ class HeightIntegrator:
         _vcycle(self.levels, 0, self.pre, self.post, self.coarse_sweeps)
         self._check(active, tol, False, 1, limit)
 
-    def _cycle_graph(self, active: wp.array, tol: float, limit: int):
+    def _cycle_graph(self, active: wp.array, tol: float, limit: int) -> Any:
+        """The captured graph of one V-cycle and its check (captured once per (mask, tol, limit));
+        None when capture fails here (then the cycles are launched directly from now on)."""
         key = (active.ptr, float(tol), int(limit))
         graph = self._graphs.get(key)
         if graph is None:
-            with wp.ScopedCapture(device=self.device) as cap:
-                self._cycle(active, tol, limit)
+            try:
+                # the module was loaded by set_weights and the first check: nothing to load in capture
+                with wp.ScopedCapture(device=self.device, force_module_load=False) as cap:
+                    self._cycle(active, tol, limit)
+            except Exception as exc:
+                import warnings
+
+                warnings.warn(f"CUDA graph capture failed ({exc}); launching directly", stacklevel=3)
+                self.use_graphs = False
+                return None
             graph = self._graphs[key] = cap.graph
         return graph
 
@@ -413,8 +423,11 @@ class HeightIntegrator:
             wp.capture_while(self.cond, body)
         else:
             self._check(act, tol, True, 0, max_cycles)
-            if self.use_graphs and not _capturing(dev):
-                wp.capture_while(self.cond, self._cycle_graph(act, tol, max_cycles))
+            graph = (
+                self._cycle_graph(act, tol, max_cycles) if self.use_graphs and not _capturing(dev) else None
+            )
+            if graph is not None:
+                wp.capture_while(self.cond, graph)
             else:
                 wp.capture_while(self.cond, self._cycle, active=act, tol=tol, limit=max_cycles)
         if self.any_singular:

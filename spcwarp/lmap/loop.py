@@ -391,26 +391,38 @@ class MapLoop:
         self._commit()
 
     def _capture(self) -> None:
-        """Capture the launches of one (non-first) iteration: whole, or around the integration."""
+        """Capture the launches of one (non-first) iteration: whole (the multigrid loop a conditional
+        node), or two graphs around the integration (Jacobi, or no conditional nodes: CUDA < 12.4)."""
         dev = wp.get_device(self.device)
         cond = dev.is_cpu or wp.is_conditional_graph_supported()
         self._whole = self.cfg.integration == "multigrid" and cond
+        # every module was loaded by the first iteration: nothing to load (or compile) during capture
+        opts = {"device": self.device, "force_module_load": False}
         if self._whole:
-            with wp.ScopedCapture(device=self.device) as cap:
+            with wp.ScopedCapture(**opts) as cap:
                 self._launch(False)
             self._graphs = [cap.graph]
         else:
-            with wp.ScopedCapture(device=self.device) as cap1:
+            with wp.ScopedCapture(**opts) as cap1:
                 self._extract()
                 self._solve(False)
                 self._predict()
-            with wp.ScopedCapture(device=self.device) as cap2:
+            with wp.ScopedCapture(**opts) as cap2:
                 self._commit()
             self._graphs = [cap1.graph, cap2.graph]
 
     def _replay(self) -> None:
         if self._graphs is None:
-            self._capture()
+            try:
+                self._capture()
+            except Exception as exc:  # capture unavailable here: launch directly from now on
+                import warnings
+
+                warnings.warn(f"CUDA graph capture failed ({exc}); launching directly", stacklevel=3)
+                self.use_graphs = False
+                self._graphs = None
+                self._launch(False)
+                return
         assert self._graphs is not None
         if self._whole:
             wp.capture_launch(self._graphs[0])
