@@ -103,11 +103,12 @@ def test_an_iteration_reads_back_only_per_map_scalars(scene, device, monkeypatch
     real_new = wp.array._init_new
     real_data = wp.array._init_from_data
 
-    def numpy(self, *a, **k):
-        reads.append(self.size)
+    def numpy(self, *a, **k):  # a read of a loop array (a copy from the GPU, or a view on CPU)
+        if str(self.device) == device:
+            reads.append(self.size)
         return real_numpy(self, *a, **k)
 
-    def copy(dest, src, *a, **k):
+    def copy(dest, src, *a, **k):  # device-to-host copies
         if str(dest.device) == "cpu" and str(src.device) != "cpu":
             reads.append(src.size if len(a) < 3 else a[2])
         return real_copy(dest, src, *a, **k)

@@ -541,7 +541,9 @@ class ExtractionPlan:
             j2 = pix[2, :, :2] - pix[0, :, :2]
             step = np.where(ok, np.maximum(np.linalg.norm(j1, axis=1), np.linalg.norm(j2, axis=1)), 1.0)
             area = np.where(ok, np.abs(j1[:, 0] * j2[:, 1] - j1[:, 1] * j2[:, 0]), 1.0)
-            nsub = np.array([_subsamples(float(st), cfg) for st in step], np.int32)
+            # _subsamples, vectorised
+            nsub = np.minimum(cfg.max_subsamples, np.ceil(step - 1e-9)).astype(np.int32)
+            nsub = np.where((step <= 1.0) | (not cfg.footprint), 1, nsub).astype(np.int32)
             self.subsamples[mm, ss] = nsub
             noise = np.where(nsub > 1, 1.0 / np.sqrt(np.maximum(1.0, area)), 1.0)
             self.noise_scale[mm, ss] = noise.astype(np.float32)

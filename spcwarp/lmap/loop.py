@@ -263,6 +263,10 @@ class MapLoop:
         self.image_used = wp.zeros((self.m, self.kmax), dtype=wp.int32, device=dev)
         self.stats = wp.zeros((self.m, NSTAT), dtype=wp.float64, device=dev)
         is_cuda = wp.get_device(dev).is_cuda
+        # the one per-iteration read lands in a pinned host buffer allocated here (CUDA)
+        self._stats_host = (
+            wp.zeros((self.m, NSTAT), dtype=wp.float64, device="cpu", pinned=True) if is_cuda else None
+        )
         graphs = settings.cuda_graphs if use_graphs is None else bool(use_graphs)
         self.use_graphs = graphs and is_cuda
         self.integrator = HeightIntegrator(
@@ -474,10 +478,18 @@ class MapLoop:
             else:
                 self._launch(first)
             self.batch.surfaces.refit_meshes(self._active)
-        out = self._records(np.array(self.stats.numpy(), copy=True))
+        out = self._records(self._read_stats())
         if stage_times is not None:
             stage_times["host"] = stage_times.get("host", 0.0) + host + time.perf_counter() - t_host
         return out
+
+    def _read_stats(self) -> np.ndarray:
+        """The (M, NSTAT) per-map scalars of the iteration: the one device-to-host copy (a copy)."""
+        if self._stats_host is None:
+            return np.array(self.stats.numpy(), copy=True)
+        wp.copy(self._stats_host, self.stats)
+        wp.synchronize_device(self.device)
+        return np.array(self._stats_host.numpy(), copy=True)
 
     def _records(self, st: np.ndarray) -> dict[str, np.ndarray]:
         act = self._active
