@@ -178,3 +178,18 @@ def test_stage_times_cover_the_iteration(scene, device):
         loop.iterate(stage_times=times)
         assert set(times) <= set(STAGES) and {"extract", "solve", "integrate"} <= set(times)
         assert all(t >= 0 for t in times.values())
+
+
+def test_build_lmaps_builds_the_global_bvh_once(scene, device):
+    """The global shape's BVH is built once per (mesh, device, origin), not per iteration or per map."""
+    from spcwarp.core.mesh import MeshBVH
+
+    images, _ = scene
+    shape = TriangleMesh(*_plane_shape(IMAGE_SIZE * 0.75, 2.0))
+    cfg = MappingSettings(max_iterations=3, height_tolerance=1e-300)
+    maps0 = _maps(SPECS[:2])
+    before = MeshBVH.builds
+    build_lmaps(maps0, images, shape, settings=cfg, device=device)
+    assert MeshBVH.builds == before + 1
+    build_lmaps(maps0, images, shape, settings=cfg, device=device)  # same mesh, device and origin: cached
+    assert MeshBVH.builds == before + 1
