@@ -7,6 +7,7 @@ import argparse
 from spcwarp.bench.runner import CASE_MODULES, load_result, run_benchmarks, to_json, to_markdown
 from spcwarp.cli.common import add_device, add_overwrite, user_paths
 from spcwarp.core.atomic import output_file
+from spcwarp.core.errors import SpcwarpError
 from spcwarp.core.runtime import devices
 
 
@@ -16,6 +17,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("cases", nargs="*", help=f"case modules to run (default all: {', '.join(CASE_MODULES)})")
     add_device(p, repeat=True, help="Warp device (cpu, cuda, cuda:N; repeatable; default every device)")
     p.add_argument("--quick", action="store_true", help="small sizes only (a smoke run)")
+    p.add_argument(
+        "--size",
+        action="append",
+        metavar="KEY=VALUE",
+        help="override a benchmark size (repeatable), e.g. --size iteration_maps=64,1024 "
+        "--size baseline_maps=64 (lmap: see spcwarp.bench.lmap.SIZES)",
+    )
     p.add_argument(
         "--out",
         help="write the JSON here instead of standard output (new, or --overwrite; checked before the run)",
@@ -32,11 +40,18 @@ def _run(args: argparse.Namespace) -> int:
         print(to_markdown(load_result(args.markdown)))
         return 0
     devs = args.device or devices()
+    sizes = {}
+    for item in args.size or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise SpcwarpError(f"--size: expected KEY=VALUE, got {item!r}")
+        sizes[key.strip()] = value.strip()
+    kw = dict(only=args.cases or None, quick=args.quick, sizes=sizes or None)
     if args.out is None:
-        print(to_json(run_benchmarks(devs, only=args.cases or None, quick=args.quick, progress=False)))
+        print(to_json(run_benchmarks(devs, progress=False, **kw)))
         return 0
     # the output is checked and locked before the benchmarks run (they take minutes)
     with user_paths(args.out), output_file(args.out, overwrite=args.overwrite) as tmp:
-        result = run_benchmarks(devs, only=args.cases or None, quick=args.quick, progress=True)
+        result = run_benchmarks(devs, progress=True, **kw)
         tmp.write_text(to_json(result) + "\n")
     return 0

@@ -2,12 +2,13 @@
 
 Public API (loaded on first use, so importing the package is cheap and free of cycles):
 
-- ``spcwarp.lmap.extract``: ``FLAG_OUT_OF_FRAME``, ``FLAG_HIDDEN``, ``FLAG_SHADOWED``, ``FLAG_UNLIT``, ``FLAG_UNSEEN``, ``FLAG_SATURATED``, ``FLAG_NAMES``, ``SelectionSettings``, ``ImageSelection``, ``select_images``, ``accepted_indices``, ``ExtractionSettings``, ``ImageStack``, ``Extraction``, ``footprint_geometry``, ``extract_many``, ``predict_brightness``
-- ``spcwarp.lmap.grid``: ``shape_triangles``, ``ShapeBVH``, ``vertex_normals``, ``closest_surface_point``, ``surface_normal``, ``map_axes``, ``cast_heights``, ``create_lmap``, ``heightfield_triangles``, ``MapSurface``
-- ``spcwarp.lmap.integrate``: ``METHODS``, ``IntegrationResult``, ``integrate_heights``
+- ``spcwarp.lmap.extract``: ``FLAG_OUT_OF_FRAME``, ``FLAG_HIDDEN``, ``FLAG_SHADOWED``, ``FLAG_UNLIT``, ``FLAG_UNSEEN``, ``FLAG_SATURATED``, ``FLAG_NAMES``, ``SelectionSettings``, ``ImageSelection``, ``select_images``, ``accepted_indices``, ``ExtractionSettings``, ``ImageStack``, ``Extraction``, ``footprint_geometry``, ``map_views``, ``ExtractionPlan``, ``SampleStack``, ``extract_into``, ``extract_many``
+- ``spcwarp.lmap.grid``: ``shape_bvh``, ``closest_surface_point``, ``surface_normal``, ``map_axes``, ``cast_heights``, ``create_lmap``, ``heightfield_triangles``, ``MapSurface``, ``MapSurfaceBatch``
+- ``spcwarp.lmap.integrate``: ``METHODS``, ``IntegrationResult``, ``HeightIntegrator``, ``integrate_heights``
+- ``spcwarp.lmap.loop``: ``STAGES``, ``NSTAT``, ``MapBatch``, ``MapLoop``
 - ``spcwarp.lmap.mapping``: ``MappingSettings``, ``IterationRecord``, ``History``, ``smooth_mesh``, ``constraint_weight_map``, ``constraint_heights``, ``build_lmaps``, ``build_lmap``
-- ``spcwarp.lmap.slopes``: ``FLAG_FEW_SAMPLES``, ``FLAG_ILL_CONDITIONED``, ``FLAG_NOT_CONVERGED``, ``SlopeSolution``, ``PhotometrySolution``, ``solve_slopes_albedo``, ``estimate_gain_background``, ``normalize_albedo``, ``solve_photometry``, ``sample_pass_bytes``
-- ``spcwarp.lmap.truth``: ``TruthBVH``, ``TruthMap``, ``truth_subsamples``, ``truth_for_lmap``, ``Score``, ``score_arrays``, ``score_lmap``
+- ``spcwarp.lmap.slopes``: ``FLAG_FEW_SAMPLES``, ``FLAG_ILL_CONDITIONED``, ``FLAG_NOT_CONVERGED``, ``SlopeSolution``, ``PhotometrySolution``, ``solve_slopes_albedo``, ``GAIN_SUM_CHUNKS``, ``PhotometryWorkspace``, ``estimate_gain_background``, ``normalize_albedo``, ``solve_photometry``, ``predict_brightness``, ``sample_pass_bytes``
+- ``spcwarp.lmap.truth``: ``TruthMap``, ``truth_subsamples``, ``truth_for_lmap``, ``Score``, ``score_arrays``, ``score_lmap``
 - ``spcwarp.core.lmaptype``: ``LMap``
 - ``spcwarp.io.lmapfile``: ``FORMAT_NAME``, ``FORMAT_VERSION``
 """
@@ -33,11 +34,12 @@ _API = {
     "ImageStack": "spcwarp.lmap.extract",
     "Extraction": "spcwarp.lmap.extract",
     "footprint_geometry": "spcwarp.lmap.extract",
+    "map_views": "spcwarp.lmap.extract",
+    "ExtractionPlan": "spcwarp.lmap.extract",
+    "SampleStack": "spcwarp.lmap.extract",
+    "extract_into": "spcwarp.lmap.extract",
     "extract_many": "spcwarp.lmap.extract",
-    "predict_brightness": "spcwarp.lmap.extract",
-    "shape_triangles": "spcwarp.lmap.grid",
-    "ShapeBVH": "spcwarp.lmap.grid",
-    "vertex_normals": "spcwarp.lmap.grid",
+    "shape_bvh": "spcwarp.lmap.grid",
     "closest_surface_point": "spcwarp.lmap.grid",
     "surface_normal": "spcwarp.lmap.grid",
     "map_axes": "spcwarp.lmap.grid",
@@ -45,9 +47,15 @@ _API = {
     "create_lmap": "spcwarp.lmap.grid",
     "heightfield_triangles": "spcwarp.lmap.grid",
     "MapSurface": "spcwarp.lmap.grid",
+    "MapSurfaceBatch": "spcwarp.lmap.grid",
     "METHODS": "spcwarp.lmap.integrate",
     "IntegrationResult": "spcwarp.lmap.integrate",
+    "HeightIntegrator": "spcwarp.lmap.integrate",
     "integrate_heights": "spcwarp.lmap.integrate",
+    "STAGES": "spcwarp.lmap.loop",
+    "NSTAT": "spcwarp.lmap.loop",
+    "MapBatch": "spcwarp.lmap.loop",
+    "MapLoop": "spcwarp.lmap.loop",
     "MappingSettings": "spcwarp.lmap.mapping",
     "IterationRecord": "spcwarp.lmap.mapping",
     "History": "spcwarp.lmap.mapping",
@@ -62,11 +70,13 @@ _API = {
     "SlopeSolution": "spcwarp.lmap.slopes",
     "PhotometrySolution": "spcwarp.lmap.slopes",
     "solve_slopes_albedo": "spcwarp.lmap.slopes",
+    "GAIN_SUM_CHUNKS": "spcwarp.lmap.slopes",
+    "PhotometryWorkspace": "spcwarp.lmap.slopes",
     "estimate_gain_background": "spcwarp.lmap.slopes",
     "normalize_albedo": "spcwarp.lmap.slopes",
     "solve_photometry": "spcwarp.lmap.slopes",
+    "predict_brightness": "spcwarp.lmap.slopes",
     "sample_pass_bytes": "spcwarp.lmap.slopes",
-    "TruthBVH": "spcwarp.lmap.truth",
     "TruthMap": "spcwarp.lmap.truth",
     "truth_subsamples": "spcwarp.lmap.truth",
     "truth_for_lmap": "spcwarp.lmap.truth",
