@@ -610,6 +610,9 @@ class MapSurface:
         heights (metres along u3). Default: a new buffer filled from ``lmap.heights``.
     points : wp.array of vec3, (N*N,), optional, keyword-only
         A device buffer for the vertices (shared likewise); default: a new one.
+    indices : wp.array of int32, optional, keyword-only
+        The flat :func:`heightfield_triangles` of the map's size on the device (shared by the maps of
+        one size); default: made here.
     """
 
     def __init__(
@@ -619,6 +622,7 @@ class MapSurface:
         device: str | None = None,
         heights: wp.array | None = None,
         points: wp.array | None = None,
+        indices: wp.array | None = None,
     ) -> None:
         init()
         self.device = str(wp.get_device(device))
@@ -637,9 +641,11 @@ class MapSurface:
             heights = wp.array(lmap.heights.astype(np.float32).ravel(), dtype=wp.float32, device=self.device)
         self._heights = heights
         self._points = wp.zeros(n * n, dtype=wp.vec3, device=self.device) if points is None else points
-        self._indices = wp.array(
-            heightfield_triangles(lmap.half_size).ravel(), dtype=wp.int32, device=self.device
-        )
+        if indices is None:
+            indices = wp.array(
+                heightfield_triangles(lmap.half_size).ravel(), dtype=wp.int32, device=self.device
+            )
+        self._indices = indices
         self._fill()
         self.mesh = wp.Mesh(points=self._points, indices=self._indices)
 
@@ -749,12 +755,14 @@ class MapSurfaceBatch:
         self._scale = wp.array(
             np.array([lm.scale for lm in lmaps], np.float32), dtype=wp.float32, device=self.device
         )
+        tri = wp.array(heightfield_triangles(self.half_size).ravel(), dtype=wp.int32, device=self.device)
         self.surfaces = [
             MapSurface(
                 lm,
                 device=self.device,
                 heights=heights[i * p : (i + 1) * p],
                 points=self.points[i * p : (i + 1) * p],
+                indices=tri,
             )
             for i, lm in enumerate(lmaps)
         ]
