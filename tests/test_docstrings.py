@@ -1,8 +1,7 @@
 """The ``Examples`` sections of the docstrings run and give what they show (``doctest``, on the CPU).
 
-One test per module of ``spcwarp`` (and of ``spcwarp.kernels``), except ``spcwarp.lmap``,
-``spcwarp.kernels.lmap`` and ``spcwarp.cli``. Examples marked ``# doctest: +SKIP`` (slow ones, such
-as the whole demo) are not run. Every example uses tiny inputs and ``device="cpu"``; the files they
+One test per module of ``spcwarp`` (and of ``spcwarp.kernels``), except ``spcwarp.cli``. Examples
+marked ``# doctest: +SKIP`` (slow ones, such as the whole demo) are not run. Every example uses tiny inputs and ``device="cpu"``; the files they
 write go to ``tempfile.mkdtemp()`` folders, which this test places under pytest's ``tmp_path``.
 """
 
@@ -17,8 +16,8 @@ import pytest
 
 import spcwarp
 
-EXCLUDED = ("spcwarp.lmap", "spcwarp.kernels.lmap", "spcwarp.cli")
-"""Packages whose docstrings are not run here (L-maps are being rewritten; the CLI has its own tests)."""
+EXCLUDED = ("spcwarp.cli",)
+"""Packages whose docstrings are not run here (the CLI has its own tests)."""
 
 OPTIONS = doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE
 
@@ -39,7 +38,13 @@ MODULES = _modules()
 
 
 def test_the_modules_are_found():
-    expected = {"spcwarp.io.icq", "spcwarp.render.raycast", "spcwarp.gravity.cells", "spcwarp.demo"}
+    expected = {
+        "spcwarp.io.icq",
+        "spcwarp.render.raycast",
+        "spcwarp.gravity.cells",
+        "spcwarp.demo",
+        "spcwarp.lmap.slopes",
+    }
     assert expected <= set(MODULES)
     assert not [n for n in MODULES if _excluded(n)]
 

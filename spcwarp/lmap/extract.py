@@ -145,6 +145,26 @@ def select_images(
     -------
     list of ImageSelection, one per image, in order; tests are applied in the order behind the
     camera / out of frame, unlit / incidence, emission, resolution, and the first failure is the reason.
+
+    References
+    ----------
+    Gaskell et al. (2008), Eq. 1 (projection of the map centre and corners) and Eq. 3 (incidence and
+    emission from the Sun and view directions).
+
+    Examples
+    --------
+    >>> from spcwarp.scene import Campaign, make_scene
+    >>> from spcwarp.render import render_scene
+    >>> from spcwarp.lmap.grid import create_lmap
+    >>> from spcwarp.lmap.extract import accepted_indices, select_images
+    >>> scene = make_scene("terrain", seed=0, size=40, resolution=1.0, campaign=Campaign(n_images=4, image_size=(48, 48), gsd_m=1.0))
+    >>> rendered = render_scene(scene, device="cpu", progress=False)
+    >>> lmap = create_lmap(scene.body, [0, 0, 0], scale=1.0, half_size=6, device="cpu")
+    >>> selections = select_images(lmap, [r.meta for r in rendered])
+    >>> [(s.index, s.accepted, s.reason) for s in selections]
+    [(0, True, ''), (1, True, ''), (2, True, ''), (3, True, '')]
+    >>> accepted_indices(selections)
+    [0, 1, 2, 3]
     """
     cfg = settings or SelectionSettings()
     out = []
@@ -194,7 +214,15 @@ def select_images(
 
 
 def accepted_indices(selections: Sequence[ImageSelection]) -> list[int]:
-    """Indices of the accepted images of a :func:`select_images` result."""
+    """Indices of the accepted images of a :func:`select_images` result.
+
+    Examples
+    --------
+    >>> from spcwarp.lmap.extract import ImageSelection, accepted_indices
+    >>> sels = [ImageSelection(0, True, "", 30.0, 10.0, 35.0, 1.0), ImageSelection(1, False, "emission 70.0 deg > 60", 30.0, 70.0, 80.0, 1.0)]
+    >>> accepted_indices(sels)
+    [0]
+    """
     return [sel.index for sel in selections if sel.accepted]
 
 
@@ -258,6 +286,17 @@ class ImageStack:
     Attributes
     ----------
     metas : list of ImageMeta; device : str; pixels : wp.array float32 (flat)
+
+    Examples
+    --------
+    >>> from spcwarp.scene import Campaign, make_scene
+    >>> from spcwarp.render import render_scene
+    >>> from spcwarp.lmap.extract import ImageStack
+    >>> scene = make_scene("terrain", seed=0, size=40, resolution=1.0, campaign=Campaign(n_images=4, image_size=(48, 48), gsd_m=1.0))
+    >>> rendered = render_scene(scene, device="cpu", progress=False)
+    >>> stack = ImageStack([(r.image, r.meta) for r in rendered], device="cpu")
+    >>> len(stack), stack.pixels.shape, stack.starts
+    (4, (9216,), [0, 2304, 4608, 6912])
     """
 
     def __init__(
@@ -694,6 +733,24 @@ def extract_many(
     Returns
     -------
     list of M Extraction (host numpy arrays)
+
+    References
+    ----------
+    Gaskell et al. (2008), Eq. 1 (projection of the map points into each image) and Eq. 3 (the Sun and
+    view vectors in map axes).
+
+    Examples
+    --------
+    >>> from spcwarp.scene import Campaign, make_scene
+    >>> from spcwarp.render import render_scene
+    >>> from spcwarp.lmap.grid import create_lmap
+    >>> from spcwarp.lmap.extract import ImageStack, extract_many
+    >>> scene = make_scene("terrain", seed=0, size=40, resolution=1.0, campaign=Campaign(n_images=4, image_size=(48, 48), gsd_m=1.0))
+    >>> stack = ImageStack([(r.image, r.meta) for r in render_scene(scene, device="cpu", progress=False)], device="cpu")
+    >>> maps = [create_lmap(scene.body, p, scale=1.0, half_size=6, device="cpu") for p in ([0, 0, 0], [5, 5, 0])]
+    >>> extractions = extract_many(maps, stack, [[0, 1, 2, 3], [0, 2]])
+    >>> [e.n_images for e in extractions], extractions[1].image_indices.tolist()
+    ([4, 2], [0, 2])
     """
     init()
     cfg = settings or ExtractionSettings()
@@ -774,6 +831,26 @@ def extract(
     Returns
     -------
     Extraction
+
+    References
+    ----------
+    Gaskell et al. (2008), Eq. 1 (projection of the map points into each image) and Eq. 3 (the Sun and
+    view vectors in map axes).
+
+    Examples
+    --------
+    >>> from spcwarp.scene import Campaign, make_scene
+    >>> from spcwarp.render import render_scene
+    >>> from spcwarp.lmap.grid import create_lmap
+    >>> from spcwarp.lmap.extract import ImageStack, extract
+    >>> scene = make_scene("terrain", seed=0, size=40, resolution=1.0, campaign=Campaign(n_images=4, image_size=(48, 48), gsd_m=1.0))
+    >>> stack = ImageStack([(r.image, r.meta) for r in render_scene(scene, device="cpu", progress=False)], device="cpu")
+    >>> lmap = create_lmap(scene.body, [0, 0, 0], scale=1.0, half_size=6, device="cpu")
+    >>> ex = extract(lmap, stack)
+    >>> ex.n_images, ex.brightness.shape, ex.view.shape, int(ex.valid_counts().min())
+    (4, (4, 13, 13), (4, 13, 13, 3), 4)
+    >>> ex.flag_counts()["shadowed"], ex.flag_counts()["out of frame"]
+    (0, 0)
     """
     stack = images if isinstance(images, ImageStack) else ImageStack(images, device=device)
     ix = list(range(len(stack))) if indices is None else list(indices)

@@ -138,6 +138,18 @@ def map_axes(u3: np.ndarray) -> np.ndarray:
     Returns
     -------
     (3, 3) float64, rows u1, u2, u3
+
+    References
+    ----------
+    Gaskell et al. (2008), Eq. 1 (the map frame u1, u2, u3 in which a map point is V + x1 u1 + x2 u2 + h u3).
+
+    Examples
+    --------
+    >>> from spcwarp.lmap.grid import map_axes
+    >>> map_axes([0.0, 0.0, 2.0]).round(3).tolist()  # the pole: u1 is x projected
+    [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+    >>> map_axes([1.0, 0.0, 0.0]).round(3).tolist()  # on the equator: u1 east, u2 north
+    [[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]
     """
     u3 = np.asarray(u3, dtype=np.float64)
     u3 = u3 / np.linalg.norm(u3)
@@ -243,6 +255,21 @@ def create_lmap(
     ------
     ValueError
         When the ray through the centre misses the shape.
+
+    References
+    ----------
+    Gaskell et al. (2008), Eq. 1 (the map frame and grid) and Eq. 5 (the heights h along u3).
+
+    Examples
+    --------
+    >>> from spcwarp.scene import Campaign, make_scene
+    >>> from spcwarp.lmap.grid import create_lmap
+    >>> scene = make_scene("terrain", seed=0, size=40, resolution=1.0, campaign=Campaign(n_images=4, image_size=(48, 48), gsd_m=1.0))
+    >>> lmap = create_lmap(scene.body, [0, 0, 0], scale=1.0, half_size=6, device="cpu")
+    >>> lmap.size, lmap.heights.shape, float(lmap.heights[6, 6]), bool(lmap.valid.all())
+    (13, (13, 13), 0.0, True)
+    >>> round(float(lmap.u3[2]), 2), float(lmap.albedo.mean())  # a nearly flat terrain patch, albedo 1
+    (1.0, 1.0)
     """
     point = np.asarray(point, dtype=np.float64).reshape(3)
     bvh = shape_bvh(shape, origin=point, device=device)
@@ -311,6 +338,23 @@ class MapSurface:
     indices : wp.array of int32, optional, keyword-only
         The flat :func:`heightfield_triangles` of the map's size on the device (shared by the maps of
         one size); default: made here.
+
+    References
+    ----------
+    Gaskell et al. (2008), Eq. 1 (the map points V + x1 u1 + x2 u2 + h u3 the rays hit).
+
+    Examples
+    --------
+    >>> from spcwarp.scene import Campaign, make_scene
+    >>> from spcwarp.lmap.grid import MapSurface, create_lmap
+    >>> scene = make_scene("terrain", seed=0, size=40, resolution=1.0, campaign=Campaign(n_images=4, image_size=(48, 48), gsd_m=1.0))
+    >>> lmap = create_lmap(scene.body, [0, 0, 0], scale=1.0, half_size=6, device="cpu")
+    >>> surface = MapSurface(lmap, device="cpu")
+    >>> surface.points.shape, surface.heights.shape
+    ((169, 3), (169,))
+    >>> surface.update(lmap.heights + 1.0)  # new heights, same triangles: the BVH is refitted
+    >>> round(float(surface.heights.numpy()[84]), 3)  # the centre pixel, 1 m up
+    1.0
     """
 
     def __init__(

@@ -276,6 +276,26 @@ class HeightIntegrator:
     heights : wp.array float64 (M, rows, cols), metres: the solution of the last :meth:`solve`
     counts : wp.array int32 (2,): V-cycles (multigrid) or sweeps (jacobi) done, and convergence checks
     history : wp.array float64 (max_checks, M), relative residuals per check (row 0: the initial guess)
+
+    References
+    ----------
+    Gaskell et al. (2008), Eq. 5.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import warp as wp
+    >>> from spcwarp.lmap.integrate import HeightIntegrator
+    >>> slopes = np.ascontiguousarray(np.broadcast_to([0.1, -0.2], (1, 7, 7, 2)))
+    >>> integ = HeightIntegrator(1, 7, 7, device="cpu")
+    >>> integ.set_weights(wp.zeros((1, 7, 7), dtype=wp.float64, device="cpu"))  # no constraint
+    >>> integ.solve(
+    ...     wp.array(slopes, dtype=wp.vec2, device="cpu"), wp.array([2.0], dtype=wp.float64, device="cpu"),
+    ...     wp.zeros((1, 7, 7), dtype=wp.float64, device="cpu"),
+    ... )
+    >>> h = integ.heights.numpy()[0]
+    >>> round(float(h[3, 4] - h[3, 3]), 4), round(float(h[4, 3] - h[3, 3]), 4)  # s t1, s t2
+    (0.2, -0.4)
     """
 
     def __init__(
@@ -495,6 +515,27 @@ def integrate_heights(
     Returns
     -------
     IntegrationResult
+
+    References
+    ----------
+    Gaskell et al. (2008), Eq. 5.
+
+    Examples
+    --------
+    Constant slopes give a plane; with no constraint the mean of ``h0`` (here 0) is kept:
+
+    >>> import numpy as np
+    >>> from spcwarp.lmap.integrate import integrate_heights
+    >>> slopes = np.broadcast_to([0.1, -0.2], (7, 7, 2))
+    >>> res = integrate_heights(slopes, scale=2.0, device="cpu")
+    >>> h = res.heights
+    >>> h.shape, round(float(h.mean()), 6), bool(res.converged.all())
+    ((7, 7), 0.0, True)
+    >>> round(float(h[3, 4] - h[3, 3]), 4), round(float(h[4, 3] - h[3, 3]), 4)  # s t1 along x1, s t2 along x2
+    (0.2, -0.4)
+    >>> res = integrate_heights(slopes, scale=2.0, h_c=0.0, w_c=1.0, method="jacobi", device="cpu")
+    >>> round(float(res.heights[3, 3]), 4), res.cycles  # held at h_c = 0 around the centre
+    (0.0, 0)
     """
     init()
     if method not in METHODS:

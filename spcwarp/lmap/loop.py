@@ -220,6 +220,32 @@ class MapLoop:
     batch : MapBatch; samples : SampleStack; plan : ExtractionPlan
     workspace : PhotometryWorkspace; integrator : HeightIntegrator
     stats : wp.array float64 (M, NSTAT), the per-map scalars of the last iteration
+
+    References
+    ----------
+    Gaskell et al. (2008), Eq. 1 (extraction), Eq. 2-4 (the photometric solve) and Eq. 5 (the heights).
+
+    Examples
+    --------
+    One iteration of one map, with a weak constraint to zero heights:
+
+    >>> import numpy as np
+    >>> from spcwarp.scene import Campaign, make_scene
+    >>> from spcwarp.render import render_scene
+    >>> from spcwarp.lmap.grid import create_lmap
+    >>> from spcwarp.lmap.extract import ImageStack
+    >>> from spcwarp.lmap.mapping import MappingSettings
+    >>> from spcwarp.lmap.loop import MapLoop
+    >>> scene = make_scene("terrain", seed=0, size=40, resolution=1.0, campaign=Campaign(n_images=4, image_size=(48, 48), gsd_m=1.0))
+    >>> stack = ImageStack([(r.image, r.meta) for r in render_scene(scene, device="cpu", progress=False)], device="cpu")
+    >>> lmap = create_lmap(scene.body, [0, 0, 0], scale=1.0, half_size=6, device="cpu")
+    >>> zeros, weights = np.zeros((13, 13)), np.full((13, 13), 1e-3)
+    >>> loop = MapLoop([lmap], stack, None, [[0, 1, 2, 3]], [zeros], [weights], [np.zeros(4)], MappingSettings(), device="cpu")
+    >>> record = loop.iterate()
+    >>> loop.iterations, record["height_change_rms_gsd"].shape, loop.active.tolist()
+    (1, (1,), [True])
+    >>> sorted(loop.final()[0])
+    ['albedo', 'background', 'gain', 'heights', 'ok', 'sigma_t', 'slopes']
     """
 
     def __init__(

@@ -99,6 +99,15 @@ class MappingSettings:
     cuda_graphs : bool
         On CUDA devices, capture the launch sequence of an iteration (and the multigrid V-cycle) as
         CUDA graphs and replay them (default True); no effect on CPU. The results do not depend on it.
+
+    Examples
+    --------
+    >>> from spcwarp.lmap.mapping import MappingSettings
+    >>> s = MappingSettings(max_iterations=3)
+    >>> s.max_iterations, s.integration, s.w_c(1.0)
+    (3, 'multigrid', 0.001)
+    >>> MappingSettings(constraint_sigma=0.5, slope_sigma=0.02).w_c(5.0)  # (0.02 * 5 / 0.5)^2
+    0.04...
     """
 
     max_iterations: int = bounded(
@@ -230,6 +239,16 @@ def smooth_mesh(
     Returns
     -------
     (n, 3) float64, smoothed vertices (same topology)
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.scene import make_scene
+    >>> from spcwarp.lmap.mapping import smooth_mesh
+    >>> body = make_scene("terrain", seed=0, size=40, resolution=1.0).body
+    >>> smoothed = smooth_mesh(body.vertices, body.triangles, resolution=4.0)
+    >>> smoothed.shape == body.vertices.shape, bool(smoothed[:, 2].std() < body.vertices[:, 2].std())
+    (True, True)
     """
     import scipy.sparse as sp
     from scipy.sparse.linalg import cg
@@ -355,6 +374,27 @@ def build_lmaps(
     ------
     ValueError
         When fewer than 3 images pass the selection for a map (the message lists rejection reasons).
+
+    References
+    ----------
+    Gaskell et al. (2008), Eq. 1 (extraction), Eq. 2-4 (the per-pixel photometric solve) and Eq. 5
+    (the height integration).
+
+    Examples
+    --------
+    >>> from spcwarp.core.mesh import TriangleMesh
+    >>> from spcwarp.scene import Campaign, make_scene
+    >>> from spcwarp.render import render_scene
+    >>> from spcwarp.lmap.grid import create_lmap
+    >>> from spcwarp.lmap.mapping import MappingSettings, build_lmaps, smooth_mesh
+    >>> scene = make_scene("terrain", seed=0, size=40, resolution=1.0, campaign=Campaign(n_images=4, image_size=(48, 48), gsd_m=1.0))
+    >>> images = [(r.image, r.meta) for r in render_scene(scene, device="cpu", progress=False)]
+    >>> body = scene.body
+    >>> shape = TriangleMesh(smooth_mesh(body.vertices, body.triangles, resolution=4.0), body.triangles)
+    >>> maps = [create_lmap(shape, p, scale=1.0, half_size=6, device="cpu") for p in ([0, 0, 0], [5, 5, 0])]
+    >>> solved, histories = build_lmaps(maps, images, shape, settings=MappingSettings(max_iterations=3), device="cpu")
+    >>> [m.heights.shape for m in solved], [h.selected for h in histories]
+    ([(13, 13), (13, 13)], [[0, 1, 2, 3], [0, 1, 2, 3]])
     """
     return _build(lmaps, images, shape, h_c=h_c, settings=settings, device=device, progress=progress)
 
@@ -387,6 +427,34 @@ def build_lmap(
     -------
     lmap : LMap with solved heights (m), albedo (mean 1 over valid pixels), slopes, valid, sigma_h
     history : History
+
+    References
+    ----------
+    Gaskell et al. (2008), Eq. 1 (extraction), Eq. 2-4 (the per-pixel photometric solve) and Eq. 5
+    (the height integration).
+
+    Examples
+    --------
+    A map started on a smoothed shape gets closer to the truth (:func:`spcwarp.lmap.truth.score_lmap`):
+
+    >>> from spcwarp.core.mesh import TriangleMesh
+    >>> from spcwarp.scene import Campaign, make_scene
+    >>> from spcwarp.render import render_scene
+    >>> from spcwarp.lmap.grid import create_lmap
+    >>> from spcwarp.lmap.mapping import MappingSettings, build_lmap, smooth_mesh
+    >>> from spcwarp.lmap.truth import score_lmap
+    >>> scene = make_scene("terrain", seed=0, size=40, resolution=1.0, campaign=Campaign(n_images=4, image_size=(48, 48), gsd_m=1.0))
+    >>> images = [(r.image, r.meta) for r in render_scene(scene, device="cpu", progress=False)]
+    >>> body = scene.body
+    >>> shape = TriangleMesh(smooth_mesh(body.vertices, body.triangles, resolution=4.0), body.triangles)
+    >>> start = create_lmap(shape, [0, 0, 0], scale=1.0, half_size=6, device="cpu")
+    >>> lmap, history = build_lmap(start, images, shape, settings=MappingSettings(max_iterations=3), device="cpu")
+    >>> len(history.iterations), history.selected
+    (3, [0, 1, 2, 3])
+    >>> before = score_lmap(start, body, device="cpu").height_rms_gsd
+    >>> after = score_lmap(lmap, body, device="cpu").height_rms_gsd
+    >>> bool(after < 0.5 * before)
+    True
     """
     maps, hists = build_lmaps(
         [lmap],

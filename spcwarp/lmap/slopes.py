@@ -325,6 +325,31 @@ def solve_slopes_albedo(
     Returns
     -------
     SlopeSolution
+
+    References
+    ----------
+    Gaskell et al. (2008), Eq. 2 (the brightness model), Eq. 3 (cos i, cos e from the slopes) and
+    Eq. 4 (the reflectance R).
+
+    Examples
+    --------
+    Four images of a tilted patch, Sun at 45 deg incidence from four azimuths, seen from straight above:
+
+    >>> import numpy as np
+    >>> from spcwarp.lmap.slopes import predict_brightness, solve_slopes_albedo
+    >>> az = np.radians([0, 90, 180, 270])
+    >>> sun = np.stack([np.cos(az), np.sin(az), np.ones(4)], axis=1) / np.sqrt(2)
+    >>> view = np.broadcast_to([0.0, 0.0, 1.0], (4, 3, 3, 3))
+    >>> true_slopes, gain, background = np.broadcast_to([0.1, -0.05], (3, 3, 2)), np.full(4, 100.0), np.zeros(4)
+    >>> b = predict_brightness(sun, view, true_slopes, np.full((3, 3), 0.8), gain, background, device="cpu")
+    >>> sol = solve_slopes_albedo(
+    ...     b, np.ones_like(b), np.ones(b.shape, bool), sun, view, np.zeros((3, 3, 2)), np.ones((3, 3)),
+    ...     gain, background, device="cpu",
+    ... )
+    >>> np.round(sol.slopes[1, 1].astype(float), 4).tolist(), round(float(sol.albedo[1, 1]), 4)
+    ([0.1, -0.05], 0.8)
+    >>> int(sol.flags.max()), int(sol.n_valid[1, 1])
+    (0, 4)
     """
     _check_options(iterations, min_valid, cond_limit)
     s = _Samples(brightness, sigma, valid, sun, view, device)
@@ -680,6 +705,29 @@ def solve_photometry(
     Returns
     -------
     PhotometrySolution
+
+    References
+    ----------
+    Gaskell et al. (2008), Eq. 2-4 (the brightness model with the per-image Lambda_k and Phi_k).
+
+    Examples
+    --------
+    The same patch as in :func:`solve_slopes_albedo`, started with gains 10 % high; the albedo is
+    normalised to mean 1 and the gains take the scale:
+
+    >>> import numpy as np
+    >>> from spcwarp.lmap.slopes import predict_brightness, solve_photometry
+    >>> az = np.radians([0, 90, 180, 270])
+    >>> sun = np.stack([np.cos(az), np.sin(az), np.ones(4)], axis=1) / np.sqrt(2)
+    >>> view = np.broadcast_to([0.0, 0.0, 1.0], (4, 3, 3, 3))
+    >>> slopes = np.broadcast_to([0.1, -0.05], (3, 3, 2))
+    >>> b = predict_brightness(sun, view, slopes, np.full((3, 3), 0.8), np.full(4, 100.0), np.zeros(4), device="cpu")
+    >>> res = solve_photometry(
+    ...     b, np.ones_like(b), np.ones(b.shape, bool), sun, view, slopes, np.ones((3, 3)),
+    ...     np.full(4, 110.0), np.zeros(4), fit_background=False, device="cpu",
+    ... )
+    >>> round(float(res.solution.albedo.mean()), 4), np.round(res.gain, 2).tolist(), res.rounds
+    (1.0, [80.0, 80.0, 80.0, 80.0], 4)
     """
     _check_options(iterations, min_valid, cond_limit)
     if tilt not in ("nominal", "free"):
@@ -757,6 +805,20 @@ def predict_brightness(*args: Any, **kwargs: Any) -> np.ndarray | wp.array:
         kernels' layout (no copies): sun vec3 (M, K), view vec3 (M, K, P), slopes vec2 (M, P),
         albedo float32 (M, P), gain and background float32 (M, K), model int32 (M, K); writes and
         returns ``out`` (float32 (M, K, P), allocated when None).
+
+    References
+    ----------
+    Gaskell et al. (2008), Eq. 2 (I = Lambda a R + Phi), Eq. 3 (the angles from the slopes) and Eq. 4 (R).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.lmap.slopes import predict_brightness
+    >>> sun = np.array([[0.0, 0.0, 1.0], [0.6, 0.0, 0.8]])  # overhead; 36.9 deg incidence
+    >>> view = np.broadcast_to([0.0, 0.0, 1.0], (2, 1, 1, 3))
+    >>> b = predict_brightness(sun, view, np.zeros((1, 1, 2)), np.ones((1, 1)), [100.0, 100.0], [0.0, 5.0], device="cpu")
+    >>> b.shape, np.round(b[:, 0, 0].astype(float), 2).tolist()  # DN; the second includes Phi = 5
+    ((2, 1, 1), [50.0, 65.77])
     """
     if args and hasattr(args[0], "finite_difference_slopes"):
         return _predict_map(*args, **kwargs)

@@ -93,6 +93,20 @@ def truth_for_lmap(
     Returns
     -------
     TruthMap
+
+    Examples
+    --------
+    A map created on the truth mesh itself matches its truth:
+
+    >>> import numpy as np
+    >>> from spcwarp.scene import make_scene
+    >>> from spcwarp.lmap.grid import create_lmap
+    >>> from spcwarp.lmap.truth import truth_for_lmap
+    >>> body = make_scene("terrain", seed=0, size=40, resolution=1.0).body
+    >>> lmap = create_lmap(body, [0, 0, 0], scale=1.0, half_size=6, device="cpu")
+    >>> truth = truth_for_lmap(lmap, body, device="cpu")
+    >>> truth.heights.shape, bool(truth.hit.all()), round(float(np.abs(truth.heights - lmap.heights).max()), 3)
+    ((13, 13), True, 0.0)
     """
     truth = shape_bvh(truth_mesh, origin=lmap.center, device=device)
     nsub = (
@@ -272,6 +286,17 @@ def score_lmap(
     Returns
     -------
     Score
+
+    Examples
+    --------
+    >>> from spcwarp.scene import make_scene
+    >>> from spcwarp.lmap.grid import create_lmap
+    >>> from spcwarp.lmap.truth import score_lmap
+    >>> body = make_scene("terrain", seed=0, size=40, resolution=1.0).body
+    >>> lmap = create_lmap(body, [0, 0, 0], scale=1.0, half_size=6, device="cpu")
+    >>> score = score_lmap(lmap, body, margin=1, device="cpu")
+    >>> round(score.height_rms_gsd, 3), score.n_pixels, round(score.valid_fraction, 3)  # 11 x 11 of 13 x 13
+    (0.0, 121, 0.716)
     """
     truth = truth_for_lmap(lmap, truth_mesh, subsamples=subsamples, device=device)
     rms, gsd, arms, frac, count, hmax, plane, he, ae = score_arrays(
