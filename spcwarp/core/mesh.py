@@ -101,7 +101,7 @@ class MeshBVH:
         self.points = wp.array(rel.astype(np.float32), dtype=wp.vec3, device=device)
         self.indices = wp.array(mesh.triangles.reshape(-1), dtype=wp.int32, device=device)
         self.albedo = wp.array(mesh.albedo_or_ones().astype(np.float32), dtype=wp.float32, device=device)
-        self.vertex_normals = wp.array(mesh.vertex_normals().astype(np.float32), dtype=wp.vec3, device=device)
+        self._vertex_normals: wp.array | None = None
         kw = {} if bvh_constructor is None else {"bvh_constructor": bvh_constructor}
         self.mesh = wp.Mesh(points=self.points, indices=self.indices, **kw)
         MeshBVH.builds += 1
@@ -110,6 +110,14 @@ class MeshBVH:
     def id(self) -> int:
         """The ``wp.Mesh`` id kernels query."""
         return self.mesh.id
+
+    @property
+    def vertex_normals(self) -> wp.array:
+        """Unit area-weighted vertex normals on the device (vec3), uploaded on first use (smooth shading)."""
+        if self._vertex_normals is None:
+            n = self.source.vertex_normals().astype(np.float32)
+            self._vertex_normals = wp.array(n, dtype=wp.vec3, device=self.device)
+        return self._vertex_normals
 
     @property
     def n_vertices(self) -> int:
