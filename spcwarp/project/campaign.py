@@ -98,7 +98,7 @@ def build_lmap_from_campaign(
     smooth = TriangleMesh(smooth_mesh(body.vertices, body.triangles, resolution=res), body.triangles)
     try:
         lm0 = create_lmap(smooth, center, scale=scale, half_size=half_size, device=device)
-    except ValueError as exc:
+    except SpcwarpError as exc:  # bad input only; anything else is a bug and propagates
         raise SpcwarpError(f"--center {center.tolist()}: {exc}") from exc
     lmap, history = build_lmap(lm0, images, smooth, settings=settings, device=device, progress=progress)
     meta = dict(lmap.metadata)
