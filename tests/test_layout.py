@@ -18,7 +18,20 @@ ROOT = Path(__file__).resolve().parents[1]
 PKG = ROOT / "spcwarp"
 HOST = sorted(PKG.rglob("*.py"))
 KERNELS = sorted((ROOT / "kernels").rglob("*.py"))
-DOMAINS = ["core", "io", "shape", "scene", "render", "lmap", "gravity", "viz", "bench", "cli"]
+DOMAINS = [
+    "core",
+    "io",
+    "shape",
+    "scene",
+    "render",
+    "lmap",
+    "gravity",
+    "geometry",
+    "viz",
+    "project",
+    "bench",
+    "cli",
+]
 FORMAT_LIBRARIES = ("pxr", "OpenImageIO", "astropy", "rasterio", "spiceypy")
 """Packages that read or write files in a format: only ``spcwarp.io`` may import them."""
 

@@ -12,6 +12,7 @@ Public API (loaded on first use, so importing the package is cheap and free of c
 - ``spcwarp.core.photometry``: ``MODELS``, ``model_id``, ``reflectance``
 - ``spcwarp.core.runtime``: ``init``, ``devices``, ``resolve_device``, ``device_description``
 - ``spcwarp.core.shapemodel``: ``UNITS``, ``unit_scale``, ``label``, ``cube_points_int``, ``cube_points``, ``distinct_index``, ``quad_labels``, ``ShapeModel``, ``icq_directions``, ``DEFAULT_SEAM_RTOL``, ``SeamReport``, ``seam_report``
+- ``spcwarp.core.spin``: ``Spin``
 - ``spcwarp.core.validate``: ``bounded``, ``describe_range``, ``check_value``, ``check_bounds``, ``field_info``, ``add_option``
 """
 
@@ -72,6 +73,7 @@ _API = {
     "DEFAULT_SEAM_RTOL": "spcwarp.core.shapemodel",
     "SeamReport": "spcwarp.core.shapemodel",
     "seam_report": "spcwarp.core.shapemodel",
+    "Spin": "spcwarp.core.spin",
     "bounded": "spcwarp.core.validate",
     "describe_range": "spcwarp.core.validate",
     "check_value": "spcwarp.core.validate",

@@ -9,7 +9,8 @@ Public API (loaded on first use, so importing the package is cheap and free of c
 - ``spcwarp.io.lmapfile``: ``FORMAT_NAME``, ``FORMAT_VERSION``, ``lmap_header``, ``write_lmap``, ``read_lmap``
 - ``spcwarp.io.mesh``: ``MESH_SUFFIXES``, ``is_mesh_path``, ``read_mesh``, ``write_mesh``
 - ``spcwarp.io.shadr``: ``MAX_TABLE_DEGREE``, ``TruncatedTableWarning``, ``read_shadr``, ``format_shadr``, ``write_shadr``
-- ``spcwarp.io.usd``: ``DEFAULT_RESOLUTION``, ``PHOTOMETRY_ATTR``, ``ROLE_ATTR``, ``METADATA_KEY``, ``Spin``, ``View``, ``Scene``, ``read_scene``, ``SCENE_SUFFIXES``, ``write_scene``, ``with_views``, ``load_usd``
+- ``spcwarp.io.usd``: ``DEFAULT_RESOLUTION``, ``PHOTOMETRY_ATTR``, ``ROLE_ATTR``, ``METADATA_KEY``, ``View``, ``Scene``, ``read_scene``, ``SCENE_SUFFIXES``, ``write_scene``, ``with_views``, ``load_usd``
+- ``spcwarp.core.spin``: ``Spin``
 """
 
 from __future__ import annotations
@@ -60,7 +61,6 @@ _API = {
     "PHOTOMETRY_ATTR": "spcwarp.io.usd",
     "ROLE_ATTR": "spcwarp.io.usd",
     "METADATA_KEY": "spcwarp.io.usd",
-    "Spin": "spcwarp.io.usd",
     "View": "spcwarp.io.usd",
     "Scene": "spcwarp.io.usd",
     "read_scene": "spcwarp.io.usd",
@@ -68,6 +68,7 @@ _API = {
     "write_scene": "spcwarp.io.usd",
     "with_views": "spcwarp.io.usd",
     "load_usd": "spcwarp.io.usd",
+    "Spin": "spcwarp.core.spin",
 }
 
 __all__ = sorted(_API)

@@ -1,4 +1,4 @@
-"""SPC projects: the work that ties stages to files on disk (L-maps from a rendered campaign).
+"""SPC projects: the working directory with its SQLite catalog, landmark tiling, the iterate loop, scores against truth, and the work that ties stages to files on disk.
 
 Public API (loaded on first use, so importing the package is cheap and free of cycles):
 

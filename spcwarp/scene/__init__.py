@@ -3,6 +3,7 @@
 Public API (loaded on first use, so importing the package is cheap and free of cycles):
 
 - ``spcwarp.scene.generate``: ``KINDS``, ``MAX_IMAGE_SIDE``, ``MAX_IMAGE_PIXELS``, ``SEED_RANGE``, ``SIZE_RANGE``, ``RESOLUTION_RANGE``, ``check_seed``, ``check_body_options``, ``icosphere``, ``power_law_sizes``, ``crater_profile``, ``sphere_noise``, ``grid_noise``, ``rubble_pile``, ``elongated``, ``terrain``, ``grid_triangles``, ``Campaign``, ``design_views``, ``make_body``, ``make_scene``
+- ``spcwarp.core.spin``: ``Spin``
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ _API = {
     "design_views": "spcwarp.scene.generate",
     "make_body": "spcwarp.scene.generate",
     "make_scene": "spcwarp.scene.generate",
+    "Spin": "spcwarp.core.spin",
 }
 
 __all__ = sorted(_API)

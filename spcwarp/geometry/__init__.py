@@ -1,0 +1,27 @@
+"""Geometry estimation (Gaskell et al. 2008, Eq. 6-11): nominal campaigns with seeded errors, landmark registration by correlation, and the float64 solves for images, landmarks and the rotation model.
+
+Public API (loaded on first use, so importing the package is cheap and free of cycles):
+
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+_API = {}
+
+__all__ = sorted(_API)
+
+
+def __getattr__(name: str) -> Any:
+    module = _API.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
