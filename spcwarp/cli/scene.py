@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 
 import numpy as np
 
@@ -19,23 +20,32 @@ from spcwarp.cli.common import (
 from spcwarp.core.atomic import output_file
 from spcwarp.core.errors import SpcwarpError
 from spcwarp.core.photometry import MODELS
-from spcwarp.core.validate import add_option, describe_range, field_info
+from spcwarp.core.validate import add_option, check_value, describe_range, field_info
 from spcwarp.io.images import SensorModel
 from spcwarp.io.usd import SCENE_SUFFIXES, read_scene, write_scene
+from spcwarp.scene.coverage import coverage_line
 from spcwarp.scene.generate import (
+    CRATERS_RANGE,
+    DESIGNS,
     KINDS,
     MAX_IMAGE_PIXELS,
     RESOLUTION_RANGE,
+    ROUGHNESS_RANGE,
     SEED_RANGE,
     SIZE_RANGE,
     Campaign,
     check_body_options,
     check_seed,
+    elongated,
     make_scene,
+    terrain,
 )
 
 SEED = signature_default(make_scene, "seed")
 """Default ``--seed``: :func:`~spcwarp.scene.generate.make_scene`'s (read once, at import)."""
+
+ROUGHNESS = signature_default(terrain, "roughness_rms")
+"""Default ``--roughness`` of the terrain patch (metres): :func:`~spcwarp.scene.generate.terrain`'s."""
 
 SENSOR_OPTIONS = ("gain", "background", "read_noise", "electrons_per_dn", "bit_depth")
 """The :class:`~spcwarp.io.images.SensorModel` fields that are ``scene make`` options."""
@@ -74,6 +84,21 @@ def register(sub: argparse._SubParsersAction) -> None:
         help=f"icosphere subdivisions for bodies (valid {describe_range(subdiv)}; default 5: 10242 vertices) "
         f"or vertex spacing in metres for terrain (valid {describe_range(spacing)}; default 0.5; "
         "3 .. 4097 vertices per side)",
+    )
+    m.add_argument(
+        "--roughness",
+        type=_ranged(ROUGHNESS_RANGE, "--roughness", float),
+        metavar="METRES",
+        help=f"terrain: RMS of the fractal height component over the patch, metres; valid "
+        f"{describe_range(ROUGHNESS_RANGE)} (default {ROUGHNESS:g})",
+    )
+    m.add_argument(
+        "--craters",
+        type=_ranged(CRATERS_RANGE, "--craters", int),
+        metavar="N",
+        help=f"terrain, elongated: number of craters; valid {describe_range(CRATERS_RANGE)} (default: "
+        f"terrain from its crater density, {signature_default(elongated, 'n_craters')} on the "
+        "elongated body)",
     )
     side = int(MAX_IMAGE_PIXELS**0.5)
     add_vector(
@@ -131,6 +156,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     add_choice(m, Campaign, "look_at", ["center", "target"], "--look-at", help="closed bodies: aim point")
     add_option(m, Campaign, "fill_fraction", "--fill")
+    add_choice(
+        m,
+        Campaign,
+        "design",
+        DESIGNS,
+        "--campaign",
+        help="survey: --images images over stratified geometry; mapping (closed bodies): views added "
+        "until every surface point is seen by --coverage usable images",
+    )
+    add_option(m, Campaign, "coverage", metavar="N")
+    add_option(m, Campaign, "max_images", metavar="N")
+    add_option(m, Campaign, "map_half_size", metavar="Q")
+    add_option(m, Campaign, "resolution_factor", metavar="F")
     add_option(m, Campaign, "interval_s", "--interval")
     period = field_info(Campaign, "spin_period_s")[0]
     m.add_argument(
@@ -187,22 +225,71 @@ def _make(args: argparse.Namespace) -> int:
         pole_ra_dec_deg=args.pole_ra_dec_deg,
         photometric_model=args.photometry,
         sensor=sensor,
+        design=args.design,
+        coverage=args.coverage,
+        max_images=args.max_images,
+        map_half_size=args.map_half_size,
+        resolution_factor=args.resolution_factor,
     )
-    check_body_options(args.kind, args.size, args.resolution)
+    check_body_options(args.kind, args.size, args.resolution, roughness=args.roughness, craters=args.craters)
+    if campaign.design == "mapping" and args.kind == "terrain":
+        raise SpcwarpError(
+            "--campaign: the mapping design covers closed bodies (rubble-pile, elongated); "
+            "the terrain patch takes the survey"
+        )
     res = args.resolution
     if res is not None and args.kind != "terrain":
         res = int(res)
+    body = {}  # only the options given, so a default scene records what it always did
+    if args.roughness is not None:
+        body["roughness_rms"] = args.roughness
+    if args.craters is not None:
+        body["n_craters"] = args.craters
     with output_file(args.out, overwrite=args.overwrite) as tmp:  # checked and locked before the work
         if tmp.suffix.lower() not in SCENE_SUFFIXES:
             raise SpcwarpError(f"{args.out}: scene files must end in {', '.join(SCENE_SUFFIXES)} (--out)")
-        scene = make_scene(args.kind, seed=seed, campaign=campaign, size=args.size, resolution=res)
+        scene = make_scene(args.kind, seed=seed, campaign=campaign, size=args.size, resolution=res, **body)
         write_scene(scene, tmp)
     b = scene.body
     print(
         f"{args.out}: {args.kind} seed {seed}, {b.n_vertices} vertices, {b.n_triangles} triangles, "
         f"{len(scene.views)} images of {campaign.image_size[0]}x{campaign.image_size[1]}"
     )
+    cov = scene.metadata.get("coverage")
+    if cov is not None:
+        print(coverage_line(cov))
+        if not cov["met"]:
+            short = round((1.0 - cov["fraction"]) * cov["n_points"])
+            limit = (
+                f"the --max-images limit of {campaign.max_images} was reached"
+                if len(scene.views) >= campaign.max_images
+                else "no further view helps the remaining points"
+            )
+            print(
+                f"spcwarp: warning: --coverage {cov['required']} not reached: {short} of {cov['n_points']} "
+                f"surface points have fewer images (min {cov['min']}); {limit}; raise --max-images, widen "
+                "--incidence/--emission or lower --coverage",
+                file=sys.stderr,
+            )
     return 0
+
+
+def _ranged(meta: dict, flag: str, kind: type):
+    """An argparse type: a ``kind`` number inside the range ``meta``, else one line naming ``flag``."""
+
+    def parse(text: str):
+        try:
+            v = kind(text)
+        except ValueError:
+            what = "an integer" if kind is int else "a number"
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+        try:
+            check_value(v, meta, flag)
+        except SpcwarpError as exc:
+            raise argparse.ArgumentTypeError(str(exc).split(": ", 1)[1]) from None
+        return v
+
+    return parse
 
 
 def describe(path: str) -> dict:

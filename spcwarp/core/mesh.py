@@ -34,6 +34,7 @@ import warp as wp
 
 from spcwarp.core.errors import SpcwarpError
 from spcwarp.core.runtime import init, resolve_device
+from spcwarp.kernels.core import mesh as kmesh
 
 
 def area_weighted_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
@@ -130,6 +131,54 @@ class MeshBVH:
     def mean_edge_length(self, center: np.ndarray | None = None, radius: float | None = None) -> float:
         """Mean edge length (metres) of the whole mesh, or of triangles within ``radius`` of ``center``."""
         return self.source.mean_edge_length(center, radius)
+
+    def ray_distances(
+        self, starts: np.ndarray, directions: np.ndarray, *, max_distance: float | None = None
+    ) -> np.ndarray:
+        """Distance along each ray to its first hit on the mesh (one Warp launch, float32 on the device).
+
+        Parameters
+        ----------
+        starts : (n, 3) float, metres, body frame
+        directions : (n, 3) float, need not be unit
+        max_distance : float, metres, keyword-only; default ``2 * radius + |start - origin|`` of the farthest start
+
+        Returns
+        -------
+        (n,) float64, metres along the unit direction; ``inf`` where the ray hits nothing
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> from spcwarp.core.mesh import TriangleMesh
+        >>> plane = TriangleMesh([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], [[0, 1, 2], [0, 2, 3]])
+        >>> bvh = plane.bvh("cpu")
+        >>> bvh.ray_distances([[0.2, 0.1, 5.0], [3.0, 0.0, 5.0]], [[0, 0, -1], [0, 0, -1]]).tolist()
+        [5.0, inf]
+        """
+        p = np.atleast_2d(np.asarray(starts, dtype=np.float64)) - self.origin
+        d = np.atleast_2d(np.asarray(directions, dtype=np.float64))
+        if p.shape != d.shape or p.shape[1:] != (3,):
+            raise SpcwarpError(f"ray starts and directions must both be (n, 3), got {p.shape} and {d.shape}")
+        if len(p) == 0:
+            return np.zeros(0)
+        if max_distance is None:
+            max_distance = 2.0 * self.radius + float(np.linalg.norm(p, axis=1).max())
+        out = wp.zeros(len(p), dtype=wp.float32, device=self.device)
+        wp.launch(
+            kmesh.ray_hit_distance_kernel,
+            dim=len(p),
+            inputs=[
+                self.id,
+                wp.array(p.astype(np.float32), dtype=wp.vec3, device=self.device),
+                wp.array(d.astype(np.float32), dtype=wp.vec3, device=self.device),
+                float(max_distance),
+            ],
+            outputs=[out],
+            device=self.device,
+        )
+        t = out.numpy().astype(np.float64)
+        return np.where(t < 0, np.inf, t)
 
     def __repr__(self) -> str:
         return (

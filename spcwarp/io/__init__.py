@@ -2,11 +2,12 @@
 
 Public API (loaded on first use, so importing the package is cheap and free of cycles):
 
+- ``spcwarp.io.catalog``: ``CATALOG_NAME``, ``FORMAT_NAME``, ``SCHEMA_VERSION``, ``APPLICATION_ID``, ``STEP_STATUSES``, ``catalog_path``, ``ImageRecord``, ``LandmarkRecord``, ``ObservationTable``, ``Catalog``
 - ``spcwarp.io.gravityfiles``: ``SURFACE_FORMAT``, ``SURFACE_COLUMNS``, ``read_points_csv``, ``write_surface_csv``, ``write_anomaly_csv``
 - ``spcwarp.io.icq``: ``read_icq``, ``write_icq``
-- ``spcwarp.io.images``: ``SIDECAR_FORMAT``, ``SIDECAR_VERSION``, ``IMAGE_EXTENSIONS``, ``TRUTH_LAYERS``, ``SensorModel``, ``ImageMeta``, ``is_plain_name``, ``sidecar_path``, ``truth_path``, ``write_image``, ``read_meta``, ``read_image``, ``read_image_raw``, ``read_truth``, ``read_campaign``
+- ``spcwarp.io.images``: ``SIDECAR_FORMAT``, ``SIDECAR_VERSION``, ``IMAGE_EXTENSIONS``, ``TRUTH_LAYERS``, ``SensorModel``, ``ImageMeta``, ``is_plain_name``, ``sidecar_path``, ``truth_path``, ``write_image``, ``read_meta``, ``read_image``, ``read_image_raw``, ``read_truth``, ``read_campaign``, ``CAMPAIGN_MANIFEST_NAME``, ``CAMPAIGN_FORMAT``, ``sidecar_files``, ``rewrite_sidecar``, ``read_true_geometry``, ``read_campaign_manifest``, ``read_campaign_rotation``, ``read_true_rotation``
 - ``spcwarp.io.jsonfile``: ``write_json``, ``read_json_object``
-- ``spcwarp.io.lmapfile``: ``FORMAT_NAME``, ``FORMAT_VERSION``, ``lmap_header``, ``write_lmap``, ``read_lmap``
+- ``spcwarp.io.lmapfile``: ``FORMAT_VERSION``, ``lmap_header``, ``write_lmap``, ``read_lmap``
 - ``spcwarp.io.mesh``: ``MESH_SUFFIXES``, ``is_mesh_path``, ``read_mesh``, ``write_mesh``
 - ``spcwarp.io.shadr``: ``MAX_TABLE_DEGREE``, ``TruncatedTableWarning``, ``read_shadr``, ``format_shadr``, ``write_shadr``
 - ``spcwarp.io.usd``: ``DEFAULT_RESOLUTION``, ``PHOTOMETRY_ATTR``, ``ROLE_ATTR``, ``METADATA_KEY``, ``View``, ``Scene``, ``read_scene``, ``SCENE_SUFFIXES``, ``write_scene``, ``with_views``, ``load_usd``
@@ -19,6 +20,16 @@ import importlib
 from typing import Any
 
 _API = {
+    "CATALOG_NAME": "spcwarp.io.catalog",
+    "FORMAT_NAME": "spcwarp.io.catalog",
+    "SCHEMA_VERSION": "spcwarp.io.catalog",
+    "APPLICATION_ID": "spcwarp.io.catalog",
+    "STEP_STATUSES": "spcwarp.io.catalog",
+    "catalog_path": "spcwarp.io.catalog",
+    "ImageRecord": "spcwarp.io.catalog",
+    "LandmarkRecord": "spcwarp.io.catalog",
+    "ObservationTable": "spcwarp.io.catalog",
+    "Catalog": "spcwarp.io.catalog",
     "SURFACE_FORMAT": "spcwarp.io.gravityfiles",
     "SURFACE_COLUMNS": "spcwarp.io.gravityfiles",
     "read_points_csv": "spcwarp.io.gravityfiles",
@@ -41,9 +52,16 @@ _API = {
     "read_image_raw": "spcwarp.io.images",
     "read_truth": "spcwarp.io.images",
     "read_campaign": "spcwarp.io.images",
+    "CAMPAIGN_MANIFEST_NAME": "spcwarp.io.images",
+    "CAMPAIGN_FORMAT": "spcwarp.io.images",
+    "sidecar_files": "spcwarp.io.images",
+    "rewrite_sidecar": "spcwarp.io.images",
+    "read_true_geometry": "spcwarp.io.images",
+    "read_campaign_manifest": "spcwarp.io.images",
+    "read_campaign_rotation": "spcwarp.io.images",
+    "read_true_rotation": "spcwarp.io.images",
     "write_json": "spcwarp.io.jsonfile",
     "read_json_object": "spcwarp.io.jsonfile",
-    "FORMAT_NAME": "spcwarp.io.lmapfile",
     "FORMAT_VERSION": "spcwarp.io.lmapfile",
     "lmap_header": "spcwarp.io.lmapfile",
     "write_lmap": "spcwarp.io.lmapfile",

@@ -36,7 +36,7 @@ from __future__ import annotations
 import json
 import math
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
@@ -47,6 +47,7 @@ from spcwarp.core.atomic import atomic_path, write_text
 from spcwarp.core.camera import Camera
 from spcwarp.core.errors import FieldError, InputFileError, SpcwarpError
 from spcwarp.core.photometry import model_id
+from spcwarp.core.spin import Spin
 from spcwarp.core.validate import bounded, check_bounds
 
 SIDECAR_FORMAT = "spcwarp-image"
@@ -312,6 +313,20 @@ class ImageMeta:
         Sun-body distance in astronomical units, if known.
     extra : dict
         Free JSON-serialisable extras (renderer settings, scene path, ...).
+    sigma_position_m : float or None, metres; default None
+        Prior standard deviation of the camera position ``W`` (SPC's ``SIGMA_VSO``): the RMS 3-D error
+        of a nominal position. Written by ``spcwarp campaign perturb``; None when unknown.
+    sigma_pointing_rad : float or None, radians; default None
+        Prior standard deviation of the camera pointing (SPC's ``SIGMA_PTG``): the RMS rotation angle
+        of the nominal camera axes.
+    lidar_range_m : float or None, metres; default None
+        A measured (LIDAR-like) range from ``W`` along the boresight through the principal point.
+    lidar_sigma_m : float or None, metres; default None
+        Standard deviation of ``lidar_range_m``.
+
+    The four prior and LIDAR fields are serialised only when set, so older sidecars read unchanged. The
+    true geometry of a nominal campaign (``meta["truth"]`` in its sidecars, docs/formats.md) is not
+    part of the metadata: :meth:`from_dict` ignores it and only :func:`read_true_geometry` reads it.
 
     Examples
     --------
@@ -324,6 +339,12 @@ class ImageMeta:
     (8, 'gaskell', 12)
     >>> ImageMeta.from_dict(meta.to_dict()).to_dict() == meta.to_dict()  # lossless through JSON
     True
+    >>> "sigma_position_m" in meta.to_dict()  # unset prior fields are not written
+    False
+    >>> nominal = ImageMeta(name="Camera_0000", time_s=0.0, camera=camera, sun_direction=[0.0, 0.6, 0.8],
+    ...                     sigma_position_m=5.0, sigma_pointing_rad=1e-3)
+    >>> ImageMeta.from_dict(nominal.to_dict()).sigma_pointing_rad
+    0.001
     """
 
     name: str
@@ -336,6 +357,10 @@ class ImageMeta:
     time_code: float | None = None
     sun_distance_au: float | None = None
     extra: dict = field(default_factory=dict)
+    sigma_position_m: float | None = None
+    sigma_pointing_rad: float | None = None
+    lidar_range_m: float | None = None
+    lidar_sigma_m: float | None = None
 
     def __post_init__(self) -> None:
         s = np.asarray(self.sun_direction, dtype=np.float64).reshape(3)
@@ -354,10 +379,22 @@ class ImageMeta:
             object.__setattr__(self, "sun_distance_au", float(self.sun_distance_au))
         object.__setattr__(self, "name", str(self.name))
         object.__setattr__(self, "extra", dict(self.extra))
+        for name in _OPTIONAL_META:
+            value = getattr(self, name)
+            if value is None:
+                continue
+            try:
+                v = float(value)
+            except (TypeError, ValueError):
+                v = math.nan
+            if isinstance(value, bool) or not math.isfinite(v) or (name != "lidar_range_m" and v < 0):
+                what = "a finite number" if name == "lidar_range_m" else "a finite number >= 0"
+                raise SpcwarpError(f"image metadata field {name!r} must be {what} or None, got {value!r}")
+            object.__setattr__(self, name, v)
 
     def to_dict(self) -> dict:
-        """JSON-ready dict (lossless with ``json``)."""
-        return {
+        """JSON-ready dict (lossless with ``json``); the prior and LIDAR fields only when set."""
+        d = {
             "name": self.name,
             "time_s": self.time_s,
             "time_code": self.time_code,
@@ -369,10 +406,18 @@ class ImageMeta:
             "sensor": self.sensor.to_dict(),
             "extra": self.extra,
         }
+        for name in _OPTIONAL_META:
+            if getattr(self, name) is not None:
+                d[name] = getattr(self, name)
+        return d
 
     @classmethod
     def from_dict(cls, d: dict) -> ImageMeta:
-        """Inverse of :meth:`to_dict`; raises ``KeyError``/``ValueError`` naming the bad field."""
+        """Inverse of :meth:`to_dict`; raises ``KeyError``/``ValueError`` naming the bad field.
+
+        Keys it does not know are ignored, among them ``truth`` (the true geometry of a nominal
+        campaign's image, which estimators never see; :func:`read_true_geometry` reads it).
+        """
         for key in ("name", "time_s", "camera", "sun_direction"):
             if key not in d:
                 raise FieldError(f"image metadata field {key!r} missing")
@@ -387,7 +432,12 @@ class ImageMeta:
             time_code=d.get("time_code"),
             sun_distance_au=d.get("sun_distance_au"),
             extra=d.get("extra", {}),
+            **{name: d.get(name) for name in _OPTIONAL_META},
         )
+
+
+_OPTIONAL_META = ("sigma_position_m", "sigma_pointing_rad", "lidar_range_m", "lidar_sigma_m")
+"""The :class:`ImageMeta` fields written only when set (priors and LIDAR range of nominal campaigns)."""
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -725,12 +775,14 @@ def read_image_raw(path: str | os.PathLike) -> np.ndarray:
     return data.astype(np.dtype(side["dtype"]))
 
 
-def read_truth(path: str | os.PathLike) -> dict[str, np.ndarray]:
+def read_truth(path: str | os.PathLike, *, layers: Iterable[str] | None = None) -> dict[str, np.ndarray]:
     """The truth layers of an image: name -> (H, W) or (H, W, C) array in the dtype written.
 
     Parameters
     ----------
     path : the image file (or its ``.json`` sidecar)
+    layers : iterable of str, optional, keyword-only
+        Read only these layers (those the sidecar lists; names it lacks are left out); None = all.
 
     Examples
     --------
@@ -751,7 +803,10 @@ def read_truth(path: str | os.PathLike) -> dict[str, np.ndarray]:
     path = Path(path)
     side = _read_sidecar(path)
     out: dict[str, np.ndarray] = {}
+    wanted = None if layers is None else set(layers)
     for name, entry in side.get("truth", {}).items():
+        if wanted is not None and name not in wanted:
+            continue
         try:
             tp = path.with_name(entry["file"])
             dtype = np.dtype(entry["dtype"])
@@ -869,3 +924,314 @@ def read_campaign(
         raise InputFileError(str(d), "no spcwarp images (NAME.EXT with a NAME.json sidecar) found")
     items.sort(key=lambda im: (im[1].time_s, im[1].name))
     return items
+
+
+# ---------------------------------------------------------------------------------------------------
+# Nominal campaigns: sidecars with a true geometry, the campaign manifest's rotation models
+# ---------------------------------------------------------------------------------------------------
+CAMPAIGN_MANIFEST_NAME = "manifest.json"
+"""The manifest of a campaign folder (the same file as ``spcwarp.render.raycast.MANIFEST_NAME``)."""
+
+CAMPAIGN_FORMAT = "spcwarp-campaign"
+"""The ``format`` of a campaign manifest, rendered or nominal (``spcwarp.render.raycast.CAMPAIGN_FORMAT``)."""
+
+
+def sidecar_files(path: str | os.PathLike) -> list[str]:
+    """The file names a sidecar names: its image first, then its truth layers (in the sidecar's order).
+
+    Parameters
+    ----------
+    path : the image file (or its ``.json`` sidecar)
+
+    Returns
+    -------
+    list of str, plain file names in the sidecar's folder (the sidecar itself not included)
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> import numpy as np
+    >>> from spcwarp.core.camera import Camera
+    >>> from spcwarp.io.images import ImageMeta, sidecar_files, write_image
+    >>> camera = Camera.look_at([0.0, 0.0, 1000.0], [0.0, 0.0, 0.0], focal_length=0.1,
+    ...                         pixel_pitch=1e-5, width=8, height=6)
+    >>> meta = ImageMeta(name="Camera_0000", time_s=0.0, camera=camera, sun_direction=[0.0, 0.6, 0.8])
+    >>> sidecar = write_image(pathlib.Path(tempfile.mkdtemp()) / "Camera_0000.png",
+    ...                       np.zeros((6, 8), np.uint16), meta,
+    ...                       truth={"range": np.full((6, 8), 1000.0, np.float32)})
+    >>> sidecar_files(sidecar)
+    ['Camera_0000.png', 'Camera_0000.truth.range.exr']
+    """
+    side = _read_sidecar(Path(path))
+    return [str(side["image"]), *(str(entry["file"]) for entry in side.get("truth", {}).values())]
+
+
+def _true_geometry_dict(true_geometry: dict) -> dict:
+    try:
+        camera, sun = true_geometry["camera"], true_geometry["sun_direction"]
+    except (KeyError, TypeError):
+        raise SpcwarpError("true geometry must be a dict with 'camera' and 'sun_direction'") from None
+    if not isinstance(camera, Camera):
+        raise SpcwarpError("true geometry: 'camera' must be a spcwarp.core.camera.Camera")
+    s = np.asarray(sun, dtype=np.float64).reshape(3)
+    n = float(np.linalg.norm(s))
+    if not math.isfinite(n) or abs(n - 1.0) > 1e-9:
+        raise SpcwarpError(f"true geometry: sun_direction must be a unit vector, got {s.tolist()}")
+    return {"camera": camera.to_dict(), "sun_direction": [float(v) for v in s]}
+
+
+def rewrite_sidecar(
+    source: str | os.PathLike,
+    dest: str | os.PathLike,
+    meta: ImageMeta,
+    *,
+    true_geometry: dict | None = None,
+) -> Path:
+    """Write the sidecar of ``source`` to ``dest`` with new metadata (the image and truth files unchanged).
+
+    The new sidecar names the same image and truth-layer files as ``source`` (copy or link them beside
+    ``dest`` first: the sidecar is written last, as :func:`write_image` does) and holds ``meta``; with
+    ``true_geometry`` it also keeps the true camera and Sun direction under ``meta["truth"]``
+    (docs/formats.md), which :meth:`ImageMeta.from_dict` ignores and :func:`read_true_geometry` reads.
+    Written atomically.
+
+    Parameters
+    ----------
+    source : an image or its ``.json`` sidecar (read and checked as :func:`read_meta` does)
+    dest : the new sidecar (``NAME.json``; ``NAME`` as in ``source``)
+    meta : ImageMeta; its camera must have the image's size
+    true_geometry : dict, optional, keyword-only
+        ``{"camera": Camera, "sun_direction": (3,) unit vector}``, body frame.
+
+    Returns
+    -------
+    Path of the written sidecar.
+
+    Raises
+    ------
+    InputFileError
+        For a bad ``source`` sidecar.
+    SpcwarpError
+        When ``meta`` does not fit the image or ``dest`` is not the sidecar name of the same image.
+
+    Examples
+    --------
+    >>> import dataclasses, pathlib, shutil, tempfile
+    >>> import numpy as np
+    >>> from spcwarp.core.camera import Camera
+    >>> from spcwarp.io.images import (ImageMeta, read_meta, read_true_geometry, rewrite_sidecar,
+    ...                                sidecar_files, write_image)
+    >>> camera = Camera.look_at([0.0, 0.0, 1000.0], [0.0, 0.0, 0.0], focal_length=0.1,
+    ...                         pixel_pitch=1e-5, width=8, height=6)
+    >>> meta = ImageMeta(name="Camera_0000", time_s=0.0, camera=camera, sun_direction=[0.0, 0.6, 0.8])
+    >>> a, b = pathlib.Path(tempfile.mkdtemp()), pathlib.Path(tempfile.mkdtemp())
+    >>> sidecar = write_image(a / "Camera_0000.png", np.zeros((6, 8), np.uint16), meta)
+    >>> for name in sidecar_files(sidecar):
+    ...     _ = shutil.copy2(a / name, b / name)
+    >>> moved = dataclasses.replace(meta, camera=Camera.look_at([0.0, 10.0, 1000.0], [0.0, 0.0, 0.0],
+    ...     focal_length=0.1, pixel_pitch=1e-5, width=8, height=6), sigma_position_m=10.0)
+    >>> new = rewrite_sidecar(sidecar, b / "Camera_0000.json", moved,
+    ...                       true_geometry={"camera": camera, "sun_direction": meta.sun_direction})
+    >>> read_meta(new).camera.position.tolist(), read_meta(new).sigma_position_m
+    ([0.0, 10.0, 1000.0], 10.0)
+    >>> read_true_geometry(new)["camera"].position.tolist()
+    [0.0, 0.0, 1000.0]
+    """
+    src = Path(source)
+    dest = Path(dest)
+    side = dict(_read_sidecar(src))
+    if dest.name != sidecar_path(_image_of(src, side)).name:
+        raise SpcwarpError(f"{dest}: the new sidecar must keep the name {sidecar_path(side['image']).name!r}")
+    if not isinstance(meta, ImageMeta):
+        raise SpcwarpError("meta must be a spcwarp.io.images.ImageMeta")
+    if list(side["shape"]) != [meta.camera.height, meta.camera.width]:
+        raise SpcwarpError(
+            f"{dest}: camera {meta.camera.height}x{meta.camera.width} does not match the image "
+            f"(shape {side['shape']})"
+        )
+    meta_dict = meta.to_dict()
+    if true_geometry is not None:
+        meta_dict["truth"] = _true_geometry_dict(true_geometry)
+    side["meta"] = meta_dict
+    try:
+        text = json.dumps(side, indent=1, allow_nan=False) + "\n"
+    except (TypeError, ValueError) as exc:
+        raise SpcwarpError(f"{dest}: image metadata is not JSON-serialisable: {exc}") from None
+    write_text(dest, text)
+    return dest
+
+
+def read_true_geometry(path: str | os.PathLike) -> dict | None:
+    """The true geometry of an image of a nominal campaign, for scoring only; None for any other image.
+
+    ``spcwarp campaign perturb`` keeps the rendered (true) camera and Sun direction in each sidecar
+    under ``meta["truth"]`` while the metadata proper holds the nominal geometry. Estimators read the
+    nominal one (:func:`read_meta`); scorers compare it with this. A rendered (unperturbed) image has
+    no true geometry apart from its camera: scorers use that camera itself when this returns None.
+
+    Parameters
+    ----------
+    path : the image file (or its ``.json`` sidecar)
+
+    Returns
+    -------
+    dict ``{"camera": Camera, "sun_direction": (3,) float64 unit vector}`` (body frame), or None
+
+    Raises
+    ------
+    InputFileError
+        For a bad sidecar or a malformed ``meta["truth"]``.
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> import numpy as np
+    >>> from spcwarp.core.camera import Camera
+    >>> from spcwarp.io.images import ImageMeta, read_true_geometry, write_image
+    >>> camera = Camera.look_at([0.0, 0.0, 1000.0], [0.0, 0.0, 0.0], focal_length=0.1,
+    ...                         pixel_pitch=1e-5, width=8, height=6)
+    >>> meta = ImageMeta(name="Camera_0000", time_s=0.0, camera=camera, sun_direction=[0.0, 0.6, 0.8])
+    >>> sidecar = write_image(pathlib.Path(tempfile.mkdtemp()) / "Camera_0000.png",
+    ...                       np.zeros((6, 8), np.uint16), meta)
+    >>> read_true_geometry(sidecar) is None  # a rendered image: its camera is the truth
+    True
+    """
+    path = Path(path)
+    side = _read_sidecar(path)
+    meta = side["meta"]
+    truth = meta.get("truth") if isinstance(meta, dict) else None
+    if truth is None:
+        return None
+    where = str(sidecar_path(path) if path.suffix.lower() != ".json" else path)
+    try:
+        camera = Camera.from_dict(truth["camera"])
+        sun = np.array(truth["sun_direction"], dtype=np.float64).reshape(3)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputFileError(where, f"bad field in 'meta.truth': {exc}") from None
+    n = float(np.linalg.norm(sun))
+    if not math.isfinite(n) or abs(n - 1.0) > 1e-9:
+        raise InputFileError(where, f"'meta.truth.sun_direction' must be a unit vector, got {sun.tolist()}")
+    return {"camera": camera, "sun_direction": sun}
+
+
+def read_campaign_manifest(directory: str | os.PathLike) -> dict:
+    """The ``manifest.json`` of a campaign folder (rendered or nominal), checked to be one.
+
+    Parameters
+    ----------
+    directory : a campaign folder (``spcwarp render --out`` or ``spcwarp campaign perturb --out``)
+
+    Returns
+    -------
+    dict, the manifest (docs/formats.md)
+
+    Raises
+    ------
+    InputFileError
+        For a missing folder or manifest, a manifest that is not JSON, or one of another ``format``.
+
+    Examples
+    --------
+    >>> import json, pathlib, tempfile
+    >>> from spcwarp.io.images import read_campaign_manifest
+    >>> folder = pathlib.Path(tempfile.mkdtemp())
+    >>> _ = (folder / "manifest.json").write_text(json.dumps({"format": "spcwarp-campaign", "images": []}))
+    >>> read_campaign_manifest(folder)["format"]
+    'spcwarp-campaign'
+    """
+    d = Path(directory)
+    if not d.is_dir():
+        raise InputFileError(str(d), "not a folder (a campaign folder written by spcwarp render)")
+    mp = d / CAMPAIGN_MANIFEST_NAME
+    if not mp.is_file():
+        raise InputFileError(
+            str(d), f"no {CAMPAIGN_MANIFEST_NAME}: not a complete spcwarp campaign (spcwarp render --out)"
+        )
+    try:
+        data = json.loads(mp.read_bytes().decode("utf-8"))
+    except UnicodeDecodeError:
+        raise InputFileError(str(mp), "not a text (UTF-8) JSON file") from None
+    except json.JSONDecodeError as exc:
+        raise InputFileError(str(mp), f"not valid JSON: {exc.msg}", exc.lineno) from None
+    if not isinstance(data, dict) or data.get("format") != CAMPAIGN_FORMAT:
+        raise InputFileError(
+            str(mp), f"not a spcwarp campaign manifest (field 'format' != {CAMPAIGN_FORMAT!r})"
+        )
+    return data
+
+
+def _manifest_spin(directory: str | os.PathLike, section: str) -> Spin | None:
+    data = read_campaign_manifest(directory)
+    part = data.get(section)
+    if part is None:
+        return None
+    where = str(Path(directory) / CAMPAIGN_MANIFEST_NAME)
+    if not isinstance(part, dict):
+        raise InputFileError(where, f"field {section!r} must be an object")
+    rot = part.get("rotation")
+    if rot is None:
+        return None
+    try:
+        return Spin.from_dict(rot)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputFileError(where, f"bad field '{section}.rotation': {exc}") from None
+
+
+def read_campaign_rotation(directory: str | os.PathLike) -> Spin | None:
+    """The nominal rotation model of a campaign: what estimators start from (None when not recorded).
+
+    A nominal campaign (``spcwarp campaign perturb``) of a closed body records its nominal spin (the
+    true one with the pole error applied) under ``nominal.rotation`` of its manifest. Terrain patches
+    and rendered campaigns (whose manifests record no spin) give None.
+
+    Parameters
+    ----------
+    directory : a campaign folder
+
+    Returns
+    -------
+    spcwarp.core.spin.Spin or None
+
+    Raises
+    ------
+    InputFileError
+        For a folder that is not a campaign or a malformed rotation.
+
+    Examples
+    --------
+    >>> import json, pathlib, tempfile
+    >>> from spcwarp.io.images import read_campaign_rotation, read_true_rotation
+    >>> folder = pathlib.Path(tempfile.mkdtemp())
+    >>> manifest = {"format": "spcwarp-campaign",
+    ...             "nominal": {"rotation": {"pole": [0.0, 0.0, 1.0], "rate": 1e-4, "phase": 0.0}},
+    ...             "truth": {"rotation": {"pole": [0.0, 0.1, 1.0], "rate": 1e-4, "phase": 0.0}}}
+    >>> _ = (folder / "manifest.json").write_text(json.dumps(manifest))
+    >>> read_campaign_rotation(folder).rate, round(float(read_true_rotation(folder).pole[1]), 4)
+    (0.0001, 0.0995)
+    """
+    return _manifest_spin(directory, "nominal")
+
+
+def read_true_rotation(directory: str | os.PathLike) -> Spin | None:
+    """The true rotation model of a nominal campaign (``truth.rotation`` of its manifest), for scoring only.
+
+    None for terrain patches and rendered campaigns (see also :func:`read_campaign_rotation`).
+
+    Parameters
+    ----------
+    directory : a campaign folder
+
+    Returns
+    -------
+    spcwarp.core.spin.Spin or None
+
+    Examples
+    --------
+    >>> import json, pathlib, tempfile
+    >>> from spcwarp.io.images import read_true_rotation
+    >>> folder = pathlib.Path(tempfile.mkdtemp())
+    >>> _ = (folder / "manifest.json").write_text(json.dumps({"format": "spcwarp-campaign"}))
+    >>> read_true_rotation(folder) is None  # a rendered campaign records no spin
+    True
+    """
+    return _manifest_spin(directory, "truth")

@@ -2,7 +2,8 @@
 
 Public API (loaded on first use, so importing the package is cheap and free of cycles):
 
-- ``spcwarp.scene.generate``: ``KINDS``, ``MAX_IMAGE_SIDE``, ``MAX_IMAGE_PIXELS``, ``SEED_RANGE``, ``SIZE_RANGE``, ``RESOLUTION_RANGE``, ``check_seed``, ``check_body_options``, ``icosphere``, ``power_law_sizes``, ``crater_profile``, ``sphere_noise``, ``grid_noise``, ``rubble_pile``, ``elongated``, ``terrain``, ``grid_triangles``, ``Campaign``, ``design_views``, ``make_body``, ``make_scene``
+- ``spcwarp.scene.coverage``: ``MAX_POINTS``, ``MIN_TRIANGLES``, ``map_axes_of``, ``smoothed_normals``, ``CoverageEvaluator``, ``CoverageReport``, ``coverage_line``, ``campaign_coverage``
+- ``spcwarp.scene.generate``: ``KINDS``, ``MAX_IMAGE_SIDE``, ``MAX_IMAGE_PIXELS``, ``SEED_RANGE``, ``SIZE_RANGE``, ``RESOLUTION_RANGE``, ``ROUGHNESS_RANGE``, ``CRATERS_RANGE``, ``DESIGNS``, ``check_seed``, ``check_body_options``, ``icosphere``, ``power_law_sizes``, ``crater_profile``, ``sphere_noise``, ``grid_noise``, ``rubble_pile``, ``elongated``, ``terrain``, ``terrain_craters``, ``grid_triangles``, ``Campaign``, ``design_views``, ``mapping_criteria``, ``make_body``, ``make_scene``
 - ``spcwarp.core.spin``: ``Spin``
 """
 
@@ -12,12 +13,23 @@ import importlib
 from typing import Any
 
 _API = {
+    "MAX_POINTS": "spcwarp.scene.coverage",
+    "MIN_TRIANGLES": "spcwarp.scene.coverage",
+    "map_axes_of": "spcwarp.scene.coverage",
+    "smoothed_normals": "spcwarp.scene.coverage",
+    "CoverageEvaluator": "spcwarp.scene.coverage",
+    "CoverageReport": "spcwarp.scene.coverage",
+    "coverage_line": "spcwarp.scene.coverage",
+    "campaign_coverage": "spcwarp.scene.coverage",
     "KINDS": "spcwarp.scene.generate",
     "MAX_IMAGE_SIDE": "spcwarp.scene.generate",
     "MAX_IMAGE_PIXELS": "spcwarp.scene.generate",
     "SEED_RANGE": "spcwarp.scene.generate",
     "SIZE_RANGE": "spcwarp.scene.generate",
     "RESOLUTION_RANGE": "spcwarp.scene.generate",
+    "ROUGHNESS_RANGE": "spcwarp.scene.generate",
+    "CRATERS_RANGE": "spcwarp.scene.generate",
+    "DESIGNS": "spcwarp.scene.generate",
     "check_seed": "spcwarp.scene.generate",
     "check_body_options": "spcwarp.scene.generate",
     "icosphere": "spcwarp.scene.generate",
@@ -28,9 +40,11 @@ _API = {
     "rubble_pile": "spcwarp.scene.generate",
     "elongated": "spcwarp.scene.generate",
     "terrain": "spcwarp.scene.generate",
+    "terrain_craters": "spcwarp.scene.generate",
     "grid_triangles": "spcwarp.scene.generate",
     "Campaign": "spcwarp.scene.generate",
     "design_views": "spcwarp.scene.generate",
+    "mapping_criteria": "spcwarp.scene.generate",
     "make_body": "spcwarp.scene.generate",
     "make_scene": "spcwarp.scene.generate",
     "Spin": "spcwarp.core.spin",

@@ -22,7 +22,10 @@ Campaigns (:class:`Campaign`, :func:`design_views`) are designed in the body fra
 illumination: each image has a target point whose incidence, emission and local Sun azimuth are set
 (azimuth measured in the target's local horizon from local east towards local north; for the terrain
 patch east = +x and north = +y). The stage frame follows from the body's spin; the result is a
-consistent set of images, not an orbit simulation.
+consistent set of images, not an orbit simulation. Two designs: the ``survey`` (a fixed number of
+images over stratified geometry) and, for closed bodies, ``mapping``: views added greedily until
+every surface point is seen by a required number of images that an L-map there could use, counted by
+:mod:`spcwarp.scene.coverage` and recorded in the scene's metadata (docs/cli.md, ``scene make``).
 """
 
 from __future__ import annotations
@@ -66,6 +69,17 @@ RESOLUTION_RANGE = {
 vertex spacing in metres for terrain (the grid is further limited to 3 .. 4097 vertices per side)."""
 
 
+ROUGHNESS_RANGE = dict(lo=0.0, hi=1e4)
+"""Valid terrain ``roughness_rms`` (``--roughness``), metres: the RMS of the fractal height component."""
+
+CRATERS_RANGE = dict(lo=0, hi=100_000, integer=True)
+"""Valid crater counts (``--craters``) of the terrain patch and of the elongated body."""
+
+DESIGNS = ("survey", "mapping")
+"""Campaign designs (``--campaign``): ``survey`` (a fixed number of images over stratified geometry) and
+``mapping`` (views added until every surface point is covered; closed bodies)."""
+
+
 def check_seed(seed, option: str = "--seed") -> int:
     """``seed`` as an int, or :class:`~spcwarp.core.errors.SpcwarpError` naming ``option`` (see :data:`SEED_RANGE`).
 
@@ -83,10 +97,37 @@ def check_seed(seed, option: str = "--seed") -> int:
     return int(seed)
 
 
-def check_body_options(kind: str, size=None, resolution=None) -> None:
-    """Check ``size`` and ``resolution`` of a scene kind against :data:`SIZE_RANGE` and
-    :data:`RESOLUTION_RANGE`; the message names ``--size`` or ``--resolution``."""
+def check_body_options(kind: str, size=None, resolution=None, *, roughness=None, craters=None) -> None:
+    """Check the body options of a scene kind; the message names the option at fault.
+
+    ``size`` and ``resolution`` against :data:`SIZE_RANGE` and :data:`RESOLUTION_RANGE`, ``roughness``
+    (terrain only, metres) against :data:`ROUGHNESS_RANGE`, ``craters`` (terrain and elongated) against
+    :data:`CRATERS_RANGE`; None skips a check.
+
+    Examples
+    --------
+    >>> from spcwarp.scene.generate import check_body_options
+    >>> check_body_options("terrain", 100.0, 1.0, roughness=3.0, craters=0)
+    >>> check_body_options("terrain", roughness=-1)
+    Traceback (most recent call last):
+    ...
+    spcwarp.core.errors.SpcwarpError: --roughness: must be a number in [0, 10000], got -1
+    >>> check_body_options("rubble-pile", craters=5)
+    Traceback (most recent call last):
+    ...
+    spcwarp.core.errors.SpcwarpError: --craters: a rubble-pile has no craters; terrain and elongated do
+    """
     group = "terrain" if kind == "terrain" else "body"
+    if roughness is not None:
+        if group != "terrain":
+            raise SpcwarpError(
+                f"--roughness: metres of fractal relief apply to the terrain patch, not to a {kind}"
+            )
+        check_value(roughness, ROUGHNESS_RANGE, "--roughness")
+    if craters is not None:
+        if kind not in ("terrain", "elongated"):
+            raise SpcwarpError(f"--craters: a {kind} has no craters; terrain and elongated do")
+        check_value(craters, CRATERS_RANGE, "--craters")
     if size is not None:
         check_value(size, {**SIZE_RANGE[group], "unit": "m"}, "--size")
     if resolution is not None:
@@ -100,7 +141,7 @@ def check_body_options(kind: str, size=None, resolution=None) -> None:
                 )
 
 
-_SHAPE, _CRATERS, _BOULDERS, _ROUGH, _ALBEDO, _CAMPAIGN = range(6)
+_SHAPE, _CRATERS, _BOULDERS, _ROUGH, _ALBEDO, _CAMPAIGN, _MAPPING = range(7)
 
 
 def _rng(seed: int, component: int) -> np.random.Generator:
@@ -398,7 +439,7 @@ def elongated(
     >>> body.n_vertices, body.volume() > 0
     (162, True)
     """
-    check_body_options("elongated", length, subdivisions)
+    check_body_options("elongated", length, subdivisions, craters=n_craters)
     dirs, faces = icosphere(subdivisions)
     a = 0.5 * float(length)
     semi = np.array([a, a * axes_ratio[0], a * axes_ratio[1]])
@@ -434,6 +475,7 @@ def terrain(
     spacing: float = 0.5,
     crater_density: float = 0.05,
     crater_diameter: tuple[float, float] | None = None,
+    n_craters: int | None = None,
     boulder_density: float = 2e-3,
     boulder_diameter: tuple[float, float] = (1.0, 6.0),
     roughness_rms: float = 0.25,
@@ -451,9 +493,14 @@ def terrain(
     crater_density : float, the number of craters is ``crater_density * area / D_min^2`` (about half
         of the empirical saturation density N(>D) = 0.1 D^-2 per m^2)
     crater_diameter : (min, max) metres, power law N(>D) ~ D^-2; default (max(4 spacing, 3), size / 3)
+    n_craters : int, optional; the number of craters (``--craters``), instead of ``crater_density``
+        (see :func:`terrain_craters`)
     boulder_density : float, boulders of D > D_min per m^2, power law N(>D) ~ D^-3
     boulder_diameter : (min, max) metres
-    roughness_rms : float, metres, rms of the fractal roughness (FFT, spectrum ~ k^-(2 hurst + 2))
+    roughness_rms : float, metres, rms of the fractal roughness (FFT, spectrum ~ k^-(2 hurst + 2),
+        wavelengths from 2 spacings to the patch side), over the whole patch (``--roughness``). The long
+        wavelengths carry most of it: inside a window of side ``W`` much smaller than the patch the
+        relief is less (about 0.75 of it for a 99 m window of the default 256 m patch).
     hurst : float, Hurst exponent of the roughness
     albedo_variation : float, maximum relative albedo deviation (mean 1)
     albedo_wavelength : (min, max) metres, the wavelengths of the albedo noise
@@ -472,25 +519,25 @@ def terrain(
     >>> abs(round(float(patch.vertices[:, 2].mean()), 6))
     0.0
     """
-    check_body_options("terrain", size, spacing)
+    check_body_options("terrain", size, spacing, roughness=roughness_rms, craters=n_craters)
     n = int(round(float(size) / float(spacing))) + 1
     spacing = float(size) / (n - 1)
     xs = np.linspace(-0.5 * size, 0.5 * size, n)
     X, Y = np.meshgrid(xs, xs)  # [iy, ix]
     beta = 2.0 * hurst + 2.0
-    z = roughness_rms * grid_noise(
+    z = float(roughness_rms) * grid_noise(
         n, spacing, _rng(seed, _ROUGH), beta=beta, wavelength_range=(2 * spacing, size)
     )
-    dmin, dmax = crater_diameter or (max(4.0 * spacing, 3.0), float(size) / 3.0)
     area = float(size) ** 2
-    rc = _rng(seed, _CRATERS)
-    # a patch too small for the smallest crater (default sizes) has none
-    craters_fit = dmin < dmax or crater_diameter is not None
-    n_cr = int(round(crater_density * area / dmin**2)) if craters_fit else 0
-    diam = power_law_sizes(rc, n_cr, dmin, dmax, 2.0) if craters_fit else np.zeros(0)
-    cx = rc.uniform(-0.5 * size, 0.5 * size, n_cr)
-    cy = rc.uniform(-0.5 * size, 0.5 * size, n_cr)
-    fresh = rc.uniform(0.3, 1.0, n_cr)
+    cr = terrain_craters(
+        seed=seed,
+        size=size,
+        spacing=spacing,
+        crater_density=crater_density,
+        crater_diameter=crater_diameter,
+        n_craters=n_craters,
+    )
+    diam, cx, cy, fresh = cr["diameter"], cr["x"], cr["y"], cr["fresh"]
     order = np.argsort(-diam)  # big (old) craters first, small ones on top
     for k in order:
         R = 0.5 * diam[k]
@@ -524,6 +571,74 @@ def terrain(
     verts = np.stack([X.reshape(-1), Y.reshape(-1), z.reshape(-1)], axis=1)
     verts = verts.astype(np.float32).astype(np.float64)
     return TriangleMesh(verts, grid_triangles(n), albedo)
+
+
+def terrain_craters(
+    *,
+    seed: int = 0,
+    size: float = 256.0,
+    spacing: float = 0.5,
+    crater_density: float = 0.05,
+    crater_diameter: tuple[float, float] | None = None,
+    n_craters: int | None = None,
+) -> dict[str, np.ndarray]:
+    """The craters :func:`terrain` stamps onto a patch (same arguments, same draws).
+
+    Parameters
+    ----------
+    seed, size, spacing, crater_density, crater_diameter : as :func:`terrain` (metres)
+    n_craters : int, optional
+        The number of craters; default ``round(crater_density * size^2 / D_min^2)``, or none when the
+        default diameter range is empty (a patch smaller than its smallest crater).
+
+    Returns
+    -------
+    dict of (k,) float64 arrays: ``x``, ``y`` (centre, metres), ``diameter`` (metres), ``depth`` and
+    ``rim`` (metres, of :func:`crater_profile`: ``0.2 D fresh`` and ``0.04 D fresh``), ``fresh`` (in [0.3, 1])
+
+    Raises
+    ------
+    SpcwarpError
+        ``--craters`` given for a patch too small for its default crater sizes.
+
+    Examples
+    --------
+    >>> from spcwarp.scene.generate import terrain_craters
+    >>> len(terrain_craters(seed=0, size=100.0, spacing=1.0)["x"])  # 0.05 * 100^2 / 4^2
+    31
+    >>> c = terrain_craters(seed=0, size=100.0, spacing=1.0, n_craters=3)
+    >>> len(c["x"]), bool(c["diameter"].min() >= 4.0 and c["diameter"].max() <= 100 / 3)
+    (3, True)
+    """
+    if n_craters is not None:
+        check_value(n_craters, CRATERS_RANGE, "--craters")
+    n = int(round(float(size) / float(spacing))) + 1
+    spacing = float(size) / (n - 1)
+    dmin, dmax = crater_diameter or (max(4.0 * spacing, 3.0), float(size) / 3.0)
+    rc = _rng(seed, _CRATERS)
+    # a patch too small for the smallest crater (default sizes) has none
+    craters_fit = dmin < dmax or crater_diameter is not None
+    if n_craters is None:
+        n_cr = int(round(crater_density * float(size) ** 2 / dmin**2)) if craters_fit else 0
+    else:
+        n_cr = int(n_craters)
+        if n_cr and not craters_fit:
+            raise SpcwarpError(
+                f"--craters: a {float(size):g} m patch is smaller than its smallest crater "
+                f"({dmin:g} m across); use --craters 0 or a larger --size"
+            )
+    diam = power_law_sizes(rc, n_cr, dmin, dmax, 2.0) if craters_fit else np.zeros(0)
+    cx = rc.uniform(-0.5 * size, 0.5 * size, n_cr)
+    cy = rc.uniform(-0.5 * size, 0.5 * size, n_cr)
+    fresh = rc.uniform(0.3, 1.0, n_cr)
+    return {
+        "x": cx,
+        "y": cy,
+        "diameter": diam,
+        "depth": 0.2 * diam * fresh,
+        "rim": 0.04 * diam * fresh,
+        "fresh": fresh,
+    }
 
 
 def grid_triangles(n: int) -> np.ndarray:
@@ -609,6 +724,25 @@ class Campaign:
     sensor : SensorModel; default ``SensorModel()``
     exposure_s : float, seconds, in (0, 1e6]; default 0.1 (informational)
     sun_distance_au : float in (0, 1e6] or None; default 1.0
+    design : ``"survey"`` or ``"mapping"``; default ``"survey"`` (``--campaign``)
+        ``survey``: ``n_images`` images over the stratified geometry above. ``mapping`` (closed bodies):
+        views are added, aimed at the least-covered surface points, until every sample point is seen
+        by ``coverage`` images that an L-map there could use (see :mod:`spcwarp.scene.coverage`), or
+        ``max_images`` are placed. It aims at its targets whatever ``look_at`` says, sets the range
+        from ``gsd_m`` (the map scale; default: the body's bounding diameter over ``fill_fraction`` of
+        the smaller image side), ignores ``n_images`` and refuses ``range_m``.
+    coverage : int in [1, 1000]; default 6. Mapping: the images each surface point needs.
+    max_images : int in [1, 100000]; default 500. Mapping: the most images it places.
+    map_half_size : int in [0, 4096]; default 0. Mapping: the half-size ``Q`` of the ``(2Q + 1)``-pixel
+        maps (at scale ``gsd_m``) whose corners must be in frame too; 0: the point alone.
+    resolution_factor : float in [1, 100]; default 3. Mapping: the image GSD at a point must lie within
+        this factor of the map scale.
+
+    The mapping criteria at each point: incidence <= ``incidence_deg[1]``, emission <=
+    ``emission_deg[1]``, GSD within ``resolution_factor`` of ``gsd_m``, in frame (with ``map_half_size``),
+    neither hidden nor in a cast shadow. Each mapping view has incidence in ``incidence_deg`` and
+    emission in ``emission_deg`` at its target, GSD ``gsd_m`` there, and a local Sun azimuth from
+    ``sun_azimuths_deg`` (the one its target has been seen under least); times follow the view order.
 
     Examples
     --------
@@ -672,6 +806,29 @@ class Campaign:
     sun_distance_au: float | None = bounded(
         1.0, lo=0.0, lo_open=True, hi=1e6, option="Campaign.sun_distance_au"
     )
+    design: str = "survey"
+    coverage: int = bounded(
+        6, lo=1, hi=1000, integer=True, doc="mapping: images each surface point needs", option="--coverage"
+    )
+    max_images: int = bounded(
+        500, lo=1, hi=100_000, integer=True, doc="mapping: the most images to place", option="--max-images"
+    )
+    map_half_size: int = bounded(
+        0,
+        lo=0,
+        hi=4096,
+        integer=True,
+        doc="mapping: half-size Q of the (2Q+1)-pixel maps whose corners must be in frame "
+        "(0: the point only)",
+        option="--map-half-size",
+    )
+    resolution_factor: float = bounded(
+        3.0,
+        lo=1.0,
+        hi=100.0,
+        doc="mapping: image GSD within this factor of the map scale --gsd",
+        option="--resolution-factor",
+    )
 
     def __post_init__(self) -> None:
         pairs = {
@@ -706,6 +863,19 @@ class Campaign:
             if not lo <= hi:
                 raise SpcwarpError(f"{opt}: must satisfy 0 <= min <= max < 90 degrees, got ({lo:g}, {hi:g})")
             object.__setattr__(self, name, (lo, hi))
+        if self.design not in DESIGNS:
+            raise SpcwarpError(f"--campaign: must be one of {', '.join(DESIGNS)}, got {self.design!r}")
+        if self.design == "mapping" and self.range_m is not None:
+            raise SpcwarpError("--range: the mapping campaign sets its range from --gsd; give --gsd instead")
+        for name in ("coverage", "max_images", "map_half_size"):
+            object.__setattr__(self, name, int(getattr(self, name)))
+        q, side = self.map_half_size, min(self.image_size)
+        if self.design == "mapping" and q + 1 >= 0.5 * side:  # the map's corners 1 pixel inside the frame
+            raise SpcwarpError(
+                f"--map-half-size: a {2 * q + 1}-pixel map at the image GSD does not fit a {side}-pixel "
+                f"image side; use a half-size below {0.5 * side - 1:g} or larger images"
+            )
+        object.__setattr__(self, "resolution_factor", float(self.resolution_factor))
         if self.look_at not in ("center", "target"):
             raise SpcwarpError(f"--look-at must be 'center' or 'target', got {self.look_at!r}")
         if self.range_m is not None:
@@ -735,7 +905,14 @@ class Campaign:
         d = asdict(self)
         d["sensor"] = self.sensor.to_dict()
         d["spin_period_s"] = self.spin_period_s if math.isfinite(self.spin_period_s) else None
+        if self.design == "survey":  # a survey records what it always did
+            for name in _MAPPING_FIELDS:
+                d.pop(name)
         return d
+
+
+_MAPPING_FIELDS = ("design", "coverage", "max_images", "map_half_size", "resolution_factor")
+"""Campaign fields of the mapping design (left out of a survey's :meth:`Campaign.to_dict`)."""
 
 
 def _stratified(rng: np.random.Generator, n: int, lo: float, hi: float) -> np.ndarray:
@@ -788,7 +965,8 @@ def design_views(
 
     Returns
     -------
-    (views sorted by time, spin or None for terrain)
+    (views sorted by time, spin or None for terrain); ``campaign.design`` picks the survey or the
+    mapping design (see :class:`Campaign`)
 
     Examples
     --------
@@ -806,6 +984,15 @@ def design_views(
     True
     """
     c = campaign
+    if c.design == "mapping":
+        if kind == "terrain":
+            raise SpcwarpError(
+                "--campaign: the mapping design covers closed bodies (rubble-pile, elongated); "
+                "the terrain patch takes the survey"
+            )
+        views = _design_mapping(body, c, seed=seed)
+        _check_cameras_outside(body, views, c, False)
+        return views, Spin.from_ra_dec(*c.pole_ra_dec_deg, c.spin_period_s)
     n = int(c.n_images)
     rng = _rng(seed, _CAMPAIGN)
     inc = np.radians(_stratified(rng, n, *c.incidence_deg))
@@ -907,6 +1094,157 @@ def design_views(
         )
     _check_cameras_outside(body, views, c, terrain_kind)
     return views, spin
+
+
+def mapping_criteria(campaign: Campaign, body: TriangleMesh) -> dict:
+    """The :func:`spcwarp.scene.coverage.campaign_coverage` keywords a mapping campaign is designed for.
+
+    Parameters
+    ----------
+    campaign : Campaign
+    body : TriangleMesh (metres; its bounding radius sets the default map scale)
+
+    Returns
+    -------
+    dict: ``max_incidence_deg``, ``max_emission_deg`` (the upper ends of the campaign's ranges),
+    ``gsd_m`` (``campaign.gsd_m``, default ``2 r_max / (fill_fraction min(w, h))``), ``resolution_factor``,
+    ``map_half_size``, ``required`` (``campaign.coverage``)
+
+    Examples
+    --------
+    >>> from spcwarp.scene.generate import Campaign, mapping_criteria, rubble_pile
+    >>> body = rubble_pile(seed=0, subdivisions=2, length=100.0)
+    >>> c = Campaign(design="mapping", coverage=4, gsd_m=0.5, emission_deg=(0, 45))
+    >>> sorted(mapping_criteria(c, body).items())  # doctest: +NORMALIZE_WHITESPACE
+    [('gsd_m', 0.5), ('map_half_size', 0), ('max_emission_deg', 45.0), ('max_incidence_deg', 70.0),
+     ('required', 4), ('resolution_factor', 3.0)]
+    """
+    c = campaign
+    for opt, (_, hi) in (("--incidence", c.incidence_deg), ("--emission", c.emission_deg)):
+        if not hi > 0:
+            raise SpcwarpError(f"{opt}: the mapping campaign needs a maximum above 0 degrees, got {hi:g}")
+    if c.gsd_m is not None:
+        gsd = float(c.gsd_m)
+    else:
+        rmax = float(np.linalg.norm(body.vertices, axis=1).max())
+        gsd = 2.0 * rmax / (c.fill_fraction * min(c.image_size))
+    return {
+        "max_incidence_deg": float(c.incidence_deg[1]),
+        "max_emission_deg": float(c.emission_deg[1]),
+        "gsd_m": gsd,
+        "resolution_factor": float(c.resolution_factor),
+        "map_half_size": int(c.map_half_size),
+        "required": int(c.coverage),
+    }
+
+
+_CANDIDATES = 8
+"""Candidate views the mapping design tries per target (times one plus its failed tries, at most 8 times)."""
+
+_TARGET_TRIES = 8
+"""A target that none of its candidates counts for this many times in a row is given up (the report tells)."""
+
+_FAILED_STEPS = 256
+"""The mapping design stops after this many steps in a row that add no view (the report tells)."""
+
+
+def _design_mapping(body: TriangleMesh, c: Campaign, *, seed: int) -> list[View]:
+    """Greedy mapping design (see :class:`Campaign`): body-frame views, in time order.
+
+    Each step takes a least-covered sample point as the target (a random one among the ties), draws
+    candidate views of it (:data:`_CANDIDATES`, more after failed tries; incidence and emission
+    uniform in the campaign's ranges, a random camera azimuth, the Sun azimuth the target has been
+    seen under least, jittered; every azimuth after a failed try), keeps those that count for the
+    target itself and adds the one that lowers the total shortfall ``sum(max(0, N - count))`` most.
+    Runs on the CPU so a seed gives the same views on every machine.
+    """
+    from spcwarp.scene.coverage import CoverageEvaluator
+
+    crit = mapping_criteria(c, body)
+    need = crit.pop("required")
+    w, h = c.image_size
+    ev = CoverageEvaluator(body, margin_px=1.0, device="cpu", **crit)
+    ifov = c.pixel_pitch / c.focal_length
+    rng_m = crit["gsd_m"] / ifov
+    azimuths = np.radians(np.asarray(c.sun_azimuths_deg, dtype=np.float64))
+    n_az = len(azimuths)
+    inc_lo, inc_hi = np.radians(c.incidence_deg)
+    emi_lo, emi_hi = np.radians(c.emission_deg)
+    jitter = math.radians(c.azimuth_jitter_deg)
+    rng = _rng(seed, _MAPPING)
+    counts = np.zeros(ev.n_points, dtype=np.int64)
+    seen_az = np.zeros((ev.n_points, n_az), dtype=np.int64)
+    tries = np.zeros(ev.n_points, dtype=np.int64)
+    views: list[View] = []
+    failed = 0
+    while len(views) < c.max_images and failed < _FAILED_STEPS:
+        short = np.maximum(need - counts, 0)
+        open_ = (short > 0) & (tries < _TARGET_TRIES)
+        if not open_.any():
+            break
+        least = np.flatnonzero(open_ & (counts == counts[open_].min()))
+        ti = int(least[rng.integers(len(least))])
+        t, n, east, north = ev.points[ti], ev.normals[ti], ev.u1[ti], ev.u2[ti]
+        order = (np.arange(n_az) + len(views)) % n_az
+        ranked = order[np.argsort(seen_az[ti, order], kind="stable")]  # least-seen azimuth first
+        k = _CANDIDATES * min(1 + int(tries[ti]), 8)
+        # the least-seen azimuth; after failed tries (it may always be in shadow) the others too
+        cls = np.full(k, ranked[0]) if tries[ti] == 0 else ranked[np.arange(k) % n_az]
+        az = azimuths[cls] + rng.uniform(-1.0, 1.0, k) * jitter
+        inc = rng.uniform(inc_lo, inc_hi, k)
+        emi = rng.uniform(emi_lo, emi_hi, k)
+        cam_az = rng.uniform(0.0, 2.0 * math.pi, k)
+        suns = np.cos(inc)[:, None] * n + np.sin(inc)[:, None] * (
+            np.cos(az)[:, None] * east + np.sin(az)[:, None] * north
+        )
+        dirs = np.cos(emi)[:, None] * n + np.sin(emi)[:, None] * (
+            np.cos(cam_az)[:, None] * east + np.sin(cam_az)[:, None] * north
+        )
+        cams = [
+            Camera.look_at(
+                t + rng_m * d,
+                t,
+                up=north,
+                focal_length=c.focal_length,
+                pixel_pitch=c.pixel_pitch,
+                width=w,
+                height=h,
+            )
+            for d in dirs
+        ]
+        ok = ev.passes(cams, suns)
+        gain = ok.astype(np.int64) @ short
+        gain[~ok[:, ti]] = -1
+        best = int(np.argmax(gain))
+        if gain[best] < 0:
+            tries[ti] += 1
+            failed += 1
+            continue
+        tries[ti] = failed = 0
+        counts += ok[best]
+        seen_az[ok[best], cls[best]] += 1
+        k = len(views)
+        tk = k * float(c.interval_s)
+        views.append(
+            View(
+                name=f"Camera_{k:04d}",
+                time_s=tk,
+                camera=cams[best],
+                sun_direction=suns[best] / np.linalg.norm(suns[best]),
+                sensor=c.sensor,
+                photometric_model=c.photometric_model,
+                exposure_s=c.exposure_s,
+                time_code=tk,
+                sun_distance_au=c.sun_distance_au,
+                camera_name="Camera",
+            )
+        )
+    if not views:
+        raise SpcwarpError(
+            "--campaign: the mapping design found no view that sees its targets; check --gsd, "
+            "--image-size, --incidence and --emission"
+        )
+    return views
 
 
 def _check_cameras_outside(body: TriangleMesh, views: list[View], c: Campaign, terrain_kind: bool) -> None:
@@ -1011,7 +1349,9 @@ def make_scene(
 
     Returns
     -------
-    Scene (write it with :func:`spcwarp.io.usd.write_scene`)
+    Scene (write it with :func:`spcwarp.io.usd.write_scene`); a mapping campaign adds
+    ``metadata["coverage"]``, the :meth:`spcwarp.scene.coverage.CoverageReport.to_dict` of its views
+    (counted afresh on the CPU with :func:`mapping_criteria`)
 
     Examples
     --------
@@ -1030,6 +1370,11 @@ def make_scene(
     campaign = campaign or Campaign()
     body = make_body(kind, seed=seed, size=size, resolution=resolution, **body_kwargs)
     views, spin = design_views(body, campaign, kind=kind, seed=seed)
+    coverage = None
+    if campaign.design == "mapping":
+        from spcwarp.scene.coverage import campaign_coverage
+
+        coverage = campaign_coverage(body, views, device="cpu", **mapping_criteria(campaign, body))
     meta = {
         "kind": kind,
         "seed": int(seed),
@@ -1041,4 +1386,6 @@ def make_scene(
         "n_vertices": body.n_vertices,
         "n_triangles": body.n_triangles,
     }
+    if coverage is not None:
+        meta["coverage"] = coverage.to_dict()
     return Scene(body=body, views=views, metadata=meta, spin=spin, meters_per_unit=1.0, up_axis="Z")
