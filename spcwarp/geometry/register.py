@@ -122,7 +122,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 import numpy as np
@@ -316,6 +316,21 @@ class Registration:
 
     def __len__(self) -> int:
         return int(self.pairs.shape[0])
+
+    @classmethod
+    def concatenate(cls, pairs: Sequence[np.ndarray], parts: Sequence[Registration]) -> Registration:
+        """One Registration from several, each with its ``pairs`` replaced by the given (n_i, 2) arrays.
+
+        Used when groups of pairs were registered against different map sets (folds) whose map
+        indices are local to each group.
+        """
+        names = [f.name for f in fields(cls) if f.name not in ("pairs", "settings")]
+        values = {n: np.concatenate([getattr(p, n) for p in parts]) for n in names}
+        return cls(
+            pairs=np.concatenate([np.asarray(p, dtype=np.int64).reshape(-1, 2) for p in pairs]),
+            settings=parts[0].settings,
+            **values,
+        )
 
     @property
     def residual(self) -> np.ndarray:

@@ -3,6 +3,12 @@
 Public API (loaded on first use, so importing the package is cheap and free of cycles):
 
 - ``spcwarp.project.campaign``: ``build_lmap_from_campaign``
+- ``spcwarp.project.drape``: ``refine_mesh``, ``drape_shape``
+- ``spcwarp.project.perturb``: ``perturb_campaign``
+- ``spcwarp.project.score``: ``similarity_transform``, ``transform_camera``, ``true_landmark_points``, ``camera_errors_px``, ``rotation_angle``, ``transform_lmap``, ``lmap_height_errors``, ``measured_snr``, ``score_solution``
+- ``spcwarp.project.spc``: ``IterateSettings``, ``SpcState``, ``body_sun``, ``camera_in_frame``, ``run_round``
+- ``spcwarp.project.tile``: ``MAX_CANDIDATES``, ``CLOSED_RADIUS``, ``CLOSED_SAMPLES``, ``TileSettings``, ``landmark_name``, ``is_closed``, ``surface_samples``, ``farthest_point_order``, ``lattice_points``, ``visible_from``, ``tile_landmarks``
+- ``spcwarp.project.work``: ``START_SHAPE``, ``MAPS``, ``read_start_shape``, ``init_project``, ``tile_project``, ``load_state``, ``iterate_project``, ``project_status``, ``score_project``, ``check_project``
 """
 
 from __future__ import annotations
@@ -12,6 +18,44 @@ from typing import Any
 
 _API = {
     "build_lmap_from_campaign": "spcwarp.project.campaign",
+    "refine_mesh": "spcwarp.project.drape",
+    "drape_shape": "spcwarp.project.drape",
+    "perturb_campaign": "spcwarp.project.perturb",
+    "similarity_transform": "spcwarp.project.score",
+    "transform_camera": "spcwarp.project.score",
+    "true_landmark_points": "spcwarp.project.score",
+    "camera_errors_px": "spcwarp.project.score",
+    "rotation_angle": "spcwarp.project.score",
+    "transform_lmap": "spcwarp.project.score",
+    "lmap_height_errors": "spcwarp.project.score",
+    "measured_snr": "spcwarp.project.score",
+    "score_solution": "spcwarp.project.score",
+    "IterateSettings": "spcwarp.project.spc",
+    "SpcState": "spcwarp.project.spc",
+    "body_sun": "spcwarp.project.spc",
+    "camera_in_frame": "spcwarp.project.spc",
+    "run_round": "spcwarp.project.spc",
+    "MAX_CANDIDATES": "spcwarp.project.tile",
+    "CLOSED_RADIUS": "spcwarp.project.tile",
+    "CLOSED_SAMPLES": "spcwarp.project.tile",
+    "TileSettings": "spcwarp.project.tile",
+    "landmark_name": "spcwarp.project.tile",
+    "is_closed": "spcwarp.project.tile",
+    "surface_samples": "spcwarp.project.tile",
+    "farthest_point_order": "spcwarp.project.tile",
+    "lattice_points": "spcwarp.project.tile",
+    "visible_from": "spcwarp.project.tile",
+    "tile_landmarks": "spcwarp.project.tile",
+    "START_SHAPE": "spcwarp.project.work",
+    "MAPS": "spcwarp.project.work",
+    "read_start_shape": "spcwarp.project.work",
+    "init_project": "spcwarp.project.work",
+    "tile_project": "spcwarp.project.work",
+    "load_state": "spcwarp.project.work",
+    "iterate_project": "spcwarp.project.work",
+    "project_status": "spcwarp.project.work",
+    "score_project": "spcwarp.project.work",
+    "check_project": "spcwarp.project.work",
 }
 
 __all__ = sorted(_API)

@@ -3,6 +3,7 @@
 Public API (loaded on first use, so importing the package is cheap and free of cycles):
 
 - ``spcwarp.viz.figures``: ``lmap_figure``, ``comparison_figure``, ``history_figure``
+- ``spcwarp.viz.geometry``: ``DPI``, ``RESIDUAL_SIZE``, ``LANDMARK_SIZE``, ``CONVERGENCE_SIZE``, ``CONVERGENCE_KEYS``, ``residual_vectors_figure``, ``landmark_error_figure``, ``convergence_figure``
 - ``spcwarp.viz.gravity``: ``SURFACE_MAPS``, ``surface_figures``, ``anomaly_figure``
 """
 
@@ -15,6 +16,14 @@ _API = {
     "lmap_figure": "spcwarp.viz.figures",
     "comparison_figure": "spcwarp.viz.figures",
     "history_figure": "spcwarp.viz.figures",
+    "DPI": "spcwarp.viz.geometry",
+    "RESIDUAL_SIZE": "spcwarp.viz.geometry",
+    "LANDMARK_SIZE": "spcwarp.viz.geometry",
+    "CONVERGENCE_SIZE": "spcwarp.viz.geometry",
+    "CONVERGENCE_KEYS": "spcwarp.viz.geometry",
+    "residual_vectors_figure": "spcwarp.viz.geometry",
+    "landmark_error_figure": "spcwarp.viz.geometry",
+    "convergence_figure": "spcwarp.viz.geometry",
     "SURFACE_MAPS": "spcwarp.viz.gravity",
     "surface_figures": "spcwarp.viz.gravity",
     "anomaly_figure": "spcwarp.viz.gravity",

@@ -1,0 +1,146 @@
+"""``spcwarp project``: the SPC project folder (init, tile, iterate, status, score)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from spcwarp.cli.common import add_device, add_group, add_json, print_json
+from spcwarp.core.validate import add_option
+from spcwarp.project.spc import IterateSettings
+from spcwarp.project.tile import TileSettings
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``project init|tile|iterate|status|score``."""
+    ps = add_group(
+        sub, "project", "SPC projects: landmarks, registration and geometry from nominal navigation"
+    )
+
+    p = ps.add_parser("init", help="create a project folder from a campaign and a starting shape")
+    p.add_argument("work", metavar="WORK", help="a new project folder")
+    p.add_argument("--images", required=True, metavar="DIR", help="campaign folder (images with sidecars)")
+    p.add_argument("--shape", required=True, metavar="START", help="starting shape: ICQ model or a mesh")
+    p.add_argument("--unit", choices=("m", "km"), default="m", help="unit of the shape file (default m)")
+    add_json(p)
+    p.set_defaults(func=_init)
+
+    p = ps.add_parser("tile", help="seed overlapping landmark maps over the surface the images see")
+    p.add_argument("work", metavar="WORK")
+    add_option(p, TileSettings, "scale", metavar="S", default=None, required=True)
+    add_option(p, TileSettings, "half_size", metavar="Q")
+    add_option(p, TileSettings, "overlap", metavar="F")
+    add_option(p, TileSettings, "max_maps", metavar="N")
+    add_device(p)
+    add_json(p)
+    p.set_defaults(func=_tile)
+
+    p = ps.add_parser("iterate", help="rounds of maps, registration, geometry solve and updates")
+    p.add_argument("work", metavar="WORK")
+    add_option(p, IterateSettings, "rounds", metavar="N")
+    add_option(p, IterateSettings, "map_iterations", metavar="N")
+    add_option(p, IterateSettings, "folds", metavar="K")
+    add_device(p)
+    add_json(p)
+    p.set_defaults(func=_iterate)
+
+    p = ps.add_parser("status", help="counts and the last round of a project")
+    p.add_argument("work", metavar="WORK")
+    add_json(p)
+    p.set_defaults(func=_status)
+
+    p = ps.add_parser("score", help="score the solution against the synthetic truth of its scene")
+    p.add_argument("work", metavar="WORK")
+    p.add_argument("--scene", required=True, metavar="SCENE", help="the scene the campaign was rendered from")
+    p.add_argument("--figures", metavar="DIR", help="write figures (residuals, landmarks, convergence) here")
+    add_device(p)
+    add_json(p)
+    p.set_defaults(func=_score)
+
+
+def _init(args: argparse.Namespace) -> int:
+    from spcwarp.project.work import init_project
+
+    st = init_project(args.work, args.images, args.shape, unit=args.unit)
+    if args.json:
+        print_json(st)
+    else:
+        print(f"project {st['work']}: {st.get('images', 0)} images")
+    return 0
+
+
+def _tile(args: argparse.Namespace) -> int:
+    from spcwarp.project.work import tile_project
+
+    kw = {
+        k: getattr(args, k)
+        for k in ("scale", "half_size", "overlap", "max_maps")
+        if getattr(args, k) is not None
+    }
+    out = tile_project(args.work, TileSettings(**kw), device=args.device)
+    if args.json:
+        print_json(out)
+    else:
+        word = "seeded" if out["created"] else "already seeded"
+        print(f"{out['landmarks']} landmarks {word}")
+    return 0
+
+
+def _line(s: dict) -> str:
+    def f(v, fmt):
+        return "-" if v is None else format(v, fmt)
+
+    return (
+        f"round {s['round']}: {s['maps']} maps, {s['accepted']}/{s['pairs']} registrations, "
+        f"{s['rejected']} rejected, residual {f(s.get('rms_px'), '.3f')} px, cameras moved "
+        f"{f(s.get('camera_shift_px'), '.3f')} px, landmarks moved {f(s.get('landmark_shift_m'), '.3f')} m"
+    )
+
+
+def _iterate(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from spcwarp.project.work import iterate_project
+
+    kw = {k: getattr(args, k) for k in ("rounds", "map_iterations", "folds") if getattr(args, k) is not None}
+    settings = IterateSettings(**kw)
+    bar = tqdm(
+        total=settings.rounds, desc="rounds", unit="round", disable=args.json or not sys.stderr.isatty()
+    )
+
+    def progress(summary: dict) -> None:
+        bar.update(1)
+        if not args.json:
+            bar.write(_line(summary))
+
+    try:
+        out = iterate_project(args.work, settings, device=args.device, progress=progress)
+    finally:
+        bar.close()
+    if args.json:
+        print_json(out)
+    return 0
+
+
+def _status(args: argparse.Namespace) -> int:
+    from spcwarp.project.work import project_status
+
+    st = project_status(args.work)
+    if args.json:
+        print_json(st)
+    else:
+        for k, v in st.items():
+            print(f"{k}: {v}")
+    return 0
+
+
+def _score(args: argparse.Namespace) -> int:
+    from spcwarp.project.work import score_project
+
+    sc = score_project(args.work, args.scene, device=args.device, figures=args.figures)
+    if args.json:
+        print_json(sc)
+    else:
+        for k, v in sc.items():
+            print(f"{k}: {v}")
+    return 0

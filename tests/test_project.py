@@ -1,0 +1,267 @@
+"""The SPC project from nominal geometry, end to end through the CLI: init, tile, iterate (resumable
+after SIGKILL), status, score; the estimators never read the truth; scores are invariant to the gauge."""
+
+from __future__ import annotations
+
+import ast
+import json
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from spcwarp.cli.main import main
+from spcwarp.core.camera import Camera
+from spcwarp.project.score import camera_errors_px, similarity_transform, transform_camera
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _run(*args: str) -> int:
+    try:
+        return main(list(args))
+    except SystemExit as exc:
+        return int(exc.code or 0)
+
+
+@pytest.fixture(scope="module")
+def campaign(tmp_path_factory) -> dict:
+    d = tmp_path_factory.mktemp("spc")
+    scene = d / "t.usda"
+    make = "scene make terrain --size 120 --resolution 0.5 --roughness 2 --images 12 --image-size 128 --gsd 1"
+    assert _run(*make.split(), "--out", str(scene), "--focal-length", "0.012", "--emission", "5,35") == 0
+    assert _run("render", str(scene), "--out", str(d / "r"), "--device", "cpu") == 0
+    perturb = "--pointing-mrad 1 --position-frac 0.005 --seed 1"
+    assert _run("campaign", "perturb", str(d / "r"), "--out", str(d / "n"), *perturb.split()) == 0
+    plane = d / "plane.obj"
+    s = 200.0
+    trimesh.Trimesh([[-s, -s, 0], [s, -s, 0], [s, s, 0], [-s, s, 0]], [[0, 1, 2], [0, 2, 3]]).export(plane)
+    return {"dir": d, "scene": scene, "nominal": d / "n", "plane": plane}
+
+
+def _project(campaign: dict, name: str, images: Path | None = None) -> Path:
+    work = campaign["dir"] / name
+    assert (
+        _run(
+            "project",
+            "init",
+            str(work),
+            "--images",
+            str(images or campaign["nominal"]),
+            "--shape",
+            str(campaign["plane"]),
+        )
+        == 0
+    )
+    assert (
+        _run(
+            "project",
+            "tile",
+            str(work),
+            "--scale",
+            "1",
+            "--half-size",
+            "12",
+            "--max-maps",
+            "6",
+            "--device",
+            "cpu",
+        )
+        == 0
+    )
+    return work
+
+
+def _json(capsys, *args: str) -> dict:
+    capsys.readouterr()
+    assert _run(*args, "--json") == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_project_reduces_the_camera_error_and_resumes(campaign, capsys):
+    work = _project(campaign, "w")
+    # tiling again is a no-op
+    assert (
+        _json(capsys, "project", "tile", str(work), "--scale", "1", "--half-size", "12")["created"] is False
+    )
+    rounds = _json(capsys, "project", "iterate", str(work), "--rounds", "2", "--device", "cpu")
+    assert [r["round"] for r in rounds] == [1, 2]
+    assert all(r["accepted"] > 0 for r in rounds)
+    st = _json(capsys, "project", "status", str(work))
+    assert st["last_round"] == 2 and st["images"] == 12 and st["landmarks"] >= 3
+    figs = campaign["dir"] / "figs"
+    capsys.readouterr()
+    assert (
+        _run(
+            "project",
+            "score",
+            str(work),
+            "--scene",
+            str(campaign["scene"]),
+            "--device",
+            "cpu",
+            "--figures",
+            str(figs),
+            "--json",
+        )
+        == 0
+    )
+    out = capsys.readouterr().out
+    json.loads(out, parse_constant=lambda c: pytest.fail(f"non-finite {c} in the scores"))
+    sc = json.loads(out)
+    for key in (
+        "camera_error_px",
+        "pointing_rms_mrad",
+        "position_rms_m",
+        "landmark_rms_m",
+        "landmark_rms_gsd",
+        "lmap_height_rms_gsd",
+        "start_height_rms_gsd",
+        "pole_error_deg",
+        "formal_over_true",
+        "n_images",
+        "n_landmarks",
+        "n_observations",
+        "similarity",
+        "snr",
+    ):
+        assert key in sc
+    assert sc["pole_error_deg"] is None  # a terrain patch
+    # the solve must do better than the nominal geometry, and the maps better than the plane
+    assert sc["camera_error_px"] < 0.8 * sc["start_camera_error_px"], sc
+    assert sc["lmap_height_rms_gsd"] < sc["start_height_rms_gsd"], sc
+    assert sc["n_observations"] > 0 and sc["snr"] > 10
+    assert (figs / "convergence.png").is_file() and (figs / "landmarks.png").is_file()
+    assert list(figs.glob("residuals_*.png"))
+    # a later run continues with the next round
+    more = _json(capsys, "project", "iterate", str(work), "--rounds", "1", "--device", "cpu")
+    assert [r["round"] for r in more] == [3]
+    assert not (work / "maps" / "r001").exists() and (work / "maps" / "r003").is_dir()
+
+
+def test_iterate_killed_mid_round_resumes_without_losing_or_repeating(campaign):
+    work = _project(campaign, "k")
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    cmd = [
+        sys.executable,
+        "-m",
+        "spcwarp.cli.main",
+        "project",
+        "iterate",
+        str(work),
+        "--rounds",
+        "3",
+        "--device",
+        "cpu",
+        "--json",
+    ]
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    db = work / "catalog.sqlite"
+
+    def done_rounds() -> list[int]:
+        con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
+        try:
+            return [
+                r for (r,) in con.execute("SELECT round FROM rounds WHERE status = 'done' ORDER BY round")
+            ]
+        finally:
+            con.close()
+
+    deadline = time.time() + 240
+    while time.time() < deadline and not done_rounds() and proc.poll() is None:
+        time.sleep(0.2)
+    time.sleep(0.5)  # into the next round
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    before = done_rounds()
+    assert before, "no round finished before the kill"
+    assert (
+        subprocess.run(
+            cmd[:6] + ["--rounds", "1", "--device", "cpu"], env=env, capture_output=True
+        ).returncode
+        == 0
+    )
+    after = done_rounds()
+    assert after == list(range(1, len(before) + 2)), (before, after)  # contiguous: none lost, none repeated
+    con = sqlite3.connect(db)
+    obs_rounds = {r for (r,) in con.execute("SELECT DISTINCT round FROM observations")}
+    con.close()
+    assert max(obs_rounds) == after[-1]
+
+
+def test_estimators_never_read_the_truth(campaign, capsys):
+    """Garbage in every sidecar's meta.truth changes nothing that iterate computes."""
+    import shutil
+
+    bad = campaign["dir"] / "n_bad"
+    shutil.copytree(campaign["nominal"], bad)
+    for side in bad.glob("*.json"):
+        d = json.loads(side.read_text())
+        if d.get("format") != "spcwarp-image":
+            continue
+        cam = d["meta"]["truth"]["camera"]
+        cam["position_m"] = [1e6, -1e6, 3.0]
+        d["meta"]["truth"]["sun_direction"] = [1.0, 0.0, 0.0]
+        side.write_text(json.dumps(d))
+    a = _project(campaign, "ta")
+    b = _project(campaign, "tb", images=bad)
+    ra = _json(capsys, "project", "iterate", str(a), "--rounds", "1", "--device", "cpu")
+    rb = _json(capsys, "project", "iterate", str(b), "--rounds", "1", "--device", "cpu")
+    for key in ("accepted", "used", "rms_px", "camera_shift_px", "landmark_shift_m"):
+        assert ra[0][key] == rb[0][key], key
+
+
+def test_only_the_scorers_reach_for_the_truth():
+    allowed = {"spcwarp/io/images.py", "spcwarp/project/work.py", "spcwarp/project/perturb.py"}
+    for path in sorted((ROOT / "spcwarp").rglob("*.py")):
+        rel = str(path.relative_to(ROOT))
+        tree = ast.parse(path.read_text())
+        names = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name)}
+        names |= {n.attr for n in ast.walk(tree) if isinstance(n, ast.Attribute)}
+        names |= {a.name for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) for a in n.names}
+        if names & {"read_true_geometry", "read_true_rotation"}:
+            assert rel in allowed, f"{rel} reads the true geometry"
+    # and in work.py only the scoring function does
+    src = (ROOT / "spcwarp/project/work.py").read_text()
+    tree = ast.parse(src)
+    for fn in [n for n in tree.body if isinstance(n, ast.FunctionDef)]:
+        body = ast.get_source_segment(src, fn)
+        if "read_true_" in body:
+            assert fn.name == "score_project", fn.name
+
+
+def test_camera_error_is_invariant_to_a_similarity_of_the_whole_solution():
+    rng = np.random.default_rng(3)
+    pts = rng.uniform(-30, 30, size=(20, 3))
+    pts[:, 2] *= 0.1
+    cams = [
+        Camera.look_at(
+            rng.normal(size=3) * 50 + [0, 0, 1000.0],
+            [0, 0, 0],
+            focal_length=0.012,
+            pixel_pitch=12e-6,
+            width=96,
+            height=96,
+        )
+        for _ in range(5)
+    ]
+    c, s_ = np.cos(0.2), np.sin(0.2)
+    rot = np.array([[c, -s_, 0], [s_, c, 0], [0, 0, 1.0]])
+    scale, t = 1.3, np.array([5.0, -2.0, 7.0])
+    # the "estimate" is the truth carried by the inverse similarity: a pure gauge difference
+    est_pts = (pts - t) @ rot / scale
+    est_cams = [transform_camera(cam, 1 / scale, rot.T, -(rot.T @ t) / scale) for cam in cams]
+    s, r, tt = similarity_transform(est_pts, pts)
+    moved = [transform_camera(cam, s, r, tt) for cam in est_cams]
+    assert np.nanmax(camera_errors_px(moved, cams, [pts] * 5)) < 1e-6
+    # and a real error of one pixel shows up
+    off = [transform_camera(cams[0], 1.0, np.eye(3), cams[0].axes[0] * 1.0)] + cams[1:]
+    err = camera_errors_px(off, cams, [pts] * 5)
+    assert 0.5 < err[0] < 2.0 and np.nanmax(err[1:]) < 1e-9
