@@ -48,6 +48,9 @@ class DemoSettings:
     smooth_resolution : float, metres, (0, 1000]; smoothing of the truth mesh that gives the
         constraining shape
     noise : bool, apply the sensor's shot and read noise
+    geometry_rounds : int, 0 .. 20; default 3. The campaign starts from nominal geometry (1 mrad pointing,
+        0.5 % of range position errors, seeded): this many rounds of :func:`spcwarp.project.spc.run_round`
+        estimate the cameras before the maps are built and scored; 0 builds with the true cameras
 
     The terrain patch these imply (:meth:`terrain_size`) may not exceed :data:`MAX_TERRAIN_M`.
 
@@ -73,6 +76,13 @@ class DemoSettings:
         8.0, lo=0.0, lo_open=True, hi=1000.0, doc="smoothing of the constraining shape", unit="m"
     )
     noise: bool = True
+    geometry_rounds: int = bounded(
+        3,
+        lo=0,
+        hi=20,
+        integer=True,
+        doc="rounds of geometry estimation from nominal cameras (0: use the true ones)",
+    )
 
     def __post_init__(self) -> None:
         check_bounds(self)
@@ -172,6 +182,69 @@ def run_demo(
         return _run_demo(tmp, cfg, device=device, progress=progress, log=log)
 
 
+def _estimate_geometry(images, lmaps0, smooth, body, cfg: DemoSettings, dev: str, say) -> tuple:
+    """Perturb the campaign's cameras, estimate them (SPC rounds), return the stack with the estimates."""
+    import dataclasses
+
+    from spcwarp.geometry.perturb import PerturbSettings, draw_image_errors, error_range, nominal_view
+    from spcwarp.lmap.extract import ImageStack
+    from spcwarp.project.score import score_solution
+    from spcwarp.project.spc import IterateSettings, SpcState, run_round
+
+    ps = PerturbSettings(pointing_mrad=1.0, position_frac=0.005, seed=cfg.seed)
+    true_metas = [m for _, m in images]
+    nominal = []
+    for m in true_metas:
+        rng_m = error_range(m.camera)
+        cam, sun = nominal_view(m.camera, m.sun_direction, m.time_s, draw_image_errors(ps, m.name, rng_m))
+        nominal.append(
+            dataclasses.replace(
+                m, camera=cam, sun_direction=sun, sigma_position_m=ps.position_frac * rng_m,
+                sigma_pointing_rad=ps.pointing_rad,
+            )
+        )  # fmt: skip
+    pixels = [img for img, _ in images]
+    state = SpcState(
+        images=pixels,
+        nominal=nominal,
+        cameras=[m.camera for m in nominal],
+        rotation=None,
+        nominal_rotation=None,
+        lmaps=list(lmaps0),
+        shape=smooth,
+    )
+    settings = IterateSettings(rounds=cfg.geometry_rounds, update_shape=False)
+    for _ in range(cfg.geometry_rounds):
+        s = run_round(state, settings=settings, device=dev)
+        say(
+            f"geometry round {s['round']}: {s['accepted']}/{s['pairs']} registrations, residual "
+            f"{s['rms_px'] or float('nan'):.3f} px"
+        )
+    o = state.observations
+    used = o["used"]
+    X = np.array([lm.center + lm.heights[lm.half_size, lm.half_size] * lm.u3 for lm in state.lmaps])
+    scores = score_solution(
+        cameras=state.cameras,
+        start_cameras=[m.camera for m in nominal],
+        true_cameras=[m.camera for m in true_metas],
+        landmarks=X,
+        landmark_covariance=state.landmark_covariance,
+        lmaps=state.lmaps,
+        start_lmaps=lmaps0,
+        obs_image=o["image"][used],
+        obs_landmark=o["landmark"][used],
+        obs_pixel=o["pixel"][used],
+        truth=body,
+        device=dev,
+    )
+    say(
+        f"geometry: camera error {scores['camera_error_px']:.3f} px (nominal {scores['start_camera_error_px']:.3f} px)"
+    )
+    metas = [dataclasses.replace(m, camera=c) for m, c in zip(nominal, state.cameras, strict=True)]
+    stack = ImageStack(list(zip(pixels, metas, strict=True)), device=dev)
+    return stack, {"rounds": state.rounds, "scores": scores}
+
+
 def _run_demo(out: Path, cfg: DemoSettings, *, device: str | None, progress: bool, log) -> dict:
     """The demo's work, written into the (temporary) folder ``out``."""
     from spcwarp.core.mesh import TriangleMesh
@@ -197,6 +270,7 @@ def _run_demo(out: Path, cfg: DemoSettings, *, device: str | None, progress: boo
         n_images=cfg.images,
         image_size=(cfg.image_size + int((side - 1) * spacing / cfg.scale),) * 2,
         gsd_m=cfg.scale,
+        focal_length=0.012,  # 1 mrad pixels: nominal errors of a few pixels, as the geometry step expects
     )
     scene = make_scene("terrain", seed=cfg.seed, size=size, campaign=campaign)
     say(f"scene: terrain {size:.0f} m, {scene.body.n_triangles} triangles, {len(scene.views)} views")
@@ -204,7 +278,8 @@ def _run_demo(out: Path, cfg: DemoSettings, *, device: str | None, progress: boo
         scene, settings=RenderSettings(samples=2, noise=cfg.noise), device=dev, progress=progress
     )
     # uploaded once: every call below that takes images gets this stack
-    images = ImageStack([(r.image, r.meta) for r in rendered], device=dev)
+    host = [(r.image, r.meta) for r in rendered]
+    images = ImageStack(host, device=dev)
     del rendered
     timings["render_s"] = time.perf_counter() - t0
 
@@ -219,6 +294,11 @@ def _run_demo(out: Path, cfg: DemoSettings, *, device: str | None, progress: boo
         for k, c in enumerate(centres)
     ]
     timings["setup_s"] = time.perf_counter() - t1
+    geometry = None
+    if cfg.geometry_rounds > 0:
+        t3 = time.perf_counter()
+        images, geometry = _estimate_geometry(host, lmaps0, smooth, body, cfg, dev, say)
+        timings["geometry_s"] = time.perf_counter() - t3
     t2 = time.perf_counter()
     lmaps, hists = build_lmaps(
         lmaps0, images, smooth, settings=MappingSettings(), device=dev, progress=progress
@@ -288,6 +368,7 @@ def _run_demo(out: Path, cfg: DemoSettings, *, device: str | None, progress: boo
             "images": len(images),
         },
         "timings": timings,
+        "geometry": geometry,
         "maps": results,
         "figures": sorted(p.name for p in out.glob("*.png")),
     }

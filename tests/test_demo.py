@@ -51,7 +51,20 @@ def test_demo_json_and_figures(tmp_path, capsys, monkeypatch):
     out = tmp_path / "demo"
     n_maps = 2
     rc = main(
-        ["demo", "--json", "--out", str(out), "--maps", str(n_maps), "--half-size", "16", "--device", "cpu"]
+        [
+            "demo",
+            "--json",
+            "--out",
+            str(out),
+            "--maps",
+            str(n_maps),
+            "--half-size",
+            "16",
+            "--device",
+            "cpu",
+            "--geometry-rounds",
+            "0",
+        ]
     )
     assert rc == 0
     # the rendered images are uploaded once, as one ImageStack that every call taking images shares
@@ -107,3 +120,18 @@ def test_figures_write_png(tmp_path):
     with pytest.raises(ValueError):
         comparison_figure(tmp_path / "c.png", ext[:0], ext[:0])
     assert not (tmp_path / "c.png").exists()
+
+
+def test_demo_estimates_the_cameras_from_nominal_geometry(tmp_path, capsys):
+    """With the geometry step the demo starts from perturbed cameras and reports the recovered error."""
+    out = tmp_path / "demo"
+    rc = main(["demo", "--json", "--out", str(out), "--maps", "2", "--half-size", "16", "--device", "cpu",
+               "--geometry-rounds", "3"])  # fmt: skip
+    assert rc == 0
+    summary = json.loads(capsys.readouterr().out)
+    g = summary["geometry"]["scores"]
+    assert len(summary["geometry"]["rounds"]) == 3
+    assert g["start_camera_error_px"] > 1.5  # nominal errors of a few pixels
+    assert g["camera_error_px"] < 0.6 * g["start_camera_error_px"], g
+    for m in summary["maps"]:
+        assert m["height_rms_gsd"] < m["initial_height_rms_gsd"]

@@ -33,7 +33,7 @@ NOMINAL_BANDWIDTH = [
 
 _MEMORY_LIMITS: dict[str, tuple[str, float]] = {}
 
-CASE_MODULES = ["shape", "render", "lmap", "gravity", "harmonics"]
+CASE_MODULES = ["shape", "render", "lmap", "geometry", "gravity", "harmonics"]
 """Modules of :mod:`spcwarp.bench`, one per stage."""
 
 
@@ -233,7 +233,7 @@ def run_benchmarks(
     >>> run_benchmarks(["cpu"], only=["physics"])
     Traceback (most recent call last):
     ...
-    spcwarp.core.errors.SpcwarpError: unknown benchmark 'physics'; known: shape, render, lmap, gravity, harmonics
+    spcwarp.core.errors.SpcwarpError: unknown benchmark 'physics'; known: shape, render, lmap, geometry, gravity, harmonics
     """
     init()
     records: list[dict] = []

@@ -17,7 +17,16 @@ from spcwarp.cli.common import (
 from spcwarp.core.validate import add_option
 from spcwarp.demo import DemoSettings, run_demo
 
-NUMERIC = ("maps", "seed", "half_size", "scale", "images", "image_size", "smooth_resolution")
+NUMERIC = (
+    "maps",
+    "seed",
+    "half_size",
+    "scale",
+    "images",
+    "image_size",
+    "smooth_resolution",
+    "geometry_rounds",
+)
 """The :class:`~spcwarp.demo.DemoSettings` fields that are options (``--half-size`` for ``half_size``)."""
 
 

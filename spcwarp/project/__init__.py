@@ -6,7 +6,7 @@ Public API (loaded on first use, so importing the package is cheap and free of c
 - ``spcwarp.project.drape``: ``refine_mesh``, ``drape_shape``
 - ``spcwarp.project.perturb``: ``perturb_campaign``
 - ``spcwarp.project.score``: ``similarity_transform``, ``transform_camera``, ``true_landmark_points``, ``camera_errors_px``, ``rotation_angle``, ``transform_lmap``, ``lmap_height_errors``, ``measured_snr``, ``score_solution``
-- ``spcwarp.project.spc``: ``IterateSettings``, ``SpcState``, ``body_sun``, ``camera_in_frame``, ``run_round``
+- ``spcwarp.project.spc``: ``IterateSettings``, ``MIN_LEVEL_HALF_SIZE``, ``resample_lmap``, ``level_factor``, ``level_maps``, ``SpcState``, ``body_sun``, ``camera_in_frame``, ``run_round``
 - ``spcwarp.project.tile``: ``MAX_CANDIDATES``, ``CLOSED_RADIUS``, ``CLOSED_SAMPLES``, ``TileSettings``, ``landmark_name``, ``is_closed``, ``surface_samples``, ``farthest_point_order``, ``lattice_points``, ``visible_from``, ``tile_landmarks``
 - ``spcwarp.project.work``: ``START_SHAPE``, ``MAPS``, ``read_start_shape``, ``init_project``, ``tile_project``, ``load_state``, ``iterate_project``, ``project_status``, ``score_project``, ``check_project``
 """
@@ -31,6 +31,10 @@ _API = {
     "measured_snr": "spcwarp.project.score",
     "score_solution": "spcwarp.project.score",
     "IterateSettings": "spcwarp.project.spc",
+    "MIN_LEVEL_HALF_SIZE": "spcwarp.project.spc",
+    "resample_lmap": "spcwarp.project.spc",
+    "level_factor": "spcwarp.project.spc",
+    "level_maps": "spcwarp.project.spc",
     "SpcState": "spcwarp.project.spc",
     "body_sun": "spcwarp.project.spc",
     "camera_in_frame": "spcwarp.project.spc",

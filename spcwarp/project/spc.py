@@ -61,7 +61,14 @@ class IterateSettings:
         solution drift from round to round on the terrain benchmark (BENCHMARKS.md).
     update_shape : bool; default True
         Drape the working shape over the solved maps after each round.
-    folds : int in [1, 16]; default 1
+    pyramid : tuple of int in [1, 16]; default (2, 2, 2, 1)
+        Coarse-to-fine map levels, one factor per round (the last repeats): round r builds and
+        registers the maps at ``factor`` times their scale and ``1 / factor`` of their half-size (at
+        least :data:`MIN_LEVEL_HALF_SIZE`), so the same footprint with coarser pixels. Nominal errors of
+        several image pixels are then about one map pixel, where maps built under the nominal cameras
+        are still sharp enough to register (the same reason SPC starts from low-resolution maps).
+        The heights solved at a coarse level are resampled onto the landmark maps.
+    folds : int in [1, 16]; default 4
         Images are split into this many interleaved folds; each fold is registered against maps
         built from the other folds only. A map built from an image contains that image's content at
         its own (wrong) location, and registering the image against it finds mostly itself: with
@@ -81,7 +88,8 @@ class IterateSettings:
     )
     overlaps: bool = False
     update_shape: bool = True
-    folds: int = bounded(1, lo=1, hi=16, integer=True, option="--folds")
+    pyramid: tuple[int, ...] = bounded((2, 2, 2, 1), lo=1, hi=16, integer=True, option="--pyramid")
+    folds: int = bounded(4, lo=1, hi=16, integer=True, option="--folds")
     folds_from_round: int = bounded(2, lo=1, hi=1000, integer=True, option="IterateSettings.folds_from_round")
     mapping: MappingSettings = field(default_factory=MappingSettings)
     registration: RegistrationSettings = field(default_factory=RegistrationSettings)
@@ -91,6 +99,77 @@ class IterateSettings:
 
     def __post_init__(self) -> None:
         check_bounds(self)
+
+
+MIN_LEVEL_HALF_SIZE = 6
+"""Smallest half-size of a coarse pyramid level (maps of 13 x 13 pixels)."""
+
+
+def resample_lmap(lmap: LMap, scale: float, half_size: int) -> LMap:
+    """The map on another grid over the same centre and axes: heights and albedo bilinear, clamped at the edge.
+
+    Parameters
+    ----------
+    lmap : LMap
+    scale : float, metres per pixel of the new grid
+    half_size : int, Q of the new grid
+
+    Returns
+    -------
+    LMap (``valid`` where the four source pixels are valid; slopes dropped)
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.core.lmaptype import LMap
+    >>> from spcwarp.project.spc import resample_lmap
+    >>> x = np.arange(-8, 9) * 1.0
+    >>> lm = LMap([0.0, 0.0, 0.0], np.eye(3), 1.0, 8, heights=np.tile(0.5 * x, (17, 1)))  # a 0.5 slope along u1
+    >>> coarse = resample_lmap(lm, 2.0, 4)
+    >>> coarse.heights[0].tolist()
+    [-4.0, -3.0, -2.0, -1.0, 0.0, 1.0, 2.0, 3.0, 4.0]
+    """
+    q0 = lmap.half_size
+    n0 = 2 * q0 + 1
+    k = (np.arange(-half_size, half_size + 1) * float(scale)) / lmap.scale + q0
+    k = np.clip(k, 0.0, n0 - 1.0)
+    i0 = np.clip(np.floor(k).astype(np.int64), 0, n0 - 2)
+    f = k - i0
+
+    def sample(a: np.ndarray) -> np.ndarray:
+        rows = a[i0] * (1 - f)[:, None] + a[i0 + 1] * f[:, None]
+        return rows[:, i0] * (1 - f)[None, :] + rows[:, i0 + 1] * f[None, :]
+
+    valid = lmap.valid.astype(np.float64)
+    ok = sample(valid) > 0.999
+    return LMap(
+        lmap.center,
+        lmap.axes,
+        float(scale),
+        int(half_size),
+        heights=sample(lmap.heights),
+        albedo=sample(lmap.albedo),
+        valid=ok,
+        name=lmap.name,
+        metadata=dict(lmap.metadata),
+    )
+
+
+def level_factor(settings: IterateSettings, round_no: int) -> int:
+    """The pyramid factor of round ``round_no`` (1-based; the last factor repeats)."""
+    p = tuple(settings.pyramid) or (1,)
+    return int(p[min(round_no - 1, len(p) - 1)])
+
+
+def level_maps(lmaps: Sequence[LMap], factor: int) -> list[LMap]:
+    """The maps of a pyramid level: ``factor`` times coarser, the same footprint (see IterateSettings)."""
+    if factor == 1:
+        return list(lmaps)
+    out = []
+    for lm in lmaps:
+        q = max(MIN_LEVEL_HALF_SIZE, int(round(lm.half_size / factor)))
+        out.append(resample_lmap(lm, lm.scale * lm.half_size / q, q))
+    return out
 
 
 @dataclass
@@ -334,9 +413,12 @@ def run_round(
     mapping = dataclasses.replace(cfg.mapping, max_iterations=cfg.map_iterations)
     from spcwarp.lmap.extract import select_images
 
-    counts = [sum(s.accepted for s in select_images(lm, metas, cfg.selection)) for lm in state.lmaps]
+    round_no = len(state.rounds) + 1
+    factor = level_factor(cfg, round_no)
+    fine = list(state.lmaps)
+    lmaps = level_maps(fine, factor)
+    counts = [sum(s.accepted for s in select_images(lm, metas, cfg.selection)) for lm in lmaps]
     active = [j for j, c in enumerate(counts) if c >= 3]
-    lmaps = list(state.lmaps)
     if active:
         built, _hist = build_lmaps(
             [lmaps[j] for j in active], images, state.shape, settings=mapping, device=device
@@ -358,6 +440,19 @@ def run_round(
     note("solve")
     X0 = problem.landmarks
     X1 = np.asarray(sol.landmarks, dtype=np.float64)
+    if factor != 1:  # the coarse heights go back onto the landmark maps' own grids
+        lifted = []
+        for j, (lm, f) in enumerate(zip(lmaps, fine, strict=True)):
+            if j in set(active):
+                up = resample_lmap(lm, f.scale, f.half_size)
+                f = f.replace(heights=up.heights, albedo=up.albedo, valid=up.valid, slopes=None)
+            lifted.append(f)
+        X0f = landmark_points(lifted)
+        X0c = X0
+        # the landmark is the fine map's centre point; move it by the solved correction
+        lmaps = lifted
+        X0 = X0f
+        X1 = X0f + (X1 - X0c)
     moved = [lm.replace(center=lm.center + (x1 - x0)) for lm, x0, x1 in zip(lmaps, X0, X1, strict=True)]
     old_cams = state.cameras
     state.cameras = list(sol.cameras)
@@ -390,6 +485,7 @@ def run_round(
     summary = {
         "round": len(state.rounds) + 1,
         "maps": len(active),
+        "level": factor,
         "inactive_maps": [lm.name for j, lm in enumerate(lmaps) if j not in set(active)],
         "pairs": len(reg.pairs),
         "accepted": int(ok.sum()),
