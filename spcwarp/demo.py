@@ -186,6 +186,7 @@ def _estimate_geometry(images, lmaps0, smooth, body, cfg: DemoSettings, dev: str
     """Perturb the campaign's cameras, estimate them (SPC rounds), return the stack with the estimates."""
     import dataclasses
 
+    from spcwarp.geometry.overlap import landmark_points
     from spcwarp.geometry.perturb import PerturbSettings, draw_image_errors, error_range, nominal_view
     from spcwarp.lmap.extract import ImageStack
     from spcwarp.project.score import score_solution
@@ -222,7 +223,7 @@ def _estimate_geometry(images, lmaps0, smooth, body, cfg: DemoSettings, dev: str
         )
     o = state.observations
     used = o["used"]
-    X = np.array([lm.center + lm.heights[lm.half_size, lm.half_size] * lm.u3 for lm in state.lmaps])
+    X = landmark_points(state.lmaps)
     scores = score_solution(
         cameras=state.cameras,
         start_cameras=[m.camera for m in nominal],

@@ -265,3 +265,40 @@ def test_camera_error_is_invariant_to_a_similarity_of_the_whole_solution():
     off = [transform_camera(cams[0], 1.0, np.eye(3), cams[0].axes[0] * 1.0)] + cams[1:]
     err = camera_errors_px(off, cams, [pts] * 5)
     assert 0.5 < err[0] < 2.0 and np.nanmax(err[1:]) < 1e-9
+
+
+def test_bad_project_input_is_one_line_and_exit_2(campaign, tmp_path, capsys, monkeypatch):
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    monkeypatch.chdir(empty)
+    cases = [
+        ["project", "init", ".", "--images", str(campaign["nominal"]), "--shape", str(campaign["plane"])],
+        [
+            "project",
+            "init",
+            str(tmp_path / "p"),
+            "--images",
+            str(tmp_path / "nope"),
+            "--shape",
+            str(campaign["plane"]),
+        ],
+        [
+            "project",
+            "init",
+            str(tmp_path / "q"),
+            "--images",
+            str(campaign["nominal"]),
+            "--shape",
+            "missing.obj",
+        ],
+        ["project", "iterate", str(tmp_path / "not-a-project")],
+        ["project", "tile", str(tmp_path / "not-a-project"), "--scale", "-1"],
+    ]
+    for argv in cases:
+        capsys.readouterr()
+        assert _run(*argv) == 2, argv
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("spcwarp: error:"), (argv, err)
+    # nothing was created, and the working directory is untouched
+    assert empty.is_dir() and not any(empty.iterdir())
+    assert not (tmp_path / "p").exists() and not (tmp_path / "q").exists()

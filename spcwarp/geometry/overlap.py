@@ -73,20 +73,29 @@ def landmark_points(lmaps: Sequence[LMap]) -> np.ndarray:
     )
 
 
-def _bilinear(h: np.ndarray, ok: np.ndarray, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Bilinear h at continuous (column x, row y) grid coordinates; valid where all 4 corners are."""
+def bilinear(h: np.ndarray, ok: np.ndarray, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Bilinear ``h`` at continuous (column x, row y) grid coordinates, float64.
+
+    Parameters
+    ----------
+    h : (N, N) float; ok : (N, N) bool, the usable cells
+    x, y : (n,) float, grid coordinates (0 .. N - 1)
+
+    Returns
+    -------
+    values : (n,) float64; good : (n,) bool, inside the grid with all four corners usable
+    """
     n = h.shape[0]
-    x0 = np.floor(x).astype(np.int64)
-    y0 = np.floor(y).astype(np.int64)
-    inside = (x0 >= 0) & (y0 >= 0) & (x0 < n - 1) & (y0 < n - 1)
-    x0c, y0c = np.clip(x0, 0, n - 2), np.clip(y0, 0, n - 2)
-    fx, fy = x - x0c, y - y0c
-    good = inside & ok[y0c, x0c] & ok[y0c, x0c + 1] & ok[y0c + 1, x0c] & ok[y0c + 1, x0c + 1]
+    x0 = np.clip(np.floor(x).astype(np.int64), 0, n - 2)
+    y0 = np.clip(np.floor(y).astype(np.int64), 0, n - 2)
+    fx, fy = x - x0, y - y0
+    inside = (x >= 0) & (y >= 0) & (x <= n - 1) & (y <= n - 1)
+    good = inside & ok[y0, x0] & ok[y0, x0 + 1] & ok[y0 + 1, x0] & ok[y0 + 1, x0 + 1]
     val = (
-        h[y0c, x0c] * (1 - fx) * (1 - fy)
-        + h[y0c, x0c + 1] * fx * (1 - fy)
-        + h[y0c + 1, x0c] * (1 - fx) * fy
-        + h[y0c + 1, x0c + 1] * fx * fy
+        h[y0, x0] * (1 - fx) * (1 - fy)
+        + h[y0, x0 + 1] * fx * (1 - fy)
+        + h[y0 + 1, x0] * (1 - fx) * fy
+        + h[y0 + 1, x0 + 1] * fx * fy
     )
     return val, good
 
@@ -135,7 +144,7 @@ def overlap_terms(lmaps: Sequence[LMap], *, settings: OverlapSettings | None = N
             rel = p - b.center
             x1 = rel @ b.u1 / b.scale + b.half_size
             x2 = rel @ b.u2 / b.scale + b.half_size
-            hk, good = _bilinear(b.heights, b.valid, x1, x2)
+            hk, good = bilinear(b.heights, b.valid, x1, x2)
             if good.sum() < cfg.min_pixels:
                 continue
             mis = (rel @ b.u3)[good] - hk[good]

@@ -18,6 +18,7 @@ import numpy as np
 from spcwarp.core.errors import SpcwarpError
 from spcwarp.core.lmaptype import LMap
 from spcwarp.core.mesh import TriangleMesh
+from spcwarp.geometry.overlap import bilinear
 
 
 def refine_mesh(mesh: TriangleMesh, max_edge: float, *, max_triangles: int = 2_000_000) -> TriangleMesh:
@@ -63,22 +64,6 @@ def refine_mesh(mesh: TriangleMesh, max_edge: float, *, max_triangles: int = 2_0
     return TriangleMesh(np.asarray(v, dtype=np.float64), np.asarray(f, dtype=np.int32))
 
 
-def _bilinear(h: np.ndarray, ok: np.ndarray, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    n = h.shape[0]
-    x0 = np.clip(np.floor(x).astype(np.int64), 0, n - 2)
-    y0 = np.clip(np.floor(y).astype(np.int64), 0, n - 2)
-    fx, fy = x - x0, y - y0
-    inside = (x >= 0) & (y >= 0) & (x <= n - 1) & (y <= n - 1)
-    good = inside & ok[y0, x0] & ok[y0, x0 + 1] & ok[y0 + 1, x0] & ok[y0 + 1, x0 + 1]
-    val = (
-        h[y0, x0] * (1 - fx) * (1 - fy)
-        + h[y0, x0 + 1] * fx * (1 - fy)
-        + h[y0 + 1, x0] * (1 - fx) * fy
-        + h[y0 + 1, x0 + 1] * fx * fy
-    )
-    return val, good
-
-
 def drape_shape(shape: TriangleMesh, lmaps: Sequence[LMap], *, only_valid: bool = True) -> TriangleMesh:
     """Move the vertices of ``shape`` onto the surfaces of the maps that cover them.
 
@@ -121,7 +106,7 @@ def drape_shape(shape: TriangleMesh, lmaps: Sequence[LMap], *, only_valid: bool 
         x1 = r @ lm.u1 / lm.scale
         x2 = r @ lm.u2 / lm.scale
         ok = lm.valid if only_valid else np.ones_like(lm.valid)
-        h, good = _bilinear(lm.heights, ok, x1 + q, x2 + q)
+        h, good = bilinear(lm.heights, ok, x1 + q, x2 + q)
         # a vertex on the far side of a closed body is not under this map
         up = r @ lm.u3
         good &= np.abs(up - h) < 0.5 * q * lm.scale

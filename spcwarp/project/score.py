@@ -31,6 +31,7 @@ from spcwarp.core.camera import Camera
 from spcwarp.core.errors import SpcwarpError
 from spcwarp.core.lmaptype import LMap
 from spcwarp.core.mesh import TriangleMesh
+from spcwarp.geometry.overlap import landmark_points
 
 
 def similarity_transform(
@@ -398,7 +399,7 @@ def score_solution(
     position = np.array(
         [np.linalg.norm(c.position - tc.position) for c, tc in zip(est_cams, true_cameras, strict=True)]
     )
-    start_lm = np.array([lm.center + lm.heights[lm.half_size, lm.half_size] * lm.u3 for lm in start_lmaps])
+    start_lm = landmark_points(start_lmaps)
     start_lm_err = (
         np.linalg.norm(start_lm - true_pts, axis=1) if len(start_lmaps) == n_lm else np.full(n_lm, np.nan)
     )

@@ -28,6 +28,7 @@ from spcwarp.core.atomic import OutputLock
 from spcwarp.core.errors import InputFileError, SpcwarpError
 from spcwarp.core.mesh import TriangleMesh
 from spcwarp.core.spin import Spin
+from spcwarp.geometry.overlap import landmark_points
 from spcwarp.io.catalog import Catalog, ImageRecord, LandmarkRecord, ObservationTable, catalog_path
 from spcwarp.io.images import read_campaign, read_campaign_rotation
 from spcwarp.io.lmapfile import read_lmap, write_lmap
@@ -104,6 +105,9 @@ def init_project(
 
     work = Path(work).absolute()
     images_dir = Path(images_dir).absolute()
+    cwd = Path.cwd().absolute()
+    if work == cwd or work in cwd.parents:
+        raise SpcwarpError(f"{work}: the project folder must not be the working directory or one above it")
     if work.exists() and (not work.is_dir() or any(work.iterdir())):
         raise SpcwarpError(
             f"{work}: exists and is not an empty folder (a project is created in a new folder)"
@@ -304,9 +308,7 @@ def iterate_project(
                 flags=o["flags"],
                 used=o["used"],
             )
-            positions = np.array(
-                [lm.center + lm.heights[lm.half_size, lm.half_size] * lm.u3 for lm in state.lmaps]
-            )
+            positions = landmark_points(state.lmaps)
             with cat.transaction():
                 cat.update_cameras(
                     {rec.id: cam for rec, cam in zip(recs, state.cameras, strict=True)}, round=r
@@ -425,7 +427,7 @@ def score_project(
         snr.append(measured_snr(img, meta))
     image_points = points if all(p is not None for p in points) else None
     true_rot = read_true_rotation(images_dir)
-    X = np.array([lm.center + lm.heights[lm.half_size, lm.half_size] * lm.u3 for lm in state.lmaps])
+    X = landmark_points(state.lmaps)
     scores = score_solution(
         cameras=state.cameras,
         start_cameras=[m.camera for m in state.nominal],
