@@ -21,7 +21,22 @@ from typing import NoReturn
 from spcwarp import __version__
 from spcwarp.core.errors import Interrupted, SpcwarpError
 
-COMMAND_GROUPS = ["shape", "scene", "render", "campaign", "lmap", "project", "gravity", "demo", "bench"]
+COMMAND_GROUPS = [
+    "shape",
+    "scene",
+    "render",
+    "campaign",
+    "lmap",
+    "project",
+    "gtm",
+    "hrtm",
+    "spc",
+    "nav",
+    "gravity",
+    "dataset",
+    "demo",
+    "bench",
+]
 """Modules of :mod:`spcwarp.cli` that register sub-commands, in the order of ``--help``."""
 
 

@@ -1,0 +1,1 @@
+"""Warp kernels of spcwarp.gtm (mirrors spcwarp/gtm/)."""

@@ -1,0 +1,1 @@
+"""Warp kernels of spcwarp.navigation (mirrors spcwarp/navigation/)."""

@@ -1,0 +1,26 @@
+"""Navigation from landmarks: spacecraft position and pointing of new images from a project's fixed landmarks (Eq. 6), LIDAR comparison, scores against truth, and the fit of GM and initial state to the image-derived trajectory.
+
+Public API (loaded on first use, so importing the package is cheap and free of cycles):
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+_API: dict[str, str] = {}
+
+__all__ = sorted(_API)
+
+
+def __getattr__(name: str) -> Any:
+    module = _API.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
