@@ -465,18 +465,9 @@ def map_views(
 
 def _camera_views(cameras: Sequence[Any], centers: np.ndarray) -> np.ndarray:
     """Structured (n,) CameraView records of cameras relative to per-pair origins (as ``Camera.to_warp``)."""
-    v = np.zeros(len(cameras), dtype=kext.CameraView.numpy_dtype())
-    for i, (cam, c) in enumerate(zip(cameras, centers, strict=True)):
-        v["position"][i] = (cam.position - c).astype(np.float32)
-        ax = cam.axes.astype(np.float32)
-        v["c1"][i], v["c2"][i], v["c3"][i] = ax[0], ax[1], ax[2]
-        v["focal_length"][i] = float(cam.focal_length)
-        v["pixel_pitch"][i] = float(cam.pixel_pitch)
-        v["s0"][i] = float(cam.principal_point[0])
-        v["l0"][i] = float(cam.principal_point[1])
-        v["width"][i] = int(cam.width)
-        v["height"][i] = int(cam.height)
-    return v
+    from spcwarp.core.camera import camera_view_records  # the one place CameraView fields are filled
+
+    return camera_view_records(cameras, centers)
 
 
 class ExtractionPlan:
