@@ -16,6 +16,8 @@ Cases (landmarks n = 100, 1000, 10000; quick mode 100, 1000):
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from spcwarp.bench.runner import record, time_call
@@ -54,7 +56,7 @@ def _problem(n: int, seed: int = 0):
         k = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
         r = np.eye(3) + np.sin(th) / max(th, 1e-300) * k + (1 - np.cos(th)) / max(th, 1e-300) ** 2 * k @ k
         pos = cam.position + rng.normal(scale=0.005 * 5000.0 / np.sqrt(3), size=3)
-        nominal.append(Camera(pos, cam.axes @ r.T, cam.focal_length, cam.pixel_pitch, cam.width, cam.height))
+        nominal.append(replace(cam, position=pos, axes=cam.axes @ r.T))
     return GeometryProblem(
         nominal,
         np.zeros(N_CAMERAS),

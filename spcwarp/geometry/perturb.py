@@ -30,7 +30,7 @@ of the other errors.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -452,13 +452,5 @@ def nominal_view(
     axes_nom = u @ vt
     sun = r_nom.T @ (r_true @ np.asarray(sun_direction, dtype=np.float64).reshape(3))
     sun = sun / np.linalg.norm(sun)
-    new = Camera(
-        w_nom,
-        axes_nom,
-        camera.focal_length,
-        camera.pixel_pitch,
-        camera.width,
-        camera.height,
-        camera.principal_point,
-    )
+    new = replace(camera, position=w_nom, axes=axes_nom)
     return new, sun

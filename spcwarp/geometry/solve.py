@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -386,6 +386,12 @@ class GeometryProblem:
         priors = cams if self.prior_cameras is None else tuple(self.prior_cameras)
         if len(priors) != n_img or not all(isinstance(c, Camera) for c in priors):
             raise SpcwarpError(f"prior_cameras must be {n_img} Camera objects, one per image")
+        lens = next((i for i, c in enumerate(cams) if not c.is_pinhole), None)
+        if lens is not None:
+            raise SpcwarpError(
+                f"camera {lens} has a K-matrix or lens distortion; the geometry solve linearises the "
+                "pinhole model only (docs/camera.md), so such images cannot be solved yet"
+            )
         object.__setattr__(self, "cameras", cams)
         object.__setattr__(self, "prior_cameras", priors)
         object.__setattr__(self, "times_s", _floats("times_s", self.times_s, (n_img,)))
@@ -1878,10 +1884,7 @@ class _Solver:
                 rot_cov = _diag_cov((sg**2)[None], 4)[0]
         rot = self.rotations(state)
         wb, ab = self.body(state, rot)
-        cams = [
-            Camera(wb[i], ab[i], c.focal_length, c.pixel_pitch, c.width, c.height, c.principal_point)
-            for i, c in enumerate(p.cameras)
-        ]
+        cams = [replace(c, position=wb[i], axes=ab[i]) for i, c in enumerate(p.cameras)]
         r = system.residual
         meas2 = np.maximum(np.einsum("ni,nij,nj->n", r, self.projector, r), 0.0)
         norm = np.sqrt(np.maximum(np.einsum("ni,nij,nj->n", r, p.obs_information, r), 0.0))

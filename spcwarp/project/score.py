@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -111,14 +112,8 @@ def transform_camera(camera: Camera, s: float, rot: np.ndarray, t: np.ndarray) -
     [0.0, 0.0]
     """
     rot = np.asarray(rot, dtype=np.float64)
-    return Camera(
-        s * rot @ camera.position + np.asarray(t, dtype=np.float64),
-        camera.axes @ rot.T,
-        camera.focal_length,
-        camera.pixel_pitch,
-        camera.width,
-        camera.height,
-        camera.principal_point,
+    return replace(
+        camera, position=s * rot @ camera.position + np.asarray(t, dtype=np.float64), axes=camera.axes @ rot.T
     )
 
 
