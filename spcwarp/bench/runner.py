@@ -33,7 +33,7 @@ NOMINAL_BANDWIDTH = [
 
 _MEMORY_LIMITS: dict[str, tuple[str, float]] = {}
 
-CASE_MODULES = ["shape", "render", "lmap", "geometry", "gravity", "harmonics", "dataset"]
+CASE_MODULES = ["shape", "render", "lmap", "geometry", "gravity", "harmonics", "dataset", "gtm"]
 """Modules of :mod:`spcwarp.bench`, one per stage."""
 
 

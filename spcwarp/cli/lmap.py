@@ -1,10 +1,11 @@
-"""``spcwarp lmap build`` and ``spcwarp lmap score``: one L-map from a rendered campaign, and its errors.
+"""``spcwarp lmap build``, ``score`` and ``export``: one L-map from a rendered campaign, its errors, its files.
 
 ``build`` reads the scene (for the global shape only: it is smoothed to ``--smooth-resolution`` metres
 and used as the constraining shape and as the occluder of the visibility/shadow rays; the truth at
 full resolution is not used), the images and their JSON sidecars in ``--images`` (geometry from the
 sidecars), creates an L-map at the surface point nearest to ``--center``, runs the outer iteration
-and writes the L-map atomically. ``score`` compares a saved L-map with the scene's truth mesh.
+and writes the L-map atomically. ``score`` compares a saved L-map with the scene's truth mesh. ``export``
+writes a map as a GeoTIFF DEM (:mod:`spcwarp.io.geotiff`) or a PNG figure.
 """
 
 from __future__ import annotations
@@ -59,7 +60,7 @@ class BuildOptions:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    """Add the ``lmap`` command group (``build``, ``score``)."""
+    """Add the ``lmap`` command group (``build``, ``score``, ``export``)."""
     from spcwarp.lmap.mapping import MappingSettings
 
     lsub = add_group(sub, "lmap", "build and score landmark maps (L-maps)")
@@ -98,6 +99,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--scene", required=True, help="USD scene with the truth body mesh")
     add_json(s)
     s.set_defaults(func=_score)
+
+    e = lsub.add_parser(
+        "export",
+        help="an L-map as a GeoTIFF DEM (heights, local tangent-plane frame in tags) or a PNG figure",
+    )
+    e.add_argument("file", help="L-map file (.lmap / .npz)")
+    e.add_argument(
+        "--format", choices=["geotiff", "png"], required=True, help="geotiff (.tif DEM) or png (figure)"
+    )
+    e.add_argument("--out", default=None, help="file to write (default: the map's name with .tif or .png)")
+    add_overwrite(e)
+    e.set_defaults(func=_export)
 
 
 def _inputs(args: argparse.Namespace) -> list[str]:
@@ -178,4 +191,30 @@ def _score(args: argparse.Namespace) -> int:
             f"{args.file}: height RMS {score['height_rms_gsd']:.3f} s ({score['height_rms_m']:.4g} m), "
             f"albedo RMS {100 * score['albedo_rms']:.2f} %, valid {100 * score['valid_fraction']:.1f} %"
         )
+    return 0
+
+
+EXPORT_SUFFIX = {"geotiff": ".tif", "png": ".png"}
+"""Default suffix of each ``lmap export --format``."""
+
+
+def _export(args: argparse.Namespace) -> int:
+    from spcwarp.core.atomic import output_file
+    from spcwarp.io.lmapfile import read_lmap
+
+    lmap = read_lmap(args.file)
+    out = args.out if args.out is not None else str(Path(args.file).with_suffix(EXPORT_SUFFIX[args.format]))
+    with user_paths(out), output_file(out, inputs=[args.file], overwrite=args.overwrite) as tmp:
+        if args.format == "geotiff":
+            from spcwarp.io.geotiff import write_geotiff
+
+            write_geotiff(tmp, lmap)
+        else:
+            from spcwarp.viz.figures import lmap_figure
+
+            lmap_figure(
+                tmp, lmap.heights, lmap.albedo, scale=lmap.scale, valid=lmap.valid,
+                title=f"{lmap.name or Path(args.file).stem}: heights (m) and albedo",
+            )  # fmt: skip
+    print(f"wrote {out}: {lmap.size}^2 pixels at {lmap.scale:.4g} m ({args.format})")
     return 0

@@ -1,0 +1,165 @@
+"""``spcwarp gtm``: the global topography model of an SPC project (``build``, Eq. 12) and its maps
+(``maps``: slope and gravity figures, stereo pair and anaglyph).
+
+``build`` reads the project's current L-maps and its current model (the newest GTM stored in
+``WORK/gtm/``, else the starting shape), runs the densify chain up to ``--q`` and writes the GTM to
+``--out`` (ICQ, or OBJ/PLY by suffix) in ``--unit``; ``--store`` also keeps it in ``WORK/gtm/`` (metres)
+so that the project loop can take it as the shape of its next round. Method: docs/gtm.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from spcwarp.cli.common import (
+    add_device,
+    add_group,
+    add_json,
+    add_overwrite,
+    add_unit,
+    check_positive,
+    print_json,
+    user_paths,
+    vector,
+)
+from spcwarp.core.validate import add_option
+from spcwarp.gtm.build import GTMSettings
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``gtm`` command group (``build``, ``maps``)."""
+    gsub = add_group(sub, "gtm", "global topography model (GTM, ICQ) from a project's L-maps, and its maps")
+    b = gsub.add_parser(
+        "build",
+        help="build the GTM of a project from its L-maps (Eq. 12) along the densify chain to --q",
+        description=(
+            "Every ICQ vector moves along the current model's normal to the sigma-weighted height of the "
+            "L-maps that cover it, the vectors are redistributed evenly over each face, and the chain "
+            "q0 -> 2 q0 -> ... -> Q samples the maps again at every stage. Cells no map covers keep the "
+            "previous model and are counted as uncovered."
+        ),
+    )
+    b.add_argument("work", help="SPC project folder")
+    b.add_argument("--q", type=int, required=True, help="ICQ resolution of the GTM (1..1024)")
+    b.add_argument("--out", required=True, help="GTM file: .icq, or .obj / .ply (new, or --overwrite)")
+    add_unit(b, "the written GTM")
+    add_option(b, GTMSettings, "start_q")
+    add_option(b, GTMSettings, "passes")
+    add_option(b, GTMSettings, "max_offset")
+    b.add_argument(
+        "--store",
+        action="store_true",
+        help="also keep the GTM in WORK/gtm/ (metres), where the project loop takes its next shape from",
+    )
+    add_overwrite(b)
+    add_json(b, "print the stages as JSON")
+    add_device(b)
+    b.set_defaults(func=_build)
+
+    m = gsub.add_parser(
+        "maps", help="slope and gravity maps, stereo pair and anaglyph of a GTM (PNG figures)"
+    )
+    m.add_argument("model", help="GTM: ICQ file")
+    add_unit(m, "MODEL")
+    m.add_argument("--density", type=float, required=True, help="bulk density, kg/m^3")
+    m.add_argument("--spin-period", type=float, default=None, help="rotation period, hours (default none)")
+    m.add_argument(
+        "--spin-axis", type=vector(3, name="--spin-axis", nonzero=True), default=(0.0, 0.0, 1.0),
+        metavar="X,Y,Z", help="spin axis, body frame (default 0,0,1)",
+    )  # fmt: skip
+    m.add_argument("--stereo", action="store_true", help="also render left.png, right.png and anaglyph.png")
+    m.add_argument(
+        "--out", required=True, help="output folder (new, or an earlier gtm maps output with --overwrite)"
+    )
+    add_overwrite(m, "an earlier gtm maps output")
+    add_device(m)
+    m.set_defaults(func=_maps)
+
+
+def _write_model(path: Path, model) -> None:
+    from spcwarp.io.icq import write_icq
+    from spcwarp.io.mesh import is_mesh_path, write_mesh
+
+    if is_mesh_path(path):
+        write_mesh(model, path)
+    else:
+        write_icq(model, path)
+
+
+def _build(args: argparse.Namespace) -> int:
+    from spcwarp.core.atomic import output_file
+    from spcwarp.core.errors import SpcwarpError
+    from spcwarp.gtm.work import build_project_gtm, store_gtm
+
+    settings = GTMSettings(start_q=args.start_q, passes=args.passes, max_offset=args.max_offset)
+    out = Path(args.out)
+    if out.suffix.lower() not in (".icq", ".obj", ".ply"):
+        raise SpcwarpError(f"{args.out}: --out must end in .icq, .obj or .ply")
+    with user_paths(args.out), output_file(args.out, overwrite=args.overwrite) as tmp:
+        res, last = build_project_gtm(args.work, q=args.q, settings=settings, device=args.device)
+        _write_model(tmp, res.model.in_unit(args.unit))
+    stored = str(store_gtm(args.work, res.model, last)) if args.store else None
+    summary = {
+        "out": str(args.out),
+        "unit": args.unit,
+        "q": res.model.q,
+        "vectors": res.model.n_vertices,
+        "uncovered_labels": int(res.uncovered.sum()),
+        "covered_fraction": res.covered_fraction,
+        "stored": stored,
+        "round": last,
+        "stages": [vars(s) for s in res.stages],
+    }
+    if args.json:
+        print_json(summary)
+    else:
+        chain = " -> ".join(str(s.q) for s in res.stages)
+        last_stage = res.stages[-1]
+        print(
+            f"wrote {args.out}: GTM q = {res.model.q} ({res.model.n_vertices} vectors, {args.unit}), chain {chain}; "
+            f"{100 * res.covered_fraction:.1f} % covered by L-maps ({int(res.uncovered.sum())} labels kept from the "
+            f"previous model); last stage moved RMS {last_stage.rms_offset_m:.3g} m, maps disagree RMS "
+            f"{last_stage.rms_spread_m:.3g} m" + (f"; stored {stored}" if stored else ""),
+            file=sys.stdout,
+        )
+    return 0
+
+
+def _maps(args: argparse.Namespace) -> int:
+    from spcwarp.core.atomic import output_directory
+    from spcwarp.gtm.products import gtm_surface
+    from spcwarp.io.icq import read_icq
+    from spcwarp.io.jsonfile import write_json
+    from spcwarp.viz.products import gtm_figures
+
+    check_positive(args.density, "--density", "kg/m^3")
+    check_positive(args.spin_period, "--spin-period", "hours")
+    expect = ["summary.json", "slope.png", "potential.png"] + (
+        ["left.png", "right.png", "anaglyph.png"] if args.stereo else []
+    )
+    with (
+        user_paths(args.out),
+        output_directory(
+            args.out, kind="spcwarp-gtm-maps", marker="summary.json", inputs=[args.model],
+            overwrite=args.overwrite, expect=expect,
+        ) as tmp,
+    ):  # fmt: skip
+        model = read_icq(args.model, unit=args.unit)
+        surf = gtm_surface(
+            model, density=args.density, spin_period_h=args.spin_period,
+            spin_axis=np.asarray(args.spin_axis, dtype=np.float64), device=args.device,
+        )  # fmt: skip
+        files = gtm_figures(tmp, surf, title=f"{Path(args.model).name}: ")
+        if args.stereo:
+            from spcwarp.viz.stereo import stereo_figures
+
+            files += stereo_figures(tmp, model, device=args.device)
+        summ = {"format": "spcwarp-gtm-maps", "model": str(args.model), "q": model.q, **surf.summary()}
+        write_json(tmp / "summary.json", summ)
+    print(f"{args.out}: {', '.join(files + ['summary.json'])}; slope {summ['slope_deg']['min']:.3g} .. "
+          f"{summ['slope_deg']['max']:.3g} deg")  # fmt: skip
+    return 0
