@@ -176,8 +176,8 @@ def test_gtm_obj_icq_round_trip(tmp_path):
     write_mesh(model, obj)
     back = recover_icq(read_mesh(obj), unit="km")
     assert back is not None and back.q == 32
-    # the same labelling: every label's vector is the one written (OBJ keeps 8 decimals of a km)
-    np.testing.assert_allclose(back.vectors, model.vectors, rtol=0, atol=5e-9)
+    # the same labelling and the same vectors, bit for bit (OBJ written with round-trip decimals)
+    np.testing.assert_array_equal(back.vectors, model.vectors)
     np.testing.assert_array_equal(back.triangles(), model.triangles())
     icq = tmp_path / "gtm.icq"
     write_icq(back, icq)
@@ -185,7 +185,7 @@ def test_gtm_obj_icq_round_trip(tmp_path):
     ply = tmp_path / "gtm.ply"
     write_mesh(model, ply)
     back_ply = recover_icq(read_mesh(ply), unit="km")
-    np.testing.assert_allclose(back_ply.vectors, model.vectors, rtol=1e-7, atol=0)  # PLY holds float32
+    np.testing.assert_array_equal(back_ply.vectors, model.vectors)  # PLY written with float64 vertices
 
 
 def make_project(work, lmaps, start: TriangleMesh):

@@ -166,6 +166,30 @@ def write_mesh(shape, path: str | os.PathLike) -> None:
     if not is_mesh_path(path):
         raise SpcwarpError(f"{path}: not a mesh file suffix; use one of {', '.join(MESH_SUFFIXES)}")
     mesh = shape.to_trimesh() if isinstance(shape, ShapeModel) or hasattr(shape, "to_trimesh") else shape
-    kwargs = {"include_normals": False} if Path(path).suffix.lower() == ".obj" else {}
+    suffix = Path(path).suffix.lower()
     with atomic_path(path) as tmp:
-        mesh.export(str(tmp), **kwargs)
+        if suffix in (".obj", ".ply"):
+            _write_exact(mesh.vertices, mesh.faces, tmp, suffix)
+        else:
+            mesh.export(str(tmp))
+
+
+def _write_exact(vertices: np.ndarray, faces: np.ndarray, path: Path, suffix: str) -> None:
+    """OBJ with shortest round-trip decimal vertices, or binary PLY with float64 vertices: reading the
+    file back gives the vertices bit for bit (trimesh's own writers round to 8 decimals / float32)."""
+    v = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
+    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    if suffix == ".obj":
+        lines = [f"v {x!r} {y!r} {z!r}" for x, y, z in v.tolist()]
+        lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in f.tolist()]
+        Path(path).write_text("\n".join(lines) + "\n", encoding="ascii")
+        return
+    header = (
+        "ply\nformat binary_little_endian 1.0\n"
+        f"element vertex {len(v)}\nproperty double x\nproperty double y\nproperty double z\n"
+        f"element face {len(f)}\nproperty list uchar int vertex_indices\nend_header\n"
+    )
+    rec = np.zeros(len(f), dtype=[("n", "u1"), ("i", "<i4", (3,))])
+    rec["n"] = 3
+    rec["i"] = f
+    Path(path).write_bytes(header.encode("ascii") + v.astype("<f8").tobytes() + rec.tobytes())
