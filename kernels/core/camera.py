@@ -16,6 +16,10 @@ original two-line formula, so its results are bit-identical to those before the 
 :func:`camera_ray` inverts the general chain by :data:`RAY_NEWTON_STEPS` float32 Newton steps from
 the K-affine, distortion-free guess (accuracy: docs/camera.md).
 
+The float64 geometry solves use the same chain through :class:`LensModel64`,
+:func:`lens_distort64`, :func:`lens_distort_jacobian64` and :func:`lens_on_branch64` (float64
+copies of :func:`camera_distort`, :func:`camera_distort_jacobian` and :func:`camera_on_branch`).
+
 Positions are float32 relative to a host-chosen origin (the body centre for renders of small bodies,
 the L-map centre for map work) so that no kernel sees a large absolute coordinate.
 """
@@ -241,3 +245,134 @@ def pixel_rays_kernel(cam: CameraView, pixels: wp.array(dtype=wp.vec2), out: wp.
     i = wp.tid()
     px = pixels[i]
     out[i] = camera_ray(cam, px[0], px[1])
+
+
+# ---------------------------------------------------------------------------------------------------
+# float64 chain (the geometry solves)
+# ---------------------------------------------------------------------------------------------------
+
+
+@wp.struct
+class LensModel64:
+    """Float64 intrinsic chain of a camera with a K-matrix or distortion, for the geometry solves.
+
+    The same chain as :func:`camera_distort` (docs/camera.md), all in float64:
+
+    focal_length : metres
+    k1, k2 : K-matrix rows (K_i1, K_i2, K_i3): pixels per metre, pixels per metre, pixels per m^2
+    spc : SPC distortion (D1, D2, D3, D4): 1, per m^2, per m, per m (focal-plane metres)
+    radial : Brown-Conrady (k1, k2, k3) on normalised coordinates (dimensionless)
+    tangential : Brown-Conrady (p1, p2) on normalised coordinates (dimensionless)
+    """
+
+    focal_length: wp.float64
+    k1: wp.vec3d
+    k2: wp.vec3d
+    spc: wp.vec4d
+    radial: wp.vec3d
+    tangential: wp.vec2d
+
+
+@wp.func
+def lens_distort64(m: LensModel64, a: wp.float64, b: wp.float64) -> wp.vec2d:
+    """Pixel offsets (sample - s0, line - l0) of normalised (a, b) through the chain, float64.
+
+    The operations are those of the host reference ``Camera._chain``, in the same order.
+    """
+    one = wp.float64(1.0)
+    two = wp.float64(2.0)
+    r2 = a * a + b * b
+    rad = one + r2 * (m.radial[0] + r2 * (m.radial[1] + r2 * m.radial[2]))
+    p1 = m.tangential[0]
+    p2 = m.tangential[1]
+    ad = a * rad + two * p1 * a * b + p2 * (r2 + two * a * a)
+    bd = b * rad + p1 * (r2 + two * b * b) + two * p2 * a * b
+    e = m.focal_length * (one + m.spc[0])
+    u = e * ad
+    v = e * bd
+    g = one + m.spc[1] * (u * u + v * v) + m.spc[2] * v + m.spc[3] * u
+    x = u * g
+    y = v * g
+    return wp.vec2d(
+        m.k1[0] * x + m.k1[1] * y + m.k1[2] * x * y,
+        m.k2[0] * x + m.k2[1] * y + m.k2[2] * x * y,
+    )
+
+
+@wp.func
+def lens_distort_jacobian64(m: LensModel64, a: wp.float64, b: wp.float64) -> wp.mat22d:
+    """d(sample, line) / d(a, b) of :func:`lens_distort64`, float64 (pixels per unit normalised coordinate).
+
+    The product ``J_K J_SPC (e J_Brown)`` of the stage Jacobians, ``e = f (1 + D1)``.
+    """
+    one = wp.float64(1.0)
+    two = wp.float64(2.0)
+    three = wp.float64(3.0)
+    six = wp.float64(6.0)
+    r2 = a * a + b * b
+    rad = one + r2 * (m.radial[0] + r2 * (m.radial[1] + r2 * m.radial[2]))
+    drad = m.radial[0] + r2 * (two * m.radial[1] + three * r2 * m.radial[2])
+    p1 = m.tangential[0]
+    p2 = m.tangential[1]
+    ad = a * rad + two * p1 * a * b + p2 * (r2 + two * a * a)
+    bd = b * rad + p1 * (r2 + two * b * b) + two * p2 * a * b
+    cross = two * a * b * drad + two * p1 * a + two * p2 * b
+    jb = wp.mat22d(
+        rad + two * a * a * drad + two * p1 * b + six * p2 * a,
+        cross,
+        cross,
+        rad + two * b * b * drad + six * p1 * b + two * p2 * a,
+    )
+    e = m.focal_length * (one + m.spc[0])
+    u = e * ad
+    v = e * bd
+    g = one + m.spc[1] * (u * u + v * v) + m.spc[2] * v + m.spc[3] * u
+    gu = two * m.spc[1] * u + m.spc[3]
+    gv = two * m.spc[1] * v + m.spc[2]
+    js = wp.mat22d(g + u * gu, u * gv, v * gu, g + v * gv)
+    x = u * g
+    y = v * g
+    jk = wp.mat22d(
+        m.k1[0] + m.k1[2] * y,
+        m.k1[1] + m.k1[2] * x,
+        m.k2[0] + m.k2[2] * y,
+        m.k2[1] + m.k2[2] * x,
+    )
+    return (jk @ js) @ (e * jb)
+
+
+@wp.func
+def lens_on_branch64(m: LensModel64, a: wp.float64, b: wp.float64) -> bool:
+    """Float64 :func:`camera_on_branch`: True where the chain at (a, b) is on the image centre's branch.
+
+    Brown ``R > 0``, SPC ``g > 0``, and the Brown, SPC and K stage Jacobians keep their orientation
+    (as the host's ``Camera.project``, which returns NaN elsewhere).
+    """
+    zero = wp.float64(0.0)
+    one = wp.float64(1.0)
+    two = wp.float64(2.0)
+    three = wp.float64(3.0)
+    six = wp.float64(6.0)
+    r2 = a * a + b * b
+    rad = one + r2 * (m.radial[0] + r2 * (m.radial[1] + r2 * m.radial[2]))
+    drad = m.radial[0] + r2 * (two * m.radial[1] + three * r2 * m.radial[2])
+    p1 = m.tangential[0]
+    p2 = m.tangential[1]
+    cross = two * a * b * drad + two * p1 * a + two * p2 * b
+    db = (rad + two * a * a * drad + two * p1 * b + six * p2 * a) * (
+        rad + two * b * b * drad + six * p1 * b + two * p2 * a
+    ) - cross * cross
+    ad = a * rad + two * p1 * a * b + p2 * (r2 + two * a * a)
+    bd = b * rad + p1 * (r2 + two * b * b) + two * p2 * a * b
+    e = m.focal_length * (one + m.spc[0])
+    u = e * ad
+    v = e * bd
+    g = one + m.spc[1] * (u * u + v * v) + m.spc[2] * v + m.spc[3] * u
+    gu = two * m.spc[1] * u + m.spc[3]
+    gv = two * m.spc[1] * v + m.spc[2]
+    ds = (g + u * gu) * (g + v * gv) - u * gv * v * gu
+    x = u * g
+    y = v * g
+    dk = (m.k1[0] + m.k1[2] * y) * (m.k2[1] + m.k2[2] * x) - (m.k1[1] + m.k1[2] * x) * (m.k2[0] + m.k2[2] * y)
+    det = m.k1[0] * m.k2[1] - m.k1[1] * m.k2[0]
+    return rad > zero and g > zero and db > zero and ds > zero and dk * det > zero

@@ -17,10 +17,21 @@ With ``d = P - W``, camera coordinates ``x = A d`` (rows of ``A`` are c1, c2, c3
 ``k = (f / p) / x3``, the gradients of sample and line with respect to ``P`` are
 ``g_s = A^T (k, 0, -k x1 / x3)`` and ``g_l = A^T (0, k, -k x2 / x3)``; with respect to ``W`` they
 are ``-g``, and with respect to a small rotation ``theta`` of the axes (``c_i -> c_i + theta x c_i``)
-they are ``g x d``. Kernels import no host code.
+they are ``g x d``.
+
+A camera with a K-matrix or distortion (``cam_model[i] == 1``, docs/camera.md) replaces the pinhole
+by the float64 chain ``(sample, line) = (s0, l0) + chain(a, b)`` of the normalised coordinates
+``a = x1 / x3``, ``b = x2 / x3`` (:func:`~spcwarp.kernels.core.camera.lens_distort64`). With ``J`` the
+chain's 2 x 2 Jacobian (:func:`~spcwarp.kernels.core.camera.lens_distort_jacobian64`) and
+``d(a, b) / dx = [(1, 0, -a), (0, 1, -b)] / x3``, the gradients become
+``g_r = A^T (J[r, 0] (1, 0, -a) + J[r, 1] (0, 1, -b)) / x3``; the pinhole is the case
+``J = (f / p) I``. Such an observation is also unusable (status 0) beyond a fold of the model, where
+``Camera.project`` returns NaN. The pinhole (``cam_model[i] == 0``) keeps the original expressions, so
+its results are bit-identical to those before the models existed. Kernels import no host code.
 """
 
 import warp as wp
+from spcwarp.kernels.core.camera import LensModel64, lens_distort64, lens_distort_jacobian64, lens_on_branch64
 
 wp.set_module_options({"enable_backward": False})
 
@@ -33,6 +44,8 @@ def linearize_kernel(
     cam_position: wp.array(dtype=wp.vec3d),
     cam_axes: wp.array(dtype=wp.mat33d),
     cam_intrinsics: wp.array(dtype=wp.vec3d),
+    cam_model: wp.array(dtype=wp.int32),
+    cam_lens: wp.array(dtype=LensModel64),
     frame: wp.array(dtype=wp.mat33d),
     omega: wp.array2d(dtype=wp.vec3d),
     landmarks: wp.array(dtype=wp.vec3d),
@@ -42,9 +55,11 @@ def linearize_kernel(
     j_rotation: wp.array3d(dtype=wp.float64),
     status: wp.array(dtype=wp.int32),
 ):
-    """Residual and Jacobian blocks of one observation; ``status`` 1, or 0 behind the camera (zeros).
+    """Residual and Jacobian blocks of one observation; ``status`` 1, or 0 (zeros) behind the camera
+    or, with a lens model, beyond a fold of it.
 
-    cam_intrinsics[i] = (f / p, s0, l0); frame[i] = T (correction frame to body frame);
+    cam_intrinsics[i] = (f / p, s0, l0); cam_model[i]: 0 the pinhole (cam_lens[i] unused), 1 the
+    chain of cam_lens[i]; frame[i] = T (correction frame to body frame);
     omega[i, k], k = 0..3: body-frame rotation vectors of the rotation parameters (zero if not solved).
     """
     o = wp.tid()
@@ -54,7 +69,15 @@ def linearize_kernel(
     d = p - cam_position[i]
     x = a @ d
     zero = wp.float64(0.0)
-    if x[2] <= zero:
+    usable = x[2] > zero
+    general = cam_model[i] != 0
+    na = zero
+    nb = zero
+    if usable and general:
+        na = x[0] / x[2]
+        nb = x[1] / x[2]
+        usable = lens_on_branch64(cam_lens[i], na, nb)
+    if not usable:
         status[o] = 0
         residual[o] = wp.vec2d(zero, zero)
         for r in range(2):
@@ -67,12 +90,22 @@ def linearize_kernel(
         return
     status[o] = 1
     intr = cam_intrinsics[i]
-    k = intr[0] / x[2]
     y = obs_pixel[o]
-    residual[o] = wp.vec2d(y[0] - (intr[1] + k * x[0]), y[1] - (intr[2] + k * x[1]))
     at = wp.transpose(a)
-    g0 = at @ wp.vec3d(k, zero, -k * x[0] / x[2])
-    g1 = at @ wp.vec3d(zero, k, -k * x[1] / x[2])
+    g0 = wp.vec3d(zero, zero, zero)
+    g1 = wp.vec3d(zero, zero, zero)
+    if general:
+        off = lens_distort64(cam_lens[i], na, nb)
+        jc = lens_distort_jacobian64(cam_lens[i], na, nb)
+        residual[o] = wp.vec2d(y[0] - (intr[1] + off[0]), y[1] - (intr[2] + off[1]))
+        iz = wp.float64(1.0) / x[2]
+        g0 = at @ (iz * wp.vec3d(jc[0, 0], jc[0, 1], -(jc[0, 0] * na + jc[0, 1] * nb)))
+        g1 = at @ (iz * wp.vec3d(jc[1, 0], jc[1, 1], -(jc[1, 0] * na + jc[1, 1] * nb)))
+    else:
+        k = intr[0] / x[2]
+        residual[o] = wp.vec2d(y[0] - (intr[1] + k * x[0]), y[1] - (intr[2] + k * x[1]))
+        g0 = at @ wp.vec3d(k, zero, -k * x[0] / x[2])
+        g1 = at @ wp.vec3d(zero, k, -k * x[1] / x[2])
     tt = wp.transpose(frame[i])
     p0 = -(tt @ g0)
     p1 = -(tt @ g1)

@@ -44,6 +44,9 @@ def observation_jacobians_reference(
     Returns
     -------
     ObservationJacobians
+        With a K-matrix or distortion the chain of docs/camera.md is included (through
+        ``Camera.project`` and ``Camera.jacobians``); ``valid`` is False behind the camera and
+        where ``Camera.project`` is NaN (beyond a fold of the model).
 
     References
     ----------
@@ -80,7 +83,7 @@ def observation_jacobians_reference(
             continue
         pts = lm[ol[sel]]
         proj = cam.project(pts)
-        ok = proj[:, 2] > 0
+        ok = (proj[:, 2] > 0) & np.isfinite(proj[:, 0])  # behind the camera, or beyond a fold of its model
         sel, pts, proj = sel[ok], pts[ok], proj[ok]
         if not len(sel):
             continue

@@ -17,6 +17,9 @@ moves the body-frame cameras of all images in a pattern the per-image priors res
 makes the rotation separable from the image states. Without a rotation model (a terrain patch) the
 body frame is taken as inertial.
 
+Cameras may carry a K-matrix and SPC / Brown-Conrady distortion (docs/camera.md): the projection and
+its Jacobians then follow that chain exactly (float64); the plain pinhole keeps Eq. 1 as it was.
+
 Observations are measured ``(sample, line)`` locations ``y`` of landmarks with information matrices
 ``M`` (1/px^2); a limb observation has rank-1 ``M = n n^T / sigma^2``. Further terms: priors towards
 the nominal image states and landmark positions, ties between image positions, overlaps between
@@ -50,6 +53,7 @@ from spcwarp.core.jsonsafe import sanitize
 from spcwarp.core.runtime import init, resolve_device
 from spcwarp.core.spin import Spin
 from spcwarp.core.validate import bounded, check_bounds
+from spcwarp.kernels.core import camera as kcam
 from spcwarp.kernels.geometry import solve as ksolve
 
 # ---------------------------------------------------------------------------------------------------
@@ -72,7 +76,8 @@ FLAG_NAMES = {
 OBS_OUTLIER = 1
 """Observation rejected: its residual exceeded the outlier threshold."""
 OBS_BEHIND_CAMERA = 2
-"""Observation unused: the landmark is behind the camera (at the start or at the end)."""
+"""Observation unused: the landmark is behind the camera (at the start or at the end), or beyond a fold of
+the camera's lens model (where ``Camera.project`` is NaN, docs/camera.md)."""
 OBS_FROZEN = 4
 """Observation unused: its image or landmark is not estimated for lack of data (flagged there)."""
 OBS_NO_INFORMATION = 8
@@ -386,12 +391,6 @@ class GeometryProblem:
         priors = cams if self.prior_cameras is None else tuple(self.prior_cameras)
         if len(priors) != n_img or not all(isinstance(c, Camera) for c in priors):
             raise SpcwarpError(f"prior_cameras must be {n_img} Camera objects, one per image")
-        lens = next((i for i, c in enumerate(cams) if not c.is_pinhole), None)
-        if lens is not None:
-            raise SpcwarpError(
-                f"camera {lens} has a K-matrix or lens distortion; the geometry solve linearises the "
-                "pinhole model only (docs/camera.md), so such images cannot be solved yet"
-            )
         object.__setattr__(self, "cameras", cams)
         object.__setattr__(self, "prior_cameras", priors)
         object.__setattr__(self, "times_s", _floats("times_s", self.times_s, (n_img,)))
@@ -672,7 +671,8 @@ class ObservationJacobians:
     rotation : (n_obs, 2, 4) float64
         d(sample, line) / d(ra, dec, rate, phase): pixels per rad (per rad/s for the rate).
     valid : (n_obs,) bool
-        False where the landmark is behind the camera (all blocks zero).
+        False where the landmark is behind the camera, or beyond a fold of the camera's K-matrix /
+        distortion model (all blocks zero).
 
     References
     ----------
@@ -694,6 +694,24 @@ class ObservationJacobians:
     valid: np.ndarray
 
 
+def _lens_records(cameras: Sequence[Camera]) -> np.ndarray:
+    """(n,) float64 ``LensModel64`` records of the cameras' chains (docs/camera.md), SI units.
+
+    Filled for every camera (a pinhole gets its default K-matrix and zero distortion); the kernel
+    reads them only where the camera is not :attr:`~spcwarp.core.camera.Camera.is_pinhole`.
+    """
+    cams = list(cameras)
+    rec = np.zeros(len(cams), dtype=kcam.LensModel64.numpy_dtype())
+    for i, c in enumerate(cams):
+        k = c.k_matrix
+        dist = c.distortion
+        rec["focal_length"][i] = c.focal_length
+        rec["k1"][i], rec["k2"][i] = k[0], k[1]
+        if dist is not None:
+            rec["spc"][i], rec["radial"][i], rec["tangential"][i] = dist.spc, dist.radial, dist.tangential
+    return rec
+
+
 class _Linearizer:
     """Device arrays of the observations and the two kernel launches."""
 
@@ -713,6 +731,10 @@ class _Linearizer:
             dtype=np.float64,
         ).reshape(-1, 3)
         self.intr = wp.array(intr, dtype=wp.vec3d, device=d)
+        self.model = wp.array(
+            np.array([0 if c.is_pinhole else 1 for c in cameras], dtype=np.int32), dtype=wp.int32, device=d
+        )
+        self.lens = wp.array(_lens_records(cameras), dtype=kcam.LensModel64, device=d)
         n = self.n
         self.residual = wp.zeros(n, dtype=wp.vec2d, device=d)
         self.j_image = wp.zeros((n, 2, 6), dtype=wp.float64, device=d)
@@ -733,6 +755,8 @@ class _Linearizer:
                     wp.array(np.ascontiguousarray(positions, dtype=np.float64), dtype=wp.vec3d, device=d),
                     wp.array(np.ascontiguousarray(axes, dtype=np.float64), dtype=wp.mat33d, device=d),
                     self.intr,
+                    self.model,
+                    self.lens,
                     wp.array(np.ascontiguousarray(frames, dtype=np.float64), dtype=wp.mat33d, device=d),
                     wp.array(np.ascontiguousarray(omegas, dtype=np.float64), dtype=wp.vec3d, device=d),
                     wp.array(np.ascontiguousarray(landmarks, dtype=np.float64), dtype=wp.vec3d, device=d),
@@ -806,7 +830,7 @@ def observation_jacobians(
     omegas: np.ndarray | None = None,
     device: str | None = None,
 ) -> ObservationJacobians:
-    """Residuals and Jacobians of landmark observations, float64 Warp kernel (Eq. 1 linearised).
+    """Residuals and Jacobians of landmark observations, float64 Warp kernel (Eq. 1, any camera model, linearised).
 
     Parameters
     ----------

@@ -34,7 +34,11 @@ Cameras
     ``expandAperture``); non-square pixels are refused. Because the standard attributes are float32,
     spcwarp also writes double-precision ``spcwarp:camera:focalLength`` (m), ``spcwarp:camera:pixelPitch``
     (m) and ``spcwarp:camera:principalPoint`` (pixels); they are used only where they agree with the
-    standard attributes (so a stage edited by another tool reads as edited).
+    standard attributes (so a stage edited by another tool reads as edited). A camera with a K-matrix
+    or distortion (docs/camera.md) also has ``spcwarp:kmatrix`` (double[6], rows (sample, line) of
+    (X, Y, X Y): px/m, px/m, px/m^2), ``spcwarp:distortion:spc`` (double4, D1 D2 D3 D4 in SI),
+    ``spcwarp:distortion:radial`` (double3) and ``spcwarp:distortion:tangential`` (double2); without
+    them a camera reads as the plain pinhole.
 Image size
     ``resolution`` of a ``UsdRender.Product`` whose ``camera`` targets the camera, else of the stage's
     ``UsdRender.Settings``, else the schema fallback 2048 x 1080.
@@ -69,7 +73,7 @@ from pathlib import Path
 import numpy as np
 
 from spcwarp.core.atomic import atomic_path
-from spcwarp.core.camera import Camera
+from spcwarp.core.camera import Camera, Distortion
 from spcwarp.core.errors import FieldError, InputFileError, SpcwarpError
 from spcwarp.core.mesh import TriangleMesh
 from spcwarp.core.photometry import model_id
@@ -78,6 +82,15 @@ from spcwarp.io.images import ImageMeta, SensorModel
 
 DEFAULT_RESOLUTION = (2048, 1080)
 """UsdRender.Settings' schema fallback resolution, used when a stage authors none."""
+
+KMATRIX_ATTR = "spcwarp:kmatrix"
+"""Camera attribute (double[6]): the K-matrix rows (K11 K12 K13 K21 K22 K23), SI (docs/camera.md)."""
+DISTORTION_ATTRS = {
+    "spc": "spcwarp:distortion:spc",
+    "radial": "spcwarp:distortion:radial",
+    "tangential": "spcwarp:distortion:tangential",
+}
+"""Camera attributes (double4, double3, double2) of the :class:`~spcwarp.core.camera.Distortion` fields."""
 
 _SENSOR_ATTRS = {
     "gain": "spcwarp:sensor:gain",
@@ -608,7 +621,8 @@ def read_scene(path: str | os.PathLike) -> Scene:
             if pp64 is not None and max(abs(pp64[0] - pp[0]), abs(pp64[1] - pp[1])) < 1e-3:
                 pp = (float(pp64[0]), float(pp64[1]))
             try:
-                camera = Camera(W, axes, f_m, pitch_m, w, h, pp)
+                kmatrix, distortion = _lens_model(cam_prim, t)
+                camera = Camera(W, axes, f_m, pitch_m, w, h, pp, kmatrix=kmatrix, distortion=distortion)
                 sensor_kw = {}
                 for fname, aname in _SENSOR_ATTRS.items():
                     v = _get(cam_prim, aname, t, None)
@@ -698,6 +712,53 @@ def _set_values(attr, by_time: list[tuple[float, object]]) -> None:
     else:
         for t, v in by_time:
             attr.Set(v, t)
+
+
+def _lens_model(cam_prim, t) -> tuple[np.ndarray | None, Distortion | None]:
+    """The camera's ``spcwarp:kmatrix`` and ``spcwarp:distortion:*`` at time ``t`` (None where absent).
+
+    Raises ``SpcwarpError`` (a ``ValueError``, reported with the prim and time code) for a value of
+    the wrong size.
+    """
+    k = _get(cam_prim, KMATRIX_ATTR, t, None)
+    kmatrix = None
+    if k is not None:
+        try:
+            kmatrix = np.array(list(k), dtype=np.float64).reshape(2, 3)
+        except (TypeError, ValueError):
+            raise SpcwarpError(
+                f"{KMATRIX_ATTR} must be 6 numbers (K11 K12 K13 K21 K22 K23), got {k!r}"
+            ) from None
+    terms = {}
+    for name, aname in DISTORTION_ATTRS.items():
+        v = _get(cam_prim, aname, t, None)
+        if v is not None:
+            try:
+                terms[name] = Distortion(**{name: tuple(v)}).to_dict()[name]
+            except (TypeError, ValueError) as exc:
+                raise SpcwarpError(f"{aname}: {exc}") from None
+    return kmatrix, (Distortion(**terms) if terms else None)
+
+
+def _write_lens_model(cprim, cviews: list[View], Sdf) -> None:
+    """Author the K-matrix and distortion attributes of one camera, if any of its views has them.
+
+    Views without one get the value in effect (the default K-matrix, zero distortion), so that
+    time samples cover every view.
+    """
+    if any(v.camera.kmatrix is not None for v in cviews):
+        _set_values(
+            cprim.CreateAttribute(KMATRIX_ATTR, Sdf.ValueTypeNames.DoubleArray),
+            [(v.time_s, tuple(float(x) for x in v.camera.k_matrix.ravel())) for v in cviews],
+        )
+    if any(v.camera.distortion is not None for v in cviews):
+        types = {"spc": Sdf.ValueTypeNames.Double4, "radial": Sdf.ValueTypeNames.Double3,
+                 "tangential": Sdf.ValueTypeNames.Double2}  # fmt: skip
+        for name, aname in DISTORTION_ATTRS.items():
+            _set_values(
+                cprim.CreateAttribute(aname, types[name]),
+                [(v.time_s, getattr(v.camera.distortion or Distortion(), name)) for v in cviews],
+            )
 
 
 SCENE_SUFFIXES = (".usda", ".usdc", ".usd")
@@ -872,6 +933,7 @@ def write_scene(scene: Scene, path: str | os.PathLike) -> Path:
         if "exposure:time" in UsdGeom.Camera.GetSchemaAttributeNames(False):
             _set_values(cam.CreateExposureTimeAttr(), exp)
         _set_values(cprim.CreateAttribute("spcwarp:camera:exposureTime", Sdf.ValueTypeNames.Double), exp)
+        _write_lens_model(cprim, cviews, Sdf)
         types = {"bit_depth": Sdf.ValueTypeNames.Int, "seed": Sdf.ValueTypeNames.Int64}
         for f in fields(SensorModel):
             attr = cprim.CreateAttribute(_SENSOR_ATTRS[f.name], types.get(f.name, Sdf.ValueTypeNames.Double))
