@@ -33,7 +33,7 @@ NOMINAL_BANDWIDTH = [
 
 _MEMORY_LIMITS: dict[str, tuple[str, float]] = {}
 
-CASE_MODULES = ["shape", "render", "lmap", "geometry", "gravity", "harmonics", "dataset", "gtm"]
+CASE_MODULES = ["shape", "render", "lmap", "geometry", "gravity", "harmonics", "dataset", "gtm", "scale"]
 """Modules of :mod:`spcwarp.bench`, one per stage."""
 
 
@@ -233,7 +233,7 @@ def run_benchmarks(
     >>> run_benchmarks(["cpu"], only=["physics"])
     Traceback (most recent call last):
     ...
-    spcwarp.core.errors.SpcwarpError: unknown benchmark 'physics'; known: shape, render, lmap, geometry, gravity, harmonics
+    spcwarp.core.errors.SpcwarpError: unknown benchmark 'physics'; known: shape, render, lmap, geometry, gravity, harmonics, dataset, gtm, scale
     """
     init()
     records: list[dict] = []

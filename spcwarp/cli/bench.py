@@ -24,6 +24,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="override a benchmark size (repeatable), e.g. --size iteration_maps=64,1024 "
         "--size baseline_maps=64 (lmap: see spcwarp.bench.lmap.SIZES)",
     )
+    p.add_argument("--maps", type=int, metavar="N", help="bench scale: landmarks (same as --size maps=N)")
+    p.add_argument("--images", type=int, metavar="K", help="bench scale: images (same as --size images=K)")
     p.add_argument(
         "--out",
         help="write the JSON here instead of standard output (new, or --overwrite; checked before the run)",
@@ -46,6 +48,12 @@ def _run(args: argparse.Namespace) -> int:
         if not sep or not key.strip():
             raise SpcwarpError(f"--size: expected KEY=VALUE, got {item!r}")
         sizes[key.strip()] = value.strip()
+    for key in ("maps", "images"):
+        value = getattr(args, key)
+        if value is not None:
+            if value <= 0:
+                raise SpcwarpError(f"--{key} must be a positive integer, got {value}")
+            sizes[key] = str(value)
     kw = dict(only=args.cases or None, quick=args.quick, sizes=sizes or None)
     if args.out is None:
         print(to_json(run_benchmarks(devs, progress=False, **kw)))

@@ -40,6 +40,22 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_option(p, IterateSettings, "rounds", metavar="N")
     add_option(p, IterateSettings, "map_iterations", metavar="N")
     add_option(p, IterateSettings, "folds", metavar="K")
+    add_option(p, IterateSettings, "group_size", metavar="G")
+    p.add_argument(
+        "--executor",
+        choices=("local", "ray"),
+        default="local",
+        help="who runs the per-landmark work: local (this process, default) or ray (actors, docs/scale-out.md)",
+    )
+    p.add_argument(
+        "--address", metavar="ADDR", help="ray: join this running cluster (default: start a local one)"
+    )
+    p.add_argument(
+        "--workers",
+        type=int,
+        metavar="N",
+        help="ray: actors (default: one per GPU Ray sees; 2 CPU workers without GPUs)",
+    )
     add_device(p)
     add_json(p)
     p.set_defaults(func=_iterate)
@@ -100,10 +116,13 @@ def _line(s: dict) -> str:
 def _iterate(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from spcwarp.project.work import iterate_project
+    from spcwarp.project.executor import make_executor
+    from spcwarp.project.work import check_project, iterate_project
 
-    kw = {k: getattr(args, k) for k in ("rounds", "map_iterations", "folds") if getattr(args, k) is not None}
+    keys = ("rounds", "map_iterations", "folds", "group_size")
+    kw = {k: getattr(args, k) for k in keys if getattr(args, k) is not None}
     settings = IterateSettings(**kw)
+    check_project(args.work).close()  # bad input is reported before a cluster starts
     bar = tqdm(
         total=settings.rounds, desc="rounds", unit="round", disable=args.json or not sys.stderr.isatty()
     )
@@ -114,7 +133,12 @@ def _iterate(args: argparse.Namespace) -> int:
             bar.write(_line(summary))
 
     try:
-        out = iterate_project(args.work, settings, device=args.device, progress=progress)
+        with make_executor(
+            args.executor, device=args.device, address=args.address, workers=args.workers
+        ) as executor:
+            out = iterate_project(
+                args.work, settings, device=args.device, progress=progress, executor=executor
+            )
     finally:
         bar.close()
     if args.json:

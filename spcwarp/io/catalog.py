@@ -58,6 +58,13 @@ column (predicted positions, correlation, measured positions) is stored as NULL 
 summaries are written by :func:`spcwarp.core.jsonsafe.dumps` (non-finite values become ``null`` and
 are listed under ``"nonfinite"``).
 
+Task results (``task_results``, made on first use: catalogs of version 1 without it stay valid):
+``round`` INTEGER, ``task`` INTEGER (PRIMARY KEY together), ``key`` TEXT (the task key: landmark
+names, input hash and code version), ``landmarks`` TEXT (JSON list of names), ``payload`` BLOB (an
+uncompressed ``.npz`` archive of named arrays), ``written`` TEXT. They hold the finished parts of a
+round that is still running, one transaction per result (:meth:`Catalog.put_task_result`), so a
+round interrupted half-way is resumed without repeating them; the round's commit clears them.
+
 Observations are kept per round: :meth:`Catalog.replace_observations` deletes every row of the
 round and writes the new ones in one transaction, so the rows of a round are always one complete
 measurement and earlier rounds stay for the history.
@@ -141,6 +148,16 @@ STEP_STATUSES = ("running", "done")
 """Values of ``rounds.status`` and ``steps.status``."""
 
 _SQLITE_MAGIC = b"SQLite format 3\x00"
+
+_TASKS_SCHEMA = """CREATE TABLE IF NOT EXISTS task_results (
+    round INTEGER NOT NULL,
+    task INTEGER NOT NULL,
+    key TEXT NOT NULL,
+    landmarks TEXT NOT NULL,
+    payload BLOB NOT NULL,
+    written TEXT NOT NULL,
+    PRIMARY KEY (round, task)
+)"""
 
 _SCHEMA = """
 CREATE TABLE spcwarp_schema (
@@ -1419,6 +1436,105 @@ class Catalog:
                 int(r) for (r,) in self.db.execute("SELECT DISTINCT round FROM observations ORDER BY round")
             ]
 
+    # -- task results -------------------------------------------------------------------------------
+    def _has_tasks(self) -> bool:
+        row = self.db.execute(
+            "SELECT name FROM sqlite_master WHERE type = 'table' AND name = 'task_results'"
+        ).fetchone()
+        return row is not None
+
+    def put_task_result(
+        self,
+        round: int,
+        task: int,
+        key: str,
+        arrays: Mapping[str, np.ndarray],
+        *,
+        landmarks: Sequence[str] = (),
+    ) -> None:
+        """Store (or replace) the result of task ``task`` of ``round``, in one transaction.
+
+        Parameters
+        ----------
+        round : int >= 0
+        task : int >= 0, the task's number in the round
+        key : str, the task key (a repeated task with the same key writes the same result)
+        arrays : dict of str -> numpy array (no object arrays)
+        landmarks : sequence of str, keyword-only; the landmark names of the task
+        """
+        import io
+
+        r = _round(round)
+        t = _round(task, "task")
+        key = _name(key, "task key")
+        buf = io.BytesIO()
+        try:
+            np.savez(buf, **{str(k): np.asarray(v) for k, v in arrays.items()})
+        except (TypeError, ValueError) as exc:
+            raise SpcwarpError(f"task {t} of round {r}: result cannot be stored ({exc})") from None
+        names = json.dumps([str(n) for n in landmarks])
+        with self.transaction():
+            self.db.execute(_TASKS_SCHEMA)
+            self.db.execute(
+                "INSERT INTO task_results (round, task, key, landmarks, payload, written) "
+                "VALUES (?, ?, ?, ?, ?, ?) ON CONFLICT (round, task) DO UPDATE SET key = excluded.key, "
+                "landmarks = excluded.landmarks, payload = excluded.payload, written = excluded.written",
+                (r, t, key, names, sqlite3.Binary(buf.getvalue()), _now()),
+            )
+
+    def task_result(self, round: int, task: int) -> tuple[str, dict[str, np.ndarray]] | None:
+        """``(key, arrays)`` of a stored task result, or None when there is none.
+
+        Parameters
+        ----------
+        round, task : int >= 0
+
+        Returns
+        -------
+        tuple of (str, dict of str -> numpy array), or None
+        """
+        import io
+
+        r = _round(round)
+        t = _round(task, "task")
+        with self._errors(), self._read():
+            if not self._has_tasks():
+                return None
+            row = self.db.execute(
+                "SELECT key, payload FROM task_results WHERE round = ? AND task = ?", (r, t)
+            ).fetchone()
+        if row is None:
+            return None
+        try:
+            with np.load(io.BytesIO(row[1]), allow_pickle=False) as z:
+                arrays = {k: z[k] for k in z.files}
+        except Exception as exc:  # a damaged payload: treated as missing (the task runs again)
+            raise InputFileError(
+                os.fspath(self.path), f"task {t} of round {r}: damaged result ({exc})"
+            ) from None
+        return str(row[0]), arrays
+
+    def task_results(self, round: int) -> list[tuple[int, str]]:
+        """``(task, key)`` of every stored task result of ``round``, by task."""
+        with self._errors(), self._read():
+            if not self._has_tasks():
+                return []
+            rows = self.db.execute(
+                "SELECT task, key FROM task_results WHERE round = ? ORDER BY task", (_round(round),)
+            ).fetchall()
+        return [(int(t), str(k)) for t, k in rows]
+
+    def clear_task_results(self, round: int | None = None) -> int:
+        """Delete the stored task results of ``round`` (default: all); returns how many were deleted."""
+        with self.transaction():
+            if not self._has_tasks():
+                return 0
+            if round is None:
+                cur = self.db.execute("DELETE FROM task_results")
+            else:
+                cur = self.db.execute("DELETE FROM task_results WHERE round = ?", (_round(round),))
+        return int(cur.rowcount)
+
     # -- steps and rounds ---------------------------------------------------------------------------
     def begin_step(self, name: str, round: int) -> bool:
         """Mark step ``name`` of ``round`` as running, unless it is done already.
@@ -1610,3 +1726,69 @@ class Catalog:
             "running_rounds": running_rounds,
             "running_steps": running,
         }
+
+
+def pack_lmaps(lmaps: Sequence[Any], prefix: str = "m") -> dict[str, np.ndarray]:
+    """Named arrays holding L-maps exactly (for :meth:`Catalog.put_task_result`); see :func:`unpack_lmaps`.
+
+    Parameters
+    ----------
+    lmaps : sequence of LMap
+    prefix : str, the array-name prefix
+
+    Returns
+    -------
+    dict of str -> numpy array (``{prefix}.count``, and per map ``{prefix}{i}.header`` (JSON of
+    :func:`spcwarp.io.lmapfile.lmap_header`), ``.heights``, ``.albedo``, ``.valid``, ``.sigma_h``,
+    ``.center``, ``.axes`` and ``.slopes`` where the map has them)
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.core.lmaptype import LMap
+    >>> from spcwarp.io.catalog import pack_lmaps, unpack_lmaps
+    >>> m = LMap(center=[0.0, 0.0, 0.1], axes=np.eye(3), scale=0.5, half_size=2, name="AA0001")
+    >>> [back] = unpack_lmaps(pack_lmaps([m]))
+    >>> back.name, np.array_equal(back.heights, m.heights), back.scale
+    ('AA0001', True, 0.5)
+    """
+    from spcwarp.io.lmapfile import lmap_header
+
+    out: dict[str, np.ndarray] = {f"{prefix}.count": np.array(len(lmaps), np.int64)}
+    for i, lm in enumerate(lmaps):
+        p = f"{prefix}{i}."
+        out[p + "header"] = np.array(jsonsafe.dumps(lmap_header(lm)))
+        out[p + "center"] = np.asarray(lm.center, np.float64)
+        out[p + "axes"] = np.asarray(lm.axes, np.float64)
+        for name in ("heights", "albedo", "valid", "sigma_h"):
+            out[p + name] = getattr(lm, name)
+        if lm.slopes is not None:
+            out[p + "slopes"] = lm.slopes
+    return out
+
+
+def unpack_lmaps(arrays: Mapping[str, np.ndarray], prefix: str = "m") -> list[Any]:
+    """The L-maps of :func:`pack_lmaps` (centre and axes bit for bit, not through JSON)."""
+    from spcwarp.core.lmaptype import LMap
+
+    n = int(arrays[f"{prefix}.count"])
+    out = []
+    for i in range(n):
+        p = f"{prefix}{i}."
+        header = json.loads(str(arrays[p + "header"]))
+        out.append(
+            LMap(
+                center=arrays[p + "center"],
+                axes=arrays[p + "axes"],
+                scale=float(header["scale_m"]),
+                half_size=int(header["half_size"]),
+                heights=arrays[p + "heights"],
+                albedo=arrays[p + "albedo"],
+                valid=arrays[p + "valid"],
+                sigma_h=arrays[p + "sigma_h"],
+                slopes=arrays.get(p + "slopes"),
+                name=str(header.get("name", "")),
+                metadata=dict(header.get("metadata", {})),
+            )
+        )
+    return out

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from spcwarp.core.camera import Camera
+from spcwarp.core.errors import SpcwarpError
 from spcwarp.core.lmaptype import LMap
 from spcwarp.core.mesh import TriangleMesh
 from spcwarp.core.spin import Spin
@@ -78,6 +79,12 @@ class IterateSettings:
         The first round that uses folds. Maps built from half of images that are still several
         pixels apart are too blurred to correlate, so the first round registers against maps from
         all images (its self-match bias is what the later rounds remove).
+    group_size : int in [1, 1e6]; default 256
+        Landmarks per group: the unit of the per-landmark work (:func:`landmark_block`). Groups are
+        consecutive landmarks in catalog order; the maps of a group are built in one batch, whose
+        height integration iterates the group in lock-step, so a map's result depends on its group
+        (a fixed function of the landmark order), never on how groups are handed to workers. 1 makes
+        every landmark independent (slow on a GPU).
     mapping, registration, solve, selection, overlap : the stage settings
     """
 
@@ -91,6 +98,14 @@ class IterateSettings:
     pyramid: tuple[int, ...] = bounded((2, 2, 2, 1), lo=1, hi=16, integer=True, option="--pyramid")
     folds: int = bounded(4, lo=1, hi=16, integer=True, option="--folds")
     folds_from_round: int = bounded(2, lo=1, hi=1000, integer=True, option="IterateSettings.folds_from_round")
+    group_size: int = bounded(
+        256,
+        lo=1,
+        hi=1_000_000,
+        integer=True,
+        option="--group-size",
+        doc="landmarks per group of the per-landmark work",
+    )
     mapping: MappingSettings = field(default_factory=MappingSettings)
     registration: RegistrationSettings = field(default_factory=RegistrationSettings)
     solve: SolveSettings = field(default_factory=SolveSettings)
@@ -189,6 +204,8 @@ class SpcState:
     landmark_covariance : (M, 3, 3) float64, m^2, from the last solve (None before)
     rounds : list of dict, one summary per finished round
     observations : dict of arrays of the last round (``image``, ``landmark``, ``pixel``, ...)
+    image_paths : list of str or None, the image files (one per image) where the images came from
+        files: Ray workers read the pixels from them instead of receiving them
     """
 
     images: list
@@ -201,6 +218,7 @@ class SpcState:
     landmark_covariance: np.ndarray | None = None
     rounds: list = field(default_factory=list)
     observations: dict = field(default_factory=dict)
+    image_paths: list | None = None
 
     def metas(self) -> list:
         """The ImageMeta of every image under the current geometry (camera and body-frame Sun)."""
@@ -333,45 +351,378 @@ def _ranges(state: SpcState, lmaps: Sequence[LMap]) -> Ranges | None:
     )
 
 
-def _register_folds(
-    lmaps: list,
-    images: list,
-    pairs: np.ndarray,
-    shape: TriangleMesh,
-    cfg: IterateSettings,
-    mapping: Any,
-    device: Any,
-    round_no: int = 1,
-) -> Any:
-    """Registration of every pair; with folds, each image against maps built without its fold."""
+RESULT_VERSION = 1
+"""Version of the per-landmark work (:func:`landmark_block`) and its results; part of every task key."""
+
+
+@dataclass(frozen=True)
+class RoundContext:
+    """What every landmark group of one round shares besides the images and the shape (small, picklable).
+
+    Attributes
+    ----------
+    round_no : int, the round (1-based)
+    factor : int, the round's pyramid factor (:func:`level_factor`)
+    folds : int, the image folds registration uses (0: every map against the maps built from all images)
+    settings : IterateSettings
+    """
+
+    round_no: int
+    factor: int
+    folds: int
+    settings: IterateSettings
+
+    @property
+    def mapping(self) -> MappingSettings:
+        """The mapping settings of the round (``max_iterations`` = ``settings.map_iterations``)."""
+        return dataclasses.replace(self.settings.mapping, max_iterations=self.settings.map_iterations)
+
+
+def round_context(settings: IterateSettings, round_no: int, n_images: int) -> RoundContext:
+    """The :class:`RoundContext` of round ``round_no`` (1-based) of a project with ``n_images`` images.
+
+    Folds are used from ``settings.folds_from_round`` on, when there are at least two images per fold.
+    """
+    cfg = settings
+    use = cfg.folds > 1 and n_images >= 2 * cfg.folds and round_no >= cfg.folds_from_round
+    return RoundContext(int(round_no), level_factor(cfg, round_no), int(cfg.folds) if use else 0, cfg)
+
+
+def landmark_groups(n_landmarks: int, group_size: int) -> list[np.ndarray]:
+    """Consecutive groups of at most ``group_size`` landmark indices (the last may be shorter).
+
+    Examples
+    --------
+    >>> from spcwarp.project.spc import landmark_groups
+    >>> [g.tolist() for g in landmark_groups(5, 2)]
+    [[0, 1], [2, 3], [4]]
+    """
+    g = max(1, int(group_size))
+    return [np.arange(a, min(int(n_landmarks), a + g), dtype=np.int64) for a in range(0, int(n_landmarks), g)]
+
+
+class RoundImages:
+    """The images of one round with their current metadata; device stacks of image subsets made once.
+
+    Parameters
+    ----------
+    pixels : K (H, W) DN arrays
+    metas : K ImageMeta under the round's geometry (:meth:`SpcState.metas`)
+    device : Warp device, keyword-only
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.core.camera import Camera
+    >>> from spcwarp.io.images import ImageMeta
+    >>> from spcwarp.project.spc import RoundImages
+    >>> cam = Camera.look_at([0.0, 0.0, 100.0], [0.0, 0.0, 0.0], focal_length=0.01, pixel_pitch=1e-5,
+    ...                      width=8, height=8)
+    >>> metas = [ImageMeta(name=f"i{k}", time_s=float(k), camera=cam, sun_direction=[0.0, 0.0, 1.0])
+    ...          for k in range(3)]
+    >>> ri = RoundImages([np.ones((8, 8))] * 3, metas, device="cpu")
+    >>> len(ri), len(ri.stack([0, 2])), ri.stack([0, 2]) is ri.stack((0, 2))
+    (3, 2, True)
+    """
+
+    def __init__(self, pixels: Sequence[np.ndarray], metas: Sequence[Any], *, device: str | None = None):
+        from spcwarp.core.runtime import resolve_device
+
+        if len(pixels) != len(metas):
+            raise SpcwarpError(f"{len(pixels)} images but {len(metas)} metadata records")
+        self.pixels = list(pixels)
+        self.metas = list(metas)
+        self.device = resolve_device(device)
+        self._stacks: dict = {}
+
+    def __len__(self) -> int:
+        return len(self.metas)
+
+    def stack(self, subset: Sequence[int] | None = None) -> Any:
+        """The :class:`~spcwarp.lmap.extract.ImageStack` of all images or of ``subset`` (made once)."""
+        from spcwarp.lmap.extract import ImageStack
+
+        key = None if subset is None else tuple(int(i) for i in subset)
+        hit = self._stacks.get(key)
+        if hit is None:
+            ids = range(len(self.metas)) if key is None else key
+            hit = ImageStack([(self.pixels[i], self.metas[i]) for i in ids], device=self.device)
+            self._stacks[key] = hit
+        return hit
+
+
+@dataclass
+class BlockResult:
+    """The per-landmark results of one group of landmarks (:func:`landmark_block`).
+
+    Attributes
+    ----------
+    indices : (b,) int64, the group's landmarks (indices into the round's maps)
+    maps : b LMap at the round's level: built where ``active``, else as resampled
+    active : (b,) bool, built (at least 3 images pass selection)
+    parts : list of Registration, one per fold in fold order (one when folds are off); ``pairs`` are
+        (landmark index, image index) of the whole round
+    seconds : dict, wall seconds of ``maps`` and ``registration`` where it ran
+    """
+
+    indices: np.ndarray
+    maps: list
+    active: np.ndarray
+    parts: list
+    seconds: dict = field(default_factory=dict)
+
+
+def _globalise(reg: Any, pairs: np.ndarray) -> Any:
     from spcwarp.geometry.register import Registration
+
+    return Registration.concatenate([pairs], [reg])
+
+
+def landmark_block(
+    lmaps: Sequence[LMap],
+    indices: Sequence[int] | np.ndarray,
+    images: RoundImages | Sequence[tuple[np.ndarray, Any]],
+    shape: Any,
+    *,
+    context: RoundContext,
+    device: str | None = None,
+) -> BlockResult:
+    """The per-landmark work of a round for one group of landmarks: maps, then registration.
+
+    A pure function of its inputs: the group's maps, the images with their current metadata, the
+    working shape and the round's context. Each map is resampled to the round's level, built from
+    every image that passes selection (:func:`spcwarp.lmap.mapping.build_lmaps`) when at least 3 do,
+    and registered in those images (:func:`spcwarp.geometry.register.register`); with folds, each
+    fold's images against the group's maps built from the other folds only. Each call's BVH of the
+    shape has its float32 origin at the mean centre of the group's maps in that call, so nothing
+    depends on the other groups of the round, on the order groups run in, or on the worker. A round
+    run as one group is the loop as it was before groups.
+
+    Parameters
+    ----------
+    lmaps : b LMap, the group's current maps (fine level)
+    indices : (b,) int, their indices in the round (the landmark index of the registration pairs)
+    images : RoundImages, or ``(image, meta)`` pairs under the current geometry
+    shape : the working shape (TriangleMesh, or a ``(vertices, triangles)`` tuple), metres
+    context : RoundContext, keyword-only
+    device : Warp device, keyword-only (ignored when ``images`` is a RoundImages: its device)
+
+    Returns
+    -------
+    BlockResult
+
+    References
+    ----------
+    Gaskell et al. (2008), Eq. 1-5 (maps) and Eq. 6-7 (the landmark image locations).
+    """
     from spcwarp.lmap.extract import select_images
 
-    if cfg.folds <= 1 or len(images) < 2 * cfg.folds or round_no < cfg.folds_from_round:
-        return register(lmaps, images, pairs, shape, settings=cfg.registration, device=device)
-    fold = np.arange(len(images)) % cfg.folds
+    cfg = context.settings
+    idx = np.asarray(indices, dtype=np.int64).reshape(-1)
+    if len(idx) != len(lmaps):
+        raise SpcwarpError(f"landmark_block: {len(lmaps)} maps but {len(idx)} indices")
+    if not isinstance(images, RoundImages):
+        pairs_in = list(images)
+        images = RoundImages([a for a, _ in pairs_in], [m for _, m in pairs_in], device=device)
+    dev = images.device
+    metas = images.metas
+    mapping = context.mapping
+    t0 = time.perf_counter()
+    level = level_maps(lmaps, context.factor)
+    if not level:
+        return BlockResult(idx, [], np.zeros(0, bool), [], {"maps": 0.0, "registration": 0.0})
+    counts = [sum(s.accepted for s in select_images(lm, metas, cfg.selection)) for lm in level]
+    active = np.array([c >= 3 for c in counts], dtype=bool)
+    # one mesh for the block, so each BVH (origin: the mean centre of the maps of the call) is built once
+    bvh = TriangleMesh.coerce(shape)
+    on = np.flatnonzero(active)
+    if len(on):
+        built, _hist = build_lmaps([level[j] for j in on], images.stack(), bvh, settings=mapping, device=dev)
+        for j, lm in zip(on, built, strict=True):
+            level[j] = lm
+    t1 = time.perf_counter()
+    pairs = pairs_for(level, metas, selection=cfg.selection)
+    pairs = pairs[np.isin(pairs[:, 0], on)] if len(pairs) else pairs
+    full = images.stack()
     parts = []
-    for f in range(cfg.folds):
-        sel = pairs[fold[pairs[:, 1]] == f]
-        others = [i for i in range(len(images)) if fold[i] != f]
-        sub = [images[i] for i in others]
-        metas = [m for _, m in sub]
-        buildable = [
-            j
-            for j in np.unique(sel[:, 0])
-            if sum(s.accepted for s in select_images(lmaps[j], metas, cfg.selection)) >= 3
-        ]
-        if not buildable:
-            continue
-        built, _ = build_lmaps([lmaps[j] for j in buildable], sub, shape, settings=mapping, device=device)
-        slot = {int(j): k for k, j in enumerate(buildable)}
-        sel = sel[np.isin(sel[:, 0], buildable)]
-        local = np.stack([[slot[int(j)] for j in sel[:, 0]], sel[:, 1]], axis=1).astype(np.int64)
-        r = register(built, images, local, shape, settings=cfg.registration, device=device)
-        parts.append((sel, r))
+    if not context.folds:
+        r = register(level, full, pairs, bvh, settings=cfg.registration, device=dev)
+        parts.append(_globalise(r, np.stack([idx[pairs[:, 0]], pairs[:, 1]], axis=1)))
+    else:
+        fold = np.arange(len(metas)) % context.folds
+        for f in range(context.folds):
+            sel = pairs[fold[pairs[:, 1]] == f]
+            others = [i for i in range(len(metas)) if fold[i] != f]
+            sub = [metas[i] for i in others]
+            buildable = [
+                int(j)
+                for j in np.unique(sel[:, 0])
+                if sum(s.accepted for s in select_images(level[j], sub, cfg.selection)) >= 3
+            ]
+            if not buildable:
+                parts.append(register(level, full, pairs[:0], bvh, settings=cfg.registration, device=dev))
+                continue
+            fb, _ = build_lmaps(
+                [level[j] for j in buildable], images.stack(others), bvh, settings=mapping, device=dev
+            )
+            slot = {j: k for k, j in enumerate(buildable)}
+            sel = sel[np.isin(sel[:, 0], buildable)]
+            local = np.stack([[slot[int(j)] for j in sel[:, 0]], sel[:, 1]], axis=1).astype(np.int64)
+            r = register(fb, full, local, bvh, settings=cfg.registration, device=dev)
+            parts.append(_globalise(r, np.stack([idx[sel[:, 0]], sel[:, 1]], axis=1)))
+    t2 = time.perf_counter()
+    return BlockResult(idx, level, active, parts, {"maps": t1 - t0, "registration": t2 - t1})
+
+
+def assemble_registration(results: Sequence[BlockResult], context: RoundContext) -> Any:
+    """The round's Registration from its groups' results, in the order of one unblocked run.
+
+    Rows come fold by fold (one part without folds), within a fold by landmark, then image: the
+    order the solve sums them in, so the solution does not depend on the blocking either.
+    """
+    from spcwarp.geometry.register import Registration, register
+
+    n = max(1, int(context.folds))
+    parts = [res.parts[f] for f in range(n) for res in results if len(res.parts) > f]
     if not parts:
-        return register(lmaps, images, pairs[:0], shape, settings=cfg.registration, device=device)
-    return Registration.concatenate([p for p, _ in parts], [r for _, r in parts])
+        return register([], [], np.zeros((0, 2), np.int64), None, settings=context.settings.registration)
+    return Registration.concatenate([p.pairs for p in parts], parts)
+
+
+@dataclass
+class BlockTask:
+    """One group of landmarks to run: its index in the round, landmarks, maps and task key.
+
+    Attributes
+    ----------
+    group : int, the group's position in the round
+    indices : (b,) int64, landmark indices
+    maps : b LMap, the group's current (fine) maps
+    names : tuple of str, the landmark names
+    key : str or None, ``sha256`` of the landmark names, the inputs and :data:`RESULT_VERSION`
+        (None when no result store is used)
+    """
+
+    group: int
+    indices: np.ndarray
+    maps: list
+    names: tuple
+    key: str | None = None
+
+
+@dataclass
+class RoundInputs:
+    """The inputs every group of a round shares: context, current image metadata, shape and images.
+
+    Attributes
+    ----------
+    context : RoundContext
+    metas : K ImageMeta under the round's geometry
+    shape : TriangleMesh, the working shape
+    pixels : K (H, W) arrays, the images
+    image_paths : K str or None, the image files (workers read the pixels from them)
+    key : str, ``sha256`` of all of it (images by path, size and modification time where files)
+    """
+
+    context: RoundContext
+    metas: list
+    shape: Any
+    pixels: list
+    image_paths: list | None = None
+    key: str = ""
+
+    def for_workers(self) -> RoundInputs:
+        """A copy to send to workers: the shape as ``(vertices, triangles)``, pixels dropped where files."""
+        v = np.asarray(self.shape.vertices, dtype=np.float64)
+        f = np.asarray(self.shape.triangles)
+        return RoundInputs(
+            self.context,
+            list(self.metas),
+            (v, f),
+            [] if self.image_paths else list(self.pixels),
+            self.image_paths,
+            self.key,
+        )
+
+
+def _digest_array(h: Any, a: Any) -> None:
+    a = np.ascontiguousarray(np.asarray(a))
+    h.update(f"{a.dtype.str}{a.shape}".encode())
+    h.update(a.tobytes())
+
+
+def _digest_lmap(h: Any, lm: LMap) -> None:
+    import json
+
+    h.update(f"{lm.name}|{lm.scale!r}|{lm.half_size}".encode())
+    for a in (lm.center, lm.axes, lm.heights, lm.albedo, lm.valid, lm.sigma_h):
+        _digest_array(h, a)
+    if lm.slopes is not None:
+        _digest_array(h, lm.slopes)
+    h.update(json.dumps(lm.metadata, sort_keys=True, default=repr).encode())
+
+
+def inputs_key(inputs: RoundInputs) -> str:
+    """``sha256`` hex digest of a round's shared inputs (see :class:`RoundInputs`)."""
+    import hashlib
+    import json
+    import os
+
+    import spcwarp
+
+    h = hashlib.sha256()
+    h.update(f"spcwarp {spcwarp.__version__} result {RESULT_VERSION}|{inputs.context!r}".encode())
+    for meta in inputs.metas:
+        h.update(json.dumps(meta.to_dict(), sort_keys=True, default=repr).encode())
+        _digest_array(h, np.asarray(meta.camera.position, dtype=np.float64))
+        _digest_array(h, np.asarray(meta.camera.axes, dtype=np.float64))
+        _digest_array(h, np.asarray(meta.sun_direction, dtype=np.float64))
+    shape = inputs.shape
+    _digest_array(h, np.asarray(shape.vertices, dtype=np.float64))
+    _digest_array(h, np.asarray(shape.triangles))
+    if inputs.image_paths:
+        for p in inputs.image_paths:
+            st = os.stat(p)
+            h.update(f"{os.path.abspath(p)}|{st.st_size}|{st.st_mtime_ns}".encode())
+    else:
+        for a in inputs.pixels:
+            _digest_array(h, a)
+    return h.hexdigest()
+
+
+def block_tasks(lmaps: Sequence[LMap], group_size: int, inputs: RoundInputs | None = None) -> list[BlockTask]:
+    """The round's groups as tasks; with ``inputs`` (whose ``key`` is set), each with its task key.
+
+    The key is the ``sha256`` of the landmark names, the group's maps (every array and the
+    metadata), the shared inputs' key and :data:`RESULT_VERSION`: a task repeated with the same
+    inputs has the same key, so its stored result can be taken instead of running it again.
+    """
+    import hashlib
+
+    out = []
+    for g, ids in enumerate(landmark_groups(len(lmaps), group_size)):
+        maps = [lmaps[int(i)] for i in ids]
+        key = None
+        if inputs is not None:
+            h = hashlib.sha256(f"{inputs.key}|{RESULT_VERSION}|group {g}".encode())
+            for lm in maps:
+                _digest_lmap(h, lm)
+            key = h.hexdigest()
+        out.append(BlockTask(g, ids, maps, tuple(lm.name for lm in maps), key))
+    return out
+
+
+def run_blocks_local(
+    inputs: RoundInputs,
+    tasks: Sequence[BlockTask],
+    done: Callable[[BlockTask, BlockResult], None],
+    *,
+    device: str | None = None,
+) -> None:
+    """Run ``tasks`` one after the other in this process (the local executor); ``done`` gets each result."""
+    images = RoundImages(inputs.pixels, inputs.metas, device=device)
+    for task in tasks:
+        done(task, landmark_block(task.maps, task.indices, images, inputs.shape, context=inputs.context))
 
 
 def run_round(
@@ -381,8 +732,15 @@ def run_round(
     device: str | None = None,
     progress: Callable[[str], None] | None = None,
     base_shape: TriangleMesh | None = None,
+    executor: Any = None,
+    store: Any = None,
 ) -> dict:
     """One round of the SPC loop on ``state`` (updated in place); returns the round's summary.
+
+    The per-landmark work (maps and registration) runs group by group (:func:`landmark_block`,
+    groups of ``settings.group_size`` landmarks) through ``executor``; the global work (the geometry
+    solve, moving the maps, draping the shape) runs here. Results are the same whatever runs the
+    groups and in whatever order they finish (:func:`assemble_registration`).
 
     Parameters
     ----------
@@ -392,6 +750,12 @@ def run_round(
     progress : callable taking a stage name, keyword-only (e.g. to advance a progress bar)
     base_shape : TriangleMesh, keyword-only; the refined starting shape the working shape is draped
         from (default: the current working shape)
+    executor : keyword-only; an object with ``run_blocks(inputs, tasks, done)``
+        (:mod:`spcwarp.project.executor`); default: the groups one after the other in this process
+    store : keyword-only; an object with ``load(task) -> BlockResult | None`` and
+        ``save(task, result)``: results already stored under a task's key are taken instead of run,
+        and each new result is saved as it arrives (the project folder's catalog,
+        :mod:`spcwarp.project.work`)
 
     Returns
     -------
@@ -409,29 +773,45 @@ def run_round(
     times: dict[str, float] = {}
     t0 = time.perf_counter()
     metas = state.metas()
-    images = list(zip(state.images, metas, strict=True))
-    mapping = dataclasses.replace(cfg.mapping, max_iterations=cfg.map_iterations)
-    from spcwarp.lmap.extract import select_images
-
     round_no = len(state.rounds) + 1
-    factor = level_factor(cfg, round_no)
+    context = round_context(cfg, round_no, len(metas))
+    factor = context.factor
     fine = list(state.lmaps)
-    lmaps = level_maps(fine, factor)
-    counts = [sum(s.accepted for s in select_images(lm, metas, cfg.selection)) for lm in lmaps]
-    active = [j for j, c in enumerate(counts) if c >= 3]
-    if active:
-        built, _hist = build_lmaps(
-            [lmaps[j] for j in active], images, state.shape, settings=mapping, device=device
-        )
-        for j, lm in zip(active, built, strict=True):
-            lmaps[j] = lm
-    times["maps"] = time.perf_counter() - t0
+    inputs = RoundInputs(context, metas, state.shape, list(state.images), state.image_paths)
+    if store is not None:
+        inputs.key = inputs_key(inputs)
+    tasks = block_tasks(fine, cfg.group_size, inputs if store is not None else None)
+    results: dict[int, BlockResult] = {}
+    todo = []
+    for task in tasks:
+        hit = store.load(task) if store is not None else None
+        if hit is not None:
+            results[task.group] = hit
+        else:
+            todo.append(task)
+    reused = len(results)
+
+    def done(task: BlockTask, result: BlockResult) -> None:
+        if store is not None:
+            store.save(task, result)
+        results[task.group] = result
+
+    if todo:
+        if executor is None:
+            run_blocks_local(inputs, todo, done, device=device)
+        else:
+            executor.run_blocks(inputs, todo, done)
+    missing = [t.group for t in tasks if t.group not in results]
+    if missing:
+        raise RuntimeError(f"round {round_no}: no result for landmark groups {missing[:5]}")
+    ordered = [results[t.group] for t in tasks]
+    lmaps = [lm for res in ordered for lm in res.maps]
+    active = [int(i) for res in ordered for i in res.indices[res.active]]
+    reg = assemble_registration(ordered, context)
+    times["maps"] = float(sum(res.seconds.get("maps", 0.0) for res in ordered))
+    times["registration"] = float(sum(res.seconds.get("registration", 0.0) for res in ordered))
+    times["blocks_wall"] = time.perf_counter() - t0
     note("maps")
-    t0 = time.perf_counter()
-    pairs = pairs_for(lmaps, metas, selection=cfg.selection)
-    pairs = pairs[np.isin(pairs[:, 0], active)] if len(pairs) else pairs
-    reg = _register_folds(lmaps, images, pairs, state.shape, cfg, mapping, device, len(state.rounds) + 1)
-    times["registration"] = time.perf_counter() - t0
     note("registration")
     t0 = time.perf_counter()
     problem = _problem(state, reg, lmaps, cfg)
@@ -496,6 +876,7 @@ def run_round(
         "landmark_shift_m": float(np.sqrt(np.mean(np.sum((X1 - X0) ** 2, axis=1)))) if len(X0) else None,
         "sigma0": float(sol.sigma0) if np.isfinite(sol.sigma0) else None,
         "seconds": times,
+        "tasks": {"groups": len(tasks), "reused": reused, "ran": len(todo)},
     }
     if state.rotation is not None:
         ra, dec = state.rotation.ra_dec_deg

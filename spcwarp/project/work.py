@@ -10,7 +10,10 @@ Layout of ``WORK``::
 Every step is idempotent: its results are computed first, its files written atomically into a round
 folder, and the catalog records them and marks the step done in one transaction. A step killed
 before that transaction is redone from the previous round's state on the next run; one killed after
-it is not repeated. The whole folder is locked (:class:`spcwarp.core.atomic.OutputLock`) while a
+it is not repeated. Inside a round, each group of landmarks (:func:`spcwarp.project.spc.landmark_block`)
+is stored in the catalog as it finishes, under its task key (landmark names, input hash, code
+version): a round killed half-way takes the finished groups from there on the next run instead of
+running them again, whichever executor (``local`` or ``ray``) ran them. The whole folder is locked (:class:`spcwarp.core.atomic.OutputLock`) while a
 command writes it.
 """
 
@@ -29,11 +32,19 @@ from spcwarp.core.errors import InputFileError, SpcwarpError
 from spcwarp.core.mesh import TriangleMesh
 from spcwarp.core.spin import Spin
 from spcwarp.geometry.overlap import landmark_points
-from spcwarp.io.catalog import Catalog, ImageRecord, LandmarkRecord, ObservationTable, catalog_path
+from spcwarp.io.catalog import (
+    Catalog,
+    ImageRecord,
+    LandmarkRecord,
+    ObservationTable,
+    catalog_path,
+    pack_lmaps,
+    unpack_lmaps,
+)
 from spcwarp.io.images import read_campaign, read_campaign_rotation
 from spcwarp.io.lmapfile import read_lmap, write_lmap
 from spcwarp.project.drape import refine_mesh
-from spcwarp.project.spc import IterateSettings, SpcState, run_round
+from spcwarp.project.spc import BlockResult, BlockTask, IterateSettings, SpcState, run_round
 from spcwarp.project.tile import TileSettings, tile_landmarks
 
 START_SHAPE = "start_shape.ply"
@@ -251,6 +262,7 @@ def load_state(work: str | os.PathLike, cat: Catalog) -> tuple[SpcState, Triangl
         nominal_rotation=nominal_rot,
         lmaps=lmaps,
         shape=drape_shape(base, lmaps) if last > 0 else base,
+        image_paths=[str(Path(st["images_dir"]) / r.file) for r in recs],
     )
     cov = [r.covariance for r in lms]
     if all(c is not None for c in cov):
@@ -259,25 +271,86 @@ def load_state(work: str | os.PathLike, cat: Catalog) -> tuple[SpcState, Triangl
     return state, base, last
 
 
+def _pack_result(result: BlockResult) -> dict:
+    from dataclasses import fields
+
+    from spcwarp.geometry.register import Registration
+
+    out = pack_lmaps(result.maps)
+    out["indices"] = np.asarray(result.indices, np.int64)
+    out["active"] = np.asarray(result.active, bool)
+    out["parts"] = np.array(len(result.parts), np.int64)
+    names = [f.name for f in fields(Registration) if f.name != "settings"]
+    for k, part in enumerate(result.parts):
+        for name in names:
+            out[f"p{k}.{name}"] = np.asarray(getattr(part, name))
+    out["seconds"] = np.array([result.seconds.get("maps", 0.0), result.seconds.get("registration", 0.0)])
+    return out
+
+
+def _unpack_result(arrays: dict, settings: IterateSettings) -> BlockResult:
+    from dataclasses import fields
+
+    from spcwarp.geometry.register import Registration
+
+    names = [f.name for f in fields(Registration) if f.name != "settings"]
+    parts = [
+        Registration(settings=settings.registration, **{n: arrays[f"p{k}.{n}"] for n in names})
+        for k in range(int(arrays["parts"]))
+    ]
+    sec = arrays["seconds"]
+    return BlockResult(
+        np.asarray(arrays["indices"], np.int64),
+        unpack_lmaps(arrays),
+        np.asarray(arrays["active"], bool),
+        parts,
+        {"maps": float(sec[0]), "registration": float(sec[1])},
+    )
+
+
+class _CatalogStore:
+    """The results of a round's landmark groups in the catalog: one transaction per result."""
+
+    def __init__(self, cat: Catalog, round_no: int, settings: IterateSettings) -> None:
+        self.cat, self.round, self.settings = cat, round_no, settings
+
+    def load(self, task: BlockTask) -> BlockResult | None:
+        got = self.cat.task_result(self.round, task.group)
+        if got is None or got[0] != task.key:
+            return None
+        return _unpack_result(got[1], self.settings)
+
+    def save(self, task: BlockTask, result: BlockResult) -> None:
+        self.cat.put_task_result(
+            self.round, task.group, str(task.key), _pack_result(result), landmarks=list(task.names)
+        )
+
+
 def iterate_project(
     work: str | os.PathLike,
     settings: IterateSettings,
     *,
     device: str | None = None,
     progress: Callable[[dict], None] | None = None,
+    executor: Any = None,
 ) -> list[dict]:
     """Run ``settings.rounds`` more rounds of the SPC loop, each committed as one step.
+
+    The landmark groups of a round are stored in the catalog as they finish (see the module
+    docstring), so a run killed in the middle of a round repeats none of its finished groups.
 
     Parameters
     ----------
     work : project folder (tiled)
     settings : IterateSettings
-    device : Warp device, keyword-only
+    device : Warp device, keyword-only (of the local executor)
     progress : callable receiving each round's summary, keyword-only
+    executor : keyword-only; runs the landmark groups (:mod:`spcwarp.project.executor`: a
+        ``LocalExecutor`` or a ``RayExecutor``); default: in this process on ``device``
 
     Returns
     -------
-    list of the new rounds' summaries
+    list of the new rounds' summaries (each with ``tasks``: groups, reused, ran; not stored)
     """
     work = Path(work).absolute()
     out = []
@@ -287,7 +360,11 @@ def iterate_project(
         lms = cat.landmarks()
         for r in range(last + 1, last + 1 + settings.rounds):
             cat.begin_step("round", r)
-            summary = run_round(state, settings=settings, device=device, base_shape=base)
+            store = _CatalogStore(cat, r, settings)
+            summary = run_round(
+                state, settings=settings, device=device, base_shape=base, executor=executor, store=store
+            )
+            tasks = summary.pop("tasks", None)
             summary["round"] = r
             folder = _round_dir(work, r)
             if folder.exists():
@@ -328,10 +405,12 @@ def iterate_project(
                     cat.update_settings({"rotation": state.rotation.to_dict()})
                 cat.record_round(r, summary)
                 cat.finish_step("round", r, summary)
+                cat.clear_task_results(r)
             # the round before the previous one is no longer needed
             old = _round_dir(work, r - 2)
             if r - 2 > 0 and old.exists():
                 shutil.rmtree(old, ignore_errors=True)
+            summary = dict(summary, tasks=tasks)
             out.append(summary)
             if progress is not None:
                 progress(summary)
