@@ -219,7 +219,13 @@ def test_estimators_never_read_the_truth(campaign, capsys):
 
 
 def test_only_the_scorers_reach_for_the_truth():
-    allowed = {"spcwarp/io/images.py", "spcwarp/project/work.py", "spcwarp/project/perturb.py"}
+    allowed = {
+        "spcwarp/io/images.py",
+        "spcwarp/project/work.py",
+        "spcwarp/project/perturb.py",
+        "spcwarp/navigation/score.py",
+        "spcwarp/project/spicecampaign.py",  # carries the truth of a rendered campaign over, unread
+    }
     for path in sorted((ROOT / "spcwarp").rglob("*.py")):
         rel = str(path.relative_to(ROOT))
         tree = ast.parse(path.read_text())
@@ -302,3 +308,24 @@ def test_bad_project_input_is_one_line_and_exit_2(campaign, tmp_path, capsys, mo
     # nothing was created, and the working directory is untouched
     assert empty.is_dir() and not any(empty.iterdir())
     assert not (tmp_path / "p").exists() and not (tmp_path / "q").exists()
+
+
+def test_the_newest_stored_gtm_is_the_shape_of_the_next_round(campaign):
+    from spcwarp.core.shapemodel import ShapeModel
+    from spcwarp.gtm.work import store_gtm
+    from spcwarp.io.catalog import Catalog, catalog_path
+    from spcwarp.project.work import load_state
+
+    work = _project(campaign, "gtm_hook")
+    with Catalog.open(catalog_path(work)) as cat:
+        before = load_state(work, cat)[0].shape
+    older = ShapeModel.ellipsoid(4, 300.0, 300.0, 200.0, unit="m")
+    newer = ShapeModel.ellipsoid(8, 310.0, 300.0, 200.0, unit="m")
+    store_gtm(work, older, 1)
+    store_gtm(work, newer, 2)
+    with Catalog.open(catalog_path(work)) as cat:
+        shape = load_state(work, cat)[0].shape
+    assert len(shape.vertices) != len(before.vertices)
+    expect = newer.to_mesh(unit="m", albedo=False)
+    np.testing.assert_array_equal(np.asarray(shape.vertices), np.asarray(expect.vertices))
+    np.testing.assert_array_equal(np.asarray(shape.triangles), np.asarray(expect.triangles))

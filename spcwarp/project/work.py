@@ -252,8 +252,10 @@ def load_state(work: str | os.PathLike, cat: Catalog) -> tuple[SpcState, Triangl
     nominal_rot = None if st.get("nominal_rotation") is None else Spin.from_dict(st["nominal_rotation"])
     rot = None if st.get("rotation") is None else Spin.from_dict(st["rotation"])
     cams = [r.camera if r.camera is not None else r.nominal_camera for r in recs]
+    from spcwarp.gtm.work import newest_gtm
     from spcwarp.project.drape import drape_shape
 
+    gtm = newest_gtm(work)  # a GTM stored with `spcwarp gtm build --store` is the next round's shape
     state = SpcState(
         images=[img for img, _ in images],
         nominal=[m for _, m in images],
@@ -261,7 +263,7 @@ def load_state(work: str | os.PathLike, cat: Catalog) -> tuple[SpcState, Triangl
         rotation=rot,
         nominal_rotation=nominal_rot,
         lmaps=lmaps,
-        shape=drape_shape(base, lmaps) if last > 0 else base,
+        shape=gtm if gtm is not None else (drape_shape(base, lmaps) if last > 0 else base),
         image_paths=[str(Path(st["images_dir"]) / r.file) for r in recs],
     )
     cov = [r.covariance for r in lms]
