@@ -371,3 +371,51 @@ def test_surface_gravity_matches_exact_polyhedron_on_cube(device):
     centre = np.argmin(np.linalg.norm(s.vertices - [0.0, 0.0, half], axis=1))
     assert s.slope[centre] < 0.1
     assert s.slope.max() > 15.0
+
+
+def test_two_phase_sum_equals_single_launch(monkeypatch, device):
+    """The GPU schedule (far cells, then the near pairs one thread each) gives the same sums; the pair
+    list grows when too small (retry) and the points are halved when it cannot hold them."""
+    import spcwarp.gravity.cells as gc
+
+    shape = ShapeModel.ellipsoid(8, 300.0, 200.0, 150.0, unit="m")
+    cells = GravityCellModel.from_shape(shape)
+    verts, _ = shape.distinct_vertices()
+    rel = np.concatenate([verts[::7], 0.9 * verts[:5], 3 * verts[:3]]) - cells.origin
+    settings = GravitySettings()
+    one = gc._cell_sum(cells, rel, RHO, settings, device, 1, two_phase=False, blocked=False)
+    two = gc._cell_sum(cells, rel, RHO, settings, device, 1, two_phase=True, blocked=False)
+    monkeypatch.setattr(gc, "NEAR_PAIRS_PER_POINT", 1)
+    retry = gc._cell_sum(cells, rel, RHO, settings, device, 1, two_phase=True, blocked=False)
+    monkeypatch.setattr(gc, "MAX_NEAR_PAIRS", 400)
+    halves = gc._cell_sum(cells, rel, RHO, settings, device, 1, two_phase=True, blocked=False)
+    for got in (two, retry, halves):
+        np.testing.assert_allclose(got[0], one[0], rtol=1e-13)
+        np.testing.assert_allclose(got[1], one[1], rtol=1e-12, atol=1e-20)
+
+
+def test_blocked_series_schedule_matches_direct_sum_and_reference(monkeypatch, device):
+    """Far blocks of cells by their exterior series (large models): the same field as the direct cell sum
+    (to the float32 level), as close to the float64 reference, also when its pair lists must grow."""
+    import spcwarp.gravity.cells as gc
+
+    shape = ShapeModel.ellipsoid(32, 300.0, 200.0, 150.0, unit="m")  # blocks of 8 x 8 cells
+    cells = GravityCellModel.from_shape(shape)
+    assert gc.block_size(32) == 8 and cells.blocks(device) is not None
+    verts, _ = shape.distinct_vertices()
+    rng = np.random.default_rng(4)
+    pick = verts[rng.choice(len(verts), 24, replace=False)]
+    rel = np.concatenate([pick, 0.8 * pick[:6], 1.2 * pick[:6], 3.0 * pick[:6]]) - cells.origin
+    settings = GravitySettings()
+    direct = gc._cell_sum(cells, rel, RHO, settings, device, 1, two_phase=False, blocked=False)
+    blocked = gc._cell_sum(cells, rel, RHO, settings, device, 2, blocked=True)
+    monkeypatch.setattr(gc, "NEAR_PAIRS_PER_POINT", 1)
+    monkeypatch.setattr(gc, "NEAR_BLOCKS_PER_POINT", 1)
+    retry = gc._cell_sum(cells, rel, RHO, settings, device, 1, blocked=True)
+    ref = gravity_field_reference(cells, rel + cells.origin, density=RHO)
+    for got in (blocked, retry):
+        assert _rel(got[0], direct[0]).max() < 1e-7
+        assert _rel(got[1], direct[1]).max() < 3e-7
+        assert _rel(got[0], ref.potential).max() <= 1.5 * _rel(direct[0], ref.potential).max() + 1e-8
+        assert _rel(got[1], ref.acceleration).max() < 3e-6
+    np.testing.assert_allclose(retry[0], blocked[0], rtol=1e-12)

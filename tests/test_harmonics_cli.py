@@ -111,7 +111,7 @@ def test_bouguer(run, icq_file, tmp_path):
     assert summary["anomaly_min_mgal"] == pytest.approx(rows[:, 4].min(), rel=1e-8)
     # inside the Brillouin sphere, a broken table, a missing one: one-line errors, no output left
     bad = tmp_path / "bad.tab"
-    bad.write_text("0.7, 1.0, 0.0, 2, 2, 1\n2, 0, 1e-3, x\n")
+    bad.write_text("0.7, 3.9e-8, 0.0, 2, 2, 1\n2, 0, 1e-3, x\n")  # GM plausible for the shape
     for extra, match in (
         (["--field", tab, "--radius", 0.5], "inside the shape's Brillouin sphere"),
         (["--field", bad, "--radius", 1.0], f"{bad}:2: row: not a number"),

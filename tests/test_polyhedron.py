@@ -1,4 +1,4 @@
-"""Werner & Scheeres polyhedron oracle and the closed-form prism: against each other and analytic fields."""
+"""Werner & Scheeres polyhedron (Warp kernel and numpy reference) and the closed-form prism: against each other and analytic fields."""
 
 from __future__ import annotations
 
@@ -6,9 +6,19 @@ import numpy as np
 import pytest
 import trimesh
 
-from spcwarp.gravity.polyhedron import G, face_integrals, polyhedron_field, polyhedron_volume, prism_potential
+from spcwarp.gravity.polyhedron import G, face_integrals, polyhedron_volume, prism_potential
+from spcwarp.gravity.polyhedron import polyhedron_field as _warp_field
+from spcwarp.gravity.reference import polyhedron_field_reference
 
 RHO = 2500.0
+
+
+@pytest.fixture(params=["warp", "reference"])
+def polyhedron_field(request):
+    """The Warp kernel (on the CPU) and the numpy reference: both must pass the analytic tests."""
+    if request.param == "reference":
+        return polyhedron_field_reference
+    return lambda v, f, p, **kw: _warp_field(v, f, p, device="cpu", **kw)
 
 
 def _box(half=(1.0, 1.5, 0.7)):
@@ -20,7 +30,7 @@ def _points(rng, n, scale):
     return rng.uniform(-scale, scale, size=(n, 3))
 
 
-def test_box_polyhedron_matches_prism_closed_form():
+def test_box_polyhedron_matches_prism_closed_form(polyhedron_field):
     half = np.array([1.0, 1.5, 0.7])
     v, f = _box(half)
     rng = np.random.default_rng(0)
@@ -49,7 +59,7 @@ def test_prism_point_mass_far_away_and_direction():
     np.testing.assert_allclose(g, -G * M * pts / r[:, None] ** 3, rtol=0, atol=2e-4 * G * M / r.min() ** 2)
 
 
-def test_polyhedron_point_mass_far_away():
+def test_polyhedron_point_mass_far_away(polyhedron_field):
     m = trimesh.creation.icosphere(subdivisions=2, radius=1.0)
     V = polyhedron_volume(m.vertices, m.faces)
     np.testing.assert_allclose(V, m.volume, rtol=1e-12)
@@ -61,7 +71,7 @@ def test_polyhedron_point_mass_far_away():
     np.testing.assert_allclose(P.acceleration, gm, rtol=0, atol=1e-6 * np.abs(gm).max())
 
 
-def test_polyhedron_sphere_outside_and_interior_parabola():
+def test_polyhedron_sphere_outside_and_interior_parabola(polyhedron_field):
     a = 1.0
     m = trimesh.creation.icosphere(subdivisions=4, radius=a)
     V = polyhedron_volume(m.vertices, m.faces)
@@ -80,17 +90,18 @@ def test_polyhedron_sphere_outside_and_interior_parabola():
     np.testing.assert_allclose(P.acceleration[3:], g_in, atol=3e-3 * 4 / 3 * np.pi * G * RHO * a)
 
 
-def test_solid_angle_inside_flag_and_laplacian():
+def test_solid_angle_inside_flag_and_laplacian(polyhedron_field):
     v, f = _box()
     pts = np.array([[0.1, 0.2, 0.3], [5.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.9, 1.4, 0.6]])
     P = polyhedron_field(v, f, pts, density=RHO)
     np.testing.assert_allclose(P.solid_angle, [4 * np.pi, 0.0, 2 * np.pi, 4 * np.pi], atol=1e-12)
     assert P.inside.tolist() == [True, False, False, True]
+    assert P.on_surface.tolist() == [False, False, True, False]
     np.testing.assert_allclose(P.laplacian(RHO)[[0, 1]], [4 * np.pi * G * RHO, 0.0], atol=1e-20)
 
 
 @pytest.mark.parametrize("which", ["polyhedron", "prism"])
-def test_acceleration_is_minus_gradient(which):
+def test_acceleration_is_minus_gradient(which, polyhedron_field):
     half = np.array([1.0, 1.5, 0.7])
     v, f = _box(half)
 
@@ -111,7 +122,7 @@ def test_acceleration_is_minus_gradient(which):
         np.testing.assert_allclose(-(up - um) / (2 * step), g[:, k], rtol=1e-6, atol=1e-7 * np.abs(g).max())
 
 
-def test_face_integrals_sum_to_polyhedron():
+def test_face_integrals_sum_to_polyhedron(polyhedron_field):
     """Per-face exact integrals (used by the ICQ sum's deepest pieces) add up to the polyhedron's field."""
     m = trimesh.creation.icosphere(subdivisions=1, radius=1.0)
     v, f = np.asarray(m.vertices), np.asarray(m.faces)
@@ -128,13 +139,13 @@ def test_face_integrals_sum_to_polyhedron():
 def test_chunking_does_not_change_result():
     m = trimesh.creation.icosphere(subdivisions=2, radius=1.0)
     pts = np.random.default_rng(3).normal(size=(17, 3))
-    a = polyhedron_field(m.vertices, m.faces, pts, density=RHO)
-    b = polyhedron_field(m.vertices, m.faces, pts, density=RHO, chunk_elements=500)
+    a = polyhedron_field_reference(m.vertices, m.faces, pts, density=RHO)
+    b = polyhedron_field_reference(m.vertices, m.faces, pts, density=RHO, chunk_elements=500)
     np.testing.assert_allclose(a.potential, b.potential, rtol=1e-13)
     np.testing.assert_allclose(a.acceleration, b.acceleration, rtol=1e-12)
 
 
-def test_bad_mesh_input():
+def test_bad_mesh_input(polyhedron_field):
     with pytest.raises(ValueError, match="faces"):
         polyhedron_field(np.zeros((3, 3)), np.zeros((1, 4), int), np.zeros((1, 3)), density=1.0)
     with pytest.raises(ValueError, match="out of range"):

@@ -17,6 +17,7 @@ each (sub)cell's four Gauss terms are summed in float32 and the sum over cells i
 """
 
 import warp as wp
+from spcwarp.kernels.gravity import harmonics as kh
 
 wp.set_module_options({"enable_backward": False})
 
@@ -259,3 +260,338 @@ def gravity_sum(
     if end > start:
         wp.atomic_add(out_u, p, su)
         wp.atomic_add(out_w, p, sw)
+
+
+@wp.kernel
+def patch_moments_kernel(
+    nodes: wp.array(dtype=wp.vec3d),
+    weights: wp.array(dtype=wp.float64),
+    per_block: int,
+    nmax: int,
+    sect: wp.array(dtype=wp.float64),
+    alpha: wp.array(dtype=wp.float64),
+    beta: wp.array(dtype=wp.float64),
+    out_c: wp.array2d(dtype=wp.float64),
+    out_s: wp.array2d(dtype=wp.float64),
+):
+    """Thread (order m, block b): partial sums over the block's quadrature nodes of ``weight * E_nm(node)``.
+
+    The moments of the bilinear-patch body for its far-field series: with Gauss-Legendre nodes V(x, y) on
+    every patch and weights ``w_x w_y V . da`` (da of Eq. 17), the sum is ``(n + 3) int_body E_nm dV``
+    (divergence theorem; E_nm homogeneous of degree n), exactly when the rule has ceil((n + 3) / 2)
+    points per direction. nodes : scaled by 1 / reference radius; out_c, out_s : ((nmax + 1)(nmax + 2) / 2,
+    n_blocks) float64, zeroed by the host; the recursions are those of
+    :func:`spcwarp.kernels.gravity.harmonics.tetra_moments_kernel`. float64 throughout.
+    """
+    m, b = wp.tid()
+    i0 = b * per_block
+    i1 = wp.min(i0 + per_block, nodes.shape[0])
+    zero = wp.float64(0.0)
+    kmm = m * (m + 1) // 2 + m
+    for i in range(i0, i1):
+        y = nodes[i]
+        w = weights[i]
+        r2 = wp.dot(y, y)
+        emm = kh.sectoral(sect, m, y[0], y[1])
+        er = emm[0]
+        ei = emm[1]
+        out_c[kmm, b] = out_c[kmm, b] + w * er
+        out_s[kmm, b] = out_s[kmm, b] + w * ei
+        pr = er
+        pi = ei
+        qr = zero
+        qi = zero
+        for n in range(m + 1, nmax + 1):
+            k = n * (n + 1) // 2 + m
+            a = alpha[k] * y[2]
+            c = beta[k] * r2
+            cr = a * pr - c * qr
+            ci = a * pi - c * qi
+            out_c[k, b] = out_c[k, b] + w * cr
+            out_s[k, b] = out_s[k, b] + w * ci
+            qr = pr
+            qi = pi
+            pr = cr
+            pi = ci
+
+
+@wp.func
+def far_node_term(pn: wp.vec3, wn: wp.vec3, r: wp.vec3) -> wp.vec4:
+    """:func:`node_term` for a cell that passed an angle test with angle <= 1: its nodes are then at a
+    distance > 0 from the point, so the test is left out."""
+    p = pn - r
+    inv = 1.0 / wp.sqrt(wp.dot(p, p))
+    return wp.vec4(wp.dot(wn, p) * inv, wn[0] * inv, wn[1] * inv, wn[2] * inv)
+
+
+@wp.kernel
+def gravity_far_collect(
+    cells: GravityCells,
+    points: wp.array(dtype=wp.vec3),
+    chunk: int,
+    angle: float,
+    capacity: int,
+    out_u: wp.array(dtype=wp.float64),
+    out_w: wp.array(dtype=wp.vec3d),
+    near_count: wp.array(dtype=wp.int32),
+    near_pairs: wp.array(dtype=wp.vec2i),
+):
+    """Phase 1 of the two-phase sum (for GPUs): thread (b, p) sums the cells [b chunk, (b + 1) chunk) that
+    pass the angle test for point p (2 x 2 Gauss, as :func:`gravity_sum`) and appends the others to
+    ``near_pairs`` as (p, cell) (``near_count[0]`` counts them all, even beyond ``capacity``).
+
+    The far loop then carries no subdivision code: few registers, and no thread of a warp waits while
+    another subdivides. :func:`gravity_near_sum` integrates the listed pairs, one thread each.
+    """
+    b, p = wp.tid()
+    r = points[p]
+    start = b * chunk
+    end = wp.min(start + chunk, cells.n)
+    angle2 = angle * angle
+    su = wp.float64(0.0)
+    sw = wp.vec3d(wp.float64(0.0))
+    for k in range(start, end):
+        dc = cells.centre[k] - r
+        s = cells.size[k]
+        if s * s <= angle2 * wp.dot(dc, dc):
+            j = 4 * k
+            res = far_node_term(cells.node[j], cells.weight[j], r)
+            res += far_node_term(cells.node[j + 1], cells.weight[j + 1], r)
+            res += far_node_term(cells.node[j + 2], cells.weight[j + 2], r)
+            res += far_node_term(cells.node[j + 3], cells.weight[j + 3], r)
+            su += wp.float64(res[0])
+            sw += wp.vec3d(wp.float64(res[1]), wp.float64(res[2]), wp.float64(res[3]))
+        else:
+            slot = wp.atomic_add(near_count, 0, 1)
+            if slot < capacity:
+                near_pairs[slot] = wp.vec2i(p, k)
+    if end > start:
+        wp.atomic_add(out_u, p, su)
+        wp.atomic_add(out_w, p, sw)
+
+
+@wp.kernel
+def gravity_near_sum(
+    cells: GravityCells,
+    points: wp.array(dtype=wp.vec3),
+    near_pairs: wp.array(dtype=wp.vec2i),
+    angle: float,
+    max_depth: int,
+    out_u: wp.array(dtype=wp.float64),
+    out_w: wp.array(dtype=wp.vec3d),
+):
+    """Phase 2 of the two-phase sum: thread i subdivides the cell of pair i for its point (as
+    :func:`gravity_sum` does near the surface) and adds the float64 result atomically."""
+    i = wp.tid()
+    pair = near_pairs[i]
+    p = pair[0]
+    k = pair[1]
+    acc = patch_subdivided(
+        cells.v0[k],
+        cells.v1[k],
+        cells.v2[k],
+        cells.v3[k],
+        cells.a0[k],
+        cells.a1[k],
+        cells.a2[k],
+        points[p],
+        angle * angle,
+        max_depth,
+    )
+    wp.atomic_add(out_u, p, acc[0])
+    wp.atomic_add(out_w, p, wp.vec3d(acc[1], acc[2], acc[3]))
+
+
+# -- block series (far field of blocks of cells, for surface products of large models) -----------------
+
+
+@wp.struct
+class CellBlocks:
+    """Blocks of B x B cells of one ICQ face, the cells stored block by block (``cells_per_block`` each).
+
+    centre : (nb,) vec3d, metres relative to the origin; radius : (nb,) float64, metres, the largest
+    corner distance from ``centre``; C, S : (nb, (N + 1)(N + 2) / 2) vec4d, the exterior-series
+    coefficients of the block's 2 x 2 Gauss nodes as four charge sets (the three components of the
+    weighted area elements w and t = w . (V - centre)), already divided by (2n + 1) radius;
+    degree : N; cells_per_block : B^2.
+    """
+
+    centre: wp.array(dtype=wp.vec3d)
+    radius: wp.array(dtype=wp.float64)
+    C: wp.array2d(dtype=wp.vec4d)
+    S: wp.array2d(dtype=wp.vec4d)
+    degree: int
+    cells_per_block: int
+
+
+@wp.kernel
+def block_moments_kernel(
+    nodes: wp.array(dtype=wp.vec3d),
+    charges: wp.array(dtype=wp.vec4d),
+    per_block: int,
+    nmax: int,
+    sect: wp.array(dtype=wp.float64),
+    alpha: wp.array(dtype=wp.float64),
+    beta: wp.array(dtype=wp.float64),
+    out_c: wp.array2d(dtype=wp.vec4d),
+    out_s: wp.array2d(dtype=wp.vec4d),
+):
+    """Thread (m, b): out[b, k(n, m)] += charge * E_nm(node) over block b's nodes, n = m .. nmax (only
+    this thread writes there; the host zeroes the outputs).
+
+    nodes : relative to the block centre and divided by its radius; charges : (w_x, w_y, w_z, t) per
+    node; the recursions are those of :func:`spcwarp.kernels.gravity.harmonics.tetra_moments_kernel`.
+    float64.
+    """
+    m, b = wp.tid()
+    zero = wp.float64(0.0)
+    kmm = m * (m + 1) // 2 + m
+    for i in range(b * per_block, (b + 1) * per_block):
+        y = nodes[i]
+        q = charges[i]
+        r2 = wp.dot(y, y)
+        emm = kh.sectoral(sect, m, y[0], y[1])
+        pr = emm[0]
+        pi = emm[1]
+        out_c[b, kmm] = out_c[b, kmm] + q * pr
+        out_s[b, kmm] = out_s[b, kmm] + q * pi
+        qr = zero
+        qi = zero
+        for n in range(m + 1, nmax + 1):
+            k = n * (n + 1) // 2 + m
+            a = alpha[k] * y[2]
+            c = beta[k] * r2
+            cr = a * pr - c * qr
+            ci = a * pi - c * qi
+            out_c[b, k] = out_c[b, k] + q * cr
+            out_s[b, k] = out_s[b, k] + q * ci
+            qr = pr
+            qi = pi
+            pr = cr
+            pi = ci
+
+
+@wp.func
+def block_series(
+    blocks: CellBlocks,
+    b: int,
+    x: wp.vec3d,
+    sect: wp.array(dtype=wp.float64),
+    alpha: wp.array(dtype=wp.float64),
+    beta: wp.array(dtype=wp.float64),
+) -> wp.vec4d:
+    """(sum w / |V - R|, sum t / |V - R|) of block b's nodes by its series at x = (R - centre) / radius:
+    the exterior harmonics Ibar_nm(x) = E_nm(x) / r^(2n + 1) by the recursions of
+    :func:`spcwarp.kernels.gravity.harmonics.exterior_field_kernel` (values only), float64."""
+    zero = wp.float64(0.0)
+    inv_r2 = wp.float64(1.0) / wp.dot(x, x)
+    acc = wp.vec4d(zero, zero, zero, zero)
+    sr = wp.sqrt(inv_r2)
+    si = zero
+    for m in range(0, blocks.degree + 1):
+        if m > 0:
+            f = sect[m] * inv_r2
+            nr = f * (sr * x[0] - si * x[1])
+            ni = f * (sr * x[1] + si * x[0])
+            sr = nr
+            si = ni
+        pr = sr
+        pi = si
+        qr = zero
+        qi = zero
+        for n in range(m, blocks.degree + 1):
+            if n > m:
+                k1 = n * (n + 1) // 2 + m
+                a = alpha[k1] * x[2] * inv_r2
+                c = beta[k1] * inv_r2
+                cr = a * pr - c * qr
+                ci = a * pi - c * qi
+                qr = pr
+                qi = pi
+                pr = cr
+                pi = ci
+            k = n * (n + 1) // 2 + m
+            acc += blocks.C[b, k] * pr + blocks.S[b, k] * pi
+    return acc
+
+
+@wp.kernel
+def block_far_collect(
+    blocks: CellBlocks,
+    points: wp.array(dtype=wp.vec3d),
+    chunk: int,
+    ratio: wp.float64,
+    sect: wp.array(dtype=wp.float64),
+    alpha: wp.array(dtype=wp.float64),
+    beta: wp.array(dtype=wp.float64),
+    capacity: int,
+    out_u: wp.array(dtype=wp.float64),
+    out_w: wp.array(dtype=wp.vec3d),
+    near_count: wp.array(dtype=wp.int32),
+    near_blocks: wp.array(dtype=wp.vec2i),
+):
+    """Thread (g, p): the blocks [g chunk, (g + 1) chunk) at least ``ratio`` block radii from point p by
+    their series (u += t-sum + (centre - R) . w-sum, w += w-sum); the others are listed as (p, block)."""
+    g, p = wp.tid()
+    r = points[p]
+    start = g * chunk
+    end = wp.min(start + chunk, blocks.centre.shape[0])
+    zero = wp.float64(0.0)
+    su = zero
+    sw = wp.vec3d(zero, zero, zero)
+    for b in range(start, end):
+        rad = blocks.radius[b]
+        x = r - blocks.centre[b]
+        if wp.dot(x, x) >= ratio * ratio * rad * rad:
+            v = block_series(blocks, b, x / rad, sect, alpha, beta)
+            wb = wp.vec3d(v[0], v[1], v[2])
+            su += v[3] - wp.dot(x, wb)
+            sw += wb
+        else:
+            slot = wp.atomic_add(near_count, 0, 1)
+            if slot < capacity:
+                near_blocks[slot] = wp.vec2i(p, b)
+    if end > start:
+        wp.atomic_add(out_u, p, su)
+        wp.atomic_add(out_w, p, sw)
+
+
+@wp.kernel
+def block_near_collect(
+    cells: GravityCells,
+    cells_per_block: int,
+    points: wp.array(dtype=wp.vec3),
+    near_blocks: wp.array(dtype=wp.vec2i),
+    angle: float,
+    capacity: int,
+    out_u: wp.array(dtype=wp.float64),
+    out_w: wp.array(dtype=wp.vec3d),
+    near_count: wp.array(dtype=wp.int32),
+    near_pairs: wp.array(dtype=wp.vec2i),
+):
+    """Thread i: the cells of the i-th listed (point, block) pair, far ones by 2 x 2 Gauss (as
+    :func:`gravity_far_collect`), near ones listed as (point, cell) for :func:`gravity_near_sum`."""
+    i = wp.tid()
+    pair = near_blocks[i]
+    p = pair[0]
+    r = points[p]
+    angle2 = angle * angle
+    su = wp.float64(0.0)
+    sw = wp.vec3d(wp.float64(0.0))
+    for k in range(pair[1] * cells_per_block, (pair[1] + 1) * cells_per_block):
+        dc = cells.centre[k] - r
+        s = cells.size[k]
+        if s * s <= angle2 * wp.dot(dc, dc):
+            j = 4 * k
+            res = far_node_term(cells.node[j], cells.weight[j], r)
+            res += far_node_term(cells.node[j + 1], cells.weight[j + 1], r)
+            res += far_node_term(cells.node[j + 2], cells.weight[j + 2], r)
+            res += far_node_term(cells.node[j + 3], cells.weight[j + 3], r)
+            su += wp.float64(res[0])
+            sw += wp.vec3d(wp.float64(res[1]), wp.float64(res[2]), wp.float64(res[3]))
+        else:
+            slot = wp.atomic_add(near_count, 0, 1)
+            if slot < capacity:
+                near_pairs[slot] = wp.vec2i(p, k)
+    wp.atomic_add(out_u, p, su)
+    wp.atomic_add(out_w, p, sw)

@@ -8,25 +8,42 @@ Cases:
   point count is scaled down with q to keep each case near 2 s (recorded in ``sizes``). Baseline measured in the same
   run: the float64 numpy reference of the same cell formula (:func:`spcwarp.gravity.reference.gravity_field_reference`)
   on a subset of the points. A second record, ``gravity.polyhedron_numpy``, times the float64 numpy
-  Werner-Scheeres polyhedron (:func:`spcwarp.gravity.polyhedron.polyhedron_field`) of the triangulated model (two
+  Werner-Scheeres polyhedron (:func:`spcwarp.gravity.reference.polyhedron_field_reference`) of the triangulated model (two
   triangles per cell), as face-point pairs per second, at q <= 128 (its per-pair rate does not depend on q). Both records carry, for comparison, the published
   throughput of the fastest open polyhedral-gravity library as published (about 1.6e8 face-point
   pairs/s on 64 CPU threads, 5e9-7.5e9 on a consumer GPU in float32); those are not measured here.
+- ``gravity.polyhedron``: the exact polyhedron Warp kernel (:class:`spcwarp.gravity.polyhedron.PolyhedronModel`,
+  float64) on the triangulated lumpy body at q = 64 (49152 plates, as the Eros q = 64 model; quick: q = 16),
+  on 256 points 1.5-4 radii out, side by side with the peer library ``polyhedral-gravity`` (Python
+  package of the same name, the ``bench`` extra) on the same points and plates in the same run, timings
+  interleaved; 64 of the body's vertices are evaluated once by both to count non-finite results. Work = points x faces; the record gives pairs per second
+  and per CPU core (both use all of the machine's cores: Warp one launch per core, the peer its TBB
+  pool), the ratio to the peer, and the largest potential difference where the peer is finite (on
+  some meshes it returns NaN on surface vertices). Without the peer installed the record has no baseline. On
+  CUDA the peer (CPU only) is still timed, on the host's cores; the ratio then compares devices.
 - ``gravity.surface``: :func:`spcwarp.gravity.cells.surface_gravity` (potential, acceleration, slope at all
   6 q^2 + 2 vertices, on the surface, so every point subdivides its neighbouring cells to ``max_depth``)
-  at q = 512 on CUDA, q = 32 on the CPU (q = 512 would take hours on one CPU thread), quick: q = 16.
-  Work = vertices x cells.
+  at q = 512 on CUDA (1.57 M vertices x 1.57 M cells; the issue's target is < 10 s on an H100), q = 32
+  on the CPU (q = 512 would take hours on one CPU thread), quick: q = 16. Work = vertices x cells. On
+  CUDA the cell sum runs in two phases (far cells summed and near pairs listed, then one thread per
+  near pair subdivides) and, from 2e7 pairs on, blocks of 16 x 16 cells (q = 512) farther than 6 block
+  radii enter by their exterior series (:func:`spcwarp.gravity.cells.block_size`); the record names
+  the schedule.
 """
 
 from __future__ import annotations
 
+import contextlib
+import os
+import sys
+
 import numpy as np
 
-from spcwarp.bench.runner import record, time_call
+from spcwarp.bench.runner import Timing, record, time_call
 from spcwarp.core.shapemodel import ShapeModel, icq_directions
 from spcwarp.gravity.cells import GravityCellModel, gravity_field, surface_gravity
-from spcwarp.gravity.polyhedron import polyhedron_field
-from spcwarp.gravity.reference import gravity_field_reference
+from spcwarp.gravity.polyhedron import PolyhedronModel
+from spcwarp.gravity.reference import gravity_field_reference, polyhedron_field_reference
 
 SIZES = (64, 128, 256, 512)
 QUICK_SIZES = (16,)
@@ -123,7 +140,7 @@ def _field_records(device: str, q: int, first: bool) -> list[dict]:
     tris = shape.triangles()
     n_poly = int(np.clip(1.0e6 / len(tris), 1, 64))
     tp = time_call(
-        lambda: polyhedron_field(verts, tris, pts[:n_poly], density=RHO), "cpu", repeats=2, warmup=0
+        lambda: polyhedron_field_reference(verts, tris, pts[:n_poly], density=RHO), "cpu", repeats=2, warmup=0
     )
     recs.append(
         record(
@@ -137,6 +154,139 @@ def _field_records(device: str, q: int, first: bool) -> list[dict]:
         )
     )
     return recs
+
+
+POLYHEDRON_Q = 64
+"""q of the body whose 12 q^2 plates ``gravity.polyhedron`` uses (49152, as the Eros q = 64 model)."""
+
+
+def _peer():
+    """The ``polyhedral_gravity`` module, or None when it is not installed."""
+    try:
+        import polyhedral_gravity
+    except ImportError:
+        return None
+    return polyhedral_gravity
+
+
+def _interleaved(fns: list, device: str, repeats: int) -> list[Timing]:
+    """Median and best of each function, timed in turn (a, b, a, b, ...) so that load on the machine hits all alike."""
+    import time
+
+    import warp as wp
+
+    times: list[list[float]] = [[] for _ in fns]
+    for _ in range(repeats):
+        for k, fn in enumerate(fns):
+            t0 = time.perf_counter()
+            fn()
+            wp.synchronize_device(device)
+            times[k].append(time.perf_counter() - t0)
+    out = []
+    for t in times:
+        t.sort()
+        out.append(Timing(t[len(t) // 2], t[0], len(t)))
+    return out
+
+
+@contextlib.contextmanager
+def _quiet_stdio():
+    """Silence the C++ logger of the peer (it prints a warning per plane seen from a surface point)."""
+    saved = [os.dup(1), os.dup(2)]
+    null = os.open(os.devnull, os.O_WRONLY)
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os.dup2(null, 1)
+        os.dup2(null, 2)
+        yield
+    finally:
+        os.dup2(saved[0], 1)
+        os.dup2(saved[1], 2)
+        for fd in (*saved, null):
+            os.close(fd)
+
+
+def _polyhedron_record(device: str, q: int) -> dict:
+    shape = _body(q)
+    verts, _ = shape.distinct_vertices()
+    tris = shape.triangles()
+    pts = _field_points(256, seed=1)
+    surface = verts[np.random.default_rng(2).choice(len(verts), 64, replace=False)]
+    model = PolyhedronModel.from_mesh(verts, tris)
+    ours = model.field(pts, density=RHO, device=device)  # uploads the faces, compiles
+    ours_surface = model.field(surface, density=RHO, device=device)
+    cores = os.cpu_count() or 1
+    pairs = len(pts) * len(tris)
+    peer = _peer()
+    fns = [lambda: model.field(pts, density=RHO, device=device)]
+    extra: dict = {"precision": "float64", "cpu_threads": _threads(device), "cpu_cores": cores}
+    if peer is not None:
+        poly = peer.Polyhedron(
+            (verts, tris), RHO, peer.NormalOrientation.OUTWARDS, peer.PolyhedronIntegrity.DISABLE
+        )
+
+        def peer_potential(p: np.ndarray) -> np.ndarray:
+            return -np.array([r[0] for r in peer.evaluate(poly, p, parallel=True)])  # theirs is positive
+
+        u_peer = peer_potential(pts)
+        with _quiet_stdio():
+            u_peer_surface = peer_potential(surface)
+        fns.append(lambda: peer.evaluate(poly, pts, parallel=True))
+    timings = _interleaved(fns, device, repeats=5)
+    t = timings[0]
+    extra["pairs_per_s_per_core"] = pairs / t.seconds / cores
+    extra["best_pairs_per_s_per_core"] = pairs / t.best / cores
+    extra["surface_points"] = len(surface)
+    extra["ours_nonfinite_surface_points"] = int((~np.isfinite(ours_surface.potential)).sum())
+    base = {}
+    if peer is not None:
+        tp = timings[1]
+
+        def rel(a: np.ndarray, b: np.ndarray) -> float | None:
+            ok = np.isfinite(a)
+            return float(np.max(np.abs(a[ok] - b[ok]) / np.abs(b[ok]))) if ok.any() else None
+
+        version = getattr(peer, "__version__", None) or "(version unknown)"
+        extra.update(
+            {
+                "peer": f"polyhedral-gravity {version}, parallel=True on the {cores} cores",
+                "peer_time_s": tp.seconds,
+                "peer_pairs_per_s_per_core": pairs / tp.seconds / cores,
+                "peer_best_pairs_per_s_per_core": pairs / tp.best / cores,
+                "best_ratio_to_peer": tp.best / t.best,
+                "peer_nonfinite_surface_points": int((~np.isfinite(u_peer_surface)).sum()),
+                "potential_max_rel_diff_to_peer": rel(u_peer, ours.potential),
+                "surface_potential_max_rel_diff_to_peer": rel(u_peer_surface, ours_surface.potential),
+                "peer_note": "the peer also returns the gravity tensor (6 more components) per point",
+            }
+        )
+        base = {
+            "baseline": "polyhedral-gravity (same points and plates, same run, interleaved)",
+            "baseline_throughput": pairs / tp.seconds,
+        }
+    else:
+        extra["peer"] = "polyhedral-gravity not installed (pip install 'spcwarp[bench]'): not compared"
+    return record(
+        "gravity.polyhedron",
+        device,
+        sizes={"q": q, "faces": len(tris), "points": len(pts)},
+        timing=t,
+        work=pairs,
+        unit="face-point pairs/s",
+        extra=extra,
+        **base,
+    )
+
+
+def _schedule(device: str, q: int, pairs: int) -> str:
+    """How :func:`spcwarp.gravity.cells.gravity_field` schedules this many point-cell pairs."""
+    from spcwarp.gravity import cells as gc
+
+    b = gc.block_size(q)
+    if b is not None and pairs >= gc.BLOCKED_MIN_PAIRS:
+        return f"far {b} x {b}-cell blocks by series, near cells direct, near pairs listed"
+    return "two-phase (far sum + near-pair list)" if _threads(device) is None else "one launch per core"
 
 
 def _surface_record(device: str, q: int) -> dict:
@@ -165,6 +315,7 @@ def _surface_record(device: str, q: int) -> dict:
             "cpu_threads": _threads(device),
             "slope_deg_max": float(s.slope.max()),
             "note": "points on the surface: neighbouring cells subdivided to max_depth (default settings)",
+            "schedule": _schedule(device, q, shape.n_vertices * cells.n),
         },
     )
 
@@ -176,6 +327,7 @@ def run(device: str, *, quick: bool) -> list[dict]:
     recs: list[dict] = []
     for k, q in enumerate(QUICK_SIZES if quick else SIZES):
         recs.extend(_field_records(device, q, first=k == 0))
+    recs.append(_polyhedron_record(device, 16 if quick else POLYHEDRON_Q))
     if quick:
         q_surf = 16
     else:

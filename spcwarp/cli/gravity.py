@@ -2,9 +2,12 @@
 (``harmonics``) and the Bouguer anomaly against a measured field (``bouguer``).
 
 SHAPE is an ICQ file, or a closed triangle mesh (.obj .ply .stl .off; not for ``surface``), whose field
-is then the exact polyhedron (Werner & Scheeres). Files record no length unit: ``--unit`` states it
-(default km). Field points are given in that unit; results are SI (J/kg, m/s^2, mGal), with G stated.
-Options and messages follow ``docs/cli.md``; the methods are in ``docs/method.md``.
+is then the exact polyhedron (Werner & Scheeres, float64 Warp kernel). Files record no length unit:
+``--unit`` states it (default km); SHADR tables state theirs with ``--field-unit`` (default km, as PDS).
+Field points are given in that unit; results are SI (J/kg, m/s^2, mGal), with G stated; every point is
+flagged ``inside`` (strictly inside the body) and ``on_surface``. Options and messages follow
+``docs/cli.md``; the methods are in ``docs/method.md``, precision, inside points and units in
+``docs/gravity.md``.
 """
 
 from __future__ import annotations
@@ -46,11 +49,17 @@ from spcwarp.gravity.harmonics import (
     mesh_coefficients,
     mesh_volume,
 )
-from spcwarp.io.gravityfiles import SURFACE_FORMAT, read_points_csv, write_anomaly_csv, write_surface_csv
+from spcwarp.io.gravityfiles import (
+    SURFACE_FORMAT,
+    read_points_csv,
+    write_anomaly_csv,
+    write_field_csv,
+    write_surface_csv,
+)
 from spcwarp.io.icq import read_icq
 from spcwarp.io.jsonfile import write_json
 from spcwarp.io.mesh import is_mesh_path, read_mesh
-from spcwarp.io.shadr import TruncatedTableWarning, read_shadr, write_shadr
+from spcwarp.io.shadr import TABLE_UNITS, TruncatedTableWarning, read_shadr, write_shadr
 from spcwarp.shape.icq import check_closed
 from spcwarp.viz.gravity import SURFACE_MAPS, anomaly_figure, surface_figures
 
@@ -123,6 +132,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--points", required=True, help="CSV file with a header naming columns x, y, z (shape unit)"
     )
     add_json(pf, "print JSON instead of a text table")
+    pf.add_argument(
+        "--out",
+        default=None,
+        help="also write the table as CSV here (columns x, y, z, potential, acceleration, inside, on_surface)",
+    )
+    add_overwrite(pf, "an existing --out file")
     pf.set_defaults(func=_field)
 
     ps = gsub.add_parser(
@@ -174,12 +189,31 @@ def register(sub: argparse._SubParsersAction) -> None:
         description=(
             "Radial gravity of a measured field (SHADR table, same body frame as SHAPE) minus that of the "
             "homogeneous shape, on a longitude/latitude grid on a sphere outside the shape's Brillouin "
-            "sphere. Writes OUT/anomaly.png, OUT/anomaly.csv (mGal) and OUT/summary.json atomically."
+            "sphere (inside it with --allow-inside-brillouin). Writes OUT/anomaly.png, OUT/anomaly.csv (mGal) "
+            "and OUT/summary.json atomically."
         ),
     )
     pb.add_argument("shape", help="ICQ file or closed triangle mesh (.obj .ply .stl .off)")
     pb.add_argument("--density", type=float, required=True, help="bulk density of the model, kg/m^3")
     pb.add_argument("--field", required=True, help="measured field, SHADR text table")
+    pb.add_argument(
+        "--field-unit",
+        choices=sorted(TABLE_UNITS),
+        default="km",
+        help="unit of the table's reference radius and GM (unit^3/s^2): km as in PDS SHADR (default) or m (SI)",
+    )
+    pb.add_argument(
+        "--allow-inside-brillouin",
+        action="store_true",
+        help="evaluate on a sphere inside the shape's Brillouin sphere (the series may diverge there: a "
+        "warning goes to the output and to summary.json), as the paper's Fig. 10 does",
+    )
+    pb.add_argument(
+        "--min-degree",
+        type=int,
+        default=0,
+        help="leave out the terms of lower degree from both series (the paper's Fig. 10: 2; default 0)",
+    )
     pb.add_argument(
         "--allow-truncated",
         action="store_true",
@@ -228,8 +262,17 @@ def _load_icq(path: str, unit: str) -> ShapeModel:
         return read_icq(path, unit=unit)
 
 
+INSIDE_DEFINITION = (
+    "inside: strictly inside the closed surface (solid-angle sum 4 pi); on_surface: within 1e-9 "
+    "Brillouin radii of a face, edge or vertex (ICQ: of the cells' two-triangle surface); the potential "
+    "inside is that of the homogeneous body at the point (Poisson), not the exterior field continued"
+)
+"""What the ``inside`` and ``on_surface`` flags of ``gravity field`` mean (JSON ``inside_definition``)."""
+
+
 def _field(args: argparse.Namespace) -> int:
     from spcwarp.gravity.cells import G, gravity_field
+    from spcwarp.gravity.constants import FAR_FIELD_DEGREE, FAR_FIELD_RADII
 
     check_positive(args.density, "--density", "kg/m^3")
     settings = _settings(args)
@@ -237,21 +280,35 @@ def _field(args: argparse.Namespace) -> int:
         raise FileNotFoundError(2, "no such file", args.shape)
     pts = read_points_csv(args.points)
     s = unit_scale(args.unit)
-    if is_mesh_path(args.shape):
-        from spcwarp.gravity.polyhedron import polyhedron_field
+    far = f"exterior harmonic series (degree {FAR_FIELD_DEGREE}) beyond {FAR_FIELD_RADII:g} Brillouin radii"
+    with user_paths(args.out), _optional_output(args) as tmp:
+        if is_mesh_path(args.shape):
+            from spcwarp.gravity.polyhedron import polyhedron_field
 
-        mesh = read_mesh(args.shape)
-        check_closed(mesh, name=args.shape)
-        res = polyhedron_field(
-            np.asarray(mesh.vertices) * s, np.asarray(mesh.faces), pts * s, density=args.density
-        )
-        method = "exact polyhedron (Werner & Scheeres 1997), float64"
+            mesh = read_mesh(args.shape)
+            check_closed(mesh, name=args.shape)
+            res = polyhedron_field(
+                np.asarray(mesh.vertices) * s,
+                np.asarray(mesh.faces),
+                pts * s,
+                density=args.density,
+                device=args.device,
+            )
+            method = f"exact polyhedron (Werner & Scheeres 1997), float64 Warp kernel; {far}"
+        else:
+            shape = _load_icq(args.shape, args.unit)
+            res = gravity_field(
+                shape, pts * s, density=args.density, settings=settings, device=args.device, flags=True
+            )
+            method = (
+                f"ICQ bilinear cells, 2x2 Gauss, subdivision angle {settings.angle} rad, max depth "
+                f"{settings.max_depth}; {far}"
+            )
         U, g = res.potential, res.acceleration
-    else:
-        shape = _load_icq(args.shape, args.unit)
-        res = gravity_field(shape, pts * s, density=args.density, settings=settings, device=args.device)
-        method = f"ICQ bilinear cells, 2x2 Gauss, subdivision angle {settings.angle} rad, max depth {settings.max_depth}"
-        U, g = res.potential, res.acceleration
+        flags = [getattr(res, name, None) for name in ("inside", "on_surface")]
+        inside, on = (np.zeros(len(pts), bool) if f is None else np.asarray(f, dtype=bool) for f in flags)
+        if tmp is not None:
+            write_field_csv(tmp, pts, U, g, inside, on, unit=args.unit)
     if args.json:
         out = {
             "shape": str(args.shape),
@@ -263,16 +320,24 @@ def _field(args: argparse.Namespace) -> int:
             "points_unit": args.unit,
             "potential_unit": "J/kg",
             "acceleration_unit": "m/s^2",
+            "inside_definition": INSIDE_DEFINITION,
             "points": pts.tolist(),
             "potential": U.tolist(),
             "acceleration": g.tolist(),
+            "inside": inside.tolist(),
+            "on_surface": on.tolist(),
         }
         print_json(out)
     else:
         print(f"# {args.shape}: {method}; G = {G} m^3 kg^-1 s^-2, density {args.density} kg/m^3")
-        print(f"# x_{args.unit} y_{args.unit} z_{args.unit}  potential_J/kg  ax ay az m/s^2")
-        for p, u, a in zip(pts, U, g, strict=True):
-            print(f"{p[0]:.6g} {p[1]:.6g} {p[2]:.6g}  {u:.10g}  {a[0]:.8g} {a[1]:.8g} {a[2]:.8g}")
+        print(f"# {INSIDE_DEFINITION}")
+        print(
+            f"# x_{args.unit} y_{args.unit} z_{args.unit}  potential_J/kg  ax ay az m/s^2  inside on_surface"
+        )
+        for p, u, a, i, o in zip(pts, U, g, inside, on, strict=True):
+            print(
+                f"{p[0]:.6g} {p[1]:.6g} {p[2]:.6g}  {u:.10g}  {a[0]:.8g} {a[1]:.8g} {a[2]:.8g}  {int(i)} {int(o)}"
+            )
     return 0
 
 
@@ -421,11 +486,20 @@ def _harmonics_compute(args: argparse.Namespace) -> tuple[dict, np.ndarray, np.n
     return out, c, s
 
 
-def _read_field(args: argparse.Namespace) -> HarmonicField:
-    """The --field table; a truncated one only with --allow-truncated, and then one warning line."""
+def _read_field(
+    args: argparse.Namespace, body_radius: float | None = None, body_volume: float | None = None
+) -> HarmonicField:
+    """The --field table in --field-unit, checked against the shape (largest radius m, volume m^3); a
+    truncated one only with --allow-truncated, and then one warning line."""
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", TruncatedTableWarning)
-        field = read_shadr(args.field, allow_truncated=args.allow_truncated)
+        field = read_shadr(
+            args.field,
+            unit=args.field_unit,
+            allow_truncated=args.allow_truncated,
+            body_radius=body_radius,
+            body_volume=body_volume,
+        )
     for w in caught:
         if issubclass(w.category, TruncatedTableWarning):
             print(f"spcwarp: warning: {w.message} (--allow-truncated)", file=sys.stderr)
@@ -452,6 +526,8 @@ def _bouguer(args: argparse.Namespace) -> int:
         anomaly_figure(tmp / "anomaly.png", amap)
         write_anomaly_csv(tmp / "anomaly.csv", amap)
         write_json(tmp / "summary.json", summary)
+    for text in summary.get("warnings", []):
+        print(f"spcwarp: warning: {text}", file=sys.stderr)
     if args.json:
         print_json(summary)
     else:
@@ -466,18 +542,25 @@ def _bouguer(args: argparse.Namespace) -> int:
 def _bouguer_compute(args: argparse.Namespace) -> dict:
     """The summary of the Bouguer map (the map itself under ``"_map"``)."""
     scale = unit_scale(args.unit)
-    measured = _read_field(args)
     vertices, triangles = _read_shape(args.shape, args.unit)
     brillouin = float(np.linalg.norm(vertices, axis=1).max())
+    volume = mesh_volume(vertices, triangles) * scale**3
+    measured = _read_field(args, body_radius=brillouin * scale, body_volume=volume)
+    warnings_out = []
     if args.radius <= brillouin:
-        raise SpcwarpError(
+        text = (
             f"--radius {args.radius:g} {args.unit} is inside the shape's Brillouin sphere "
-            f"({brillouin:.6g} {args.unit}); the series diverge there"
+            f"({brillouin:.6g} {args.unit}); the series may diverge there"
         )
+        if not args.allow_inside_brillouin:
+            raise SpcwarpError(f"{text} (--allow-inside-brillouin evaluates it anyway)")
+        warnings_out.append(f"{text}: evaluated anyway (--allow-inside-brillouin)")
     limit = max_model_degree(len(vertices))
     degree = min(measured.degree, limit) if args.degree is None else args.degree
     if degree > measured.degree:
         raise SpcwarpError(f"--degree {degree} exceeds the table's degree {measured.degree} ({args.field})")
+    if not 0 <= args.min_degree <= degree:
+        raise SpcwarpError(f"--min-degree {args.min_degree} outside 0..{degree} (the degree)")
     ref = measured.ref_radius / scale if args.ref_radius is None else args.ref_radius
     _check_ref_radius(
         ref, vertices, args.unit, "--ref-radius" if args.ref_radius is not None else "the table's R"
@@ -492,18 +575,28 @@ def _bouguer_compute(args: argparse.Namespace) -> dict:
         rule=args.rule,
     )
     amap = bouguer_anomaly(
-        measured, model, radius=args.radius * scale, step_deg=args.step, device=args.device
+        measured,
+        model,
+        radius=args.radius * scale,
+        step_deg=args.step,
+        min_degree=args.min_degree,
+        device=args.device,
     )
     return {
         "format": BOUGUER_FORMAT,
         "shape": str(args.shape),
         "field": str(args.field),
+        "field_unit": args.field_unit,
         "density": args.density,
         "GM_model": model.gm,
         "GM_measured": measured.gm,
         "radius": args.radius,
         "unit": args.unit,
+        "brillouin_radius": brillouin,
+        "inside_brillouin": bool(args.radius <= brillouin),
+        "min_degree": args.min_degree,
         "step_deg": args.step,
         **amap.summary(),
+        "warnings": warnings_out,
         "_map": amap,
     }

@@ -1,13 +1,15 @@
-"""Gravity: ICQ cell model (Eq. 15-17), the exact polyhedron, surface products, spherical harmonics and the Bouguer map; the field type is spcwarp.core.harmonicfield, SHADR tables and product tables are in spcwarp.io, figures in spcwarp.viz.
+"""Gravity: ICQ cell model (Eq. 15-17), the exact polyhedron (float64 Warp kernel), far-field series, surface products, spherical harmonics and the Bouguer map; the field type is spcwarp.core.harmonicfield, SHADR tables and product tables are in spcwarp.io, figures in spcwarp.viz. Precision per path, inside points and units: docs/gravity.md.
 
 Public API (loaded on first use, so importing the package is cheap and free of cycles):
 
 - ``spcwarp.gravity.cells``: ``G``, ``GravitySettings``, ``GravityCellModel``, ``GravityField``, ``SurfaceGravity``, ``gravity_field``, ``rotational_potential``, ``centrifugal_acceleration``, ``spin_vector``, ``surface_gravity``, ``bilinear_triangulation``, ``surface_lonlat``, ``surface_summary``
 - ``spcwarp.gravity.harmonics``: ``MAX_DEGREE``, ``AnomalyMap``, ``bouguer_anomaly``, ``evaluate_field``, ``homogeneous_field``, ``max_model_degree``, ``mesh_coefficients``, ``mesh_volume``, ``packed_index``, ``radial_gravity``, ``sphere_grid``, ``triangle_rule``
-- ``spcwarp.gravity.polyhedron``: ``PolyhedronField``, ``polyhedron_field``, ``face_integrals``, ``polyhedron_volume``, ``prism_potential``
+- ``spcwarp.gravity.polyhedron``: ``PolyhedronField``, ``PolyhedronModel``, ``polyhedron_field``, ``face_geometry``, ``face_integrals``, ``polyhedron_volume``, ``prism_potential``
+- ``spcwarp.gravity.farfield``: ``FarFieldSeries``, ``polyhedron_series``, ``cell_series``, ``evaluate_series``
+- ``spcwarp.gravity.constants``: ``FAR_FIELD_DEGREE``, ``FAR_FIELD_RADII``, ``SURFACE_TOLERANCE``
 - ``spcwarp.core.harmonicfield``: ``MGAL``, ``HarmonicField``, ``normalisation``
-- ``spcwarp.io.shadr``: ``MAX_TABLE_DEGREE``, ``TruncatedTableWarning``, ``read_shadr``, ``format_shadr``, ``write_shadr``
-- ``spcwarp.io.gravityfiles``: ``write_anomaly_csv``
+- ``spcwarp.io.shadr``: ``MAX_TABLE_DEGREE``, ``TABLE_UNITS``, ``TruncatedTableWarning``, ``read_shadr``, ``format_shadr``, ``write_shadr``
+- ``spcwarp.io.gravityfiles``: ``write_anomaly_csv``, ``write_field_csv``
 """
 
 from __future__ import annotations
@@ -42,7 +44,16 @@ _API = {
     "sphere_grid": "spcwarp.gravity.harmonics",
     "triangle_rule": "spcwarp.gravity.harmonics",
     "PolyhedronField": "spcwarp.gravity.polyhedron",
+    "PolyhedronModel": "spcwarp.gravity.polyhedron",
     "polyhedron_field": "spcwarp.gravity.polyhedron",
+    "face_geometry": "spcwarp.gravity.polyhedron",
+    "FarFieldSeries": "spcwarp.gravity.farfield",
+    "polyhedron_series": "spcwarp.gravity.farfield",
+    "cell_series": "spcwarp.gravity.farfield",
+    "evaluate_series": "spcwarp.gravity.farfield",
+    "FAR_FIELD_DEGREE": "spcwarp.gravity.constants",
+    "FAR_FIELD_RADII": "spcwarp.gravity.constants",
+    "SURFACE_TOLERANCE": "spcwarp.gravity.constants",
     "face_integrals": "spcwarp.gravity.polyhedron",
     "polyhedron_volume": "spcwarp.gravity.polyhedron",
     "prism_potential": "spcwarp.gravity.polyhedron",
@@ -50,11 +61,13 @@ _API = {
     "HarmonicField": "spcwarp.core.harmonicfield",
     "normalisation": "spcwarp.core.harmonicfield",
     "MAX_TABLE_DEGREE": "spcwarp.io.shadr",
+    "TABLE_UNITS": "spcwarp.io.shadr",
     "TruncatedTableWarning": "spcwarp.io.shadr",
     "read_shadr": "spcwarp.io.shadr",
     "format_shadr": "spcwarp.io.shadr",
     "write_shadr": "spcwarp.io.shadr",
     "write_anomaly_csv": "spcwarp.io.gravityfiles",
+    "write_field_csv": "spcwarp.io.gravityfiles",
 }
 
 __all__ = sorted(_API)

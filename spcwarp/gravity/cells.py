@@ -33,7 +33,25 @@ distinct vertices) for the kernel; per-(sub)cell Gauss terms are float32, the su
 :func:`gravity_field_reference` is the same formula in float64 numpy; the two agree to <= 5e-8 relative
 in U and <= 2.5e-7 in g (far, near and on-surface points, q = 8-32), well inside the 1e-6 target, so the
 kernel stays float32 where the work is (float64 throughout would halve the H100 rate and cost far more
-on consumer GPUs).
+on consumer GPUs). Far away the float32 terms lose the body's shape (error ~1e-9 r / R: 7e-7 at 1e3
+radii, 1.5e-3 at 1e6); beyond :data:`~spcwarp.gravity.constants.FAR_FIELD_RADII` Brillouin radii
+(error there 3e-8) the points are evaluated instead by the exact exterior series of the same
+bilinear-patch body (:func:`spcwarp.gravity.farfield.cell_series`, float64), which agrees with the
+float64 cell sum to 1e-13 from 16 to 1e3 radii: relative error <= 1e-7 at any distance, never a
+positive potential.
+
+Large models: from :data:`BLOCKED_MIN_PAIRS` point-cell pairs on, blocks of B x B cells of one face
+(:func:`block_size`: 16 x 16 at q = 512) that lie at least :data:`BLOCK_RATIO` block radii from a point
+enter by the exterior series of their 2 x 2 Gauss nodes (degree :data:`BLOCK_DEGREE`, float64; truncation
+~3e-9 of the block's share), the other blocks cell by cell as above. The sum is the same to the float32
+level (measured <= 4e-8 in U against the direct schedule, as close to the float64 reference), and a
+surface point then meets ~70 near blocks and ~6000 block series instead of 1.57 M cells at q = 512
+(q = 64 surface product on 2 CPU cores: 35.7 s direct, 9.4 s blocked).
+
+Inside: :func:`gravity_field` with ``flags=True`` also says which points are inside the body and which
+on its surface, by the solid angle of the planar triangulation of the cells (two triangles per cell,
+as ``ShapeModel.triangles``; :class:`spcwarp.gravity.polyhedron.PolyhedronField`); it agrees with the
+patch body except within a cell's bilinear bulge (< 1e-3 of a cell for smooth models) of the surface.
 """
 
 from __future__ import annotations
@@ -50,7 +68,7 @@ from spcwarp.core.errors import SpcwarpError
 from spcwarp.core.runtime import init, resolve_device
 from spcwarp.core.shapemodel import ShapeModel, unit_scale
 from spcwarp.core.validate import bounded, check_bounds
-from spcwarp.gravity.polyhedron import G
+from spcwarp.gravity.constants import FAR_FIELD_RADII, G
 from spcwarp.kernels.gravity import cells as kern
 from spcwarp.shape import icq as shape_module
 
@@ -228,6 +246,72 @@ class GravityCellModel:
                 weights.append(0.25 * (a[:, 0] + a[:, 1] * gx + a[:, 2] * gy))
         return np.stack(nodes, axis=1), np.stack(weights, axis=1)
 
+    @property
+    def radius(self) -> float:
+        """Brillouin radius about ``origin``, metres: the largest corner distance (the patches lie inside it)."""
+        if "radius" not in self._views:
+            v = self.v
+            corners = (v[:, 0], v[:, 0] + v[:, 1], v[:, 0] + v[:, 2], v[:, 0] + v[:, 1] + v[:, 2] + v[:, 3])
+            self._views["radius"] = float(max(np.linalg.norm(c, axis=1).max() for c in corners))
+        return self._views["radius"]
+
+    def triangles(self) -> tuple[np.ndarray, np.ndarray]:
+        """The planar triangulation of the cells (two outward triangles each, as ``ShapeModel.triangles``).
+
+        Returns
+        -------
+        vertices : (4 n, 3) float64, metres relative to ``origin`` (V00, V10, V01, V11 of every cell);
+        faces : (2 n, 3) int64
+        """
+        v = self.v
+        corners = np.stack(
+            [v[:, 0], v[:, 0] + v[:, 1], v[:, 0] + v[:, 2], v[:, 0] + v[:, 1] + v[:, 2] + v[:, 3]], 1
+        )
+        base = 4 * np.arange(self.n)[:, None]
+        faces = np.stack([base + [0, 2, 3], base + [0, 3, 1]], axis=1).reshape(-1, 3)
+        return corners.reshape(-1, 3), faces
+
+    def point_state(self, points: np.ndarray, *, device: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(inside, on_surface) of points (n, 3) metres relative to ``origin``, by the triangulation's solid angle.
+
+        Points beyond the Brillouin sphere are outside without a sum. See the module docstring for the
+        tolerance (that of :mod:`spcwarp.gravity.polyhedron`).
+        """
+        from spcwarp.gravity.polyhedron import PolyhedronModel
+
+        pts = np.atleast_2d(np.asarray(points, dtype=np.float64))
+        inside = np.zeros(len(pts), dtype=bool)
+        on = np.zeros(len(pts), dtype=bool)
+        near = np.nonzero(np.linalg.norm(pts, axis=1) <= 1.001 * self.radius)[0]
+        if len(near):
+            poly = self._views.get("polyhedron")
+            if poly is None:
+                poly = self._views["polyhedron"] = PolyhedronModel.from_mesh(*self.triangles())
+            f = poly.field(pts[near], density=1.0, device=device, far_radii=None)
+            inside[near], on[near] = f.inside, f.on_surface
+        return inside, on
+
+    def blocks(self, device: str) -> tuple | None:
+        """Blocks of B x B cells with their exterior series (the far field of their 2 x 2 Gauss nodes).
+
+        Returns the model with its cells stored block by block, the device view of the blocks
+        (:class:`spcwarp.kernels.gravity.cells.CellBlocks`) and the harmonic recursion tables on the
+        device, cached per device; None when q has no block size (:func:`block_size`).
+        """
+        device = resolve_device(device)
+        key = ("blocks", device)
+        if key not in self._views:
+            self._views[key] = _build_blocks(self, device)
+        return self._views[key]
+
+    def series(self, device: str | None = None):
+        """The exact exterior series of the patch body (:func:`spcwarp.gravity.farfield.cell_series`), cached."""
+        from spcwarp.gravity.farfield import cell_series
+
+        if "series" not in self._views:
+            self._views["series"] = cell_series(self, device=device)
+        return self._views["series"]
+
     def view(self, device: str) -> kern.GravityCells:
         """The float32 device arrays of the cells as a :class:`spcwarp.kernels.gravity.cells.GravityCells` (cached)."""
         device = resolve_device(device)
@@ -252,12 +336,17 @@ class GravityCellModel:
 class GravityField:
     """Field at a set of points.
 
-    potential : (n,) float64, J/kg (negative; -GM/r far away)
+    potential : (n,) float64, J/kg (negative; -GM/r far away). Inside the body it is the potential of
+        the homogeneous body at the point (Laplacian 4 pi G rho), not the exterior field continued.
     acceleration : (n, 3) float64, m/s^2 (towards the body)
+    inside : (n,) bool or None, strictly inside the body (``gravity_field(..., flags=True)``)
+    on_surface : (n,) bool or None, on a face, edge or vertex of the cells' triangulation (same)
     """
 
     potential: np.ndarray
     acceleration: np.ndarray
+    inside: np.ndarray | None = None
+    on_surface: np.ndarray | None = None
 
 
 def _as_model(model: GravityCellModel | ShapeModel) -> GravityCellModel:
@@ -287,6 +376,8 @@ def gravity_field(
     settings: GravitySettings = GravitySettings(),
     device: str | None = None,
     threads: int | None = None,
+    far_radii: float | None = FAR_FIELD_RADII,
+    flags: bool = False,
 ) -> GravityField:
     """Potential and acceleration of the homogeneous body at ``points`` (Warp kernel, points x cells).
 
@@ -299,6 +390,13 @@ def gravity_field(
     device : str or None, Warp device
     threads : int or None, CPU only: the cells are split over this many concurrent launches (default
         ``os.cpu_count()``); on CUDA one launch of (points x blocks of cells) threads
+    far_radii : float or None
+        Points farther than this many Brillouin radii from the body centre are evaluated by the exact
+        exterior series of the patch body (:meth:`GravityCellModel.series`); None: the cell sum everywhere
+        (its float32 terms then lose precision as ~1e-9 r / R).
+    flags : bool
+        Also fill ``inside`` and ``on_surface`` (:meth:`GravityCellModel.point_state`; costs one exact
+        polyhedron sum over the 12 q^2 triangles for the points within the Brillouin sphere).
 
     Returns
     -------
@@ -324,11 +422,50 @@ def gravity_field(
     cells = _as_model(model)
     pts = _check_inputs(points, density)
     device = resolve_device(device)
+    n_all = len(pts)
+    if n_all == 0:
+        empty = np.zeros(0, dtype=bool) if flags else None
+        return GravityField(np.zeros(0), np.zeros((0, 3)), empty, empty)
+    rel_all = pts - cells.origin
+    far = np.zeros(n_all, dtype=bool)
+    if far_radii is not None:
+        far = np.linalg.norm(rel_all, axis=1) > float(far_radii) * cells.radius
+    U = np.zeros(n_all)
+    g = np.zeros((n_all, 3))
+    if far.any():
+        from spcwarp.gravity.farfield import evaluate_series
+
+        U[far], g[far] = evaluate_series(cells.series(device), rel_all[far], density=density, device=device)
+    near = np.nonzero(~far)[0]
+    if len(near):
+        U[near], g[near] = _cell_sum(cells, rel_all[near], density, settings, device, threads)
+    inside = on = None
+    if flags:
+        inside, on = cells.point_state(rel_all, device=device)
+    return GravityField(U, g, inside, on)
+
+
+def _cell_sum(
+    cells: GravityCellModel,
+    rel_points: np.ndarray,
+    density: float,
+    settings: GravitySettings,
+    device: str,
+    threads: int | None,
+    two_phase: bool | None = None,
+    blocked: bool | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The kernel sum at points relative to the cells' origin: (U J/kg, g m/s^2).
+
+    Schedules (same sums): with ``blocked`` (default: from :data:`BLOCKED_MIN_PAIRS` pairs on, q with a
+    block size) blocks of B x B cells far from a point enter by their exterior series (float64, matched
+    to their 2 x 2 Gauss nodes to ~3e-9) and the rest as below (:func:`_blocked_sum`); otherwise on CUDA
+    (or with ``two_phase=True``) the far cells and the near (subdivided) pairs are separate launches
+    (:func:`_two_phase_sum`); on the CPU one launch per thread does both (no warps to diverge).
+    """
     view = cells.view(device)
-    n = len(pts)
-    if n == 0:
-        return GravityField(np.zeros(0), np.zeros((0, 3)))
-    rel = wp.array((pts - cells.origin).astype(np.float32), dtype=wp.vec3, device=device)
+    n = len(rel_points)
+    rel = wp.array(rel_points.astype(np.float32), dtype=wp.vec3, device=device)
     angle, depth = float(settings.angle), int(settings.max_depth)
 
     def launch(c0: int, c1: int, blocks: int) -> tuple[np.ndarray, np.ndarray]:
@@ -344,7 +481,37 @@ def gravity_field(
         )
         return out_u.numpy(), out_w.numpy()
 
-    if wp.get_device(device).is_cuda:
+    cuda = wp.get_device(device).is_cuda
+    use_blocks = (n * cells.n >= BLOCKED_MIN_PAIRS) if blocked is None else blocked
+    if use_blocks and depth > 0 and angle <= 1.0 and cells.blocks(device) is not None:
+        nt = 1 if cuda else max(1, min(int(threads or os.cpu_count() or 1), n))
+        if nt == 1:
+            res = _blocked_sum(cells, rel_points, angle, depth, device, cuda)
+        else:  # CPU: the points split over concurrent launches (they release the GIL)
+            edges = np.linspace(0, n, nt + 1).astype(int)
+            with ThreadPoolExecutor(nt) as ex:
+                parts = list(
+                    ex.map(
+                        lambda k: _blocked_sum(
+                            cells, rel_points[edges[k] : edges[k + 1]], angle, depth, device, cuda
+                        ),
+                        range(nt),
+                    )
+                )
+            res = (
+                None
+                if any(p is None for p in parts)
+                else tuple(np.concatenate(x) for x in zip(*parts, strict=True))
+            )
+        if res is not None:
+            u, w = res
+            gr = G * density
+            return -0.5 * gr * u, -gr * w
+    # the two-phase far loop skips the zero-distance test, valid for angle <= 1 (a far cell's nodes are then
+    # at least 0.3 diagonals from the point)
+    if (cuda if two_phase is None else two_phase) and depth > 0 and angle <= 1.0:
+        u, w = _two_phase_sum(view, rel, n, angle, depth, device, cuda)
+    elif cuda:
         blocks = max(1, min(-(-cells.n // 64), -(-(1 << 18) // n)))
         u, w = launch(0, cells.n, blocks)
     else:
@@ -359,7 +526,256 @@ def gravity_field(
             u = np.sum([p[0] for p in parts], axis=0)
             w = np.sum([p[1] for p in parts], axis=0)
     gr = G * density
-    return GravityField(-0.5 * gr * u, -gr * w)
+    return -0.5 * gr * u, -gr * w
+
+
+BLOCK_RATIO = 6.0
+"""A block of cells is summed by its series for points at least this many block radii from its centre
+(truncation at :data:`BLOCK_DEGREE`: about 6^-11 = 3e-9 of the block's contribution)."""
+
+BLOCK_DEGREE = 10
+"""Degree of the blocks' exterior series."""
+
+MAX_BLOCK = 16
+"""Largest block edge, cells (a power of two)."""
+
+NEAR_BLOCKS_PER_POINT = 160
+"""Initial room for near (point, block) pairs per point (a surface point has ~70 blocks within
+:data:`BLOCK_RATIO` radii; more are found by one retry)."""
+
+
+def block_size(q: int) -> int | None:
+    """Edge B of the cell blocks for an ICQ model of size q: the largest power of two <= :data:`MAX_BLOCK`
+    dividing q with at least 4 blocks along a face edge; None when that is below 4 (q < 16 or odd q).
+
+    Examples
+    --------
+    >>> from spcwarp.gravity.cells import block_size
+    >>> block_size(512), block_size(64), block_size(32), block_size(12), block_size(8)
+    (16, 16, 8, None, None)
+    """
+    b = MAX_BLOCK
+    while b >= 4:
+        if q % b == 0 and q // b >= 4:
+            return b
+        b //= 2
+    return None
+
+
+def _build_blocks(cells: GravityCellModel, device: str) -> tuple | None:
+    """The blocked cell model and its :class:`~spcwarp.kernels.gravity.cells.CellBlocks` on ``device``."""
+    from spcwarp.gravity.harmonics import _tables, n_coefficients
+
+    q = cells.q
+    bsz = block_size(q)
+    if bsz is None or cells.n != 6 * q * q:
+        return None
+    nbq = q // bsz
+    f, bj, bi, jj, ii = np.meshgrid(
+        np.arange(6), np.arange(nbq), np.arange(nbq), np.arange(bsz), np.arange(bsz), indexing="ij"
+    )
+    perm = ((f * q + bj * bsz + jj) * q + bi * bsz + ii).reshape(-1)
+    blocked = GravityCellModel(cells.v[perm], cells.a[perm], cells.origin, q)
+    per = bsz * bsz
+    nb = blocked.n // per
+    v = blocked.v
+    corners = np.stack(
+        [v[:, 0], v[:, 0] + v[:, 1], v[:, 0] + v[:, 2], v[:, 0] + v[:, 1] + v[:, 2] + v[:, 3]], 1
+    )
+    corners = corners.reshape(nb, 4 * per, 3)
+    centre = corners.mean(axis=1)
+    radius = np.linalg.norm(corners - centre[:, None], axis=2).max(axis=1)
+    node, weight = blocked.gauss_nodes()  # (n, 4, 3): nodes inside the patches, within the corners' hull
+    node = node.reshape(nb, 4 * per, 3) - centre[:, None]
+    weight = weight.reshape(nb, 4 * per, 3)
+    charges = np.concatenate([weight, np.einsum("bik,bik->bi", weight, node)[..., None]], axis=2)
+    scaled = node / radius[:, None, None]
+    deg = BLOCK_DEGREE
+    tab = _tables(deg)
+    nc = n_coefficients(deg)
+    f64 = wp.float64
+    d_sect = wp.array(tab.sect, dtype=f64, device=device)
+    d_alpha = wp.array(tab.alpha, dtype=f64, device=device)
+    d_beta = wp.array(tab.beta, dtype=f64, device=device)
+    out_c = wp.zeros((nb, nc), dtype=wp.vec4d, device=device)
+    out_s = wp.zeros((nb, nc), dtype=wp.vec4d, device=device)
+    wp.launch(
+        kern.block_moments_kernel,
+        dim=(deg + 1, nb),
+        inputs=[
+            wp.array(scaled.reshape(-1, 3), dtype=wp.vec3d, device=device),
+            wp.array(charges.reshape(-1, 4), dtype=wp.vec4d, device=device),
+            4 * per,
+            deg,
+            d_sect,
+            d_alpha,
+            d_beta,
+            out_c,
+            out_s,
+        ],
+        device=device,
+    )
+    n_idx, _ = np.tril_indices(deg + 1)
+    scale = 1.0 / ((2.0 * n_idx + 1.0)[None, :, None] * radius[:, None, None])
+    s = kern.CellBlocks()
+    s.centre = wp.array(centre, dtype=wp.vec3d, device=device)
+    s.radius = wp.array(radius, dtype=f64, device=device)
+    s.C = wp.array(out_c.numpy() * scale, dtype=wp.vec4d, device=device)
+    s.S = wp.array(out_s.numpy() * scale, dtype=wp.vec4d, device=device)
+    s.degree = deg
+    s.cells_per_block = per
+    tables = (d_sect, d_alpha, d_beta)
+    return blocked, s, tables
+
+
+def _blocked_sum(
+    cells: GravityCellModel, rel_points: np.ndarray, angle: float, depth: int, device: str, cuda: bool
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """u, w sums with far blocks of cells by their series (three launches per batch of points:
+    :func:`~spcwarp.kernels.gravity.cells.block_far_collect`, ``block_near_collect``, ``gravity_near_sum``);
+    None when the model has no blocks."""
+    built = cells.blocks(device)
+    if built is None:
+        return None
+    blocked, blocks, (d_sect, d_alpha, d_beta) = built
+    view = blocked.view(device)
+    n = len(rel_points)
+    nb = blocks.centre.shape[0]
+    pts32 = wp.array(rel_points.astype(np.float32), dtype=wp.vec3, device=device)
+    pts64 = wp.array(rel_points, dtype=wp.vec3d, device=device)
+    out_u = wp.zeros(n, dtype=wp.float64, device=device)
+    out_w = wp.zeros(n, dtype=wp.vec3d, device=device)
+    counts = wp.zeros(2, dtype=wp.int32, device=device)
+    batch = max(1, min(n, MAX_NEAR_PAIRS // max(NEAR_PAIRS_PER_POINT, NEAR_BLOCKS_PER_POINT)))
+    cap_b = NEAR_BLOCKS_PER_POINT * batch
+    cap_c = NEAR_PAIRS_PER_POINT * batch
+    near_b = wp.empty(cap_b, dtype=wp.vec2i, device=device)
+    near_c = wp.empty(cap_c, dtype=wp.vec2i, device=device)
+    groups = max(1, -(-nb // 64)) if cuda else 1
+    chunk = -(-nb // groups)
+    for p0 in range(0, n, batch):
+        m = min(batch, n - p0)
+        p32, p64 = pts32[p0 : p0 + m], pts64[p0 : p0 + m]
+        u, w = out_u[p0 : p0 + m], out_w[p0 : p0 + m]
+        while True:
+            counts.zero_()
+            u.zero_()
+            w.zero_()
+            wp.launch(
+                kern.block_far_collect,
+                dim=(groups, m),
+                inputs=[blocks, p64, chunk, wp.float64(BLOCK_RATIO), d_sect, d_alpha, d_beta, cap_b],
+                outputs=[u, w, counts[0:1], near_b],
+                device=device,
+            )
+            found_b = int(counts.numpy()[0])
+            if found_b > cap_b:
+                if found_b > MAX_NEAR_PAIRS:
+                    return None
+                cap_b = found_b
+                near_b = wp.empty(cap_b, dtype=wp.vec2i, device=device)
+                continue
+            if found_b:
+                wp.launch(
+                    kern.block_near_collect,
+                    dim=found_b,
+                    inputs=[view, blocks.cells_per_block, p32, near_b, angle, cap_c],
+                    outputs=[u, w, counts[1:2], near_c],
+                    device=device,
+                )
+            found_c = int(counts.numpy()[1])
+            if found_c > cap_c:
+                if found_c > MAX_NEAR_PAIRS:
+                    return None
+                cap_c = found_c
+                near_c = wp.empty(cap_c, dtype=wp.vec2i, device=device)
+                continue
+            if found_c:
+                wp.launch(
+                    kern.gravity_near_sum,
+                    dim=found_c,
+                    inputs=[view, p32, near_c, angle, depth],
+                    outputs=[u, w],
+                    device=device,
+                )
+            break
+    return out_u.numpy(), out_w.numpy()
+
+
+NEAR_PAIRS_PER_POINT = 96
+"""Initial room for near (subdivided) point-cell pairs per point in the two-phase sum (a surface point
+of a smooth model has ~50-70 cells within the angle test; more are found by one retry)."""
+
+CUDA_CELL_CHUNK = 4096
+"""Most cells one CUDA thread of the two-phase far sum walks (the block's cell data then stays in cache)."""
+
+BLOCKED_MIN_PAIRS = 2e7
+"""Point-cell pairs from which :func:`gravity_field` sums far blocks of cells by their series (when q
+has a block size, :func:`block_size`): building the blocks' series once costs about as much as 1e7 pairs."""
+
+MAX_NEAR_PAIRS = 1 << 28
+"""Most near pairs held at once (2 GiB of (point, cell) int32 pairs); beyond it the points are batched."""
+
+
+def _two_phase_sum(
+    view: kern.GravityCells, rel: wp.array, n: int, angle: float, depth: int, device: str, cuda: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """u, w sums by the two launches of :func:`spcwarp.kernels.gravity.cells.gravity_far_collect` and
+    :func:`~spcwarp.kernels.gravity.cells.gravity_near_sum` (points in batches that fit the pair list)."""
+    out_u = wp.zeros(n, dtype=wp.float64, device=device)
+    out_w = wp.zeros(n, dtype=wp.vec3d, device=device)
+    count = wp.zeros(1, dtype=wp.int32, device=device)
+    batch = max(1, min(n, MAX_NEAR_PAIRS // NEAR_PAIRS_PER_POINT))
+    capacity = min(MAX_NEAR_PAIRS, NEAR_PAIRS_PER_POINT * batch)
+    pairs = wp.empty(capacity, dtype=wp.vec2i, device=device)
+    for p0 in range(0, n, batch):
+        m = min(batch, n - p0)
+        pts = rel[p0 : p0 + m]
+        u = out_u[p0 : p0 + m]
+        w = out_w[p0 : p0 + m]
+        # CUDA: blocks of at most CUDA_CELL_CHUNK cells (their 460 KiB stay in L2 while every point's
+        # warps pass over them), and at least 2^18 threads in all
+        blocks = max(-(-view.n // CUDA_CELL_CHUNK), min(-(-view.n // 64), -(-(1 << 18) // m))) if cuda else 1
+        chunk = -(-view.n // blocks)
+        while True:
+            count.zero_()
+            u.zero_()
+            w.zero_()
+            wp.launch(
+                kern.gravity_far_collect,
+                dim=(blocks, m),
+                inputs=[view, pts, chunk, angle, capacity],
+                outputs=[u, w, count, pairs],
+                device=device,
+            )
+            found = int(count.numpy()[0])
+            if found <= capacity:
+                break
+            if found > MAX_NEAR_PAIRS:  # too many near pairs for one list: halve the batch
+                return _two_phase_halves(view, rel, n, angle, depth, device, cuda)
+            capacity = found
+            pairs = wp.empty(capacity, dtype=wp.vec2i, device=device)
+        if found:
+            wp.launch(
+                kern.gravity_near_sum,
+                dim=found,
+                inputs=[view, pts, pairs, angle, depth],
+                outputs=[u, w],
+                device=device,
+            )
+    return out_u.numpy(), out_w.numpy()
+
+
+def _two_phase_halves(
+    view: kern.GravityCells, rel: wp.array, n: int, angle: float, depth: int, device: str, cuda: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_two_phase_sum` of the two halves of the points (a pair list that would not fit)."""
+    if n == 1:
+        raise SpcwarpError("one point has more near cells than the pair list holds")
+    h = n // 2
+    a = _two_phase_sum(view, rel[:h], h, angle, depth, device, cuda)
+    b = _two_phase_sum(view, rel[h:], n - h, angle, depth, device, cuda)
+    return np.concatenate([a[0], b[0]]), np.concatenate([a[1], b[1]])
 
 
 # ---------------------------------------------------------------------------------------------

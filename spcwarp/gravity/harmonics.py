@@ -49,6 +49,7 @@ Independently the degree is capped at :data:`MAX_DEGREE`.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -61,7 +62,7 @@ from spcwarp.core.harmonicfield import MGAL, HarmonicField
 from spcwarp.core.mesh import TriangleMesh
 from spcwarp.core.runtime import init
 from spcwarp.core.shapemodel import unit_scale
-from spcwarp.gravity.polyhedron import G
+from spcwarp.gravity.constants import G
 from spcwarp.kernels.gravity import harmonics as kh
 
 MAX_DEGREE = 200
@@ -329,7 +330,21 @@ def mesh_coefficients(
     mesh = _mesh(shape)
     vertices, triangles = mesh.vertices, mesh.triangles
     _check_request(degree, ref_radius, len(vertices))
-    degree = int(degree)
+    return _coefficients(vertices, triangles, int(degree), float(ref_radius), device, rule, kernel)
+
+
+def _coefficients(
+    vertices: np.ndarray,
+    triangles: np.ndarray,
+    degree: int,
+    ref_radius: float,
+    device: str | None,
+    rule: str | int,
+    kernel: str,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`mesh_coefficients` without the degree limit (exact moments of any closed mesh, e.g. for
+    the far-field series of :mod:`spcwarp.gravity.farfield`)."""
+    init()
     ladder = _rule_degrees(rule, degree)
     dev = wp.get_device(device)
     if kernel not in ("auto", "column", "chunked"):
@@ -634,6 +649,14 @@ def radial_gravity(
     return -np.einsum("ij,ij->i", acc, p) / np.linalg.norm(p, axis=1)
 
 
+def _without_low_degrees(field: HarmonicField, min_degree: int) -> HarmonicField:
+    """The field with the coefficients of degree < ``min_degree`` set to zero (C_00 too)."""
+    c, s = field.C.copy(), field.S.copy()
+    c[:min_degree] = 0.0
+    s[:min_degree] = 0.0
+    return dataclasses.replace(field, C=c, S=s)
+
+
 def bouguer_anomaly(
     measured: HarmonicField,
     model: HarmonicField,
@@ -641,6 +664,7 @@ def bouguer_anomaly(
     radius: float,
     step_deg: float = 2.0,
     degree: int | None = None,
+    min_degree: int = 0,
     device: str | None = None,
 ) -> AnomalyMap:
     """Measured minus homogeneous-model radial gravity on a sphere (the paper's Fig. 10).
@@ -648,9 +672,13 @@ def bouguer_anomaly(
     Parameters
     ----------
     measured, model : HarmonicField, same body frame
-    radius : float, metres, sphere radius (outside both Brillouin spheres)
+    radius : float, metres, sphere radius (outside both Brillouin spheres; inside, the series may
+        diverge and the map is only as good as its convergence: the paper's Fig. 10 is at 16 km on Eros,
+        inside its 17.6 km Brillouin sphere)
     step_deg : float, grid spacing in degrees
     degree : int, optional, degree both series are cut at (default the lower of the two degrees)
+    min_degree : int, the terms of lower degree are left out of both series (the paper's Fig. 10: 2,
+        "harmonics L = 2 to L = 6")
     device : str, Warp device
 
     Returns
@@ -676,6 +704,10 @@ def bouguer_anomaly(
     deg = common if degree is None else int(degree)
     if not 0 <= deg <= common:
         raise SpcwarpError(f"degree {degree} outside 0..{common} (the lower degree of the two fields)")
+    if not 0 <= int(min_degree) <= deg:
+        raise SpcwarpError(f"minimum degree {min_degree} outside 0..{deg}")
+    if min_degree > 0:
+        measured, model = (_without_low_degrees(f, int(min_degree)) for f in (measured, model))
     lon, lat, pts = sphere_grid(radius, step_deg=step_deg)
     flat = pts.reshape(-1, 3)
     gm_ = radial_gravity(measured, flat, degree=deg, device=device).reshape(pts.shape[:2])

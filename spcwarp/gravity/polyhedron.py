@@ -1,4 +1,4 @@
-"""Exact gravity of a homogeneous polyhedron (Werner & Scheeres 1997), float64 numpy: the test oracle.
+"""Exact gravity of a homogeneous polyhedron (Werner & Scheeres 1997): a float64 Warp kernel on CPU and CUDA.
 
 For a closed, outward-oriented triangle mesh of constant density rho the potential and acceleration
 at a field point R are (spcwarp sign convention: U < 0, U -> -GM/|R| far away, g = -grad U points
@@ -11,26 +11,68 @@ h_f = n_f . r_1 and the single-layer integral
 
     I_f = integral over f of dA / |P - R| = sum_e (m_e . r_e) L_e - h_f omega_f.
 
-Here m_e is the outward in-plane normal of edge e of the face, L_e = ln((a + b + e) / (a + b - e)) =
-2 atanh(e / (a + b)) with a, b the distances to the edge's ends and e its length, and omega_f the
-signed solid angle of the face (positive seen from the inner side). This is Werner & Scheeres' edge
-and face sum (their dyads E_e = n_A m_A + n_B m_B and F_f = n_f n_f), written per face. The solid-angle
-sum sum_f omega_f is 4 pi inside, 2 pi on a face, 0 outside; the Laplacian of U is 4 pi G rho
-times that sum over 4 pi (``inside`` flag).
+Here m_e is the outward in-plane normal of edge e of the face, L_e = ln((a + b + e) / (a + b - e)) with
+a, b the distances to the edge's ends and e its length, and omega_f the signed solid angle of the face.
+This is Werner & Scheeres' edge and face sum (their dyads E_e = n_A m_A + n_B m_B and F_f = n_f n_f),
+written per face. The kernel is :mod:`spcwarp.kernels.gravity.polyhedron`; the float64 numpy version of
+the same sum, :func:`spcwarp.gravity.reference.polyhedron_field_reference`, is the test oracle.
 
-Everything is float64; points are processed in chunks to bound memory (chunk x faces elements).
+Singular points: on an edge's line the edge's term is taken at its limit 0, at a corner the face's solid
+angle is 0, so the field is finite on faces, edges and vertices, where the potential and acceleration
+of the volume are continuous (only their second derivatives jump).
+
+Precision: float64 throughout, corners and points relative to the mesh centre; the edge logarithm is
+taken as log1p(2 e / (a + b - e)), accurate far away. Near the body the sums agree with the numpy
+reference to ~1e-14 relative; far away the face terms cancel (the potential is ~R/r of each face's
+term) and the rounding error grows as ~1e-15 (r/R)^3 (Eros q = 64, against the exact series: 3e-11 at
+32 radii, 8e-7 at 1e3, 1e-3 at 1e4). Beyond :data:`~spcwarp.gravity.constants.FAR_FIELD_RADII` Brillouin
+radii the points are therefore evaluated by the exterior harmonic series of the same polyhedron (exact
+moments to degree :data:`~spcwarp.gravity.constants.FAR_FIELD_DEGREE`, :mod:`spcwarp.gravity.farfield`),
+whose truncation error there is < 1e-10: relative error <= 1e-10 from the surface to any distance,
+and the potential is never positive.
+
+Inside, on the surface: the sum of the faces' solid angles is 4 pi inside, 0 outside; faces whose plane
+passes within ``SURFACE_TOLERANCE`` Brillouin radii of the point are left out of it (on a face the sum is
+then 2 pi, on an edge twice the interior dihedral angle, at a vertex the interior solid angle), and a
+point that lies within that tolerance on a face (its edges and corners included) is flagged
+``on_surface``; ``inside`` is true only strictly inside. Inside the body the potential is that of the
+homogeneous body at the point (it satisfies Poisson's equation, Laplacian 4 pi G rho, and stays
+negative and finite); it is not the exterior field continued inwards.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import os
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
 
 import numpy as np
+import warp as wp
 
 from spcwarp.core.errors import SpcwarpError
+from spcwarp.core.runtime import init, resolve_device
+from spcwarp.gravity.constants import FAR_FIELD_RADII, SURFACE_TOLERANCE, G
+from spcwarp.kernels.gravity import polyhedron as kern
 
-G = 6.67430e-11
-"""Newtonian constant of gravitation, m^3 kg^-1 s^-2 (CODATA 2018)."""
+__all__ = [
+    "G",
+    "PolyhedronField",
+    "PolyhedronModel",
+    "polyhedron_field",
+    "face_integrals",
+    "polyhedron_volume",
+    "prism_potential",
+]
+
+CPU_FACE_BLOCK = 512
+"""Faces per thread block on the CPU: a block's face data stays in cache across the points."""
+
+CUDA_FACE_BLOCK = 2048
+"""Most faces one CUDA thread walks (each block's face data stays in cache while all points pass)."""
+
+SCRATCH_BYTES_CPU = 8 << 20
+SCRATCH_BYTES_CUDA = 1 << 30
+"""Per-launch scratch for the vertex distances and edge logarithms (float64, (vertices + edges) x points)."""
 
 
 @dataclass(frozen=True)
@@ -39,7 +81,10 @@ class PolyhedronField:
 
     potential : (n,) float64, J/kg (negative)
     acceleration : (n, 3) float64, m/s^2 (towards the body)
-    solid_angle : (n,) float64, sum of the faces' signed solid angles, sr (4 pi inside, 0 outside)
+    solid_angle : (n,) float64, sr: sum of the faces' signed solid angles, leaving out faces whose plane
+        holds the point (4 pi inside, 0 outside, 2 pi on a face, twice the interior dihedral angle on an
+        edge, the interior solid angle at a vertex)
+    on_surface : (n,) bool, the point lies on a face, edge or vertex (within the stated tolerance)
 
     Examples
     --------
@@ -47,19 +92,23 @@ class PolyhedronField:
     >>> from spcwarp.core.shapemodel import ShapeModel
     >>> from spcwarp.gravity.polyhedron import polyhedron_field
     >>> cube = ShapeModel.from_cube(1, 1.0).to_mesh()  # [-1, 1]^3, metres
-    >>> f = polyhedron_field(cube.vertices, cube.triangles, [[0, 0, 0], [1, 0, 0], [10, 0, 0]], density=1000.0)
-    >>> f.inside.tolist(), np.abs(np.round(f.solid_angle / np.pi, 9)).tolist()  # inside, on a face, outside
-    ([True, False, False], [4.0, 2.0, 0.0])
+    >>> points = [[0, 0, 0], [1, 0, 0], [1, 1, 0], [1, 1, 1], [10, 0, 0]]  # in, face, edge, vertex, out
+    >>> f = polyhedron_field(cube.vertices, cube.triangles, points, density=1000.0, device="cpu")
+    >>> f.inside.tolist(), f.on_surface.tolist()
+    ([True, False, False, False, False], [False, True, True, True, False])
+    >>> np.round(f.solid_angle / np.pi, 9).tolist()  # 4 pi inside, 2 pi on a face, pi on an edge
+    [4.0, 2.0, 1.0, 0.5, 0.0]
     """
 
     potential: np.ndarray
     acceleration: np.ndarray
     solid_angle: np.ndarray
+    on_surface: np.ndarray
 
     @property
     def inside(self) -> np.ndarray:
-        """(n,) bool: the point is strictly inside the body (solid-angle sum 4 pi; on a face it is 2 pi)."""
-        return self.solid_angle > 3.0 * np.pi
+        """(n,) bool: the point is strictly inside the body (not on its surface, solid-angle sum 4 pi)."""
+        return ~self.on_surface & (self.solid_angle > 2.0 * np.pi)
 
     def laplacian(self, density: float) -> np.ndarray:
         """(n,) float64, s^-2: Laplacian of the potential, 4 pi G rho inside, 0 outside (Poisson)."""
@@ -75,7 +124,255 @@ def _check_mesh(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np
         raise SpcwarpError(f"faces must have shape (m, 3), got {f.shape}")
     if f.size and (f.min() < 0 or f.max() >= len(v)):
         raise SpcwarpError("face indices out of range")
+    if not np.all(np.isfinite(v)):
+        raise SpcwarpError("vertices contain NaN or infinite values")
     return v, f
+
+
+def _check_points(points: np.ndarray) -> np.ndarray:
+    pts = np.atleast_2d(np.asarray(points, dtype=np.float64))
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise SpcwarpError(f"points must have shape (n, 3), got {pts.shape}")
+    if not np.all(np.isfinite(pts)):
+        raise SpcwarpError("points contain NaN or infinite values")
+    return pts
+
+
+def face_geometry(vertices: np.ndarray, faces: np.ndarray) -> dict[str, np.ndarray]:
+    """Per-face corners, unit normals, unit outward edge normals and edge lengths (degenerate faces dropped).
+
+    Parameters
+    ----------
+    vertices : (nv, 3) float, any length unit; faces : (nf, 3) int, outward (counter-clockwise from outside)
+
+    Returns
+    -------
+    dict of float64 arrays: ``c1, c2, c3, normal, m1, m2, m3`` (k, 3) and ``length`` (k, 3), k <= nf the
+    faces of non-zero area; ``m1`` belongs to the edge c1 -> c2, ``m2`` to c2 -> c3, ``m3`` to c3 -> c1;
+    and ``index`` (k,) int64, which faces they are.
+
+    Examples
+    --------
+    >>> from spcwarp.gravity.polyhedron import face_geometry
+    >>> g = face_geometry([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]])
+    >>> g["normal"].tolist(), g["m1"].tolist(), float(g["length"][0, 0])
+    ([[0.0, 0.0, 1.0]], [[0.0, -1.0, 0.0]], 1.0)
+    """
+    v, f = _check_mesh(vertices, faces)
+    p1, p2, p3 = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+    nc = np.cross(p2 - p1, p3 - p1)
+    nn = np.linalg.norm(nc, axis=1)
+    keep = nn > 0
+    p1, p2, p3, nc, nn = p1[keep], p2[keep], p3[keep], nc[keep], nn[keep]
+    n = nc / nn[:, None]
+    out = {"c1": p1, "c2": p2, "c3": p3, "normal": n, "index": np.nonzero(keep)[0]}
+    lengths = []
+    for k, (a, b) in enumerate(((p1, p2), (p2, p3), (p3, p1)), start=1):
+        e = b - a
+        m = np.cross(e, n)
+        out[f"m{k}"] = m / np.linalg.norm(m, axis=1)[:, None]
+        lengths.append(np.linalg.norm(e, axis=1))
+    out["length"] = np.stack(lengths, axis=1)
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class PolyhedronModel:
+    """A closed triangle mesh prepared for :meth:`field`: face data built once, kept on each device.
+
+    Attributes
+    ----------
+    vertices : (nv, 3) float64, metres
+    faces : (nf, 3) int64, outward (counter-clockwise seen from outside)
+    centre : (3,) float64, metres: mean of the vertices, the origin of the device data and of the series
+    radius : float, metres: Brillouin radius about ``centre`` (largest vertex distance)
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.core.shapemodel import ShapeModel
+    >>> from spcwarp.gravity.polyhedron import PolyhedronModel
+    >>> cube = ShapeModel.from_cube(1, 1.0).to_mesh()  # [-1, 1]^3, metres
+    >>> model = PolyhedronModel.from_mesh(cube.vertices, cube.triangles)
+    >>> round(model.radius ** 2, 12), round(model.volume(), 12)
+    (3.0, 8.0)
+    >>> f = model.field([[0.0, 0.0, 10.0], [0.0, 0.0, 1e12]], density=1000.0, device="cpu")
+    >>> bool(np.allclose(f.potential, -6.6743e-11 * 8000.0 / np.array([10.0, 1e12]), rtol=1e-3))
+    True
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    centre: np.ndarray
+    radius: float
+    _cache: dict = field(default_factory=dict, repr=False, compare=False)
+
+    @classmethod
+    def from_mesh(cls, vertices: np.ndarray, faces: np.ndarray) -> PolyhedronModel:
+        """The model of ``vertices`` (metres) and outward ``faces`` (checked for shape and index range)."""
+        v, f = _check_mesh(vertices, faces)
+        if len(f) == 0:
+            raise SpcwarpError("the mesh has no faces")
+        used = v[np.unique(f)]
+        centre = used.mean(axis=0)
+        radius = float(np.linalg.norm(used - centre, axis=1).max())
+        if not radius > 0:
+            raise SpcwarpError("the mesh has no extent (all vertices coincide)")
+        return cls(v, f, centre, radius)
+
+    def volume(self) -> float:
+        """Enclosed volume, m^3 (signed tetrahedra from the centre)."""
+        return polyhedron_volume(self.vertices - self.centre, self.faces)
+
+    def geometry(self) -> dict[str, np.ndarray]:
+        """:func:`face_geometry` of the mesh relative to ``centre`` (cached)."""
+        if "geometry" not in self._cache:
+            self._cache["geometry"] = face_geometry(self.vertices - self.centre, self.faces)
+        return self._cache["geometry"]
+
+    def view(self, device: str | None = None) -> kern.PolyhedronFaces:
+        """The float64 device arrays of the mesh (:class:`spcwarp.kernels.gravity.polyhedron.PolyhedronFaces`), cached per device."""
+        init()
+        device = resolve_device(device)
+        key = ("view", device)
+        if key not in self._cache:
+            g = self.geometry()
+            faces = self.faces[g["index"]]
+            used, inverse = np.unique(faces, return_inverse=True)
+            vidx = inverse.reshape(-1, 3)
+            verts = self.vertices[used] - self.centre
+            pairs = np.sort(np.stack([vidx[:, [0, 1]], vidx[:, [1, 2]], vidx[:, [2, 0]]], axis=1), axis=2)
+            edges, eidx = np.unique(pairs.reshape(-1, 2), axis=0, return_inverse=True)
+            s = kern.PolyhedronFaces()
+            s.vertices = wp.array(verts, dtype=wp.vec3d, device=device)
+            s.edges = wp.array(edges.astype(np.int32), dtype=wp.vec2i, device=device)
+            s.edge_length = wp.array(
+                np.linalg.norm(verts[edges[:, 1]] - verts[edges[:, 0]], axis=1),
+                dtype=wp.float64,
+                device=device,
+            )
+            s.vidx = wp.array(vidx.astype(np.int32), dtype=wp.vec3i, device=device)
+            s.eidx = wp.array(eidx.reshape(-1, 3).astype(np.int32), dtype=wp.vec3i, device=device)
+            for name in ("normal", "m1", "m2", "m3"):
+                setattr(s, name, wp.array(np.ascontiguousarray(g[name]), dtype=wp.vec3d, device=device))
+            s.n = len(vidx)
+            self._cache[key] = (s, len(verts), len(edges))
+        return self._cache[key][0]
+
+    def field(
+        self,
+        points: np.ndarray,
+        *,
+        density: float,
+        device: str | None = None,
+        threads: int | None = None,
+        far_radii: float | None = FAR_FIELD_RADII,
+    ) -> PolyhedronField:
+        """Potential, acceleration, solid-angle sum and surface flag at ``points`` (metres, model frame).
+
+        Parameters
+        ----------
+        points : (n, 3) float, metres (anywhere: outside, inside, on the surface, or at any distance)
+        density : float, kg/m^3
+        device : str or None, Warp device
+        threads : int or None, CPU only: the faces are split over this many concurrent launches
+            (default ``os.cpu_count()``); on CUDA one launch of (face blocks x points) threads
+        far_radii : float or None
+            Points farther than this many Brillouin radii from the centre are evaluated by the exterior
+            harmonic series of the polyhedron (:mod:`spcwarp.gravity.farfield`); None: direct sum everywhere.
+
+        Returns
+        -------
+        PolyhedronField
+        """
+        if not (density > 0 and np.isfinite(density)):
+            raise SpcwarpError(f"density must be positive (kg/m^3), got {density}")
+        pts = _check_points(points)
+        rel = pts - self.centre
+        n = len(rel)
+        omega = np.zeros(n)
+        on = np.zeros(n, dtype=bool)
+        far = np.zeros(n, dtype=bool)
+        if far_radii is not None:
+            far = np.linalg.norm(rel, axis=1) > float(far_radii) * self.radius
+        near = np.nonzero(~far)[0]
+        gr = G * density
+        U = np.zeros(n)
+        g = np.zeros((n, 3))
+        if len(near):
+            un, wn, on_n, cnt = self._direct(rel[near], device, threads)
+            U[near] = -0.5 * gr * un
+            g[near] = -gr * wn
+            omega[near] = on_n
+            on[near] = cnt > 0
+        if far.any():
+            from spcwarp.gravity.farfield import evaluate_series, polyhedron_series
+
+            series = self._cache.get("series")
+            if series is None:
+                series = self._cache["series"] = polyhedron_series(self, device=device)
+            U[far], g[far] = evaluate_series(series, rel[far], density=density, device=device)
+        return PolyhedronField(U, g, omega, on)
+
+    def _direct(
+        self, rel: np.ndarray, device: str | None, threads: int | None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Kernel sums (u m^2, w m, solid angle sr, on-face count) at points relative to the centre."""
+        init()
+        device = resolve_device(device)
+        view = self.view(device)
+        _, nv, ne = self._cache[("view", device)]
+        n, nf = len(rel), view.n
+        pts = wp.array(np.ascontiguousarray(rel), dtype=wp.vec3d, device=device)
+        tol = wp.float64(SURFACE_TOLERANCE * self.radius)
+        cuda = wp.get_device(device).is_cuda
+        budget = (SCRATCH_BYTES_CUDA if cuda else SCRATCH_BYTES_CPU) // (8 * (nv + ne))
+        per = max(1, min(n, budget))
+
+        def chunk(p0: int, p1: int) -> tuple[np.ndarray, ...]:
+            m = p1 - p0
+            dist = wp.empty((nv, m), dtype=wp.float64, device=device)
+            logs = wp.empty((ne, m), dtype=wp.float64, device=device)
+            outs = (
+                wp.zeros(m, dtype=wp.float64, device=device),
+                wp.zeros(m, dtype=wp.vec3d, device=device),
+                wp.zeros(m, dtype=wp.float64, device=device),
+                wp.zeros(m, dtype=wp.int32, device=device),
+            )
+            span = 1 if cuda else m  # CUDA: a thread per (vertex or edge, point); CPU: per row
+            cols = -(-m // span)
+            wp.launch(
+                kern.vertex_distances, dim=(nv, cols), inputs=[view, pts, p0, span, dist], device=device
+            )
+            wp.launch(kern.edge_logs, dim=(ne, cols), inputs=[view, dist, span, logs], device=device)
+            if cuda:  # blocks of <= CUDA_FACE_BLOCK faces (kept in cache), >= 2^18 threads in all
+                blocks = max(-(-nf // CUDA_FACE_BLOCK), min(-(-nf // 64), -(-(1 << 18) // m)))
+                size = -(-nf // blocks)
+            else:
+                size = CPU_FACE_BLOCK
+            wp.launch(
+                kern.polyhedron_sum,
+                dim=(-(-nf // size), m),
+                inputs=[view, pts, p0, dist, logs, size, tol],
+                outputs=list(outs),
+                device=device,
+            )
+            return tuple(o.numpy().copy() for o in outs)
+
+        if cuda:
+            bounds = [(p0, min(p0 + per, n)) for p0 in range(0, n, per)]
+            parts = [chunk(*b) for b in bounds]
+        else:
+            # Warp runs a CPU launch on one thread; launches release the GIL: split the points over threads
+            nt = max(1, min(int(threads or os.cpu_count() or 1), n))
+            per = max(1, min(per, -(-n // nt)))
+            bounds = [(p0, min(p0 + per, n)) for p0 in range(0, n, per)]
+            if nt == 1:
+                parts = [chunk(*b) for b in bounds]
+            else:
+                with ThreadPoolExecutor(nt) as ex:
+                    parts = list(ex.map(lambda b: chunk(*b), bounds))
+        return tuple(np.concatenate([p[i] for p in parts]) for i in range(4))
 
 
 def polyhedron_field(
@@ -84,9 +381,14 @@ def polyhedron_field(
     points: np.ndarray,
     *,
     density: float,
-    chunk_elements: int = 4_000_000,
+    device: str | None = None,
+    threads: int | None = None,
+    far_radii: float | None = FAR_FIELD_RADII,
 ) -> PolyhedronField:
-    """Potential, acceleration and solid-angle sum of a homogeneous polyhedron, exactly (float64).
+    """Potential, acceleration and inside/on-surface state of a homogeneous polyhedron, exactly (float64 Warp).
+
+    Builds a :class:`PolyhedronModel` and calls :meth:`PolyhedronModel.field`; build the model once to
+    evaluate the same mesh repeatedly (its face data then stays on the device).
 
     Parameters
     ----------
@@ -95,11 +397,17 @@ def polyhedron_field(
     points : (n, 3) float, metres, field points (anywhere: outside, inside or on the surface; on an
         edge or vertex the singular terms are taken at their limit, 0)
     density : float, kg/m^3
-    chunk_elements : int, keyword-only; at most this many point-face pairs are held at once
+    device : str or None, Warp device
+    threads : int or None, CPU only: concurrent launches (default ``os.cpu_count()``)
+    far_radii : float or None, see :meth:`PolyhedronModel.field`
 
     Returns
     -------
     PolyhedronField
+
+    References
+    ----------
+    Werner, R. A. & Scheeres, D. J. (1997), Celest. Mech. Dyn. Astron. 65, 313-344.
 
     Examples
     --------
@@ -107,66 +415,14 @@ def polyhedron_field(
     >>> from spcwarp.core.shapemodel import ShapeModel
     >>> from spcwarp.gravity.polyhedron import G, polyhedron_field
     >>> cube = ShapeModel.from_cube(1, 1.0).to_mesh()  # [-1, 1]^3, metres
-    >>> f = polyhedron_field(cube.vertices, cube.triangles, [[10.0, 0.0, 0.0]], density=1000.0)
+    >>> f = polyhedron_field(cube.vertices, cube.triangles, [[10.0, 0.0, 0.0]], density=1000.0, device="cpu")
     >>> round(float(f.potential[0] / (-G * 1000.0 * 8.0 / 10.0)), 4)  # nearly a point mass at 10 m
     1.0
     >>> bool(f.acceleration[0, 0] < 0)  # towards the body
     True
     """
-    v, f = _check_mesh(vertices, faces)
-    pts = np.atleast_2d(np.asarray(points, dtype=np.float64))
-    if pts.shape[1] != 3:
-        raise SpcwarpError(f"points must have shape (n, 3), got {pts.shape}")
-    p1, p2, p3 = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
-    n = np.cross(p2 - p1, p3 - p1)
-    nn = np.linalg.norm(n, axis=1)
-    keep = nn > 0
-    p1, p2, p3, n, nn = p1[keep], p2[keep], p3[keep], n[keep], nn[keep]
-    n = n / nn[:, None]
-    corners = (p1, p2, p3)
-    # per edge k (from corner k to corner k+1): outward in-plane normal and length
-    m_e, len_e = [], []
-    for k in range(3):
-        a, b = corners[k], corners[(k + 1) % 3]
-        e = b - a
-        le = np.linalg.norm(e, axis=1)
-        m = np.cross(e, n)
-        m_e.append(m / np.linalg.norm(m, axis=1)[:, None])
-        len_e.append(le)
-    nf = len(p1)
-    chunk = max(1, chunk_elements // max(nf, 1))
-    U = np.empty(len(pts))
-    g = np.empty((len(pts), 3))
-    omega_sum = np.empty(len(pts))
-    for s in range(0, len(pts), chunk):
-        R = pts[s : s + chunk, None, :]
-        r = [c[None] - R for c in corners]  # (c, nf, 3)
-        d = [np.linalg.norm(x, axis=-1) for x in r]
-        h = np.einsum("fk,cfk->cf", n, r[0])
-        edge_sum = np.zeros(h.shape)
-        for k in range(3):
-            a, b = d[k], d[(k + 1) % 3]
-            x = len_e[k][None] / (a + b)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                L = 2.0 * np.arctanh(np.minimum(x, 1.0))
-            me_r = np.einsum("fk,cfk->cf", m_e[k], r[k])
-            # on the edge line (x -> 1) m_e . r -> 0 and the product -> 0
-            with np.errstate(invalid="ignore"):
-                term = np.where(np.isfinite(L), me_r * L, 0.0)
-            edge_sum += term
-        triple = np.einsum("cfk,cfk->cf", r[0], np.cross(r[1], r[2]))
-        denom = (
-            d[0] * d[1] * d[2]
-            + d[0] * np.einsum("cfk,cfk->cf", r[1], r[2])
-            + d[1] * np.einsum("cfk,cfk->cf", r[2], r[0])
-            + d[2] * np.einsum("cfk,cfk->cf", r[0], r[1])
-        )
-        omega = 2.0 * np.arctan2(triple, denom)
-        I = edge_sum - h * omega
-        U[s : s + chunk] = -0.5 * G * density * np.sum(h * I, axis=1)
-        g[s : s + chunk] = -G * density * (I @ n)
-        omega_sum[s : s + chunk] = omega.sum(axis=1)
-    return PolyhedronField(U, g, omega_sum)
+    model = PolyhedronModel.from_mesh(vertices, faces)
+    return model.field(points, density=density, device=device, threads=threads, far_radii=far_radii)
 
 
 def face_integrals(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -1,4 +1,4 @@
-"""Float64 numpy references of the gravity stage: the cell-model field (Eq. 15-17) and the spherical-harmonic coefficients and field.
+"""Float64 numpy references of the gravity stage: the exact polyhedron (Werner & Scheeres), the cell-model field (Eq. 15-17) and the spherical-harmonic coefficients and field.
 
 The production code never calls these; tests check the Warp kernels against them and benchmarks time them as baselines.
 """
@@ -20,6 +20,7 @@ from spcwarp.gravity.cells import (
     _as_model,
     _check_inputs,
 )
+from spcwarp.gravity.constants import SURFACE_TOLERANCE
 from spcwarp.gravity.harmonics import (
     _field_arrays,
     _finish,
@@ -31,7 +32,92 @@ from spcwarp.gravity.harmonics import (
     packed_index,
     triangle_rule,
 )
-from spcwarp.gravity.polyhedron import G, face_integrals
+from spcwarp.gravity.polyhedron import G, PolyhedronField, _check_points, face_geometry, face_integrals
+
+
+def polyhedron_field_reference(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    points: np.ndarray,
+    *,
+    density: float,
+    chunk_elements: int = 4_000_000,
+) -> PolyhedronField:
+    """The Werner & Scheeres sum of :func:`spcwarp.gravity.polyhedron.polyhedron_field` in float64 numpy.
+
+    The same per-face formula, limits and surface test (faces whose plane passes within
+    ``SURFACE_TOLERANCE`` times the Brillouin radius of the point are left out of the solid-angle sum, and
+    the point is on the surface if it lies on such a face), but the direct sum at every distance: its
+    rounding error grows as ~1e-15 (r / R)^3 (8e-7 at 1e3 Brillouin radii), so far away it is no
+    reference (the tests use the point mass there).
+
+    Parameters
+    ----------
+    vertices : (nv, 3) float, metres; faces : (nf, 3) int, outward
+    points : (n, 3) float, metres
+    density : float, kg/m^3
+    chunk_elements : int, keyword-only; at most this many point-face pairs are held at once
+
+    Returns
+    -------
+    PolyhedronField
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.core.shapemodel import ShapeModel
+    >>> from spcwarp.gravity.polyhedron import polyhedron_field
+    >>> from spcwarp.gravity.reference import polyhedron_field_reference
+    >>> cube = ShapeModel.from_cube(1, 1.0).to_mesh()  # [-1, 1]^3, metres
+    >>> points = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [10.0, 0.0, 0.0]]
+    >>> ref = polyhedron_field_reference(cube.vertices, cube.triangles, points, density=1000.0)
+    >>> warp = polyhedron_field(cube.vertices, cube.triangles, points, density=1000.0, device="cpu")
+    >>> ref.inside.tolist(), bool(np.allclose(ref.potential, warp.potential, rtol=1e-13))
+    ([True, False, False], True)
+    """
+    geo = face_geometry(vertices, faces)
+    pts = _check_points(points)
+    used = np.asarray(vertices, dtype=np.float64)[np.unique(np.asarray(faces))]
+    centre = used.mean(axis=0)
+    tol = SURFACE_TOLERANCE * float(np.linalg.norm(used - centre, axis=1).max())
+    corners = [geo[k] - centre for k in ("c1", "c2", "c3")]
+    n, m_e, len_e = geo["normal"], [geo["m1"], geo["m2"], geo["m3"]], geo["length"].T
+    nf = len(n)
+    chunk = max(1, chunk_elements // max(nf, 1))
+    U = np.empty(len(pts))
+    g = np.empty((len(pts), 3))
+    omega_sum = np.empty(len(pts))
+    on = np.empty(len(pts), dtype=bool)
+    for s in range(0, len(pts), chunk):
+        R = (pts[s : s + chunk] - centre)[:, None, :]
+        r = [c[None] - R for c in corners]  # (c, nf, 3)
+        d = [np.linalg.norm(x, axis=-1) for x in r]
+        h = np.einsum("fk,cfk->cf", n, r[0])
+        edge_sum = np.zeros(h.shape)
+        inner = np.ones(h.shape, dtype=bool)
+        for k in range(3):
+            a, b = d[k], d[(k + 1) % 3]
+            den = a + b - len_e[k][None]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                L = np.where(den > 0, np.log1p(2.0 * len_e[k][None] / np.where(den > 0, den, 1.0)), 0.0)
+            me_r = np.einsum("fk,cfk->cf", m_e[k], r[k])
+            edge_sum += me_r * L  # on the edge line (den = 0) m_e . r = 0 and the limit is 0
+            inner &= me_r >= -tol
+        triple = np.einsum("cfk,cfk->cf", r[0], np.cross(r[1], r[2]))
+        denom = (
+            d[0] * d[1] * d[2]
+            + d[0] * np.einsum("cfk,cfk->cf", r[1], r[2])
+            + d[1] * np.einsum("cfk,cfk->cf", r[2], r[0])
+            + d[2] * np.einsum("cfk,cfk->cf", r[0], r[1])
+        )
+        omega = 2.0 * np.arctan2(triple, denom)
+        I = edge_sum - h * omega
+        U[s : s + chunk] = -0.5 * G * density * np.sum(h * I, axis=1)
+        g[s : s + chunk] = -G * density * (I @ n)
+        planar = np.abs(h) <= tol
+        omega_sum[s : s + chunk] = np.where(planar, 0.0, omega).sum(axis=1)
+        on[s : s + chunk] = (planar & inner).any(axis=1)
+    return PolyhedronField(U, g, omega_sum, on)
 
 
 def _gauss_np(v, a, x0, y0, w, r):

@@ -1,5 +1,6 @@
-"""Gravity files (docs/formats.md, "Gravity outputs"): the points CSV that ``gravity field`` reads, the
-``vertices.csv`` of ``gravity surface`` and the ``anomaly.csv`` of ``gravity bouguer``.
+"""Gravity files (docs/formats.md, "Gravity outputs"): the points CSV that ``gravity field`` reads and the
+one it writes (``--out``), the ``vertices.csv`` of ``gravity surface`` and the ``anomaly.csv`` of
+``gravity bouguer``.
 
 The numbers come from :mod:`spcwarp.gravity` (:class:`~spcwarp.gravity.cells.SurfaceGravity`,
 :class:`~spcwarp.gravity.harmonics.AnomalyMap`); the PNG maps from :mod:`spcwarp.viz.gravity`; each
@@ -163,6 +164,60 @@ def write_surface_csv(
     with io.StringIO() as buf:
         np.savetxt(buf, rows, delimiter=",", header=header, comments="", fmt="%.10g")
         write_text(path, buf.getvalue())
+
+
+FIELD_COLUMNS = (
+    "x_{unit}",
+    "y_{unit}",
+    "z_{unit}",
+    "potential_J_per_kg",
+    "ax_m_per_s2",
+    "ay_m_per_s2",
+    "az_m_per_s2",
+    "inside",
+    "on_surface",
+)
+"""Columns of the ``gravity field --out`` CSV (``inside``, ``on_surface``: 0 or 1)."""
+
+
+def write_field_csv(
+    path: str | os.PathLike,
+    points: np.ndarray,
+    potential: np.ndarray,
+    acceleration: np.ndarray,
+    inside: np.ndarray,
+    on_surface: np.ndarray,
+    *,
+    unit: str = "m",
+) -> None:
+    """Write the ``gravity field`` table as CSV, columns :data:`FIELD_COLUMNS`, one row per point, atomically.
+
+    Parameters
+    ----------
+    path : the CSV file
+    points : (n, 3) float, in ``unit``
+    potential : (n,) float, J/kg; acceleration : (n, 3) float, m/s^2
+    inside, on_surface : (n,) bool, written as 0 or 1
+    unit : ``"m"`` or ``"km"``, keyword-only, the unit of ``points`` (named in the header)
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> import numpy as np
+    >>> from spcwarp.io.gravityfiles import read_points_csv, write_field_csv
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "field.csv"
+    >>> write_field_csv(path, np.array([[1.0, 2.0, 3.0]]), np.array([-0.5]), np.zeros((1, 3)),
+    ...                 np.array([True]), np.array([False]), unit="km")
+    >>> path.read_text().splitlines()
+    ['x_km,y_km,z_km,potential_J_per_kg,ax_m_per_s2,ay_m_per_s2,az_m_per_s2,inside,on_surface', '1,2,3,-0.5,0,0,0,1,0']
+    """
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    acc = np.asarray(acceleration, dtype=np.float64).reshape(-1, 3)
+    lines = [",".join(c.format(unit=unit) for c in FIELD_COLUMNS)]
+    for p, u, a, i, o in zip(pts, np.asarray(potential), acc, inside, on_surface, strict=True):
+        nums = [*p, u, *a]
+        lines.append(",".join(f"{v:.17g}" for v in nums) + f",{int(bool(i))},{int(bool(o))}")
+    write_text(path, "\n".join(lines) + "\n")
 
 
 def write_anomaly_csv(path: str | os.PathLike, amap: Any) -> None:

@@ -36,6 +36,22 @@ from spcwarp.core.harmonicfield import HarmonicField, normalisation
 MAX_TABLE_DEGREE = 2000
 """Highest degree :func:`read_shadr` accepts: its five (N + 1)^2 float64 tables then take 160 MB."""
 
+TABLE_UNITS = {"km": (1e3, 1e9), "m": (1.0, 1.0)}
+"""Units of a table: name -> (metres per radius unit, m^3/s^2 per GM unit). PDS SHADR tables are in km."""
+
+MAX_ESCAPE_SPEED = 1e5
+"""m/s: a table whose escape speed sqrt(2 GM / R) at its reference radius exceeds this (above every
+planet's, 60 km/s for Jupiter) is refused as read in the wrong unit (SI read as km gives 1000 times the
+true speed)."""
+
+RADIUS_FACTOR = 10.0
+"""With the shape given, the table's reference radius must lie within this factor of its largest radius."""
+
+DENSITY_RANGE = (100.0, 30000.0)
+"""kg/m^3: with the shape's volume given, GM / (G volume) must lie in this range."""
+
+_G = 6.67430e-11  # m^3 kg^-1 s^-2 (CODATA 2018), for the density plausibility check only
+
 _SPLIT = re.compile(r"[,\s]+")
 
 
@@ -68,7 +84,14 @@ def _missing_text(missing: list[tuple[int, int]], degree: int, order: int, requi
     )
 
 
-def read_shadr(path: str | os.PathLike, *, allow_truncated: bool = False) -> HarmonicField:
+def read_shadr(
+    path: str | os.PathLike,
+    *,
+    unit: str = "km",
+    allow_truncated: bool = False,
+    body_radius: float | None = None,
+    body_volume: float | None = None,
+) -> HarmonicField:
     """Read a gravity field from a PDS SHADR-style text table.
 
     Format: a header line ``R (km), GM (km^3/s^2), sigma GM, degree, order, normalisation state
@@ -81,11 +104,20 @@ def read_shadr(path: str | os.PathLike, *, allow_truncated: bool = False) -> Har
     :class:`TruncatedTableWarning` says how many. Unnormalised tables are converted to fully normalised
     ones.
 
+    The unit of R and GM is stated, not guessed: ``unit="km"`` (PDS SHADR: km, km^3/s^2) or ``"m"`` (SI:
+    m, m^3/s^2, as some published tables are). A table is refused when its numbers are implausible for
+    that unit: an escape speed sqrt(2 GM / R) above :data:`MAX_ESCAPE_SPEED`; with ``body_radius``, a
+    reference radius not within :data:`RADIUS_FACTOR` of it; with ``body_volume``, a bulk density
+    GM / (G volume) outside :data:`DENSITY_RANGE`.
+
     Parameters
     ----------
     path : the table
+    unit : ``"km"`` or ``"m"``, keyword-only, unit of the header's R (and GM in unit^3/s^2)
     allow_truncated : bool, keyword-only
         Accept a table with missing coefficients (read as zero, with a warning).
+    body_radius : float or None, keyword-only, metres, largest radius of the body's shape (checks R)
+    body_volume : float or None, keyword-only, m^3, volume of the body's shape (checks GM)
 
     Returns
     -------
@@ -94,7 +126,7 @@ def read_shadr(path: str | os.PathLike, *, allow_truncated: bool = False) -> Har
     Raises
     ------
     InputFileError naming the file and line of a malformed header or row, or naming the missing
-    coefficients of a truncated table.
+    coefficients of a truncated table, or a reference radius or GM implausible for ``unit``.
 
     Examples
     --------
@@ -116,6 +148,8 @@ def read_shadr(path: str | os.PathLike, *, allow_truncated: bool = False) -> Har
     ([1.0, 0.0, -0.05], [-0.05, 0.0, 0.02])
     """
     path = str(path)
+    if unit not in TABLE_UNITS:
+        raise ValueError(f"unit must be one of {sorted(TABLE_UNITS)}, got {unit!r}")
     try:
         text = Path(path).read_text()
     except UnicodeDecodeError:
@@ -189,15 +223,19 @@ def read_shadr(path: str | os.PathLike, *, allow_truncated: bool = False) -> Har
                 s[n, m] /= k
                 sc[n, m] /= k
                 ss[n, m] /= k
+    r_scale, gm_scale = TABLE_UNITS[unit]
+    _check_plausible(
+        path, header_line + 1, unit, radius_km * r_scale, gm_km * gm_scale, body_radius, body_volume
+    )
     lon = h[6] if len(h) > 6 else 0.0
     lat = h[7] if len(h) > 7 else 0.0
     try:
         return HarmonicField(
-            gm=gm_km * 1e9,
-            ref_radius=radius_km * 1e3,
+            gm=gm_km * gm_scale,
+            ref_radius=radius_km * r_scale,
             C=c,
             S=s,
-            sigma_gm=sgm_km * 1e9,
+            sigma_gm=sgm_km * gm_scale,
             sigma_C=sc,
             sigma_S=ss,
             ref_lon=lon,
@@ -205,6 +243,46 @@ def read_shadr(path: str | os.PathLike, *, allow_truncated: bool = False) -> Har
         )
     except ValueError as exc:
         raise InputFileError(path, str(exc)) from None
+
+
+def _check_plausible(
+    path: str,
+    line: int,
+    unit: str,
+    radius: float,
+    gm: float,
+    body_radius: float | None,
+    body_volume: float | None,
+) -> None:
+    """Refuse R (m) and GM (m^3/s^2) that cannot belong to the body in the stated unit (one line)."""
+    hint = f"read in {unit}; check the table's unit (--field-unit km|m)"
+    if not gm > 0:
+        raise InputFileError(path, f"GM must be positive, got {gm:g} m^3/s^2 ({hint})", line)
+    speed = math.sqrt(2.0 * gm / radius)
+    if speed > MAX_ESCAPE_SPEED:
+        raise InputFileError(
+            path,
+            f"R = {radius:g} m and GM = {gm:g} m^3/s^2 give an escape speed of {speed / 1e3:g} km/s, above "
+            f"any planet's ({hint})",
+            line,
+        )
+    if body_radius is not None and not (body_radius / RADIUS_FACTOR <= radius <= body_radius * RADIUS_FACTOR):
+        raise InputFileError(
+            path,
+            f"reference radius {radius / 1e3:g} km is not within a factor {RADIUS_FACTOR:g} of the shape's "
+            f"largest radius {body_radius / 1e3:g} km ({hint})",
+            line,
+        )
+    if body_volume is not None:
+        density = gm / (_G * body_volume)
+        lo, hi = DENSITY_RANGE
+        if not lo <= density <= hi:
+            raise InputFileError(
+                path,
+                f"GM = {gm:g} m^3/s^2 and the shape's volume {body_volume / 1e9:g} km^3 imply a bulk density "
+                f"of {density:g} kg/m^3, outside {lo:g}..{hi:g} ({hint})",
+                line,
+            )
 
 
 def format_shadr(field: HarmonicField) -> str:
