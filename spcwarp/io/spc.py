@@ -12,9 +12,14 @@ attribute's docstring names the line (or bytes) of the file it comes from.
 Rules the ASCII readers follow, as real SPC files need them:
 
 - Lines are read **by position** (the labels at their ends differ between writers and are ignored);
-  fields are separated by blanks, and trailing blanks (SPC pads lines to 80 columns) are dropped.
-- Numbers may use a ``D``, ``d``, ``E`` or ``e`` exponent, mixed in one file; fixed-width fields that
-  touch (``0.00000-117.63600``) are split where a sign follows a digit.
+  fields are separated by blanks or tabs, trailing blanks (SPC pads lines to 80 columns) are dropped,
+  lines may end in LF, CRLF or CR, and section keywords (``LANDMARKS``...) are matched in any case.
+- Numbers may use a ``D``, ``d``, ``E`` or ``e`` exponent, mixed in one file, or none (``1.0D0``,
+  ``117``); a three-digit exponent written without its letter (Fortran's ``0.1234567890-100``) is
+  read too. Fixed-width fields that touch (``0.00000-117.63600``, ``-0.1234D+01-0.5678D+00``) are
+  split where a sign follows a digit.
+- In SUM, NOM and LMK text a ``#`` at the start of a line or after a blank starts a note, not read
+  (annotated copies add them).
 - Bad input raises :class:`~spcwarp.core.errors.InputFileError` naming ``file:line``.
 
 What this module writes: SPC's own layout (blank-padded 80-column lines, ``D`` exponents with ten
@@ -67,8 +72,14 @@ MAP_PIXELS_PER_RECORD = 24
 MAP_HEIGHT_RANGE = 30000.0
 """HSCALE = max(|h|, 1) / MAP_HEIGHT_RANGE: the largest height is stored as +-30000."""
 
-_NUMBER = re.compile(r"^[+-]?(\d+\.?\d*|\.\d+)([DdEe][+-]?\d+)?$")
-_RUN = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[DdEe][+-]?\d+)?")
+# A Fortran number: a mantissa, then an exponent written with D, d, E or e, or (Fortran's form when
+# the exponent has three digits, ``0.1234567890-100``) a sign and three digits after a mantissa with a
+# decimal point and no letter.
+_FLOAT = r"[+-]?(?:(?:\d+\.\d*|\.\d+)(?:[DdEe][+-]?\d+|[+-]\d{3}(?![\d.]))?|\d+(?:[DdEe][+-]?\d+)?)"
+_NUMBER = re.compile(f"^{_FLOAT}$")
+_RUN = re.compile(_FLOAT)
+_LETTERLESS = re.compile(r"(?<=[\d.])([+-]\d{3})$")
+_COMMENT = re.compile(r"(^|[ \t])#.*$")
 
 __all__ = [
     "SPC_LINE_WIDTH",
@@ -144,7 +155,7 @@ def parse_number(token: str, path: str = "<text>", line: int | None = None) -> f
     m = _NUMBER.match(t)
     if not m:
         raise InputFileError(path, f"{token!r} is not a number", line)
-    value = float(t.replace("D", "E").replace("d", "e"))
+    value = float(_LETTERLESS.sub(r"E\1", t.replace("D", "E").replace("d", "e")))
     if not math.isfinite(value):
         raise InputFileError(path, f"{token!r} is not a finite number", line)
     return value
@@ -237,9 +248,15 @@ def _vector_line(values: Sequence[float], label: str) -> str:
 class _Lines:
     """The lines of one text file with a cursor, for position-based parsing."""
 
-    def __init__(self, text: str, path: str) -> None:
+    def __init__(self, text: str, path: str, *, comments: bool = False) -> None:
         self.path = path
-        self.lines = [ln.rstrip(" \t\r\x00") for ln in text.split("\n")]
+        if text.startswith("\ufeff"):
+            text = text[1:]
+        # LF, CRLF or CR line ends; trailing blanks, tabs, NULs and a DOS end-of-file mark dropped
+        lines = re.split(r"\r\n|\n|\r", text)
+        if comments:  # annotated copies (the SPC wiki's) add "# ..." after a blank
+            lines = [_COMMENT.sub("", ln) for ln in lines]
+        self.lines = [ln.rstrip(" \t\x00\x1a\x0c") for ln in lines]
         while self.lines and not self.lines[-1].strip():
             self.lines.pop()
         self.i = 0
@@ -287,9 +304,20 @@ def _is(line: str | None, keyword: str) -> bool:
 
 
 def _rows(
-    lines: _Lines, stops: Sequence[str], what: str, minimum: int, maximum: int | None
-) -> list[tuple[str, list[float]]]:
-    """Rows ``NAME v1 v2 ...`` until one of the ``stops`` keywords (not consumed)."""
+    lines: _Lines,
+    stops: Sequence[str],
+    what: str,
+    minimum: int,
+    maximum: int | None,
+    *,
+    tail: bool = False,
+) -> list[tuple[str, list[float], str]]:
+    """Rows ``NAME v1 v2 ... [words]`` until one of the ``stops`` keywords (not consumed).
+
+    Each row gives ``(name, numbers, tail)``. With ``tail``, the numbers are the first ``minimum``
+    fields and the tail is the rest of the row, fields joined by single blanks (more numbers, or a
+    flag such as ``*``); without it every field after the name must be a number and the tail is empty.
+    """
     rows = []
     while True:
         peek = lines.peek()
@@ -302,10 +330,15 @@ def _rows(
         if not words:
             continue
         tokens = [words[0], *split_fields(" ".join(words[1:]))]
+        rest = ""
+        if tail and len(tokens) - 1 > minimum:
+            rest = " ".join(tokens[minimum + 1 :])
+            tokens = tokens[: minimum + 1]
         if len(tokens) - 1 < minimum or (maximum is not None and len(tokens) - 1 > maximum):
             shown = f"{minimum}" if maximum == minimum else f"{minimum} to {maximum or 'more'}"
             raise lines.error(f"{what} row {text.strip()!r}: a name and {shown} numbers expected")
-        rows.append((tokens[0], [parse_number(t, lines.path, lines.number) for t in tokens[1:]]))
+        values = [parse_number(t, lines.path, lines.number) for t in tokens[1:]]
+        rows.append((tokens[0], values, rest))
 
 
 def _vec(values: Sequence[float], n: int, name: str) -> tuple[float, ...]:
@@ -320,6 +353,8 @@ def _read_text(path: str | os.PathLike) -> str:
     if not p.is_file():
         raise InputFileError(str(p), "no such file")
     data = p.read_bytes()
+    if data.startswith(b"\xef\xbb\xbf"):  # a UTF-8 byte-order mark some editors add
+        data = data[3:]
     try:
         return data.decode("ascii")
     except UnicodeDecodeError:
@@ -374,7 +409,9 @@ class SumFile:
     kmat : (6,) float
         Line 10: K11 K12 K13 K21 K22 K23, px/mm (K13, K23: px/mm^2, the X*Y cross terms).
     distortion : (4,) float
-        Line 11: D1 (dimensionless), D2 (per mm^2), D3, D4 (per mm).
+        Line 11: D1 (dimensionless), D2 (per mm^2), D3, D4 (per mm). Older SUMFILEs have no line 11
+        (two value lines, not three, before ``LANDMARKS``); SPC's own readers then take zeros, and so
+        does :meth:`parse` (the lines after it move up by one).
     sigma_vso : (3,) float, km
         Line 12: a-priori sigma of SCOBJ.
     sigma_ptg : (3,) float, rad
@@ -440,7 +477,7 @@ class SumFile:
         InputFileError
             Naming ``file:line`` for a missing or malformed line.
         """
-        ln = _Lines(text, name)
+        ln = _Lines(text, name, comments=True)
         pic = ln.next("the image name").strip()
         if not pic or len(pic.split()) != 1:
             raise ln.error(f"the image name must be one word, got {pic!r}")
@@ -453,7 +490,13 @@ class SumFile:
         for key in ("SCOBJ", "CX", "CY", "CZ", "SZ"):
             vectors[key], _ = ln.numbers(3, key)
         kmat, _ = ln.numbers(6, "K-MATRIX")
-        dist, _ = ln.numbers(4, "DISTORTION")
+        # Older SUMFILEs have no DISTORTION line (SPC's own readers then take D1-D4 as 0): two value
+        # lines, not three, before the first section keyword.
+        ahead = [ln.lines[k] for k in range(ln.i, min(ln.i + 3, len(ln.lines)))]
+        if len(ahead) == 3 and any(_is(ahead[2], key) for key in _SUM_SECTIONS):
+            dist = [0.0, 0.0, 0.0, 0.0]
+        else:
+            dist, _ = ln.numbers(4, "DISTORTION")
         svso, _ = ln.numbers(3, "SIGMA_VSO")
         sptg, _ = ln.numbers(3, "SIGMA_PTG")
         landmarks: list = []
@@ -466,11 +509,11 @@ class SumFile:
             if _is(head, "LANDMARKS") and "LANDMARKS" not in seen:
                 seen.add("LANDMARKS")
                 rows = _rows(ln, ("LIMB FITS", "END FILE"), "LANDMARKS", 2, 2)
-                landmarks = [(n, v[0], v[1]) for n, v in rows]
+                landmarks = [(n, v[0], v[1]) for n, v, _ in rows]
             elif _is(head, "LIMB FITS") and "LIMB FITS" not in seen:
                 seen.add("LIMB FITS")
                 rows = _rows(ln, ("LANDMARKS", "END FILE"), "LIMB FITS", 2, 3)
-                limbs = [(n, v[0], v[1], v[2] if len(v) > 2 else None) for n, v in rows]
+                limbs = [(n, v[0], v[1], v[2] if len(v) > 2 else None) for n, v, _ in rows]
             elif not head.strip():
                 continue
             else:
@@ -583,6 +626,8 @@ class SumFile:
         }
 
 
+_SUM_SECTIONS = ("LANDMARKS", "LIMB FITS", "END FILE")
+
 _MONTHS = ("JAN", "FEB", "MAR", "APR", "MAY", "JUN", "JUL", "AUG", "SEP", "OCT", "NOV", "DEC")
 
 
@@ -686,7 +731,7 @@ class NomFile:
     @classmethod
     def parse(cls, text: str, name: str = "<NOM>") -> NomFile:
         """Parse the text of a NOM file; errors name ``file:line``."""
-        ln = _Lines(text, name)
+        ln = _Lines(text, name, comments=True)
         pic = ln.next("the image name").strip()
         if not pic or len(pic.split()) != 1:
             raise ln.error(f"the image name must be one word, got {pic!r}")
@@ -695,7 +740,9 @@ class NomFile:
         for key in ("SCOBJ", "SIGMA_VSO", "CX", "CY", "CZ", "SIGMA_PTG"):
             values[key], _ = ln.numbers(3, key)
         extra = []
-        while True:
+        # GIANT's Nominal writer ends a file it did not read with SIGMA_PTG (no END FILE): the end of
+        # the text ends the file too.
+        while ln.more():
             line = ln.next("END FILE")
             if _is(line, "END FILE"):
                 break
@@ -790,6 +837,9 @@ class LmkFile:
         Rows after ``MAP OVERLAPS`` (three numbers whose meaning SPC does not document; kept).
     limbs : list of (picture, tuple of float)
         Rows after ``LIMB FITS``.
+    picture_tails : dict of str to str
+        For a ``PICTURES`` row with fields after its sample and line (a flag such as ``*``, or more
+        numbers), those fields by picture name, kept as written (single blanks) and written back.
     """
 
     name: str
@@ -808,9 +858,13 @@ class LmkFile:
     pictures: list[tuple[str, float, float]] = field(default_factory=list)
     overlaps: list[tuple[str, tuple[float, ...]]] = field(default_factory=list)
     limbs: list[tuple[str, tuple[float, ...]]] = field(default_factory=list)
+    picture_tails: dict[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.name = _check_name(self.name, "LMK landmark name")
+        self.picture_tails = {
+            str(k): " ".join(str(v).split()) for k, v in self.picture_tails.items() if str(v).strip()
+        }
         self.hflag = str(self.hflag).strip() or "T"
         self.head_extra = [str(x) for x in self.head_extra]
         self.q = int(self.q)
@@ -831,7 +885,7 @@ class LmkFile:
     @classmethod
     def parse(cls, text: str, name: str = "<LMK>") -> LmkFile:
         """Parse the text of an LMK file; errors name ``file:line``."""
-        ln = _Lines(text, name)
+        ln = _Lines(text, name, comments=True)
         head = ln.next("NAME HFLAG").split()
         if not head:
             raise ln.error("the first line must hold the landmark name")
@@ -854,7 +908,7 @@ class LmkFile:
                 break
             if key in stops and key not in sections:
                 if key == "PICTURES":
-                    sections[key] = _rows(ln, stops, key, 2, None)
+                    sections[key] = _rows(ln, stops, key, 2, None, tail=True)
                 else:
                     sections[key] = _rows(ln, stops, key, 0, None)
             elif not key:
@@ -878,9 +932,10 @@ class LmkFile:
                 uy=values["UY"],
                 uz=values["UZ"],
                 sigma_lmk=values["SIGMA_LMK"],
-                pictures=[(n, v[0], v[1]) for n, v in sections.get("PICTURES", [])],
-                overlaps=[(n, tuple(v)) for n, v in sections.get("MAP OVERLAPS", [])],
-                limbs=[(n, tuple(v)) for n, v in sections.get("LIMB FITS", [])],
+                pictures=[(n, v[0], v[1]) for n, v, _ in sections.get("PICTURES", [])],
+                picture_tails={n: t for n, _, t in sections.get("PICTURES", []) if t},
+                overlaps=[(n, tuple(v)) for n, v, _ in sections.get("MAP OVERLAPS", [])],
+                limbs=[(n, tuple(v)) for n, v, _ in sections.get("LIMB FITS", [])],
             )
         except SpcwarpError as exc:
             raise InputFileError(name, str(exc)) from None
@@ -898,7 +953,11 @@ class LmkFile:
         for key in ("vlm", "ux", "uy", "uz", "sigma_lmk"):
             out.append(_vector_line(getattr(self, key), key.upper()))
         out.append(_pad("PICTURES"))
-        out.extend(_pad(f"{n:<12s}{format_fixed(s)}{format_fixed(ln)}") for n, s, ln in self.pictures)
+        tails = self.picture_tails
+        out.extend(
+            _pad(f"{n:<12s}{format_fixed(s)}{format_fixed(ln)}" + (f"  {tails[n]}" if tails.get(n) else ""))
+            for n, s, ln in self.pictures
+        )
         out.append(_pad("MAP OVERLAPS"))
         out.extend(_pad(" ".join([f"{n:<6s}", *(_short(v) for v in vs)])) for n, vs in self.overlaps)
         out.append(_pad("LIMB FITS"))
@@ -937,6 +996,21 @@ class LmkFile:
 _PIXEL = np.dtype([("h", ">i2"), ("a", "u1")])
 
 
+_MAP_DOUBLE_HEADER = 120
+"""Header bytes of GIANT's ``DOUBLE`` maplet: 6 + 4 + 2 + 3 + 12 x 8 + 4 + 5."""
+
+
+def _double_layout_fits(size: int, q: int) -> bool:
+    """A file of ``size`` bytes is GIANT's DOUBLE layout for half-size ``q`` (120 + whole records).
+
+    GIANT labels a maplet ``DOUBLE`` also when it writes the single layout; the two sizes differ by
+    48 bytes modulo 72, so the size decides.
+    """
+    n = 2 * int(q) + 1
+    body = size - _MAP_DOUBLE_HEADER
+    return body >= 3 * n * n and body % MAP_RECORD == 0 and body - 3 * n * n < MAP_RECORD
+
+
 def map_file_size(q: int) -> int:
     """Bytes of a MAP file of half-size ``q``: ``72 (1 + ceil((2q + 1)^2 / 24))``.
 
@@ -963,7 +1037,8 @@ class MapFile:
     name : str
         The file name's stem (the file does not hold a name).
     label : bytes
-        Bytes 1-6: unused (``b"UNUSED"``; some writers put other words there), kept.
+        Bytes 1-6: unused (SPC writes ``b"UNUSED"``, GIANT ``b"SINGLE"`` or ``b"DOUBLE"``; Terrasaur's
+        OLA maplets hold two float16 there, see :attr:`albedo`), kept.
     scale : float, km per pixel
         Bytes 7-10, big-endian float32.
     q : int
@@ -979,11 +1054,17 @@ class MapFile:
     sigma : float
         Bytes 68-71: an uncertainty magnitude (50.0), big-endian float32.
     flag : int
-        Byte 72: unused (some writers store a source flag there), kept.
+        Byte 72 (0..255): unused by SPC; Terrasaur reads it as a signed version byte, negative for an
+        OLA maplet (:attr:`is_ola`). Kept.
     raw_heights : (2Q+1, 2Q+1) int16
         Data records: the stored heights, big-endian int16 ``round(h / hscale)``.
     raw_albedo : (2Q+1, 2Q+1) uint8
-        Data records: ``round(100 albedo)``. A pixel with both values 0 is missing.
+        Data records: ``round(100 albedo)``. A pixel with albedo byte 0 is missing (:attr:`missing`).
+    precision : str
+        ``"single"`` (the documented layout) or ``"double"``: GIANT's ``DOUBLE`` maplet, whose V and
+        axes are 12 big-endian float64 in bytes 16-111, HSCALE in bytes 112-115 and 5 unused bytes
+        after it, a 120-byte header before the pixels (data then padded to whole 72-byte records).
+        :meth:`parse` tells the two apart by the file size; :meth:`to_bytes` writes the same layout.
     """
 
     name: str
@@ -1000,9 +1081,15 @@ class MapFile:
     direction: tuple[int, int, int] = (50, 50, 50)
     sigma: float = 50.0
     flag: int = 0
+    precision: str = "single"
 
     def __post_init__(self) -> None:
         self.name = str(self.name)
+        self.precision = str(self.precision).lower()
+        if self.precision not in ("single", "double"):
+            raise SpcwarpError(
+                f"MAP {self.name}: precision must be 'single' or 'double', got {self.precision!r}"
+            )
         self.q = int(self.q)
         if not 1 <= self.q <= 32767:
             raise SpcwarpError(f"MAP {self.name}: QSZ must be in 1..32767, got {self.q}")
@@ -1015,8 +1102,9 @@ class MapFile:
             raise SpcwarpError(f"MAP {self.name}: SCALE must be a positive number, got {self.scale!r}")
         if not math.isfinite(self.hscale):
             raise SpcwarpError(f"MAP {self.name}: HSCALE must be finite, got {self.hscale!r}")
+        vdtype = np.float64 if self.precision == "double" else f32
         for key in ("v", "ux", "uy", "uz"):
-            vals = tuple(float(x) for x in np.asarray(getattr(self, key), dtype=f32).reshape(-1))
+            vals = tuple(float(x) for x in np.asarray(getattr(self, key), dtype=vdtype).reshape(-1))
             if len(vals) != 3 or not all(math.isfinite(x) for x in vals):
                 raise SpcwarpError(f"MAP {self.name}: {key.upper()} must be 3 finite numbers")
             setattr(self, key, vals)
@@ -1042,13 +1130,22 @@ class MapFile:
 
     @property
     def missing(self) -> np.ndarray:
-        """(N, N) bool, pixels stored as 0/0 (no data)."""
-        return (self.raw_heights == 0) & (self.raw_albedo == 0)
+        """(N, N) bool, pixels without data: albedo byte 0.
+
+        SPC's ``READ_MAP`` (and GIANT's ``Maplet.read``) skip a pixel whose albedo byte is 0 and
+        leave its height 0, whatever height is stored; SPC's writers store such pixels as 0/0.
+        """
+        return self.raw_albedo == 0
+
+    @property
+    def is_ola(self) -> bool:
+        """Byte 72 read as a signed byte is negative: Terrasaur's mark of an OLA (lidar) maplet."""
+        return self.flag >= 128
 
     @property
     def heights(self) -> np.ndarray:
         """(N, N) float64, heights in SCALE units along UZ (``raw * hscale``; 0 where missing)."""
-        return self.raw_heights.astype(np.float64) * self.hscale
+        return np.where(self.missing, 0.0, self.raw_heights.astype(np.float64) * self.hscale)
 
     @property
     def heights_km(self) -> np.ndarray:
@@ -1057,8 +1154,19 @@ class MapFile:
 
     @property
     def albedo(self) -> np.ndarray:
-        """(N, N) float64, albedo (``raw / 100``, 1 = average)."""
-        return self.raw_albedo.astype(np.float64) / 100.0
+        """(N, N) float64, albedo (``raw / 100``, 1 = average; 0 where missing).
+
+        For an OLA maplet (:attr:`is_ola`) the byte is a relative intensity, ``min + raw / 199 range``,
+        with ``min`` and ``range`` the little-endian float16 values of bytes 1-2 and 3-4 (Terrasaur's
+        ``Maplet2FITS``).
+        """
+        raw = self.raw_albedo.astype(np.float64)
+        if self.is_ola:
+            lo, span = (float(x) for x in np.frombuffer(self.label[:4], "<f2"))
+            value = lo + raw / 199.0 * span
+        else:
+            value = raw / 100.0
+        return np.where(self.missing, 0.0, value)
 
     @property
     def axes(self) -> np.ndarray:
@@ -1098,7 +1206,7 @@ class MapFile:
 
         HSCALE is ``max(|h| over valid pixels with albedo > 0.005, 1) / 30000`` (SPC's rule), heights
         are stored as ``round(h / HSCALE)`` and albedo as ``round(100 albedo)`` clipped to 0..255; a
-        valid pixel that would be stored as 0/0 (read as missing) gets albedo byte 1.
+        valid pixel whose albedo byte would be 0 (read as missing by SPC) gets albedo byte 1.
 
         Parameters
         ----------
@@ -1135,7 +1243,7 @@ class MapFile:
                 f"MAP {name}: heights of dark pixels exceed the int16 range of HSCALE {hscale}"
             )
         raw_a = np.where(ok, np.clip(np.rint(np.where(ok, a, 0.0) * 100.0), 0, 255), 0)
-        raw_a = np.where(ok & (raw_h == 0) & (raw_a == 0), 1, raw_a)
+        raw_a = np.where(ok & (raw_a == 0), 1, raw_a)
         return cls(
             name=name,
             scale=scale,
@@ -1170,22 +1278,33 @@ class MapFile:
             raise InputFileError(name, f"a MAP file has a 72-byte header; this file has {len(data)} bytes")
         head = data[:MAP_RECORD]
         q = int.from_bytes(head[10:12], "little")
-        f = np.frombuffer(head[6:10], ">f4")[0]
-        floats = np.frombuffer(head[15:71], ">f4").astype(np.float64)
         if q < 1:
             raise InputFileError(name, f"QSZ (bytes 11-12, little-endian) is {q}; expected >= 1")
         n = 2 * q + 1
-        need = MAP_RECORD + 3 * n * n
+        double = head[0:6] == b"DOUBLE" and _double_layout_fits(len(data), q)
+        start = _MAP_DOUBLE_HEADER if double else MAP_RECORD
+        need = start + 3 * n * n
         if len(data) < need:
             raise InputFileError(
                 name,
                 f"QSZ {q} needs {map_file_size(q)} bytes (72 (1 + ceil((2Q+1)^2 / 24))); "
                 f"the file has {len(data)}",
             )
-        pix = np.frombuffer(data[MAP_RECORD:need], dtype=_PIXEL).reshape(n, n)
+        f = np.frombuffer(head[6:10], ">f4")[0]
+        if double:
+            floats = np.frombuffer(data[15:111], ">f8").astype(np.float64)
+            tail = np.frombuffer(data[111:115], ">f4").astype(np.float64)
+            hscale, sigma, flag = float(tail[0]), 0.0, 0
+            extra = bytes(data[115:120])
+        else:
+            floats = np.frombuffer(head[15:63], ">f4").astype(np.float64)
+            hscale, sigma = (float(x) for x in np.frombuffer(head[63:71], ">f4"))
+            flag = head[71]
+            extra = b""
+        pix = np.frombuffer(data[start:need], dtype=_PIXEL).reshape(n, n)
         stem = Path(name).stem if name and not name.startswith("<") else name
         try:
-            return cls(
+            m = cls(
                 name=stem,
                 label=head[0:6],
                 scale=float(f),
@@ -1195,18 +1314,24 @@ class MapFile:
                 ux=floats[3:6],
                 uy=floats[6:9],
                 uz=floats[9:12],
-                hscale=floats[12],
-                sigma=floats[13],
-                flag=head[71],
+                hscale=hscale,
+                sigma=sigma,
+                flag=flag,
                 raw_heights=pix["h"].astype(np.int16),
                 raw_albedo=pix["a"].copy(),
+                precision="double" if double else "single",
             )
         except SpcwarpError as exc:
             raise InputFileError(name, str(exc)) from None
+        if extra.strip(b"\x00"):
+            raise InputFileError(name, "bytes 116-120 of a DOUBLE maplet header are not zero")
+        return m
 
     def to_bytes(self) -> bytes:
         """The file's bytes: the header record, then the pixels, the last record zero-padded."""
         n = self.size
+        if self.precision == "double":
+            return self._double_bytes()
         head = bytearray(MAP_RECORD)
         head[0:6] = self.label
         head[6:10] = np.array([self.scale], dtype=">f4").tobytes()
@@ -1221,6 +1346,21 @@ class MapFile:
         body = pix.tobytes()
         total = map_file_size(self.q)
         return bytes(head) + body + bytes(total - MAP_RECORD - len(body))
+
+    def _double_bytes(self) -> bytes:
+        """GIANT's ``DOUBLE`` layout: a 120-byte header, the pixels padded to whole 72-byte records."""
+        head = bytearray(_MAP_DOUBLE_HEADER)
+        head[0:6] = self.label
+        head[6:10] = np.array([self.scale], dtype=">f4").tobytes()
+        head[10:12] = int(self.q).to_bytes(2, "little")
+        head[12:15] = bytes(self.direction)
+        head[15:111] = np.array([*self.v, *self.ux, *self.uy, *self.uz], dtype=">f8").tobytes()
+        head[111:115] = np.array([self.hscale], dtype=">f4").tobytes()
+        pix = np.empty((self.size, self.size), dtype=_PIXEL)
+        pix["h"] = self.raw_heights
+        pix["a"] = self.raw_albedo
+        body = pix.tobytes()
+        return bytes(head) + body + bytes(-len(body) % MAP_RECORD)
 
     def format(self) -> bytes:
         """Alias of :meth:`to_bytes` (the binary "text" of the file)."""

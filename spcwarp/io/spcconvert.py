@@ -457,8 +457,9 @@ def map_to_lmap(m: MapFile, *, lmk: LmkFile | None = None, name: str | None = No
 
     The centre is the MAP's V (float32 values, km -> m). The axes are the LMK file's (float64) when
     given and within 1e-6 of the MAP's, else the rotation nearest the MAP's float32 axes. Heights
-    are ``1000 SCALE HSCALE raw`` m, albedo ``raw / 100`` (SPC's relative albedo, not rescaled);
-    missing pixels are ``valid = False`` with height 0 and albedo 1.
+    are ``1000 SCALE HSCALE raw`` m, albedo :attr:`MapFile.albedo` (``raw / 100``, SPC's relative
+    albedo, not rescaled; an OLA maplet's intensity); missing pixels (albedo byte 0, as SPC reads
+    them) are ``valid = False`` with height 0 and albedo 1.
 
     Parameters
     ----------
