@@ -24,6 +24,7 @@ from spcwarp.core.validate import add_option, check_value, describe_range, field
 from spcwarp.io.images import SensorModel
 from spcwarp.io.usd import SCENE_SUFFIXES, read_scene, write_scene
 from spcwarp.scene.coverage import coverage_line
+from spcwarp.scene.descent import DescentSettings, make_descent_scene
 from spcwarp.scene.generate import (
     CRATERS_RANGE,
     DESIGNS,
@@ -46,6 +47,13 @@ SEED = signature_default(make_scene, "seed")
 
 ROUGHNESS = signature_default(terrain, "roughness_rms")
 """Default ``--roughness`` of the terrain patch (metres): :func:`~spcwarp.scene.generate.terrain`'s."""
+
+DESCENT_ICQ_Q = 16
+"""ICQ resolution of the cell model (:mod:`spcwarp.gravity.cells`) a descent is integrated in."""
+
+CAMPAIGNS = (*DESIGNS, "descent")
+"""``--campaign`` choices: the designs of :class:`~spcwarp.scene.generate.Campaign` and the descent
+(:mod:`spcwarp.scene.descent`)."""
 
 SENSOR_OPTIONS = ("gain", "background", "read_noise", "electrons_per_dn", "bit_depth")
 """The :class:`~spcwarp.io.images.SensorModel` fields that are ``scene make`` options."""
@@ -123,7 +131,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         (1, 2),
         what="MIN[,MAX]",
         pad=2,
-        help="camera distance, metres (to the centre with --look-at center: above the body's bounding radius)",
+        help="camera distance, metres (to the centre with --look-at center: above the body's bounding radius); "
+        "with --campaign descent the heights above the surface at the last and first image "
+        f"(default {','.join(f'{v:g}' for v in field_info(DescentSettings, 'range_m')[0])})",
     )
     add_vector(
         m,
@@ -156,15 +166,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     add_choice(m, Campaign, "look_at", ["center", "target"], "--look-at", help="closed bodies: aim point")
     add_option(m, Campaign, "fill_fraction", "--fill")
-    add_choice(
-        m,
-        Campaign,
-        "design",
-        DESIGNS,
+    m.add_argument(
         "--campaign",
+        dest="design",
+        choices=CAMPAIGNS,
+        default=field_info(Campaign, "design")[0],
         help="survey: --images images over stratified geometry; mapping (closed bodies): views added "
-        "until every surface point is seen by --coverage usable images",
+        "until every surface point is seen by --coverage usable images; descent (closed bodies): a "
+        "ballistic approach in the body's gravity from the --range MAX to MIN height, --images images "
+        f"at equal times, with LIDAR ranges (default {field_info(Campaign, 'design')[0]})",
     )
+    add_option(m, DescentSettings, "density_kg_m3", "--density", metavar="RHO")
+    add_option(m, DescentSettings, "lidar_noise_m", "--lidar-noise", metavar="METRES")
+    add_option(m, DescentSettings, "duration_s", "--duration", metavar="SECONDS")
     add_option(m, Campaign, "coverage", metavar="N")
     add_option(m, Campaign, "max_images", metavar="N")
     add_option(m, Campaign, "map_half_size", metavar="Q")
@@ -208,6 +222,7 @@ def _make(args: argparse.Namespace) -> int:
     seed = check_seed(args.seed)
     noise_seed = seed if args.noise_seed is None else args.noise_seed
     sensor = SensorModel(seed=noise_seed, **{name: getattr(args, name) for name in SENSOR_OPTIONS})
+    descent = args.design == "descent"
     campaign = Campaign(
         n_images=args.images,
         image_size=args.image_size,
@@ -217,7 +232,7 @@ def _make(args: argparse.Namespace) -> int:
         incidence_deg=args.incidence_deg,
         emission_deg=args.emission_deg,
         look_at=args.look_at,
-        range_m=args.range_m,
+        range_m=None if descent else args.range_m,
         gsd_m=args.gsd,
         fill_fraction=args.fill,
         interval_s=args.interval,
@@ -225,13 +240,25 @@ def _make(args: argparse.Namespace) -> int:
         pole_ra_dec_deg=args.pole_ra_dec_deg,
         photometric_model=args.photometry,
         sensor=sensor,
-        design=args.design,
+        design="survey" if descent else args.design,
         coverage=args.coverage,
         max_images=args.max_images,
         map_half_size=args.map_half_size,
         resolution_factor=args.resolution_factor,
     )
     check_body_options(args.kind, args.size, args.resolution, roughness=args.roughness, craters=args.craters)
+    settings = None
+    if descent:
+        if args.kind == "terrain":
+            raise SpcwarpError("--campaign: the descent design needs a closed body (rubble-pile, elongated)")
+        extra = {} if args.range_m is None else {"range_m": args.range_m}
+        settings = DescentSettings(
+            n_images=args.images,
+            density_kg_m3=args.density,
+            lidar_noise_m=args.lidar_noise,
+            duration_s=args.duration,
+            **extra,
+        )
     if campaign.design == "mapping" and args.kind == "terrain":
         raise SpcwarpError(
             "--campaign: the mapping design covers closed bodies (rubble-pile, elongated); "
@@ -248,13 +275,35 @@ def _make(args: argparse.Namespace) -> int:
     with output_file(args.out, overwrite=args.overwrite) as tmp:  # checked and locked before the work
         if tmp.suffix.lower() not in SCENE_SUFFIXES:
             raise SpcwarpError(f"{args.out}: scene files must end in {', '.join(SCENE_SUFFIXES)} (--out)")
-        scene = make_scene(args.kind, seed=seed, campaign=campaign, size=args.size, resolution=res, **body)
+        if descent:
+            scene = make_descent_scene(
+                args.kind,
+                seed=seed,
+                campaign=campaign,
+                settings=settings,
+                field_of=_cell_field,
+                size=args.size,
+                resolution=res,
+                **body,
+            )
+        else:
+            scene = make_scene(
+                args.kind, seed=seed, campaign=campaign, size=args.size, resolution=res, **body
+            )
         write_scene(scene, tmp)
     b = scene.body
     print(
         f"{args.out}: {args.kind} seed {seed}, {b.n_vertices} vertices, {b.n_triangles} triangles, "
         f"{len(scene.views)} images of {campaign.image_size[0]}x{campaign.image_size[1]}"
     )
+    rec = scene.metadata.get("descent")
+    if rec is not None:
+        r = rec["true_range_m"]
+        print(
+            f"descent: density {rec['density_kg_m3']:g} kg/m^3, GM {rec['gm_m3_s2']:.6g} m^3/s^2, "
+            f"heights {r[0]:.1f} -> {r[-1]:.1f} m over {rec['times_s'][-1]:g} s, "
+            f"LIDAR noise {rec['lidar_noise_m']:g} m"
+        )
     cov = scene.metadata.get("coverage")
     if cov is not None:
         print(coverage_line(cov))
@@ -272,6 +321,22 @@ def _make(args: argparse.Namespace) -> int:
                 file=sys.stderr,
             )
     return 0
+
+
+def _cell_field(body, density: float):
+    """The body-frame acceleration of the homogeneous ``body`` of ``density``: the cell model of its ICQ
+    resampling (q = :data:`DESCENT_ICQ_Q`), with the density scaled by ``V_body / V_icq`` so that the
+    mass is exactly ``density * V_body`` (the resampling changes the volume by O(q^-2))."""
+    from spcwarp.gravity.cells import GravityCellModel, gravity_field
+    from spcwarp.shape.icq import import_mesh
+
+    model = GravityCellModel.from_shape(import_mesh(body.to_trimesh(), DESCENT_ICQ_Q, unit="m", device="cpu"))
+    rho = density * body.volume() / model.volume()
+
+    def acceleration(points: np.ndarray) -> np.ndarray:
+        return gravity_field(model, points, density=rho, device="cpu", threads=1).acceleration
+
+    return acceleration
 
 
 def _ranged(meta: dict, flag: str, kind: type):
