@@ -115,6 +115,16 @@ def test_cli_descent_records_the_density_and_ranges(tmp_path, capsys):
     # the same body as the mapping campaign of this kind and seed
     body = make_body("rubble-pile", seed=0, size=120.0, resolution=3)
     assert np.array_equal(scene.body.vertices, body.vertices.astype(scene.body.vertices.dtype))
+    # the renderer writes the scene's own LIDAR draw into the sidecars, and perturb keeps it
+    from spcwarp.io.images import read_campaign
+
+    assert _run("render", str(out), "--out", str(tmp_path / "r"), "--device", "cpu") == 0
+    pert = ["campaign", "perturb", str(tmp_path / "r"), "--out", str(tmp_path / "n")]
+    assert _run(*pert, "--pointing-mrad", "1", "--position-frac", "0.01") == 0
+    for folder in ("r", "n"):
+        metas = [m for _, m in read_campaign(tmp_path / folder)]
+        assert [m.lidar_range_m for m in metas] == rec["lidar_range_m"]
+        assert all(m.lidar_sigma_m == 0.3 for m in metas)
     capsys.readouterr()
     assert _run("scene", "info", str(out), "--json") == 0
     assert json.loads(capsys.readouterr().out)["metadata"]["descent"]["density_kg_m3"] == 2500.0

@@ -150,7 +150,10 @@ def _plan_images(
         rng_m = error_range(meta.camera, layer)
         errors = draw_image_errors(settings, meta.name, rng_m)
         lidar = None
-        if settings.lidar_sigma_m > 0:
+        lidar_sigma = settings.lidar_sigma_m
+        if meta.lidar_range_m is not None and settings.lidar_sigma_m == 0:
+            lidar, lidar_sigma = meta.lidar_range_m, meta.lidar_sigma_m  # the scene's own draw (descent)
+        elif settings.lidar_sigma_m > 0:
             r = centre_range(layer, meta.camera.principal_point) if layer is not None else math.nan
             if math.isfinite(r):
                 lidar = r + errors.lidar_noise_m
@@ -166,7 +169,7 @@ def _plan_images(
             sigma_position_m=settings.position_frac * rng_m,
             sigma_pointing_rad=settings.pointing_rad,
             lidar_range_m=lidar,
-            lidar_sigma_m=settings.lidar_sigma_m if lidar is not None else None,
+            lidar_sigma_m=lidar_sigma if lidar is not None else None,
         )
         truth = {"camera": meta.camera, "sun_direction": meta.sun_direction}
         plans.append(_Plan(sidecar, files, new, truth))

@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import math
 import os
 import secrets
 import shutil
@@ -455,6 +456,36 @@ def render_view(
 # ---------------------------------------------------------------------------------------------------
 # Scenes and campaigns
 # ---------------------------------------------------------------------------------------------------
+def with_scene_lidar(rendered: RenderedImage, scene, index: int) -> RenderedImage:
+    """The rendered image with the scene's LIDAR range of frame ``index`` in its metadata, if it has one.
+
+    Descent scenes (``scene make --campaign descent``) record one noisy boresight range per view in
+    ``metadata["descent"]`` (``lidar_range_m``, ``lidar_noise_m``, metres); the sidecar carries that
+    draw as ``lidar_range_m`` and ``lidar_sigma_m``. Other scenes are returned unchanged.
+
+    Parameters
+    ----------
+    rendered : RenderedImage
+    scene : spcwarp.io.usd.Scene (anything with a ``metadata`` dict)
+    index : int, the view index in the scene
+
+    Returns
+    -------
+    RenderedImage
+    """
+    meta_src = getattr(scene, "metadata", None) or {}
+    descent = meta_src.get("descent") if isinstance(meta_src, dict) else None
+    ranges = descent.get("lidar_range_m") if isinstance(descent, dict) else None
+    if not isinstance(ranges, list) or not 0 <= index < len(ranges):
+        return rendered
+    r = float(ranges[index])
+    if not math.isfinite(r):
+        return rendered
+    sigma = float(descent.get("lidar_noise_m", 0.0))
+    meta = replace(rendered.meta, lidar_range_m=r, lidar_sigma_m=sigma if sigma > 0 else None)
+    return replace(rendered, meta=meta)
+
+
 def _scene_views(scene) -> list:
     views = _view_field(scene, "views", "frames", default=None)
     if views is None:
@@ -550,7 +581,8 @@ def iter_render_scene(
     bar = _progress(len(idx), progress, "render")
     try:
         for i in idx:
-            yield render_view(bvh, views[i], settings=settings, index=i, name=_view_name(views[i], i))
+            r = render_view(bvh, views[i], settings=settings, index=i, name=_view_name(views[i], i))
+            yield with_scene_lidar(r, scene, i)
             bar.update(1)
     finally:
         bar.close()
@@ -982,7 +1014,9 @@ def _render_locked(
         bar.update(len(idx) - len(todo))
         try:
             for i, n in todo:
-                r = render_view(model, views[i], settings=settings, index=i, name=n)
+                r = with_scene_lidar(
+                    render_view(model, views[i], settings=settings, index=i, name=n), scene, i
+                )
                 truth = {k: r.truth[k] for k in settings.truth_layers if k != "face"}
                 if "face" in settings.truth_layers:
                     truth["face"] = r.truth["face"].astype(np.float64)
