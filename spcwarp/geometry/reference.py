@@ -3,6 +3,8 @@
 - :func:`observation_jacobians_reference`: the linearisation of the observations that
   :func:`spcwarp.geometry.solve.observation_jacobians` computes with a Warp kernel, here from
   :meth:`spcwarp.core.camera.Camera.project` and :meth:`~spcwarp.core.camera.Camera.jacobians`;
+- :func:`pair_geometry_reference`, :func:`first_offset_reference`, :func:`finish_reference`: the per-pair
+  host formulas of registration that :mod:`spcwarp.geometry.register` runs vectorised;
 - :func:`dense_solve_reference`: the Gauss-Newton step of a
   :class:`~spcwarp.geometry.solve.NormalSystem` from the full dense normal matrix (no Schur
   complement), built from the per-observation Jacobians rather than the accumulated blocks.
@@ -12,12 +14,32 @@ The production code never calls these; tests check the kernels and the Schur sol
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
 
 from spcwarp.core.camera import Camera
+from spcwarp.core.lmaptype import LMap
+from spcwarp.geometry.register import (
+    BILINEAR_NOISE_FACTOR,
+    FLAG_BAD_PEAK,
+    FLAG_FEW_VALID,
+    FLAG_LIMB,
+    FLAG_LOW_CORRELATION,
+    FLAG_NOT_VISIBLE,
+    FLAG_OFF_IMAGE,
+    FLAG_TERMINATOR,
+    REJECT_FLAGS,
+    Registration,
+    RegistrationSettings,
+    _bilinear,
+    _Geometry,
+    _peak_flags,
+    _plane_slopes,
+)
 from spcwarp.geometry.solve import NormalStep, NormalSystem, ObservationJacobians
+from spcwarp.lmap.extract import ImageStack
 
 
 def observation_jacobians_reference(
@@ -165,3 +187,169 @@ def dense_solve_reference(system: NormalSystem, *, covariance: bool = False) -> 
     m_s = system.n_landmarks_solved
     lm = inv[r:, r:].reshape(m_s, 3, m_s, 3)[np.arange(m_s), :, np.arange(m_s), :]
     return NormalStep(step, inv[:r, :r], lm)
+
+
+def pair_geometry_reference(lmaps: list[LMap], stack: ImageStack, pairs: np.ndarray) -> _Geometry:
+    """The per-pair host geometry of registration (a Python loop over the pairs): the reference of
+    ``spcwarp.geometry.register._geometry``, which must give the same float64 numbers bit for bit.
+
+    Parameters
+    ----------
+    lmaps : M LMap
+    stack : ImageStack (its ``metas``)
+    pairs : (n, 2) int64, (map index, image index)
+
+    Returns
+    -------
+    the private ``_Geometry`` record of :mod:`spcwarp.geometry.register`
+
+    References
+    ----------
+    Gaskell et al. (2008), Eq. 1 and Eq. 6-7.
+    """
+    n = pairs.shape[0]
+    g = _Geometry(
+        np.zeros((n, 3)), np.zeros((n, 2)), np.zeros(n, bool), np.zeros(n, bool), np.zeros(n), np.zeros(n),
+        np.tile(np.eye(2), (n, 1, 1)), np.zeros((n, 2)), {m: _plane_slopes(lmaps[m]) for m in set(pairs[:, 0].tolist())},
+    )  # fmt: skip
+    for i in range(n):
+        m, k = int(pairs[i, 0]), int(pairs[i, 1])
+        lm, meta = lmaps[m], stack.metas[k]
+        cam = meta.camera
+        q, s = lm.half_size, lm.scale
+        x = lm.center + float(lm.heights[q, q]) * lm.u3
+        g.point[i] = x
+        to_cam = cam.position - x
+        cos_e = float(lm.u3 @ to_cam) / max(float(np.linalg.norm(to_cam)), 1e-300)
+        sun = np.asarray(meta.sun_direction, np.float64)
+        sun = sun / np.linalg.norm(sun)
+        g.emission[i] = math.degrees(math.acos(min(1.0, max(-1.0, cos_e))))
+        g.incidence[i] = math.degrees(math.acos(min(1.0, max(-1.0, float(sun @ lm.u3)))))
+        pr = cam.project(x[None])[0]
+        front = bool(pr[2] > 0 and np.all(np.isfinite(pr[:2])))
+        g.visible[i] = front and cos_e > 0
+        if front:
+            g.predicted[i] = pr[:2]
+            g.in_frame[i] = bool(0 <= pr[0] < cam.width and 0 <= pr[1] < cam.height)
+            jp = cam.jacobians(x[None])[0][0]  # (2, 3) pixels per metre
+            t = g.plane[m]
+            j = np.stack([jp @ (s * (lm.u1 + t[0] * lm.u3)), jp @ (s * (lm.u2 + t[1] * lm.u3))], axis=1)
+            if np.all(np.isfinite(j)):
+                g.jac[i] = j
+                g.limb_dir[i] = jp @ lm.u3
+    return g
+
+
+def first_offset_reference(
+    lmaps: list[LMap],
+    stack: ImageStack,
+    pairs: np.ndarray,
+    geo: _Geometry,
+    i: int,
+    shift: np.ndarray,
+    surface: str,
+    r: int,
+) -> np.ndarray:
+    """Image-plane offset (pixels) of pair ``i``'s first-pass location, ``project(G(d)) - project(X)``
+    (zeros if undefined), pair by pair: the reference of ``spcwarp.geometry.register._first_offsets``.
+
+    Parameters
+    ----------
+    lmaps, stack, pairs, geo : as in registration
+    i : int, the pair
+    shift : (2,) float, map pixels
+    surface : ``"plane"`` or ``"grid"``
+    r : int, search radius, map pixels
+
+    Returns
+    -------
+    (2,) float64, pixels
+    """
+    if not geo.visible[i]:
+        return np.zeros(2)
+    m, k = int(pairs[i, 0]), int(pairs[i, 1])
+    lm = lmaps[m]
+    q, s = lm.half_size, lm.scale
+    a, b = float(shift[0]), float(shift[1])
+    x = geo.point[i]
+    if surface == "grid":
+        dh = _bilinear(np.pad(lm.heights, r, mode="edge"), q + r + a, q + r + b) - float(lm.heights[q, q])
+    else:
+        t = geo.plane[m]
+        dh = s * (t[0] * a + t[1] * b)
+    pg = stack.metas[k].camera.project((x + s * a * lm.u1 + s * b * lm.u2 + dh * lm.u3)[None])[0]
+    if not (pg[2] > 0 and np.all(np.isfinite(pg[:2]))):
+        return np.zeros(2)
+    return pg[:2] - geo.predicted[i]
+
+
+def finish_reference(
+    lmaps: list[LMap],
+    stack: ImageStack,
+    pairs: np.ndarray,
+    geo: _Geometry,
+    res: dict[str, np.ndarray],
+    cfg: RegistrationSettings,
+) -> Registration:
+    """Host float64 measured locations, flags, covariances and information, pair by pair: the reference
+    of ``spcwarp.geometry.register._finish`` (same numbers bit for bit).
+
+    Parameters
+    ----------
+    lmaps, stack, pairs, geo : as in registration
+    res : dict of per-pair device results
+    cfg : RegistrationSettings
+
+    Returns
+    -------
+    Registration
+    """
+    npairs = pairs.shape[0]
+    flags = _peak_flags(res["flags"])
+    flags |= np.where(geo.visible, 0, FLAG_NOT_VISIBLE)
+    pixel = geo.predicted + res["offset"]
+    for i in range(npairs):
+        cam = stack.metas[int(pairs[i, 1])].camera
+        if not (geo.in_frame[i] and 0 <= pixel[i, 0] < cam.width and 0 <= pixel[i, 1] < cam.height):
+            flags[i] |= FLAG_OFF_IMAGE
+    pixel = np.where(geo.visible[:, None], pixel, geo.predicted)
+    rho, count = res["peak"], res["count"]
+    flags |= np.where((count < res["min_count"]) | (rho <= -1.0), FLAG_FEW_VALID, 0)
+    flags |= np.where(rho < cfg.min_correlation, FLAG_LOW_CORRELATION, 0)
+    flags |= np.where(res["step"] > 0.25, FLAG_BAD_PEAK, 0)
+    term = (res["map_valid"] > 0) & (res["terminator"] >= cfg.terminator_fraction * res["map_valid"])
+    flags |= np.where(term, FLAG_TERMINATOR, 0)
+    limb = (geo.emission >= cfg.limb_emission_deg) | (res["sky"] >= cfg.limb_sky_rays)
+    flags |= np.where(limb, FLAG_LIMB, 0)
+
+    # covariance: (1 - rho^2) / (N_eff rho) (-H)^-1 in map pixels, mapped by J, floored
+    cov = np.tile(np.diag([np.inf, np.inf]), (npairs, 1, 1))
+    info = np.zeros((npairs, 2, 2))
+    floor2 = cfg.sigma_floor_px**2
+    hh = res["hessian"]
+    for i in range(npairs):
+        neg_h = -np.array([[hh[i, 0], hh[i, 1]], [hh[i, 1], hh[i, 2]]])
+        j = geo.jac[i]
+        kappa = BILINEAR_NOISE_FACTOR if res["nsub"][i] <= 1 else 1.0
+        n_eff = kappa * count[i] * min(1.0, abs(float(np.linalg.det(j))))
+        if geo.visible[i] and rho[i] > 0 and n_eff > 0 and neg_h[0, 0] > 0 and np.linalg.det(neg_h) > 0:
+            c_map = (1.0 - rho[i] ** 2) / (n_eff * rho[i]) * np.linalg.inv(neg_h)
+            c = j @ c_map @ j.T + floor2 * np.eye(2)
+            cov[i] = 0.5 * (c + c.T)
+        elif (flags[i] & REJECT_FLAGS) == 0:
+            flags[i] |= FLAG_BAD_PEAK
+        if (flags[i] & REJECT_FLAGS) == 0:
+            nl = geo.limb_dir[i]
+            if flags[i] & FLAG_LIMB and np.linalg.norm(nl) > 1e-12:
+                nn = nl / np.linalg.norm(nl)
+                info[i] = np.outer(nn, nn) / float(nn @ cov[i] @ nn)
+            else:
+                info[i] = np.linalg.inv(cov[i])
+    accepted = (flags & REJECT_FLAGS) == 0
+    return Registration(
+        pairs=pairs.copy(), point=geo.point, pixel=pixel, predicted_pixel=geo.predicted,
+        shift_map_px=res["shift"].copy(), correlation=rho.copy(), information=info, covariance=cov,
+        flags=flags.astype(np.int64), accepted=accepted, gain=res["gain"].copy(),
+        background=res["background"].copy(), n_valid=np.rint(count).astype(np.int64),
+        emission_deg=geo.emission, incidence_deg=geo.incidence, settings=cfg,
+    )  # fmt: skip

@@ -139,10 +139,9 @@ from spcwarp.lmap.extract import (
     ImageStack,
     SampleStack,
     SelectionSettings,
-    accepted_indices,
     extract_into,
     map_views,
-    select_images,
+    select_table,
 )
 from spcwarp.lmap.grid import MapSurfaceBatch, shape_bvh
 from spcwarp.lmap.slopes import predict_brightness
@@ -395,12 +394,7 @@ def pairs_for(
     >>> pairs_for([lmap], metas).tolist()  # the second camera points 42 deg away from the map
     [[0, 0]]
     """
-    cfg = selection or SelectionSettings()
-    rows = []
-    for m, lm in enumerate(lmaps):
-        for k in accepted_indices(select_images(lm, metas, cfg)):
-            rows.append((m, k))
-    return np.array(rows, np.int64).reshape(-1, 2)
+    return select_table(list(lmaps), metas, selection or SelectionSettings()).pairs()
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -669,37 +663,96 @@ class _Geometry:
     plane: dict[int, np.ndarray]  # map -> (t1, t2) mean slopes
 
 
+def _clamp_unit(c: np.ndarray) -> np.ndarray:
+    """``min(1.0, max(-1.0, c))`` element by element, with Python's NaN behaviour (NaN -> -1)."""
+    v = np.where(c > -1.0, c, -1.0)
+    return np.where(v < 1.0, v, 1.0)
+
+
+def _point_jacobians(cam: Any, points: np.ndarray) -> np.ndarray:
+    """(n, 2, 3) ``cam.jacobians(points[i][None])[0][0]`` for every row, bit for bit (stacked products)."""
+    d = np.atleast_2d(np.asarray(points, dtype=np.float64)) - cam.position
+    x = np.matmul(d[:, None, :], cam.axes.T)[:, 0, :]
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        return cam._dsl_dx(x) @ cam.axes  # noqa: SLF001 (the same chain as Camera.jacobians)
+
+
+def _by_image(pairs: np.ndarray) -> list[tuple[int, np.ndarray]]:
+    """(image index, row indices of ``pairs`` with that image) for every image the pairs use."""
+    k = pairs[:, 1]
+    order = np.argsort(k, kind="stable")
+    ks, starts = np.unique(k[order], return_index=True)
+    ends = np.append(starts[1:], len(order))
+    return [(int(kk), order[a:b]) for kk, a, b in zip(ks, starts, ends, strict=True)]
+
+
 def _geometry(lmaps: list[LMap], stack: ImageStack, pairs: np.ndarray) -> _Geometry:
+    """Host float64 geometry of every pair, numpy over the pairs (one pass per image).
+
+    The same numbers, bit for bit, as the per-pair formula kept in
+    :func:`spcwarp.geometry.reference.pair_geometry_reference`.
+    """
     n = pairs.shape[0]
     g = _Geometry(
         np.zeros((n, 3)), np.zeros((n, 2)), np.zeros(n, bool), np.zeros(n, bool), np.zeros(n), np.zeros(n),
         np.tile(np.eye(2), (n, 1, 1)), np.zeros((n, 2)), {m: _plane_slopes(lmaps[m]) for m in set(pairs[:, 0].tolist())},
     )  # fmt: skip
-    for i in range(n):
-        m, k = int(pairs[i, 0]), int(pairs[i, 1])
-        lm, meta = lmaps[m], stack.metas[k]
+    if n == 0:
+        return g
+    pm = pairs[:, 0]
+    used = np.unique(pm)
+    nm = len(lmaps)
+    centers, axes = np.zeros((nm, 3)), np.tile(np.eye(3), (nm, 1, 1))
+    hq, scale, plane = np.zeros(nm), np.ones(nm), np.zeros((nm, 2))
+    for m in used.tolist():  # per map
+        lm = lmaps[m]
+        q = lm.half_size
+        centers[m], axes[m], hq[m], scale[m], plane[m] = (
+            lm.center,
+            lm.axes,
+            float(lm.heights[q, q]),
+            lm.scale,
+            g.plane[m],
+        )
+    u1, u2, u3 = axes[pm, 0], axes[pm, 1], axes[pm, 2]
+    x = centers[pm] + hq[pm, None] * u3
+    g.point[:] = x
+    s = scale[pm]
+    t = plane[pm]
+    from spcwarp.lmap.extract import _degrees_acos, _dots
+
+    for k, rows in _by_image(pairs):
+        meta = stack.metas[k]
         cam = meta.camera
-        q, s = lm.half_size, lm.scale
-        x = lm.center + float(lm.heights[q, q]) * lm.u3
-        g.point[i] = x
-        to_cam = cam.position - x
-        cos_e = float(lm.u3 @ to_cam) / max(float(np.linalg.norm(to_cam)), 1e-300)
+        xr, u3r = x[rows], u3[rows]
+        to_cam = cam.position - xr
+        nrm = np.sqrt(_dots(to_cam, to_cam))
+        cos_e = _dots(u3r, to_cam) / np.where(1e-300 > nrm, 1e-300, nrm)
         sun = np.asarray(meta.sun_direction, np.float64)
         sun = sun / np.linalg.norm(sun)
-        g.emission[i] = math.degrees(math.acos(min(1.0, max(-1.0, cos_e))))
-        g.incidence[i] = math.degrees(math.acos(min(1.0, max(-1.0, float(sun @ lm.u3)))))
-        pr = cam.project(x[None])[0]
-        front = bool(pr[2] > 0 and np.all(np.isfinite(pr[:2])))
-        g.visible[i] = front and cos_e > 0
-        if front:
-            g.predicted[i] = pr[:2]
-            g.in_frame[i] = bool(0 <= pr[0] < cam.width and 0 <= pr[1] < cam.height)
-            jp = cam.jacobians(x[None])[0][0]  # (2, 3) pixels per metre
-            t = g.plane[m]
-            j = np.stack([jp @ (s * (lm.u1 + t[0] * lm.u3)), jp @ (s * (lm.u2 + t[1] * lm.u3))], axis=1)
-            if np.all(np.isfinite(j)):
-                g.jac[i] = j
-                g.limb_dir[i] = jp @ lm.u3
+        g.emission[rows] = _degrees_acos(_clamp_unit(cos_e))
+        g.incidence[rows] = _degrees_acos(_clamp_unit(_dots(np.broadcast_to(sun, u3r.shape), u3r)))
+        pr = (
+            cam.project(xr[:, None, :])[:, 0, :]
+            if cam.is_pinhole
+            else np.stack([cam.project(p[None])[0] for p in xr])
+        )
+        front = (pr[:, 2] > 0) & np.isfinite(pr[:, 0]) & np.isfinite(pr[:, 1])
+        g.visible[rows] = front & (cos_e > 0)
+        fr = rows[front]
+        if not len(fr):
+            continue
+        pf = pr[front]
+        g.predicted[fr] = pf[:, :2]
+        g.in_frame[fr] = (0 <= pf[:, 0]) & (pf[:, 0] < cam.width) & (0 <= pf[:, 1]) & (pf[:, 1] < cam.height)
+        jp = np.ascontiguousarray(_point_jacobians(cam, x[fr]))
+        sf, tf = s[fr, None], t[fr]
+        a1 = np.ascontiguousarray(sf * (u1[fr] + tf[:, :1] * u3[fr]))
+        a2 = np.ascontiguousarray(sf * (u2[fr] + tf[:, 1:] * u3[fr]))
+        j = np.stack([np.matmul(jp, a1[:, :, None])[:, :, 0], np.matmul(jp, a2[:, :, None])[:, :, 0]], axis=2)
+        ok = np.all(np.isfinite(j), axis=(1, 2))
+        g.jac[fr[ok]] = j[ok]
+        g.limb_dir[fr[ok]] = np.matmul(jp[ok], np.ascontiguousarray(u3[fr[ok]])[:, :, None])[:, :, 0]
     return g
 
 
@@ -732,6 +785,58 @@ def _first_offset(
     return pg[:2] - geo.predicted[i]
 
 
+def _first_offsets(
+    lmaps: list[LMap],
+    stack: ImageStack,
+    pairs: np.ndarray,
+    geo: _Geometry,
+    ids: np.ndarray,
+    shift: np.ndarray,
+    surface: str,
+    r: int,
+) -> np.ndarray:
+    """(len(ids), 2) :func:`_first_offset` of the pairs ``ids`` at their shifts, numpy over the pairs.
+
+    The same numbers, bit for bit, as the per-pair formula (kept in
+    :func:`spcwarp.geometry.reference.first_offset_reference`).
+    """
+    ids = np.asarray(ids, np.int64)
+    out = np.zeros((len(ids), 2))
+    shift = np.asarray(shift, np.float64).reshape(len(ids), 2)
+    if not len(ids):
+        return out
+    if surface == "grid":  # the grid surface is not the default: pair by pair
+        for j, i in enumerate(ids.tolist()):
+            out[j] = _first_offset(lmaps, stack, pairs, geo, i, shift[j], surface, r)
+        return out
+    vis = geo.visible[ids]
+    sel = np.flatnonzero(vis)
+    if not len(sel):
+        return out
+    pid = ids[sel]
+    pm = pairs[pid, 0]
+    ax = np.array([lmaps[m].axes for m in pm.tolist()], np.float64).reshape(-1, 3, 3)
+    s = np.array([lmaps[m].scale for m in pm.tolist()], np.float64)
+    t = np.array([geo.plane[m] for m in pm.tolist()], np.float64).reshape(-1, 2)
+    a, b = shift[sel, 0], shift[sel, 1]
+    dh = s * (t[:, 0] * a + t[:, 1] * b)
+    x = geo.point[pid]
+    p = x + (s * a)[:, None] * ax[:, 0] + (s * b)[:, None] * ax[:, 1] + dh[:, None] * ax[:, 2]
+    sub = np.stack([pid, pairs[pid, 1]], axis=1)
+    for k, rows in _by_image(sub):
+        cam = stack.metas[k].camera
+        pr = p[rows]
+        pg = (
+            cam.project(pr[:, None, :])[:, 0, :]
+            if cam.is_pinhole
+            else np.stack([cam.project(v[None])[0] for v in pr])
+        )
+        ok = (pg[:, 2] > 0) & np.isfinite(pg[:, 0]) & np.isfinite(pg[:, 1])
+        dst = sel[rows[ok]]
+        out[dst] = pg[ok, :2] - geo.predicted[pid[rows[ok]]]
+    return out
+
+
 def _run_batch(
     lmaps: list[LMap],
     batch: list[int],
@@ -752,7 +857,7 @@ def _run_batch(
     ne = n + 2 * r
     p, pe = n * n, ne * ne
     big = [_enlarged(lm, r) for lm in group]
-    indices = [[int(pairs[i, 1]) for i in slots[m]] for m in batch]
+    indices = [pairs[slots[m], 1].tolist() for m in batch]
     plan = ExtractionPlan(big, stack, indices, ext_cfg, device=dev)
     mm, kmax = len(batch), plan.kmax
     plan.update_footprints(np.array([lm.heights[q, q] for lm in group]))
@@ -803,14 +908,11 @@ def _run_batch(
     )  # fmt: skip
 
     # the pairs of this batch: map slot and image slot
-    ids, pm, ps = [], [], []
-    for mi, m in enumerate(batch):
-        for k, i in enumerate(slots[m]):
-            ids.append(i)
-            pm.append(mi)
-            ps.append(k)
-    ids_a = np.array(ids, np.int64)
-    npb = len(ids)
+    lens = [len(slots[m]) for m in batch]
+    ids_a = np.concatenate([np.asarray(slots[m], np.int64) for m in batch])
+    pm = np.repeat(np.arange(len(batch)), lens).tolist()
+    ps = np.concatenate([np.arange(n_, dtype=np.int64) for n_ in lens]).tolist()
+    npb = len(ids_a)
     rows = np.array(pm, np.int32) * kmax + np.array(ps, np.int32)
     d_rows = wp.array(rows, dtype=wp.int32, device=dev)
     d_pm = wp.array(np.array(pm, np.int32), dtype=wp.int32, device=dev)
@@ -833,12 +935,7 @@ def _run_batch(
             kreg.limb_kernel, dim=(npb, 4 * (ne - 1)),
             inputs=[views, plan.cams, heights, d_pm, d_ps, kmax, r, wp.uint64(bvh.id)], outputs=[sky], device=dev,
         )  # fmt: skip
-    offset = np.array(
-        [
-            _first_offset(lmaps, stack, pairs, geo, i, first["shift"][j], cfg.landmark_surface, r)
-            for j, i in enumerate(ids)
-        ]
-    ).reshape(npb, 2)
+    offset = _first_offsets(lmaps, stack, pairs, geo, ids_a, first["shift"], cfg.landmark_surface, r)
     res = dict(first)
     res["offset"] = offset
     res["first_flags"] = first["flags"]
@@ -989,15 +1086,25 @@ def _finish(
     res: dict[str, np.ndarray],
     cfg: RegistrationSettings,
 ) -> Registration:
-    """Host float64: measured locations, flags, covariances and information of every pair."""
+    """Host float64: measured locations, flags, covariances and information of every pair.
+
+    Numpy over the pairs; the same numbers, bit for bit, as the per-pair formula kept in
+    :func:`spcwarp.geometry.reference.finish_reference`.
+    """
     npairs = pairs.shape[0]
     flags = _peak_flags(res["flags"])
     flags |= np.where(geo.visible, 0, FLAG_NOT_VISIBLE)
     pixel = geo.predicted + res["offset"]
-    for i in range(npairs):
-        cam = stack.metas[int(pairs[i, 1])].camera
-        if not (geo.in_frame[i] and 0 <= pixel[i, 0] < cam.width and 0 <= pixel[i, 1] < cam.height):
-            flags[i] |= FLAG_OFF_IMAGE
+    width = np.array([m.camera.width for m in stack.metas], np.int64)[pairs[:, 1]]
+    height = np.array([m.camera.height for m in stack.metas], np.int64)[pairs[:, 1]]
+    inside = (
+        geo.in_frame
+        & (0 <= pixel[:, 0])
+        & (pixel[:, 0] < width)
+        & (0 <= pixel[:, 1])
+        & (pixel[:, 1] < height)
+    )
+    flags |= np.where(inside, 0, FLAG_OFF_IMAGE)
     pixel = np.where(geo.visible[:, None], pixel, geo.predicted)
     rho, count = res["peak"], res["count"]
     flags |= np.where((count < res["min_count"]) | (rho <= -1.0), FLAG_FEW_VALID, 0)
@@ -1013,24 +1120,39 @@ def _finish(
     info = np.zeros((npairs, 2, 2))
     floor2 = cfg.sigma_floor_px**2
     hh = res["hessian"]
-    for i in range(npairs):
-        neg_h = -np.array([[hh[i, 0], hh[i, 1]], [hh[i, 1], hh[i, 2]]])
-        j = geo.jac[i]
-        kappa = BILINEAR_NOISE_FACTOR if res["nsub"][i] <= 1 else 1.0
-        n_eff = kappa * count[i] * min(1.0, abs(float(np.linalg.det(j))))
-        if geo.visible[i] and rho[i] > 0 and n_eff > 0 and neg_h[0, 0] > 0 and np.linalg.det(neg_h) > 0:
-            c_map = (1.0 - rho[i] ** 2) / (n_eff * rho[i]) * np.linalg.inv(neg_h)
-            c = j @ c_map @ j.T + floor2 * np.eye(2)
-            cov[i] = 0.5 * (c + c.T)
-        elif (flags[i] & REJECT_FLAGS) == 0:
-            flags[i] |= FLAG_BAD_PEAK
-        if (flags[i] & REJECT_FLAGS) == 0:
-            nl = geo.limb_dir[i]
-            if flags[i] & FLAG_LIMB and np.linalg.norm(nl) > 1e-12:
-                nn = nl / np.linalg.norm(nl)
-                info[i] = np.outer(nn, nn) / float(nn @ cov[i] @ nn)
-            else:
-                info[i] = np.linalg.inv(cov[i])
+    if npairs:
+        neg_h = -np.stack([np.stack([hh[:, 0], hh[:, 1]], -1), np.stack([hh[:, 1], hh[:, 2]], -1)], 1)
+        jac = np.ascontiguousarray(geo.jac)
+        kappa = np.where(res["nsub"] <= 1, BILINEAR_NOISE_FACTOR, 1.0)
+        dj = np.abs(np.linalg.det(jac))
+        n_eff = kappa * count * np.where(dj < 1.0, dj, 1.0)
+        with np.errstate(invalid="ignore"):
+            good = geo.visible & (rho > 0) & (n_eff > 0) & (neg_h[:, 0, 0] > 0) & (np.linalg.det(neg_h) > 0)
+        gi = np.flatnonzero(good)
+        if len(gi):
+            rg = rho[gi]
+            r2 = np.array([v**2 for v in rg], np.float64)  # numpy scalar powers, as pair by pair
+            c_map = ((1.0 - r2) / (n_eff[gi] * rg))[:, None, None] * np.linalg.inv(neg_h[gi])
+            jg = jac[gi]
+            c = np.matmul(np.matmul(jg, c_map), jg.transpose(0, 2, 1)) + floor2 * np.eye(2)
+            cov[gi] = 0.5 * (c + c.transpose(0, 2, 1))
+        flags = np.where(~good & ((flags & REJECT_FLAGS) == 0), flags | FLAG_BAD_PEAK, flags)
+        acc = np.flatnonzero((flags & REJECT_FLAGS) == 0)
+        if len(acc):
+            from spcwarp.lmap.extract import _dots
+
+            nl = np.ascontiguousarray(geo.limb_dir[acc])
+            nrm = np.sqrt(_dots(nl, nl))
+            rank1 = ((flags[acc] & FLAG_LIMB) != 0) & (nrm > 1e-12)
+            li, fi = acc[rank1], acc[~rank1]
+            if len(li):
+                nn = nl[rank1] / nrm[rank1][:, None]
+                q = np.matmul(np.matmul(nn[:, None, :], cov[li])[:, 0, :][:, None, :], nn[:, :, None])[
+                    :, 0, 0
+                ]
+                info[li] = (nn[:, :, None] * nn[:, None, :]) / q[:, None, None]
+            if len(fi):
+                info[fi] = np.linalg.inv(cov[fi])
     accepted = (flags & REJECT_FLAGS) == 0
     return Registration(
         pairs=pairs.copy(), point=geo.point, pixel=pixel, predicted_pixel=geo.predicted,

@@ -135,6 +135,9 @@ def select_images(
 ) -> list[ImageSelection]:
     """Decide which images see the map (float64 geometry at the map centre and corners).
 
+    The one-map form of :func:`select_table` (the same numbers, bit for bit, as the per-image
+    formula kept in :func:`spcwarp.lmap.reference.select_images_reference`).
+
     Parameters
     ----------
     lmap : LMap
@@ -166,51 +169,208 @@ def select_images(
     >>> accepted_indices(selections)
     [0, 1, 2, 3]
     """
-    cfg = settings or SelectionSettings()
-    out = []
-    q, s = lmap.half_size, lmap.scale
-    corners = [(0, 0), (-q, -q), (q, -q), (q, q), (-q, q)]
-    pts = np.array(
-        [
-            lmap.center + i * s * lmap.u1 + j * s * lmap.u2 + lmap.heights[j + q, i + q] * lmap.u3
-            for i, j in corners
+    return select_table([lmap], metas, settings).selections(0)
+
+
+# reason codes of SelectionTable.code, in the order the tests are applied
+_SEL_OK, _SEL_BEHIND, _SEL_FRAME, _SEL_UNLIT, _SEL_INC, _SEL_EMI, _SEL_COARSE, _SEL_FINE = range(8)
+
+
+@dataclass(frozen=True)
+class SelectionTable:
+    """The verdicts of :func:`select_images` for M maps x K images, as arrays (host float64).
+
+    Attributes
+    ----------
+    accepted : (M, K) bool
+    code : (M, K) int8, 0 when accepted, else which test failed first (the order of :func:`select_images`)
+    incidence_deg, emission_deg, phase_deg : (M, K) float64, at the map centre against u3
+    gsd_m : (M, K) float64, image GSD at the map centre (range x IFOV), metres per pixel
+    scale : (M,) float64, the maps' scales, metres per pixel
+    settings : SelectionSettings
+    """
+
+    accepted: np.ndarray
+    code: np.ndarray
+    incidence_deg: np.ndarray
+    emission_deg: np.ndarray
+    phase_deg: np.ndarray
+    gsd_m: np.ndarray
+    scale: np.ndarray
+    settings: SelectionSettings
+
+    def counts(self) -> np.ndarray:
+        """(M,) int64, accepted images per map."""
+        return self.accepted.sum(axis=1).astype(np.int64)
+
+    def pairs(self) -> np.ndarray:
+        """(n, 2) int64, the accepted (map index, image index) pairs, by map then image."""
+        return np.argwhere(self.accepted).astype(np.int64).reshape(-1, 2)
+
+    def reason(self, m: int, k: int) -> str:
+        """Why image ``k`` was rejected for map ``m`` ("" when accepted), worded as :func:`select_images`."""
+        cfg = self.settings
+        c = int(self.code[m, k])
+        inc, emi = float(self.incidence_deg[m, k]), float(self.emission_deg[m, k])
+        gsd, s = float(self.gsd_m[m, k]), float(self.scale[m])
+        if c == _SEL_OK:
+            return ""
+        if c == _SEL_BEHIND:
+            return "behind the camera"
+        if c == _SEL_FRAME:
+            return "out of frame" if cfg.full_coverage else "centre out of frame"
+        if c == _SEL_UNLIT:
+            return f"unlit (incidence {inc:.1f} deg)"
+        if c == _SEL_INC:
+            return f"incidence {inc:.1f} deg > {cfg.max_incidence_deg:g}"
+        if c == _SEL_EMI:
+            return f"emission {emi:.1f} deg > {cfg.max_emission_deg:g}"
+        if c == _SEL_COARSE:
+            return f"too coarse (GSD {gsd:.4g} m > {cfg.resolution_factor:g} x scale {s:.4g} m)"
+        return f"too fine (GSD {gsd:.4g} m < scale {s:.4g} m / {cfg.resolution_factor:g})"
+
+    def selections(self, m: int) -> list[ImageSelection]:
+        """The :class:`ImageSelection` list of map ``m`` (what :func:`select_images` returns for it)."""
+        acc = self.accepted[m].tolist()
+        inc, emi = self.incidence_deg[m].tolist(), self.emission_deg[m].tolist()
+        pha, gsd = self.phase_deg[m].tolist(), self.gsd_m[m].tolist()
+        return [
+            ImageSelection(k, acc[k], "" if acc[k] else self.reason(m, k), inc[k], emi[k], pha[k], gsd[k])
+            for k in range(len(acc))
         ]
-    )
+
+
+def _degrees_acos(c: np.ndarray) -> np.ndarray:
+    """``math.degrees(math.acos(np.clip(c, -1, 1)))`` element by element (libm's acos, as the per-image formula)."""
+    cl = np.clip(c, -1, 1).ravel().tolist()
+    return np.array([math.degrees(math.acos(v)) for v in cl], dtype=np.float64).reshape(np.shape(c))
+
+
+def _dots(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise ``a[i] @ b[i]`` of (n, 3) float64 rows, each through the same BLAS dot as ``a @ b`` of two (3,)."""
+    a = np.ascontiguousarray(a, dtype=np.float64)
+    b = np.ascontiguousarray(b, dtype=np.float64)
+    return np.matmul(a[..., None, :], b[..., :, None])[..., 0, 0]
+
+
+def project_stacked(camera: Any, points: np.ndarray) -> np.ndarray:
+    """``camera.project`` of B point sets at once: ``out[b]`` is bit for bit ``camera.project(points[b])``.
+
+    Stacking makes numpy run the same BLAS product per set as a single call would (one flat call over
+    all points would not: its matrix-vector kernel rounds some rows differently). Pinhole cameras are
+    projected in one call; other models set by set.
+
+    Parameters
+    ----------
+    camera : Camera
+    points : (B, n, 3) float, metres, body frame
+
+    Returns
+    -------
+    (B, n, 3) float64, (sample, line, depth) as :meth:`spcwarp.core.camera.Camera.project`
+    """
+    p = np.asarray(points, dtype=np.float64)
+    if p.ndim != 3 or p.shape[-1] != 3:
+        raise SpcwarpError(f"project_stacked: points must be (B, n, 3), got shape {p.shape}")
+    if p.shape[0] == 0:
+        return np.zeros(p.shape, np.float64)
+    if camera.is_pinhole:
+        return np.asarray(camera.project(p), np.float64).reshape(p.shape)
+    return np.stack([camera.project(p[b]) for b in range(p.shape[0])])
+
+
+def select_table(
+    lmaps: Sequence[LMap], metas: Sequence[Any], settings: SelectionSettings | None = None
+) -> SelectionTable:
+    """:func:`select_images` for many maps at once: numpy over the maps, one pass per image.
+
+    Parameters
+    ----------
+    lmaps : sequence of M LMap
+    metas : sequence of K ImageMeta-like objects (``camera``, ``sun_direction``; or ``(image, meta)`` pairs)
+    settings : SelectionSettings, optional
+
+    Returns
+    -------
+    SelectionTable; ``table.selections(m)`` equals ``select_images(lmaps[m], metas, settings)``
+
+    References
+    ----------
+    Gaskell et al. (2008), Eq. 1 (projection of the map centre and corners) and Eq. 3 (incidence and
+    emission from the Sun and view directions).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.core.camera import Camera
+    >>> from spcwarp.core.lmaptype import LMap
+    >>> from spcwarp.io.images import ImageMeta
+    >>> from spcwarp.lmap.extract import select_table
+    >>> maps = [LMap(center=[x, 0.0, 0.0], axes=np.eye(3), scale=1.0, half_size=4) for x in (0.0, 900.0)]
+    >>> cam = Camera.look_at([0.0, 0.0, 1000.0], [0.0, 0.0, 0.0], focal_length=0.1, pixel_pitch=1e-4,
+    ...                      width=64, height=64)
+    >>> t = select_table(maps, [ImageMeta(name="i0", time_s=0.0, camera=cam, sun_direction=[0.0, 0.6, 0.8])])
+    >>> t.accepted.tolist(), t.pairs().tolist(), t.reason(1, 0)
+    ([[True], [False]], [[0, 0]], 'out of frame')
+    """
+    cfg = settings or SelectionSettings()
+    lmaps = list(lmaps)
+    metas = [m[1] if isinstance(m, tuple) else m for m in metas]
+    nm, nk = len(lmaps), len(metas)
+    shape = (nm, nk)
+    code = np.zeros(shape, np.int8)
+    inc, emi, pha, gsd = (np.zeros(shape) for _ in range(4))
+    scale = np.array([lm.scale for lm in lmaps], np.float64)
+    if nm == 0 or nk == 0:
+        return SelectionTable(code == 0, code, inc, emi, pha, gsd, scale, cfg)
+    centers = np.array([lm.center for lm in lmaps], np.float64)
+    axes = np.array([lm.axes for lm in lmaps], np.float64)
+    u3 = axes[:, 2]
+    corners = [(0, 0), (-1, -1), (1, -1), (1, 1), (-1, 1)]  # in units of Q
     if not cfg.full_coverage:
-        pts = pts[:1]
+        corners = corners[:1]
+    pts = np.empty((nm, len(corners), 3))
+    for m, lm in enumerate(lmaps):  # per map (not per pair): the corner points
+        q, s = lm.half_size, lm.scale
+        for c, (a, b) in enumerate(corners):
+            i, j = a * q, b * q
+            pts[m, c] = lm.center + i * s * lm.u1 + j * s * lm.u2 + lm.heights[j + q, i + q] * lm.u3
+    mg = cfg.margin_pixels
     for k, meta in enumerate(metas):
-        meta = meta[1] if isinstance(meta, tuple) else meta
         cam = meta.camera
         sun = np.asarray(meta.sun_direction, dtype=np.float64)
         sun = sun / np.linalg.norm(sun)
-        to_cam = cam.position - lmap.center
-        rng = float(np.linalg.norm(to_cam))
-        e = to_cam / rng
-        inc = math.degrees(math.acos(np.clip(sun @ lmap.u3, -1, 1)))
-        emi = math.degrees(math.acos(np.clip(e @ lmap.u3, -1, 1)))
-        pha = math.degrees(math.acos(np.clip(sun @ e, -1, 1)))
-        gsd = rng * cam.ifov
-        pix = cam.project(pts)
-        m = cfg.margin_pixels
-        reason = ""
-        if np.any(~np.isfinite(pix[:, 0])):
-            reason = "behind the camera"
-        elif np.any(
-            (pix[:, 0] < m) | (pix[:, 1] < m) | (pix[:, 0] > cam.width - m) | (pix[:, 1] > cam.height - m)
-        ):
-            reason = "out of frame" if cfg.full_coverage else "centre out of frame"
-        elif inc >= 90:
-            reason = f"unlit (incidence {inc:.1f} deg)"
-        elif inc > cfg.max_incidence_deg:
-            reason = f"incidence {inc:.1f} deg > {cfg.max_incidence_deg:g}"
-        elif emi > cfg.max_emission_deg:
-            reason = f"emission {emi:.1f} deg > {cfg.max_emission_deg:g}"
-        elif gsd > s * cfg.resolution_factor:
-            reason = f"too coarse (GSD {gsd:.4g} m > {cfg.resolution_factor:g} x scale {s:.4g} m)"
-        elif gsd < s / cfg.resolution_factor:
-            reason = f"too fine (GSD {gsd:.4g} m < scale {s:.4g} m / {cfg.resolution_factor:g})"
-        out.append(ImageSelection(k, reason == "", reason, inc, emi, pha, gsd))
-    return out
+        to_cam = cam.position - centers
+        rng = np.sqrt(_dots(to_cam, to_cam))
+        e = to_cam / rng[:, None]
+        inc[:, k] = _degrees_acos(_dots(np.broadcast_to(sun, u3.shape), u3))
+        emi[:, k] = _degrees_acos(_dots(e, u3))
+        pha[:, k] = _degrees_acos(_dots(np.broadcast_to(sun, e.shape), e))
+        gsd[:, k] = rng * cam.ifov
+        pix = project_stacked(cam, pts)
+        behind = np.any(~np.isfinite(pix[:, :, 0]), axis=1)
+        frame = np.any(
+            (pix[:, :, 0] < mg)
+            | (pix[:, :, 1] < mg)
+            | (pix[:, :, 0] > cam.width - mg)
+            | (pix[:, :, 1] > cam.height - mg),
+            axis=1,
+        )
+        ik, ek, gk = inc[:, k], emi[:, k], gsd[:, k]
+        code[:, k] = np.select(
+            [
+                behind,
+                frame,
+                ik >= 90,
+                ik > cfg.max_incidence_deg,
+                ek > cfg.max_emission_deg,
+                gk > scale * cfg.resolution_factor,
+                gk < scale / cfg.resolution_factor,
+            ],
+            [_SEL_BEHIND, _SEL_FRAME, _SEL_UNLIT, _SEL_INC, _SEL_EMI, _SEL_COARSE, _SEL_FINE],
+            _SEL_OK,
+        )
+    return SelectionTable(code == _SEL_OK, code, inc, emi, pha, gsd, scale, cfg)
 
 
 def accepted_indices(selections: Sequence[ImageSelection]) -> list[int]:
@@ -521,20 +681,33 @@ class ExtractionPlan:
         self.noise_scale = np.ones((m, kmax), np.float32)
         self.gsd = np.zeros((m, kmax), np.float64)
         self.metas = stack.metas
+        # every pair at once (numpy; the same numbers as map by map, image by image)
+        pm = np.repeat(np.arange(m), self.n_images)
+        ps = np.concatenate(
+            [np.arange(len(ix), dtype=np.int64) for ix in self.indices] + [np.zeros(0, np.int64)]
+        )
+        pk = np.array([kk for ix in self.indices for kk in ix], np.int64)
+        self.image[pm, ps] = pk
+        if len(pk):
+            used = np.unique(pk).tolist()
+            suns = {kk: np.asarray(stack.metas[kk].sun_direction, dtype=np.float64) for kk in used}
+            model_of = {kk: model_id(getattr(stack.metas[kk], "photometric_model", "gaskell")) for kk in used}
+            axes = np.array([lm.axes for lm in self.lmaps], np.float64).reshape(m, 3, 3)
+            sd = np.array([suns[kk] for kk in pk.tolist()], np.float64).reshape(-1, 3, 1)
+            # (3, 3) @ (3,) per pair, stacked: the same BLAS product as one pair at a time
+            sun = np.matmul(axes[pm], sd)[:, :, 0].astype(np.float32)
+            self.sun[pm, ps] = sun
+            self.sun_unit[pm, ps] = sun / np.linalg.norm(sun, axis=-1, keepdims=True)
+            mid = np.array([model_of[kk] for kk in pk.tolist()], np.int32)
+            self.models[pm, ps] = mid
+            first = np.concatenate([[0], np.cumsum(self.n_images)[:-1]])
+            for mi in np.flatnonzero(self.n_images > 0).tolist():  # padding: the map's first image's model
+                self.models[mi, self.n_images[mi] :] = mid[first[mi]]
         cams, centres = [], []
-        for mi, (lm, ix) in enumerate(zip(self.lmaps, self.indices, strict=True)):
-            k = len(ix)
-            self.image[mi, :k] = ix
-            if k:
-                sun = np.array([lm.axes @ stack.metas[kk].sun_direction for kk in ix], dtype=np.float32)
-                self.sun[mi, :k] = sun
-                self.sun_unit[mi, :k] = sun / np.linalg.norm(sun, axis=-1, keepdims=True)
-                ids = [model_id(getattr(stack.metas[kk], "photometric_model", "gaskell")) for kk in ix]
-                self.models[mi, :k] = ids
-                self.models[mi, k:] = ids[0]
-            for kk in range(kmax):
-                cams.append(stack.metas[ix[kk]].camera if kk < k else stack.metas[0].camera)
-                centres.append(lm.center)
+        cam0 = stack.metas[0].camera if len(stack.metas) else None
+        for lm, ix in zip(self.lmaps, self.indices, strict=True):
+            cams.extend([stack.metas[kk].camera for kk in ix] + [cam0] * (kmax - len(ix)))
+            centres.extend([lm.center] * kmax)
         dev = self.device
         self.cams = wp.array(_camera_views(cams, np.array(centres)), dtype=kext.CameraView, device=dev)
         self.d_image = wp.array(self.image, dtype=wp.int32, device=dev)

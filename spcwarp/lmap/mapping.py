@@ -34,8 +34,7 @@ from spcwarp.core.validate import bounded, check_bounds
 from spcwarp.lmap.extract import (
     ImageStack,
     SelectionSettings,
-    accepted_indices,
-    select_images,
+    select_table,
 )
 from spcwarp.lmap.grid import cast_heights, shape_bvh
 from spcwarp.lmap.loop import MapLoop
@@ -495,11 +494,12 @@ def _prepare(
     sel_cfg = cfg.selection if cfg.selection is not None else SelectionSettings()
     histories = [History() for _ in lmaps]
     indices = []
-    for lm, hist in zip(lmaps, histories, strict=True):
-        sel = select_images(lm, stack.metas, sel_cfg)
-        ix = accepted_indices(sel)
+    table = select_table(lmaps, stack.metas, sel_cfg)  # every (map, image) verdict at once
+    for mi, (lm, hist) in enumerate(zip(lmaps, histories, strict=True)):
+        acc = table.accepted[mi]
+        ix = np.flatnonzero(acc).tolist()
         hist.selected = ix
-        hist.rejected = {s.index: s.reason for s in sel if not s.accepted}
+        hist.rejected = {int(k): table.reason(mi, int(k)) for k in np.flatnonzero(~acc)}
         if len(ix) < 3:
             raise SpcwarpError(
                 f"L-map {lm.name or '(unnamed)'}: only {len(ix)} images pass selection (need >= 3); "
@@ -516,7 +516,8 @@ def _prepare(
             hc, w = constraint_weight_map(given, None, cfg.w_c(lm.scale))
         hcs.append(hc)
         wcs.append(w)
-    backgrounds = [np.array([_prior_background(stack.metas[k]) for k in ix], np.float64) for ix in indices]
+    per_image = np.array([_prior_background(meta) for meta in stack.metas], np.float64)  # once per image
+    backgrounds = [per_image[np.asarray(ix, np.int64)] for ix in indices]
     return _Setup(stack, bvh, histories, indices, hcs, wcs, backgrounds)
 
 

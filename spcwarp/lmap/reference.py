@@ -25,6 +25,8 @@ from spcwarp.lmap.extract import (
     FLAG_UNSEEN,
     Extraction,
     ExtractionSettings,
+    ImageSelection,
+    SelectionSettings,
     _noise_params,
     _subsamples,
     footprint_geometry,
@@ -772,3 +774,71 @@ def build_lmaps_reference(
         progress=False,
         loop_type=HostLoopReference,
     )
+
+
+def select_images_reference(
+    lmap: LMap, metas: Sequence[Any], settings: SelectionSettings | None = None
+) -> list[ImageSelection]:
+    """The per-image selection formula (one map, a Python loop over the images): the reference of
+    :func:`spcwarp.lmap.extract.select_images` and :func:`spcwarp.lmap.extract.select_table`, which
+    must give the same verdicts and the same float64 numbers bit for bit.
+
+    Parameters
+    ----------
+    lmap : LMap
+    metas : sequence of ImageMeta-like objects (or ``(image, meta)`` pairs)
+    settings : SelectionSettings, optional
+
+    Returns
+    -------
+    list of ImageSelection, one per image
+
+    References
+    ----------
+    Gaskell et al. (2008), Eq. 1 and Eq. 3.
+    """
+    cfg = settings or SelectionSettings()
+    out = []
+    q, s = lmap.half_size, lmap.scale
+    corners = [(0, 0), (-q, -q), (q, -q), (q, q), (-q, q)]
+    pts = np.array(
+        [
+            lmap.center + i * s * lmap.u1 + j * s * lmap.u2 + lmap.heights[j + q, i + q] * lmap.u3
+            for i, j in corners
+        ]
+    )
+    if not cfg.full_coverage:
+        pts = pts[:1]
+    for k, meta in enumerate(metas):
+        meta = meta[1] if isinstance(meta, tuple) else meta
+        cam = meta.camera
+        sun = np.asarray(meta.sun_direction, dtype=np.float64)
+        sun = sun / np.linalg.norm(sun)
+        to_cam = cam.position - lmap.center
+        rng = float(np.linalg.norm(to_cam))
+        e = to_cam / rng
+        inc = math.degrees(math.acos(np.clip(sun @ lmap.u3, -1, 1)))
+        emi = math.degrees(math.acos(np.clip(e @ lmap.u3, -1, 1)))
+        pha = math.degrees(math.acos(np.clip(sun @ e, -1, 1)))
+        gsd = rng * cam.ifov
+        pix = cam.project(pts)
+        m = cfg.margin_pixels
+        reason = ""
+        if np.any(~np.isfinite(pix[:, 0])):
+            reason = "behind the camera"
+        elif np.any(
+            (pix[:, 0] < m) | (pix[:, 1] < m) | (pix[:, 0] > cam.width - m) | (pix[:, 1] > cam.height - m)
+        ):
+            reason = "out of frame" if cfg.full_coverage else "centre out of frame"
+        elif inc >= 90:
+            reason = f"unlit (incidence {inc:.1f} deg)"
+        elif inc > cfg.max_incidence_deg:
+            reason = f"incidence {inc:.1f} deg > {cfg.max_incidence_deg:g}"
+        elif emi > cfg.max_emission_deg:
+            reason = f"emission {emi:.1f} deg > {cfg.max_emission_deg:g}"
+        elif gsd > s * cfg.resolution_factor:
+            reason = f"too coarse (GSD {gsd:.4g} m > {cfg.resolution_factor:g} x scale {s:.4g} m)"
+        elif gsd < s / cfg.resolution_factor:
+            reason = f"too fine (GSD {gsd:.4g} m < scale {s:.4g} m / {cfg.resolution_factor:g})"
+        out.append(ImageSelection(k, reason == "", reason, inc, emi, pha, gsd))
+    return out

@@ -316,28 +316,48 @@ def _problem(state: SpcState, reg: Any, lmaps: Sequence[LMap], settings: Iterate
     )
 
 
+def _boresight_map(cam: Camera, X: np.ndarray, geo: tuple) -> int:
+    """Index of the map whose footprint ``cam``'s boresight meets nearest to the camera (-1: none)."""
+    from spcwarp.lmap.extract import _dots
+
+    u1, u2, u3, centers, half = geo
+    c3 = np.ascontiguousarray(np.broadcast_to(cam.axes[2], u3.shape))
+    den = _dots(u3, c3)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d = _dots(u3, X - cam.position) / den
+    p = cam.position + d[:, None] * cam.axes[2] - centers
+    a, b = np.abs(_dots(p, u1)), np.abs(_dots(p, u2))
+    ext = np.where(b > a, b, a)  # Python's max(a, b)
+    ok = ~(np.abs(den) < 1e-6) & ~(d <= 0) & (ext <= half)
+    if not ok.any():
+        return -1
+    dd = np.where(ok, d, np.inf)
+    j = int(np.argmin(dd))
+    return j if ok[j] and dd[j] < np.inf else -1
+
+
 def _ranges(state: SpcState, lmaps: Sequence[LMap]) -> Ranges | None:
     """LIDAR-like ranges: each image's boresight range, tied to the map whose footprint it meets."""
     rows = []
     X = landmark_points(lmaps)
+    geo = None
+    if any(getattr(m, "lidar_range_m", None) is not None for m in state.nominal) and len(lmaps):
+        axes = np.array([lm.axes for lm in lmaps], np.float64)
+        geo = (
+            np.ascontiguousarray(axes[:, 0]),
+            np.ascontiguousarray(axes[:, 1]),
+            np.ascontiguousarray(axes[:, 2]),
+            np.array([lm.center for lm in lmaps], np.float64),
+            np.array([lm.half_size * lm.scale for lm in lmaps], np.float64),
+        )
     for i, (meta, cam) in enumerate(zip(state.nominal, state.cameras, strict=True)):
         r = getattr(meta, "lidar_range_m", None)
         if r is None:
             continue
         sigma = getattr(meta, "lidar_sigma_m", None) or 1.0
-        # the map whose footprint the boresight meets, nearest to the camera
-        best, best_d = -1, np.inf
-        for j, lm in enumerate(lmaps):
-            n = lm.u3
-            den = float(n @ cam.axes[2])
-            if abs(den) < 1e-6:
-                continue
-            d = float(n @ (X[j] - cam.position)) / den
-            if d <= 0:
-                continue
-            p = cam.position + d * cam.axes[2] - lm.center
-            if max(abs(p @ lm.u1), abs(p @ lm.u2)) <= lm.half_size * lm.scale and d < best_d:
-                best, best_d = j, d
+        # the map whose footprint the boresight meets, nearest to the camera (numpy over the maps;
+        # the same numbers as the formula map by map, the first of equal distances wins)
+        best = _boresight_map(cam, X, geo) if len(lmaps) else -1
         if best >= 0:
             rows.append((i, best, lmaps[best].u3, float(r), float(sigma)))
     if not rows:
@@ -515,7 +535,7 @@ def landmark_block(
     ----------
     Gaskell et al. (2008), Eq. 1-5 (maps) and Eq. 6-7 (the landmark image locations).
     """
-    from spcwarp.lmap.extract import select_images
+    from spcwarp.lmap.extract import select_table
 
     cfg = context.settings
     idx = np.asarray(indices, dtype=np.int64).reshape(-1)
@@ -531,8 +551,8 @@ def landmark_block(
     level = level_maps(lmaps, context.factor)
     if not level:
         return BlockResult(idx, [], np.zeros(0, bool), [], {"maps": 0.0, "registration": 0.0})
-    counts = [sum(s.accepted for s in select_images(lm, metas, cfg.selection)) for lm in level]
-    active = np.array([c >= 3 for c in counts], dtype=bool)
+    counts = select_table(level, metas, cfg.selection).counts()  # every (map, image) verdict at once
+    active = np.array([c >= 3 for c in counts.tolist()], dtype=bool)
     # one mesh for the block, so each BVH (origin: the mean centre of the maps of the call) is built once
     bvh = TriangleMesh.coerce(shape)
     on = np.flatnonzero(active)
@@ -554,20 +574,19 @@ def landmark_block(
             sel = pairs[fold[pairs[:, 1]] == f]
             others = [i for i in range(len(metas)) if fold[i] != f]
             sub = [metas[i] for i in others]
-            buildable = [
-                int(j)
-                for j in np.unique(sel[:, 0])
-                if sum(s.accepted for s in select_images(level[j], sub, cfg.selection)) >= 3
-            ]
+            cand = np.unique(sel[:, 0])
+            sub_counts = select_table([level[int(j)] for j in cand], sub, cfg.selection).counts()
+            buildable = [int(j) for j, c in zip(cand.tolist(), sub_counts.tolist(), strict=True) if c >= 3]
             if not buildable:
                 parts.append(register(level, full, pairs[:0], bvh, settings=cfg.registration, device=dev))
                 continue
             fb, _ = build_lmaps(
                 [level[j] for j in buildable], images.stack(others), bvh, settings=mapping, device=dev
             )
-            slot = {j: k for k, j in enumerate(buildable)}
             sel = sel[np.isin(sel[:, 0], buildable)]
-            local = np.stack([[slot[int(j)] for j in sel[:, 0]], sel[:, 1]], axis=1).astype(np.int64)
+            # each pair's slot in the sorted buildable list
+            slots = np.searchsorted(np.asarray(buildable, np.int64), sel[:, 0])
+            local = np.stack([slots, sel[:, 1]], axis=1).astype(np.int64)
             r = register(fb, full, local, bvh, settings=cfg.registration, device=dev)
             parts.append(_globalise(r, np.stack([idx[sel[:, 0]], sel[:, 1]], axis=1)))
     t2 = time.perf_counter()
@@ -725,6 +744,54 @@ def run_blocks_local(
         done(task, landmark_block(task.maps, task.indices, images, inputs.shape, context=inputs.context))
 
 
+def camera_shifts(
+    old: Sequence[Camera], new: Sequence[Camera], points: np.ndarray, image: np.ndarray, landmark: np.ndarray
+) -> np.ndarray:
+    """Squared image shift of each observed landmark caused by a camera update, numpy over the observations.
+
+    Row ``n`` is ``sum((old[i].project(X[j])[:2] - new[i].project(X[j])[:2]) ** 2)`` with
+    ``i, j = image[n], landmark[n]``, the same float64 numbers bit for bit as that formula pair by
+    pair (one stacked projection per image).
+
+    Parameters
+    ----------
+    old, new : K Camera, before and after the update
+    points : (M, 3) float64, metres, the landmarks
+    image, landmark : (n,) int, the observations' image and landmark indices
+
+    Returns
+    -------
+    (n,) float64, pixels^2
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.core.camera import Camera
+    >>> from spcwarp.project.spc import camera_shifts
+    >>> a = Camera.look_at([0.0, 0.0, 1000.0], [0.0, 0.0, 0.0], focal_length=0.1, pixel_pitch=1e-5,
+    ...                    width=100, height=100)
+    >>> b = Camera.look_at([0.0, 0.0, 1000.0], [1.0, 0.0, 0.0], focal_length=0.1, pixel_pitch=1e-5,
+    ...                    width=100, height=100)
+    >>> np.round(camera_shifts([a], [b], np.zeros((1, 3)), np.array([0]), np.array([0])), 3).tolist()
+    [100.0]
+    """
+    image = np.asarray(image, np.int64).reshape(-1)
+    landmark = np.asarray(landmark, np.int64).reshape(-1)
+    out = np.zeros(len(image))
+    X = np.asarray(points, np.float64)
+    for k in np.unique(image).tolist():
+        rows = np.flatnonzero(image == k)
+        pts = X[landmark[rows]][:, None, :]
+        sides = []
+        for cam in (old[k], new[k]):
+            if cam.is_pinhole:
+                sides.append(cam.project(pts)[:, 0, :2])
+            else:
+                sides.append(np.stack([cam.project(p)[0, :2] for p in pts]))
+        out[rows] = np.sum((sides[0] - sides[1]) ** 2, axis=1)
+    return out
+
+
 def run_round(
     state: SpcState,
     *,
@@ -820,10 +887,11 @@ def run_round(
     note("solve")
     X0 = problem.landmarks
     X1 = np.asarray(sol.landmarks, dtype=np.float64)
+    active_set = set(active)
     if factor != 1:  # the coarse heights go back onto the landmark maps' own grids
         lifted = []
         for j, (lm, f) in enumerate(zip(lmaps, fine, strict=True)):
-            if j in set(active):
+            if j in active_set:
                 up = resample_lmap(lm, f.scale, f.half_size)
                 f = f.replace(heights=up.heights, albedo=up.albedo, valid=up.valid, slopes=None)
             lifted.append(f)
@@ -844,11 +912,7 @@ def run_round(
     ok = reg.accepted
     used = np.asarray(sol.used, dtype=bool)
     img_idx, lm_idx = reg.pairs[ok, 1], reg.pairs[ok, 0]
-    shifts = []
-    for i, j in zip(img_idx, lm_idx, strict=True):
-        a = old_cams[i].project(X1[j][None])[0, :2]
-        b = state.cameras[i].project(X1[j][None])[0, :2]
-        shifts.append(np.sum((a - b) ** 2))
+    shifts = camera_shifts(old_cams, state.cameras, X1, img_idx, lm_idx)
     res = np.asarray(sol.residuals, dtype=np.float64)
     rms_px = float(np.sqrt(np.mean(np.sum(res[used] ** 2, axis=1)))) if used.any() else None
     state.observations = {
@@ -866,13 +930,13 @@ def run_round(
         "round": len(state.rounds) + 1,
         "maps": len(active),
         "level": factor,
-        "inactive_maps": [lm.name for j, lm in enumerate(lmaps) if j not in set(active)],
+        "inactive_maps": [lm.name for j, lm in enumerate(lmaps) if j not in active_set],
         "pairs": len(reg.pairs),
         "accepted": int(ok.sum()),
         "used": int(used.sum()),
         "rejected": int((~used).sum()),
         "rms_px": rms_px,
-        "camera_shift_px": float(np.sqrt(np.mean(shifts))) if shifts else None,
+        "camera_shift_px": float(np.sqrt(np.mean(shifts))) if len(shifts) else None,
         "landmark_shift_m": float(np.sqrt(np.mean(np.sum((X1 - X0) ** 2, axis=1)))) if len(X0) else None,
         "sigma0": float(sol.sigma0) if np.isfinite(sol.sigma0) else None,
         "seconds": times,
