@@ -280,3 +280,35 @@ def test_camera_shifts_and_boresight_match_per_pair_formulas():
                 assert best == 4  # the boresight meets the centre map
             if lms is flat and cam is cams[2]:
                 assert best == -1  # and misses every map
+
+
+def test_camera_view_records_equal_field_by_field_records():
+    from spcwarp.core.camera import Camera, Distortion, camera_view_records
+
+    rng = np.random.default_rng(0)
+    cams = [
+        Camera.look_at(
+            rng.normal(size=3) * 1000 + [0, 0, 5000.0],
+            [0, 0, 0],
+            focal_length=0.1,
+            pixel_pitch=1e-5,
+            width=64,
+            height=48,
+        )
+        for _ in range(5)
+    ]
+    cams.append(
+        Camera.look_at(
+            [0, 0, 4000.0], [0, 0, 0], focal_length=0.1, pixel_pitch=1e-5, width=64, height=48,
+            distortion=Distortion(radial=(0.01, 0.0, 0.0)),
+        )
+    )  # fmt: skip
+    seq = [cams[i] for i in rng.integers(0, len(cams), size=300)]
+    origins = rng.normal(size=(300, 3)) * 300
+    got = camera_view_records(seq, origins)
+    ref = np.zeros(len(seq), dtype=got.dtype)
+    for i, (cam, o) in enumerate(zip(seq, origins, strict=True)):
+        for name, value in cam.view_fields(o).items():
+            ref[name][i] = value
+    for name in got.dtype.names:
+        np.testing.assert_array_equal(got[name], ref[name], err_msg=name)

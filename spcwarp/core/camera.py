@@ -841,9 +841,20 @@ def camera_view_records(cameras: Any, origins: np.ndarray) -> np.ndarray:
     cameras = list(cameras)
     origins = np.asarray(origins, dtype=np.float64).reshape(len(cameras), 3)
     v = np.zeros(len(cameras), dtype=kcam.CameraView.numpy_dtype())
-    for i, (cam, c) in enumerate(zip(cameras, origins, strict=True)):
-        for name, value in cam.view_fields(c).items():
-            v[name][i] = value
+    # one view_fields() per distinct camera, its rows filled by slices (thousands of pairs share a camera)
+    groups: dict[int, list[int]] = {}
+    first: dict[int, Camera] = {}
+    for i, cam in enumerate(cameras):
+        groups.setdefault(id(cam), []).append(i)
+        first.setdefault(id(cam), cam)
+    for key, rows in groups.items():
+        cam = first[key]
+        idx = np.asarray(rows, dtype=np.intp)
+        for name, value in cam.view_fields().items():
+            if name != "position":
+                v[name][idx] = value
+        # the same float64 subtraction then float32 rounding as view_fields(origin), row by row
+        v["position"][idx] = (cam.position[None, :] - origins[idx]).astype(np.float32)
     return v
 
 

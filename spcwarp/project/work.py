@@ -193,7 +193,7 @@ def tile_project(
     -------
     dict: ``landmarks`` (number), ``created`` (False when the tiles existed)
     """
-    from spcwarp.lmap.extract import select_images
+    from spcwarp.lmap.extract import select_table
 
     work = Path(work).absolute()
     with OutputLock(work), _open(work) as cat:
@@ -209,7 +209,7 @@ def tile_project(
 
         every = dataclasses.replace(settings, max_maps=1_000_000)
         maps = tile_landmarks(base, metas, settings=every, min_images=min_images, device=device)
-        counts = [sum(s.accepted for s in select_images(lm, metas)) for lm in maps]
+        counts = select_table(maps, metas).counts().tolist()
         maps = [lm for lm, c in zip(maps, counts, strict=True) if c >= min_images]
         if len(maps) > settings.max_maps:
             centres = np.array([lm.center for lm in maps])
