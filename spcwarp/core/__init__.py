@@ -3,7 +3,7 @@
 Public API (loaded on first use, so importing the package is cheap and free of cycles):
 
 - ``spcwarp.core.atomic``: ``TEMP_TAG``, ``PARTIAL_TAG``, ``LOCK_TAG``, ``is_temporary``, ``remove_stray_temporaries``, ``atomic_path``, ``write_text``, ``read_marker``, ``check_output``, ``OutputLock``, ``output_file``, ``output_directory``, ``replace_directory``, ``check_not_interrupted``, ``install_signal_handlers``
-- ``spcwarp.core.camera``: ``Camera``, ``project_points``, ``pixel_rays``
+- ``spcwarp.core.camera``: ``NEWTON_MAX_ITERATIONS``, ``NEWTON_TOLERANCE_PX``, ``_INVERTIBLE``, ``Distortion``, ``Camera``, ``camera_view_records``, ``project_points``, ``pixel_rays``
 - ``spcwarp.core.errors``: ``SpcwarpError``, ``InputFileError``, ``FieldError``, ``OutputError``, ``Interrupted``
 - ``spcwarp.core.harmonicfield``: ``MGAL``, ``normalisation``, ``HarmonicField``
 - ``spcwarp.core.jsonsafe``: ``sanitize``, ``dumps``
@@ -37,7 +37,12 @@ _API = {
     "replace_directory": "spcwarp.core.atomic",
     "check_not_interrupted": "spcwarp.core.atomic",
     "install_signal_handlers": "spcwarp.core.atomic",
+    "NEWTON_MAX_ITERATIONS": "spcwarp.core.camera",
+    "NEWTON_TOLERANCE_PX": "spcwarp.core.camera",
+    "_INVERTIBLE": "spcwarp.core.camera",
+    "Distortion": "spcwarp.core.camera",
     "Camera": "spcwarp.core.camera",
+    "camera_view_records": "spcwarp.core.camera",
     "project_points": "spcwarp.core.camera",
     "pixel_rays": "spcwarp.core.camera",
     "SpcwarpError": "spcwarp.core.errors",

@@ -2,9 +2,9 @@
 
 Public API (loaded on first use, so importing the package is cheap and free of cycles):
 
-- ``spcwarp.geometry.overlap``: ``OverlapSettings``, ``OverlapTerms``, ``landmark_points``, ``overlap_terms``
+- ``spcwarp.geometry.overlap``: ``OverlapSettings``, ``OverlapTerms``, ``landmark_points``, ``bilinear``, ``overlap_terms``
 - ``spcwarp.geometry.perturb``: ``ImageErrors``, ``PerturbSettings``, ``centre_range``, ``draw_image_errors``, ``error_range``, ``image_rng``, ``nominal_pole``, ``nominal_spin``, ``nominal_view``, ``rotation_angle``, ``rotation_matrix``
-- ``spcwarp.geometry.register``: ``FLAG_NOT_VISIBLE``, ``FLAG_OFF_IMAGE``, ``FLAG_FEW_VALID``, ``FLAG_LOW_CORRELATION``, ``FLAG_EDGE_PEAK``, ``FLAG_BAD_PEAK``, ``FLAG_LIMB``, ``FLAG_TERMINATOR``, ``FLAG_NAMES``, ``REJECT_FLAGS``, ``BILINEAR_NOISE_FACTOR``, ``LANDMARK_SURFACES``, ``RegistrationSettings``, ``Registration``, ``pairs_for``, ``ncc_surface``, ``refine_peak``
+- ``spcwarp.geometry.register``: ``FLAG_NOT_VISIBLE``, ``FLAG_OFF_IMAGE``, ``FLAG_FEW_VALID``, ``FLAG_LOW_CORRELATION``, ``FLAG_EDGE_PEAK``, ``FLAG_BAD_PEAK``, ``FLAG_LIMB``, ``FLAG_TERMINATOR``, ``REJECT_FLAGS``, ``BILINEAR_NOISE_FACTOR``, ``LANDMARK_SURFACES``, ``RegistrationSettings``, ``Registration``, ``pairs_for``, ``ncc_surface``, ``refine_peak``, ``FLAG_NAMES``
 - ``spcwarp.geometry.solve``: ``FLAG_FEW_OBSERVATIONS``, ``FLAG_ILL_CONDITIONED``, ``FLAG_OUTLIERS``, ``OBS_OUTLIER``, ``OBS_BEHIND_CAMERA``, ``OBS_FROZEN``, ``OBS_NO_INFORMATION``, ``OBS_FLAG_NAMES``, ``flag_names``, ``Ties``, ``Overlaps``, ``Ranges``, ``GeometryProblem``, ``SolveSettings``, ``rotation_partials``, ``ObservationJacobians``, ``observation_jacobians``, ``NormalSystem``, ``NormalStep``, ``solve_normal_system``, ``GeometrySolution``, ``normal_system``, ``solve_geometry``, ``residual_report``
 """
 
@@ -17,6 +17,7 @@ _API = {
     "OverlapSettings": "spcwarp.geometry.overlap",
     "OverlapTerms": "spcwarp.geometry.overlap",
     "landmark_points": "spcwarp.geometry.overlap",
+    "bilinear": "spcwarp.geometry.overlap",
     "overlap_terms": "spcwarp.geometry.overlap",
     "ImageErrors": "spcwarp.geometry.perturb",
     "PerturbSettings": "spcwarp.geometry.perturb",
@@ -37,7 +38,6 @@ _API = {
     "FLAG_BAD_PEAK": "spcwarp.geometry.register",
     "FLAG_LIMB": "spcwarp.geometry.register",
     "FLAG_TERMINATOR": "spcwarp.geometry.register",
-    "FLAG_NAMES": "spcwarp.geometry.register",
     "REJECT_FLAGS": "spcwarp.geometry.register",
     "BILINEAR_NOISE_FACTOR": "spcwarp.geometry.register",
     "LANDMARK_SURFACES": "spcwarp.geometry.register",
@@ -70,6 +70,7 @@ _API = {
     "normal_system": "spcwarp.geometry.solve",
     "solve_geometry": "spcwarp.geometry.solve",
     "residual_report": "spcwarp.geometry.solve",
+    "FLAG_NAMES": "spcwarp.geometry.register",
 }
 
 __all__ = sorted(_API)

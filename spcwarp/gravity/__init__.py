@@ -2,13 +2,13 @@
 
 Public API (loaded on first use, so importing the package is cheap and free of cycles):
 
-- ``spcwarp.gravity.cells``: ``G``, ``GravitySettings``, ``GravityCellModel``, ``GravityField``, ``SurfaceGravity``, ``gravity_field``, ``rotational_potential``, ``centrifugal_acceleration``, ``spin_vector``, ``surface_gravity``, ``bilinear_triangulation``, ``surface_lonlat``, ``surface_summary``
+- ``spcwarp.gravity.cells``: ``GravitySettings``, ``GravityCellModel``, ``GravityField``, ``SurfaceGravity``, ``gravity_field``, ``rotational_potential``, ``centrifugal_acceleration``, ``spin_vector``, ``surface_gravity``, ``bilinear_triangulation``, ``surface_lonlat``, ``surface_summary``
+- ``spcwarp.gravity.constants``: ``FAR_FIELD_DEGREE``, ``FAR_FIELD_RADII``, ``SURFACE_TOLERANCE``, ``G``
+- ``spcwarp.gravity.farfield``: ``FarFieldSeries``, ``cell_series``, ``evaluate_series``, ``polyhedron_series``
 - ``spcwarp.gravity.harmonics``: ``MAX_DEGREE``, ``AnomalyMap``, ``bouguer_anomaly``, ``evaluate_field``, ``homogeneous_field``, ``max_model_degree``, ``mesh_coefficients``, ``mesh_volume``, ``packed_index``, ``radial_gravity``, ``sphere_grid``, ``triangle_rule``
 - ``spcwarp.gravity.polyhedron``: ``PolyhedronField``, ``PolyhedronModel``, ``polyhedron_field``, ``face_geometry``, ``face_integrals``, ``polyhedron_volume``, ``prism_potential``
-- ``spcwarp.gravity.farfield``: ``FarFieldSeries``, ``polyhedron_series``, ``cell_series``, ``evaluate_series``
-- ``spcwarp.gravity.constants``: ``FAR_FIELD_DEGREE``, ``FAR_FIELD_RADII``, ``SURFACE_TOLERANCE``
 - ``spcwarp.core.harmonicfield``: ``MGAL``, ``HarmonicField``, ``normalisation``
-- ``spcwarp.io.shadr``: ``MAX_TABLE_DEGREE``, ``TABLE_UNITS``, ``TruncatedTableWarning``, ``read_shadr``, ``format_shadr``, ``write_shadr``
+- ``spcwarp.io.shadr``: ``MAX_TABLE_DEGREE``, ``TruncatedTableWarning``, ``read_shadr``, ``format_shadr``, ``write_shadr``, ``TABLE_UNITS``
 - ``spcwarp.io.gravityfiles``: ``write_anomaly_csv``, ``write_field_csv``
 """
 
@@ -18,7 +18,6 @@ import importlib
 from typing import Any
 
 _API = {
-    "G": "spcwarp.gravity.cells",
     "GravitySettings": "spcwarp.gravity.cells",
     "GravityCellModel": "spcwarp.gravity.cells",
     "GravityField": "spcwarp.gravity.cells",
@@ -31,6 +30,13 @@ _API = {
     "bilinear_triangulation": "spcwarp.gravity.cells",
     "surface_lonlat": "spcwarp.gravity.cells",
     "surface_summary": "spcwarp.gravity.cells",
+    "FAR_FIELD_DEGREE": "spcwarp.gravity.constants",
+    "FAR_FIELD_RADII": "spcwarp.gravity.constants",
+    "SURFACE_TOLERANCE": "spcwarp.gravity.constants",
+    "FarFieldSeries": "spcwarp.gravity.farfield",
+    "cell_series": "spcwarp.gravity.farfield",
+    "evaluate_series": "spcwarp.gravity.farfield",
+    "polyhedron_series": "spcwarp.gravity.farfield",
     "MAX_DEGREE": "spcwarp.gravity.harmonics",
     "AnomalyMap": "spcwarp.gravity.harmonics",
     "bouguer_anomaly": "spcwarp.gravity.harmonics",
@@ -47,13 +53,6 @@ _API = {
     "PolyhedronModel": "spcwarp.gravity.polyhedron",
     "polyhedron_field": "spcwarp.gravity.polyhedron",
     "face_geometry": "spcwarp.gravity.polyhedron",
-    "FarFieldSeries": "spcwarp.gravity.farfield",
-    "polyhedron_series": "spcwarp.gravity.farfield",
-    "cell_series": "spcwarp.gravity.farfield",
-    "evaluate_series": "spcwarp.gravity.farfield",
-    "FAR_FIELD_DEGREE": "spcwarp.gravity.constants",
-    "FAR_FIELD_RADII": "spcwarp.gravity.constants",
-    "SURFACE_TOLERANCE": "spcwarp.gravity.constants",
     "face_integrals": "spcwarp.gravity.polyhedron",
     "polyhedron_volume": "spcwarp.gravity.polyhedron",
     "prism_potential": "spcwarp.gravity.polyhedron",
@@ -61,13 +60,14 @@ _API = {
     "HarmonicField": "spcwarp.core.harmonicfield",
     "normalisation": "spcwarp.core.harmonicfield",
     "MAX_TABLE_DEGREE": "spcwarp.io.shadr",
-    "TABLE_UNITS": "spcwarp.io.shadr",
     "TruncatedTableWarning": "spcwarp.io.shadr",
     "read_shadr": "spcwarp.io.shadr",
     "format_shadr": "spcwarp.io.shadr",
     "write_shadr": "spcwarp.io.shadr",
     "write_anomaly_csv": "spcwarp.io.gravityfiles",
     "write_field_csv": "spcwarp.io.gravityfiles",
+    "TABLE_UNITS": "spcwarp.io.shadr",
+    "G": "spcwarp.gravity.constants",
 }
 
 __all__ = sorted(_API)

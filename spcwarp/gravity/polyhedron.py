@@ -59,6 +59,7 @@ __all__ = [
     "PolyhedronField",
     "PolyhedronModel",
     "polyhedron_field",
+    "face_geometry",
     "face_integrals",
     "polyhedron_volume",
     "prism_potential",

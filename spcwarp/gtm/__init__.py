@@ -5,7 +5,6 @@ Public API (loaded on first use, so importing the package is cheap and free of c
 - ``spcwarp.gtm.build``: ``GTMSettings``, ``GTMStage``, ``GTMResult``, ``chain``, ``pixel_weights``, ``MapStack``, ``normal_offsets``, ``gtm_stage``, ``build_gtm``
 - ``spcwarp.gtm.hrtm``: ``MAX_SIZE``, ``HRTMSettings``, ``HRTMResult``, ``tangent_axes``, ``build_hrtm``
 - ``spcwarp.gtm.products``: ``laplacian``, ``ortho_image``, ``GTMSurface``, ``gtm_surface``
-- ``spcwarp.gtm.reference``: ``line_hits_reference``, ``normal_offsets_reference``, ``hrtm_sums_reference``
 - ``spcwarp.gtm.work``: ``GTM_DIR``, ``START_SHAPE``, ``gtm_file_name``, ``project_lmaps``, ``stored_gtms``, ``newest_gtm``, ``current_model``, ``build_project_gtm``, ``store_gtm``
 """
 
@@ -14,7 +13,7 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-_API: dict[str, str] = {
+_API = {
     "GTMSettings": "spcwarp.gtm.build",
     "GTMStage": "spcwarp.gtm.build",
     "GTMResult": "spcwarp.gtm.build",
@@ -33,9 +32,6 @@ _API: dict[str, str] = {
     "ortho_image": "spcwarp.gtm.products",
     "GTMSurface": "spcwarp.gtm.products",
     "gtm_surface": "spcwarp.gtm.products",
-    "line_hits_reference": "spcwarp.gtm.reference",
-    "normal_offsets_reference": "spcwarp.gtm.reference",
-    "hrtm_sums_reference": "spcwarp.gtm.reference",
     "GTM_DIR": "spcwarp.gtm.work",
     "START_SHAPE": "spcwarp.gtm.work",
     "gtm_file_name": "spcwarp.gtm.work",

@@ -2,7 +2,7 @@
 
 Public API (loaded on first use, so importing the package is cheap and free of cycles):
 
-- ``spcwarp.lmap.extract``: ``FLAG_OUT_OF_FRAME``, ``FLAG_HIDDEN``, ``FLAG_SHADOWED``, ``FLAG_UNLIT``, ``FLAG_UNSEEN``, ``FLAG_SATURATED``, ``FLAG_NAMES``, ``SelectionSettings``, ``ImageSelection``, ``select_images``, ``accepted_indices``, ``ExtractionSettings``, ``ImageStack``, ``Extraction``, ``footprint_geometry``, ``map_views``, ``ExtractionPlan``, ``SampleStack``, ``extract_into``, ``extract_many``
+- ``spcwarp.lmap.extract``: ``FLAG_OUT_OF_FRAME``, ``FLAG_HIDDEN``, ``FLAG_SHADOWED``, ``FLAG_UNLIT``, ``FLAG_UNSEEN``, ``FLAG_SATURATED``, ``FLAG_NAMES``, ``SelectionSettings``, ``ImageSelection``, ``select_images``, ``SelectionTable``, ``project_stacked``, ``select_table``, ``accepted_indices``, ``ExtractionSettings``, ``ImageStack``, ``Extraction``, ``footprint_geometry``, ``map_views``, ``ExtractionPlan``, ``SampleStack``, ``extract_into``, ``extract_many``
 - ``spcwarp.lmap.grid``: ``shape_bvh``, ``closest_surface_point``, ``surface_normal``, ``map_axes``, ``cast_heights``, ``create_lmap``, ``heightfield_triangles``, ``MapSurface``, ``MapSurfaceBatch``
 - ``spcwarp.lmap.integrate``: ``METHODS``, ``IntegrationResult``, ``HeightIntegrator``, ``integrate_heights``
 - ``spcwarp.lmap.loop``: ``STAGES``, ``NSTAT``, ``MapBatch``, ``MapLoop``
@@ -29,6 +29,9 @@ _API = {
     "SelectionSettings": "spcwarp.lmap.extract",
     "ImageSelection": "spcwarp.lmap.extract",
     "select_images": "spcwarp.lmap.extract",
+    "SelectionTable": "spcwarp.lmap.extract",
+    "project_stacked": "spcwarp.lmap.extract",
+    "select_table": "spcwarp.lmap.extract",
     "accepted_indices": "spcwarp.lmap.extract",
     "ExtractionSettings": "spcwarp.lmap.extract",
     "ImageStack": "spcwarp.lmap.extract",

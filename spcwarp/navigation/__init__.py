@@ -2,9 +2,9 @@
 
 Public API (loaded on first use, so importing the package is cheap and free of cycles):
 
-- ``spcwarp.navigation.solve``: ``NAV_FORMAT``, ``FLAG_FEW_LANDMARKS``, ``FLAG_ILL_CONDITIONED_NAME``, ``NavSettings``, ``MappedBody``, ``load_mapped_body``, ``predicted_ranges``, ``navigate``
-- ``spcwarp.navigation.score``: ``nav_cameras``, ``score_navigation``
 - ``spcwarp.navigation.fit``: ``FitSettings``, ``UnitField``, ``unit_field``, ``fit_trajectory``
+- ``spcwarp.navigation.score``: ``nav_cameras``, ``score_navigation``
+- ``spcwarp.navigation.solve``: ``NAV_FORMAT``, ``FLAG_FEW_LANDMARKS``, ``FLAG_ILL_CONDITIONED_NAME``, ``NavSettings``, ``MappedBody``, ``load_mapped_body``, ``predicted_ranges``, ``navigate``
 """
 
 from __future__ import annotations
@@ -12,7 +12,13 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-_API: dict[str, str] = {
+_API = {
+    "FitSettings": "spcwarp.navigation.fit",
+    "UnitField": "spcwarp.navigation.fit",
+    "unit_field": "spcwarp.navigation.fit",
+    "fit_trajectory": "spcwarp.navigation.fit",
+    "nav_cameras": "spcwarp.navigation.score",
+    "score_navigation": "spcwarp.navigation.score",
     "NAV_FORMAT": "spcwarp.navigation.solve",
     "FLAG_FEW_LANDMARKS": "spcwarp.navigation.solve",
     "FLAG_ILL_CONDITIONED_NAME": "spcwarp.navigation.solve",
@@ -21,12 +27,6 @@ _API: dict[str, str] = {
     "load_mapped_body": "spcwarp.navigation.solve",
     "predicted_ranges": "spcwarp.navigation.solve",
     "navigate": "spcwarp.navigation.solve",
-    "nav_cameras": "spcwarp.navigation.score",
-    "score_navigation": "spcwarp.navigation.score",
-    "FitSettings": "spcwarp.navigation.fit",
-    "UnitField": "spcwarp.navigation.fit",
-    "unit_field": "spcwarp.navigation.fit",
-    "fit_trajectory": "spcwarp.navigation.fit",
 }
 
 __all__ = sorted(_API)

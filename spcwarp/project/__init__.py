@@ -4,9 +4,12 @@ Public API (loaded on first use, so importing the package is cheap and free of c
 
 - ``spcwarp.project.campaign``: ``build_lmap_from_campaign``
 - ``spcwarp.project.drape``: ``refine_mesh``, ``drape_shape``
+- ``spcwarp.project.executor``: ``EXECUTORS``, ``LocalExecutor``, ``BlockWorker``, ``RaySettings``, ``RayExecutor``, ``make_executor``
 - ``spcwarp.project.perturb``: ``perturb_campaign``
 - ``spcwarp.project.score``: ``similarity_transform``, ``transform_camera``, ``true_landmark_points``, ``camera_errors_px``, ``rotation_angle``, ``transform_lmap``, ``lmap_height_errors``, ``measured_snr``, ``score_solution``
-- ``spcwarp.project.spc``: ``IterateSettings``, ``MIN_LEVEL_HALF_SIZE``, ``resample_lmap``, ``level_factor``, ``level_maps``, ``SpcState``, ``body_sun``, ``camera_in_frame``, ``run_round``
+- ``spcwarp.project.spc``: ``IterateSettings``, ``MIN_LEVEL_HALF_SIZE``, ``resample_lmap``, ``level_factor``, ``level_maps``, ``SpcState``, ``body_sun``, ``camera_in_frame``, ``RESULT_VERSION``, ``RoundContext``, ``round_context``, ``landmark_groups``, ``RoundImages``, ``BlockResult``, ``landmark_block``, ``assemble_registration``, ``BlockTask``, ``RoundInputs``, ``inputs_key``, ``block_tasks``, ``run_blocks_local``, ``camera_shifts``, ``run_round``
+- ``spcwarp.project.spcfiles``: ``SPC_IMPORT_KIND``, ``SPC_IMPORT_MARKER``, ``SPC_EXPORT_KIND``, ``SPC_EXPORT_MARKER``, ``SPC_KEPT``, ``import_spc``, ``export_spc``
+- ``spcwarp.project.spicecampaign``: ``SpiceCampaignSettings``, ``campaign_from_spice``, ``campaign_to_spice``
 - ``spcwarp.project.tile``: ``MAX_CANDIDATES``, ``CLOSED_RADIUS``, ``CLOSED_SAMPLES``, ``TileSettings``, ``landmark_name``, ``is_closed``, ``surface_samples``, ``farthest_point_order``, ``lattice_points``, ``visible_from``, ``tile_landmarks``
 - ``spcwarp.project.work``: ``START_SHAPE``, ``MAPS``, ``read_start_shape``, ``init_project``, ``tile_project``, ``load_state``, ``iterate_project``, ``project_status``, ``score_project``, ``check_project``
 """
@@ -20,6 +23,12 @@ _API = {
     "build_lmap_from_campaign": "spcwarp.project.campaign",
     "refine_mesh": "spcwarp.project.drape",
     "drape_shape": "spcwarp.project.drape",
+    "EXECUTORS": "spcwarp.project.executor",
+    "LocalExecutor": "spcwarp.project.executor",
+    "BlockWorker": "spcwarp.project.executor",
+    "RaySettings": "spcwarp.project.executor",
+    "RayExecutor": "spcwarp.project.executor",
+    "make_executor": "spcwarp.project.executor",
     "perturb_campaign": "spcwarp.project.perturb",
     "similarity_transform": "spcwarp.project.score",
     "transform_camera": "spcwarp.project.score",
@@ -38,7 +47,31 @@ _API = {
     "SpcState": "spcwarp.project.spc",
     "body_sun": "spcwarp.project.spc",
     "camera_in_frame": "spcwarp.project.spc",
+    "RESULT_VERSION": "spcwarp.project.spc",
+    "RoundContext": "spcwarp.project.spc",
+    "round_context": "spcwarp.project.spc",
+    "landmark_groups": "spcwarp.project.spc",
+    "RoundImages": "spcwarp.project.spc",
+    "BlockResult": "spcwarp.project.spc",
+    "landmark_block": "spcwarp.project.spc",
+    "assemble_registration": "spcwarp.project.spc",
+    "BlockTask": "spcwarp.project.spc",
+    "RoundInputs": "spcwarp.project.spc",
+    "inputs_key": "spcwarp.project.spc",
+    "block_tasks": "spcwarp.project.spc",
+    "run_blocks_local": "spcwarp.project.spc",
+    "camera_shifts": "spcwarp.project.spc",
     "run_round": "spcwarp.project.spc",
+    "SPC_IMPORT_KIND": "spcwarp.project.spcfiles",
+    "SPC_IMPORT_MARKER": "spcwarp.project.spcfiles",
+    "SPC_EXPORT_KIND": "spcwarp.project.spcfiles",
+    "SPC_EXPORT_MARKER": "spcwarp.project.spcfiles",
+    "SPC_KEPT": "spcwarp.project.spcfiles",
+    "import_spc": "spcwarp.project.spcfiles",
+    "export_spc": "spcwarp.project.spcfiles",
+    "SpiceCampaignSettings": "spcwarp.project.spicecampaign",
+    "campaign_from_spice": "spcwarp.project.spicecampaign",
+    "campaign_to_spice": "spcwarp.project.spicecampaign",
     "MAX_CANDIDATES": "spcwarp.project.tile",
     "CLOSED_RADIUS": "spcwarp.project.tile",
     "CLOSED_SAMPLES": "spcwarp.project.tile",

@@ -3,6 +3,7 @@
 Public API (loaded on first use, so importing the package is cheap and free of cycles):
 
 - ``spcwarp.scene.coverage``: ``MAX_POINTS``, ``MIN_TRIANGLES``, ``map_axes_of``, ``smoothed_normals``, ``CoverageEvaluator``, ``CoverageReport``, ``coverage_line``, ``campaign_coverage``
+- ``spcwarp.scene.descent``: ``DescentSettings``, ``Acceleration``, ``integrate_arc``, ``design_descent``, ``make_descent_scene``
 - ``spcwarp.scene.generate``: ``KINDS``, ``MAX_IMAGE_SIDE``, ``MAX_IMAGE_PIXELS``, ``SEED_RANGE``, ``SIZE_RANGE``, ``RESOLUTION_RANGE``, ``ROUGHNESS_RANGE``, ``CRATERS_RANGE``, ``DESIGNS``, ``check_seed``, ``check_body_options``, ``icosphere``, ``power_law_sizes``, ``crater_profile``, ``sphere_noise``, ``grid_noise``, ``rubble_pile``, ``elongated``, ``terrain``, ``terrain_craters``, ``grid_triangles``, ``Campaign``, ``design_views``, ``mapping_criteria``, ``make_body``, ``make_scene``
 - ``spcwarp.core.spin``: ``Spin``
 """
@@ -21,6 +22,11 @@ _API = {
     "CoverageReport": "spcwarp.scene.coverage",
     "coverage_line": "spcwarp.scene.coverage",
     "campaign_coverage": "spcwarp.scene.coverage",
+    "DescentSettings": "spcwarp.scene.descent",
+    "Acceleration": "spcwarp.scene.descent",
+    "integrate_arc": "spcwarp.scene.descent",
+    "design_descent": "spcwarp.scene.descent",
+    "make_descent_scene": "spcwarp.scene.descent",
     "KINDS": "spcwarp.scene.generate",
     "MAX_IMAGE_SIDE": "spcwarp.scene.generate",
     "MAX_IMAGE_PIXELS": "spcwarp.scene.generate",
