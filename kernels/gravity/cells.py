@@ -286,33 +286,12 @@ def patch_moments_kernel(
     m, b = wp.tid()
     i0 = b * per_block
     i1 = wp.min(i0 + per_block, nodes.shape[0])
-    zero = wp.float64(0.0)
-    kmm = m * (m + 1) // 2 + m
     for i in range(i0, i1):
         y = nodes[i]
         w = weights[i]
         r2 = wp.dot(y, y)
         emm = kh.sectoral(sect, m, y[0], y[1])
-        er = emm[0]
-        ei = emm[1]
-        out_c[kmm, b] = out_c[kmm, b] + w * er
-        out_s[kmm, b] = out_s[kmm, b] + w * ei
-        pr = er
-        pi = ei
-        qr = zero
-        qi = zero
-        for n in range(m + 1, nmax + 1):
-            k = n * (n + 1) // 2 + m
-            a = alpha[k] * y[2]
-            c = beta[k] * r2
-            cr = a * pr - c * qr
-            ci = a * pi - c * qi
-            out_c[k, b] = out_c[k, b] + w * cr
-            out_s[k, b] = out_s[k, b] + w * ci
-            qr = pr
-            qi = pi
-            pr = cr
-            pi = ci
+        kh.add_column_moments(out_c, out_s, b, m, nmax, alpha, beta, emm, y[2], r2, w)
 
 
 @wp.func

@@ -34,6 +34,50 @@ def sectoral(sect: wp.array(dtype=wp.float64), m: int, px: wp.float64, py: wp.fl
     return wp.vec2d(er, ei)
 
 
+@wp.func
+def add_column_moments(
+    out_c: wp.array2d(dtype=wp.float64),
+    out_s: wp.array2d(dtype=wp.float64),
+    b: int,
+    m: int,
+    nmax: int,
+    alpha: wp.array(dtype=wp.float64),
+    beta: wp.array(dtype=wp.float64),
+    emm: wp.vec2d,
+    z: wp.float64,
+    r2: wp.float64,
+    w: wp.float64,
+):
+    """Add ``w * E_nm`` for n = m .. nmax of one node to column ``b`` of ``out_c`` / ``out_s`` (float64).
+
+    ``emm`` is the sectoral (E_mm real, imaginary part) at the node, ``z`` its third coordinate and
+    ``r2`` its squared radius; the column n = m + 1 .. nmax follows the three-term recursion
+    ``E_nm = alpha[k] z E_(n-1)m - beta[k] r^2 E_(n-2)m`` (k the packed index of (n, m)).
+    """
+    zero = wp.float64(0.0)
+    er = emm[0]
+    ei = emm[1]
+    kmm = m * (m + 1) // 2 + m
+    out_c[kmm, b] = out_c[kmm, b] + w * er
+    out_s[kmm, b] = out_s[kmm, b] + w * ei
+    pr = er
+    pi = ei
+    qr = zero
+    qi = zero
+    for n in range(m + 1, nmax + 1):
+        k = n * (n + 1) // 2 + m
+        a = alpha[k] * z
+        c = beta[k] * r2
+        cr = a * pr - c * qr
+        ci = a * pi - c * qi
+        out_c[k, b] = out_c[k, b] + w * cr
+        out_s[k, b] = out_s[k, b] + w * ci
+        qr = pr
+        qi = pi
+        pr = cr
+        pi = ci
+
+
 @wp.kernel
 def tetra_moments_kernel(
     vertices: wp.array(dtype=wp.vec3d),
@@ -59,8 +103,6 @@ def tetra_moments_kernel(
     m, b = wp.tid()
     t0 = b * tri_per_block
     t1 = wp.min(t0 + tri_per_block, triangles.shape[0])
-    zero = wp.float64(0.0)
-    kmm = m * (m + 1) // 2 + m
     for t in range(t0, t1):
         tri = triangles[t]
         p0 = vertices[tri[0]]
@@ -79,27 +121,7 @@ def tetra_moments_kernel(
             r2 = wp.dot(y, y)
             # sectoral E_mm = prod_j sect[j] * (x + i y)^m
             emm = sectoral(sect, m, px, py)
-            er = emm[0]
-            ei = emm[1]
-            out_c[kmm, b] = out_c[kmm, b] + w * er
-            out_s[kmm, b] = out_s[kmm, b] + w * ei
-            # column n = m + 1 .. nmax
-            pr = er
-            pi = ei
-            qr = zero
-            qi = zero
-            for n in range(m + 1, nmax + 1):
-                k = n * (n + 1) // 2 + m
-                a = alpha[k] * pz
-                c = beta[k] * r2
-                cr = a * pr - c * qr
-                ci = a * pi - c * qi
-                out_c[k, b] = out_c[k, b] + w * cr
-                out_s[k, b] = out_s[k, b] + w * ci
-                qr = pr
-                qi = pi
-                pr = cr
-                pi = ci
+            add_column_moments(out_c, out_s, b, m, nmax, alpha, beta, emm, pz, r2, w)
 
 
 @wp.kernel
