@@ -512,6 +512,45 @@ _signalled: int | None = None
 """The first SIGINT/SIGTERM received (None: none). Kept even when foreign code swallowed the exception."""
 
 
+def check_partial_folder(
+    part: str | os.PathLike,
+    *,
+    out: str | os.PathLike,
+    state_name: str,
+    state_format: str,
+    what: str,
+    verb: str,
+) -> None:
+    """Refuse a resumable partial folder that spcwarp did not make: a link, a file, or a non-empty folder
+    whose ``state_name`` marker is not ``state_format``.
+
+    Parameters
+    ----------
+    part : path of the partial folder (``.NAME.partial`` beside the output)
+    out : the output the user asked for (named in the message)
+    state_name, state_format : the state file of the command and the ``format`` it must carry
+    what : what the command's partial folder is called in messages ("render", "dataset")
+    verb : the command's verb in messages ("render", "write")
+
+    Raises
+    ------
+    OutputError
+        One line naming ``part`` and what to do.
+    """
+    part = Path(part)
+    if os.path.islink(part):
+        raise OutputError(f"{part}: is a symbolic link; spcwarp does not {verb} through links (--out {out})")
+    if not part.exists():
+        return
+    if not part.is_dir():
+        raise OutputError(f"{part}: exists and is not a folder; move it away to {verb} --out {out}")
+    if any(part.iterdir()) and read_marker(part, state_name) != state_format:
+        raise OutputError(
+            f"{part}: exists and is not a spcwarp partial {what} (no {state_name}); move it away "
+            f"to {verb} --out {out}"
+        )
+
+
 def check_not_interrupted() -> None:
     """Raise :class:`~spcwarp.core.errors.Interrupted` when a signal arrived earlier, even if some library
     (USD's C++ loaders, say) caught the exception it raised: no output is renamed into place after one."""

@@ -38,6 +38,7 @@ from spcwarp.core.atomic import (
     PARTIAL_TAG,
     OutputLock,
     check_output,
+    check_partial_folder,
     read_marker,
     remove_stray_temporaries,
     replace_directory,
@@ -629,17 +630,9 @@ def _discard(part: Path) -> None:
 
 
 def _check_partial(part: Path, out: Path) -> None:
-    if os.path.islink(part):
-        raise OutputError(f"{part}: is a symbolic link; spcwarp does not write through links (--out {out})")
-    if not part.exists():
-        return
-    if not part.is_dir():
-        raise OutputError(f"{part}: exists and is not a folder; move it away to write --out {out}")
-    if any(part.iterdir()) and read_marker(part, STATE_NAME) != STATE_FORMAT:
-        raise OutputError(
-            f"{part}: exists and is not a spcwarp partial dataset (no {STATE_NAME}); move it away "
-            f"to write --out {out}"
-        )
+    check_partial_folder(
+        part, out=out, state_name=STATE_NAME, state_format=STATE_FORMAT, what="dataset", verb="write"
+    )
 
 
 def _batches(items: Sequence, size: int) -> Iterator[Sequence]:

@@ -64,6 +64,7 @@ from spcwarp.core.atomic import (
     PARTIAL_TAG,
     OutputLock,
     check_output,
+    check_partial_folder,
     read_marker,
     remove_stray_temporaries,
     replace_directory,
@@ -739,17 +740,11 @@ def partial_directory(out_dir: str | os.PathLike) -> Path:
 
 def _check_partial(part: Path, out: Path, scene_path: Path) -> None:
     """Refuse a partial folder that spcwarp did not make (a link, a file, a folder without our state)."""
-    if os.path.islink(part):
-        raise OutputError(f"{part}: is a symbolic link; spcwarp does not render through links (--out {out})")
+    check_partial_folder(
+        part, out=out, state_name=STATE_NAME, state_format=STATE_FORMAT, what="render", verb="render"
+    )
     if not part.exists():
         return
-    if not part.is_dir():
-        raise OutputError(f"{part}: exists and is not a folder; move it away to render --out {out}")
-    if any(part.iterdir()) and read_marker(part, STATE_NAME) != STATE_FORMAT:
-        raise OutputError(
-            f"{part}: exists and is not a spcwarp partial render (no {STATE_NAME}); "
-            f"move it away to render --out {out}"
-        )
     real_part = Path(os.path.realpath(part))
     real_scene = Path(os.path.realpath(scene_path))
     if real_scene == real_part or real_part in real_scene.parents:
