@@ -17,6 +17,9 @@ Layouts (the host is :mod:`spcwarp.geometry.register`):
 - Refinement stencils: 3 x 3 image-plane offsets ``D + J (u, v)``, ``u, v = -1, 0, 1``, stencil index
   ``(v + 1) * 3 + (u + 1)``; they reuse the sums layout with S = 3 and the peak kernel with
   ``centred = 1``.
+- Gauss-Newton refinement: per pair the :data:`NGN` float64 sums of :func:`gn_sums_kernel` (the
+  normal equations of the linearised fit ``E + G . dD = gain T + background``), solved by
+  :func:`gn_step_kernel` into a step in map pixels that :func:`update_offset_kernel` applies.
 
 Sums over pixels are float64 (cast before the products); the normalised cross-correlation and the
 quadric peak fit are float64 too.
@@ -474,3 +477,191 @@ def update_offset_kernel(
     d = wp.vec2d(step[pi, 0], step[pi, 1])
     offset[pi] = offset[pi] + jac[pi] * d
     total[pi] = total[pi] + d
+
+
+vec15d = wp.types.vector(length=15, dtype=wp.float64)
+"""15 float64: one row of the Gauss-Newton sums."""
+
+NGN = wp.constant(15)
+"""Columns of the Gauss-Newton sums: the 10 products ``v_i v_j`` (i <= j, row by row) of
+``v = (G_s, G_l, T, 1)``, the 4 products ``v_i E`` and ``E^2`` (:func:`gn_sums_kernel`)."""
+
+
+@wp.func
+def image_gradient(
+    pixels: wp.array(dtype=float), start: int, width: int, height: int, s: float, l: float, h: float
+) -> wp.vec2:
+    """(dDN/ds, dDN/dl) at continuous pixel coordinates: central differences of the bilinear
+    interpolant over +-h pixels (h = 1/2: the interpolant's slope averaged over the pixel around the
+    point, continuous where the interpolant's own slope jumps at pixel centres; h = 1/4 and 1 gave the
+    same locations within 0.01 pixel RMS on rendered terrain)."""
+    gs = (
+        image_bilinear(pixels, start, width, height, s + h, l)[0]
+        - image_bilinear(pixels, start, width, height, s - h, l)[0]
+    )
+    gl = (
+        image_bilinear(pixels, start, width, height, s, l + h)[0]
+        - image_bilinear(pixels, start, width, height, s, l - h)[0]
+    )
+    return wp.vec2(gs / (2.0 * h), gl / (2.0 * h))
+
+
+@wp.kernel
+def gn_sums_kernel(
+    maps: wp.array(dtype=MapView),
+    images: wp.array(dtype=ImageView),
+    cams: wp.array(dtype=CameraView),
+    pixels: wp.array(dtype=float),
+    heights: wp.array(dtype=float),
+    pair_image: wp.array2d(dtype=int),
+    pair_nsub: wp.array2d(dtype=int),
+    pair_map: wp.array(dtype=int),
+    pair_slot: wp.array(dtype=int),
+    tmpl: wp.array2d(dtype=float),
+    template_valid: wp.array2d(dtype=wp.uint8),
+    trow: wp.array(dtype=int),
+    r: int,
+    offset: wp.array(dtype=wp.vec2d),
+    sums: wp.array2d(dtype=wp.float64),
+):
+    """Float64 sums of the Gauss-Newton (Lucas-Kanade) step of the image-plane offset ``D``: map
+    pixel p is sampled as in :func:`refine_sums_kernel` (footprint taps at ``project(P_tap) + D``),
+    with its image gradient ``G = dE/dD`` (:func:`image_gradient`, averaged over the taps like
+    the value); the columns are those of :data:`NGN`. Samples out of frame or saturated are skipped.
+    Dim (pairs, N); ``sums`` (pairs, NGN) zeroed by the caller."""
+    pi, row = wp.tid()
+    mi = pair_map[pi]
+    k = pair_slot[pi]
+    m = maps[mi]
+    img = images[pair_image[mi, k]]
+    cam = cams[mi * pair_image.shape[1] + k]
+    nsub = pair_nsub[mi, k]
+    ne = 2 * m.half_size + 1
+    n = ne - 2 * r
+    q = (n - 1) // 2
+    off = offset[pi]
+    ds = float(off[0])
+    dl = float(off[1])
+    tr = trow[pi]
+    s = m.scale
+    acc = vec15d()
+    for col in range(n):
+        p = row * n + col
+        if template_valid[tr, p] != wp.uint8(0):
+            x1 = float(col - q) * s
+            x2 = float(row - q) * s
+            val = wp.vec3(0.0, 0.0, 0.0)
+            peak = wp.float32(0.0)
+            inside = wp.int32(1)
+            for a in range(nsub):
+                for b in range(nsub):
+                    du = (float(a) + 0.5) / float(nsub) - 0.5
+                    dv = (float(b) + 0.5) / float(nsub) - 0.5
+                    hs = map_height(heights, m.start, ne, float(col + r) + du, float(row + r) + dv)
+                    ps = (x1 + du * s) * m.u1 + (x2 + dv * s) * m.u2 + hs * m.u3
+                    pix = camera_project(cam, ps)
+                    pix = wp.vec3(pix[0] + ds, pix[1] + dl, pix[2])
+                    if camera_in_frame(cam, pix):
+                        tap = image_bilinear(pixels, img.start, cam.width, cam.height, pix[0], pix[1])
+                        g = image_gradient(pixels, img.start, cam.width, cam.height, pix[0], pix[1], 0.5)
+                        val += wp.vec3(tap[0], g[0], g[1])
+                        peak = wp.max(peak, tap[1])
+                    else:
+                        inside = 0
+            if inside != 0 and peak < img.max_dn:
+                w = wp.float64(1.0) / wp.float64(float(nsub * nsub))
+                e = wp.float64(val[0]) * w
+                v0 = wp.float64(val[1]) * w
+                v1 = wp.float64(val[2]) * w
+                v2 = wp.float64(tmpl[tr, p])
+                v3 = wp.float64(1.0)
+                acc[0] += v0 * v0
+                acc[1] += v0 * v1
+                acc[2] += v0 * v2
+                acc[3] += v0 * v3
+                acc[4] += v1 * v1
+                acc[5] += v1 * v2
+                acc[6] += v1 * v3
+                acc[7] += v2 * v2
+                acc[8] += v2 * v3
+                acc[9] += v3 * v3
+                acc[10] += v0 * e
+                acc[11] += v1 * e
+                acc[12] += v2 * e
+                acc[13] += v3 * e
+                acc[14] += e * e
+    if acc[9] > wp.float64(0.0):
+        for c in range(15):
+            wp.atomic_add(sums, pi, c, acc[c])
+
+
+@wp.kernel
+def gn_step_kernel(
+    sums: wp.array2d(dtype=wp.float64),
+    jac: wp.array(dtype=wp.mat22d),
+    min_count: wp.array(dtype=float),
+    step: wp.array2d(dtype=wp.float64),
+):
+    """The Gauss-Newton step of every pair, in map pixels along (u1, u2); dim (pairs,).
+
+    Linearising the image about the current offset, ``E(D + dD) ~ E + G . dD``, the model
+    ``E(D + dD) = gain T + background`` is linear in ``(dD, gain, background)``: the least-squares
+    solution of ``G . dD - gain T - background = -E`` over the sampled pixels (4 x 4 normal
+    equations from the sums, float64 Gaussian elimination with partial pivoting). The step is
+    ``J^-1 dD`` (``J`` image pixels per map pixel), each component clamped to +-1 map pixel; 0 with
+    fewer than ``min_count`` pixels or a singular system."""
+    pi = wp.tid()
+    a = wp.mat44d()
+    rhs = wp.vec4d()
+    idx = wp.int32(0)
+    for i in range(4):
+        for j in range(i, 4):
+            a[i, j] = sums[pi, idx]
+            a[j, i] = sums[pi, idx]
+            idx += 1
+        rhs[i] = -sums[pi, 10 + i]
+    step[pi, 0] = wp.float64(0.0)
+    step[pi, 1] = wp.float64(0.0)
+    if a[3, 3] < wp.float64(min_count[pi]) or a[3, 3] < wp.float64(4.0):
+        return
+    scale = wp.float64(0.0)
+    for i in range(4):
+        scale = wp.max(scale, wp.abs(a[i, i]))
+    # forward elimination with partial pivoting
+    for c in range(4):
+        piv = c
+        best = wp.abs(a[c, c])
+        for rr in range(c + 1, 4):
+            if wp.abs(a[rr, c]) > best:
+                best = wp.abs(a[rr, c])
+                piv = rr
+        if best <= wp.float64(1.0e-12) * scale:
+            return
+        if piv != c:
+            for j in range(4):
+                t = a[c, j]
+                a[c, j] = a[piv, j]
+                a[piv, j] = t
+            t = rhs[c]
+            rhs[c] = rhs[piv]
+            rhs[piv] = t
+        for rr in range(c + 1, 4):
+            f = a[rr, c] / a[c, c]
+            for j in range(c, 4):
+                a[rr, j] = a[rr, j] - f * a[c, j]
+            rhs[rr] = rhs[rr] - f * rhs[c]
+    x = wp.vec4d()
+    for ii in range(4):
+        i = 3 - ii
+        v = rhs[i]
+        for j in range(i + 1, 4):
+            v = v - a[i, j] * x[j]
+        x[i] = v / a[i, i]
+    jm = jac[pi]
+    det = jm[0, 0] * jm[1, 1] - jm[0, 1] * jm[1, 0]
+    if wp.abs(det) <= wp.float64(1.0e-30):
+        return
+    s0 = (jm[1, 1] * x[0] - jm[0, 1] * x[1]) / det
+    s1 = (-jm[1, 0] * x[0] + jm[0, 0] * x[1]) / det
+    step[pi, 0] = wp.clamp(s0, wp.float64(-1.0), wp.float64(1.0))
+    step[pi, 1] = wp.clamp(s1, wp.float64(-1.0), wp.float64(1.0))

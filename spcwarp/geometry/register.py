@@ -22,10 +22,11 @@ Per pair
        rho(d) = sum (T - mean T)(E - mean E) / sqrt(sum (T - mean T)^2 sum (E - mean E)^2)
 
    of the template ``T(p)`` and the extracted image ``E(p + d)`` over the map pixels ``p`` that are
-   valid in the map, seen, not hidden and lit in the prediction (not unlit, not in shadow; see
-   :attr:`RegistrationSettings.shadows_dark`), and whose image sample at ``p + d`` was taken (in frame,
-   not saturated). Means are over those pixels; sums are float64. A shift with fewer pixels than the
-   pair's minimum gets ``rho = -1``; a constant template or image gives ``rho = 0`` (never NaN).
+   valid in the map, seen, not hidden and lit by the Sun (not unlit; cast shadows enter predicted
+   dark by default, see :attr:`RegistrationSettings.shadows_dark`), and whose image sample at
+   ``p + d`` was taken (in frame, not saturated). Means are over those pixels; sums are float64. A
+   shift with fewer pixels than the pair's minimum gets ``rho = -1``; a constant template or image
+   gives ``rho = 0`` (never NaN).
    ``rho`` is invariant to a gain and background; both are still fitted (least squares
    ``E = gain T + background`` at the integer peak) and reported.
 4. **Sub-pixel peak**: a quadric ``f = c0 + c1 x + c2 y + c3 x^2 + c4 x y + c5 y^2`` fitted by least
@@ -40,17 +41,25 @@ Per pair
 6. **Refinement** (``refine_iterations`` passes, default 3). The first pass is biased: a quadric on a
    sharp correlation peak pulls the vertex towards the integer shifts, and a uniform shift on the map
    is not a uniform shift in the image where the map has relief. Each refinement pass resamples the
-   image onto the map pixels at an image-plane offset (the same footprint taps as the extraction):
-   map pixel ``p`` at ``project(P(p)) + D + J (u, v)``, ``u, v = -1, 0, 1`` (``J``: image pixels per map
-   pixel, below), correlates the 3 x 3 stencil with the template, fits the quadric about the stencil
-   centre and moves ``D`` by ``J`` times its vertex (clamped to one map pixel), starting from
-   ``D = Y1 - project(X)``. A pointing error of the camera is a uniform image shift, so the converged
-   ``D`` is it: ``Y = project(X) + D``. On rendered noise-free terrain with the cameras turned by 2-4
-   pixels, the first pass alone came within 0.1-0.25 pixels of the true projection of ``X``, the
-   refined location within 0.06 pixels (the map's own model error: the same as with the true cameras).
-   The correlation, pixel count, gain, background and Hessian reported are those of the last pass's
-   stencil centre; a last step above 0.25 map pixels flags :data:`FLAG_BAD_PEAK` (not converged).
-   ``shift_map_px`` is ``d`` plus the refinement steps. ``refine_iterations=0`` keeps ``Y = Y1``.
+   image onto the map pixels at an image-plane offset ``D`` (the same footprint taps as the
+   extraction: map pixel ``p`` at ``project(P(p)) + D``), starting from ``D = Y1 - project(X)``. With
+   ``refinement="gauss-newton"`` (default) a pass is a Gauss-Newton (Lucas-Kanade) step of the
+   least-squares fit ``E(project(P(p)) + D) = gain T(p) + background``: linearised with the image
+   gradient ``G`` at the samples (central differences of the bilinear image over +-1/2 pixel), the
+   fit is linear in ``(dD, gain, background)`` and its 4 x 4 normal equations (float64 sums) give
+   the step ``dD`` (clamped to one map pixel). Its fixed point is the maximum of the correlation over
+   continuous image offsets, with no pull towards the pixel grid. With ``"stencil"`` a pass
+   correlates the 3 x 3 stencil ``D + J (u, v)``, ``u, v = -1, 0, 1`` (``J``: image pixels per map
+   pixel, below), fits the quadric about its centre and moves ``D`` by ``J`` times its vertex; its
+   fixed point is where the correlations one map pixel either side are equal, which differs from the
+   maximum wherever the peak is skewed (sharp-edged facets, shadow edges): on a rendered descent over
+   a faceted body, with the true maps and cameras, 0.43 pixels RMS per pair against 0.31 with
+   Gauss-Newton. A pointing error of the camera is a uniform image shift, so the converged ``D`` is
+   it: ``Y = project(X) + D``. The correlation, pixel count, gain, background and Hessian reported
+   are those of the 3 x 3 stencil about the refined location (quadric about its centre, as
+   ``"stencil"`` does); a last step above 0.25 map pixels flags :data:`FLAG_BAD_PEAK` (not
+   converged). ``shift_map_px`` is ``d`` plus the refinement steps. ``refine_iterations=0`` keeps
+   ``Y = Y1``.
 
 ``predicted_pixel = camera.project(X)``; with a correct camera ``Y = predicted_pixel``.
 
@@ -187,6 +196,9 @@ relative to the pixel noise, ``mean((1 - f)^2 + f^2) = 2/3`` per axis, squared (
 LANDMARK_SURFACES = ("plane", "grid")
 """Values of :attr:`RegistrationSettings.landmark_surface`."""
 
+REFINEMENTS = ("gauss-newton", "stencil")
+"""Values of :attr:`RegistrationSettings.refinement`."""
+
 
 @dataclass(frozen=True)
 class RegistrationSettings:
@@ -218,15 +230,25 @@ class RegistrationSettings:
         Fraction of the map's valid pixels above ``terminator_incidence_deg`` that flags the terminator.
     sigma_floor_px : float, image pixels, (0, 100]; default 0.1
         Added in quadrature to each axis of the covariance (model errors, interpolation).
-    shadows_dark : bool; default False
-        False: template pixels in cast shadow are left out of the correlation. True: they enter with
-        predicted brightness 0 (shadows as features).
+    shadows_dark : bool; default True
+        True: template pixels in cast shadow enter with predicted brightness 0 (shadows as features).
+        False: they are left out of the correlation. Leaving them out biases the location away from
+        the shadows, along the Sun's azimuth and so alike for every map of an image: the lit pixels
+        next to a shadow (the mask is decided at each pixel's centre) are predicted bright while
+        their footprint in the image is partly dark, and the correlation moves them off the shadow.
+        With true cameras on rendered terrain (tests/test_register_accuracy.py), the per-image mean
+        offset was 0.18-0.23 pixels left out and 0.03-0.08 pixels entered dark.
     landmark_surface : ``"plane"`` or ``"grid"``; default ``"plane"``
         Surface of the enlarged-grid point ``G(d)`` at the first pass's sub-pixel shift (see the module
         docstring).
     refine_iterations : int, 0 .. 20; default 3
-        Image-plane refinement passes after the first (3 x 3 stencils, module docstring); 0: the
-        first pass's location.
+        Image-plane refinement passes after the first (module docstring); 0: the first pass's
+        location.
+    refinement : ``"gauss-newton"`` or ``"stencil"``; default ``"gauss-newton"``
+        How a refinement pass steps the image-plane offset: a Gauss-Newton step of the least-squares
+        fit of the resampled image to ``gain T + background`` (converges to the correlation's
+        maximum), or the vertex of a quadric on a 3 x 3 stencil one map pixel apart (converges where
+        the correlations either side are equal; the earlier estimator).
     max_batch_samples : int, 1e3 .. 2**31; default 2**26
         Maps of one size are processed in batches of at most about this many (map, image, enlarged
         pixel) samples (about 25 bytes each on the device).
@@ -253,9 +275,10 @@ class RegistrationSettings:
     sigma_floor_px: float = bounded(
         0.1, lo=0.0, hi=100.0, lo_open=True, doc="covariance floor", unit="image pixels"
     )
-    shadows_dark: bool = False
+    shadows_dark: bool = True
     landmark_surface: str = "plane"
     refine_iterations: int = bounded(3, lo=0, hi=20, integer=True, doc="image-plane refinement passes")
+    refinement: str = "gauss-newton"
     max_batch_samples: int = bounded(2**26, lo=1e3, hi=2**31, integer=True, doc="samples per batch")
     extraction: ExtractionSettings | None = None
 
@@ -265,6 +288,8 @@ class RegistrationSettings:
             raise SpcwarpError(
                 f"landmark_surface must be one of {', '.join(LANDMARK_SURFACES)}, got {self.landmark_surface!r}"
             )
+        if self.refinement not in REFINEMENTS:
+            raise SpcwarpError(f"refinement must be one of {', '.join(REFINEMENTS)}, got {self.refinement!r}")
         if self.extraction is not None and not isinstance(self.extraction, ExtractionSettings):
             raise SpcwarpError("extraction must be an ExtractionSettings or None")
 
@@ -941,12 +966,15 @@ def _run_batch(
     res["first_flags"] = first["flags"]
     res["step"] = np.zeros(npb)
 
-    # refinement: the image resampled at image-plane offsets around the estimate (3 x 3 stencil)
+    # refinement: the image resampled at image-plane offsets around the estimate
     if cfg.refine_iterations > 0:
         d_off = wp.array(offset, dtype=wp.vec2d, device=dev)
         d_tot = wp.array(first["shift"], dtype=wp.vec2d, device=dev)
         d_jac = wp.array(geo.jac[ids_a], dtype=wp.mat22d, device=dev)
-        for _ in range(int(cfg.refine_iterations)):
+        gauss_newton = cfg.refinement == "gauss-newton"
+
+        def stencil() -> dict[str, wp.array]:
+            # the 3 x 3 stencil of correlations at D + J (u, v) and its quadric about the centre
             rs = wp.zeros((npb, 9, 6), dtype=wp.float64, device=dev)
             wp.launch(
                 kreg.refine_sums_kernel, dim=(npb, 9, n),
@@ -956,12 +984,30 @@ def _run_batch(
             )  # fmt: skip
             rc = wp.zeros((npb, 9), dtype=wp.float64, device=dev)
             wp.launch(kreg.ncc_kernel, dim=(npb, 9), inputs=[rs, d_min_count], outputs=[rc], device=dev)
-            step = _peaks(rc, rs, 1, centred=True)
+            return _peaks(rc, rs, 1, centred=True)
+
+        for _ in range(int(cfg.refine_iterations)):
+            if gauss_newton:
+                gs = wp.zeros((npb, 15), dtype=wp.float64, device=dev)
+                wp.launch(
+                    kreg.gn_sums_kernel, dim=(npb, n),
+                    inputs=[views, stack.views, plan.cams, stack.pixels, heights, plan.d_image, plan.d_subsamples,
+                            d_pm, d_ps, t2, tv2, d_rows, r, d_off],
+                    outputs=[gs], device=dev,
+                )  # fmt: skip
+                d_step = wp.zeros((npb, 2), dtype=wp.float64, device=dev)
+                wp.launch(
+                    kreg.gn_step_kernel, dim=npb, inputs=[gs, d_jac, d_min_count], outputs=[d_step], device=dev
+                )  # fmt: skip
+            else:
+                d_step = stencil()["shift"]
             wp.launch(
-                kreg.update_offset_kernel, dim=npb, inputs=[step["shift"], d_jac], outputs=[d_off, d_tot], device=dev
+                kreg.update_offset_kernel, dim=npb, inputs=[d_step, d_jac], outputs=[d_off, d_tot], device=dev
             )  # fmt: skip
+        last = d_step.numpy()
+        step = stencil()  # correlation, Hessian, gain and background at the refined location
         res.update({k: v.numpy() for k, v in step.items()})
-        res["step"] = np.abs(res["shift"]).max(axis=1)  # the last step, map pixels
+        res["step"] = np.abs(last).max(axis=1)  # the last step, map pixels
         res["shift"] = d_tot.numpy()
         res["offset"] = d_off.numpy()
         res["flags"] = res["flags"] | (res["first_flags"] & 1)  # the first pass's edge peak
