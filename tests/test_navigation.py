@@ -152,7 +152,7 @@ def test_descent_is_navigated_to_a_fraction_of_its_range(descent, capsys):
     assert sc["position_rms_m"] < sc["start_position_rms_m"], sc
     # ... to the issue's acceptance: <= 1 % of the range RMS
     assert sc["position_rms_frac"] <= 0.01, sc
-    assert sc["pointing_rms_px"] <= 0.3, sc  # measured 0.22 px; the issue asks 0.2 (docs/navigation.md)
+    assert sc["pointing_rms_px"] <= 0.2, sc  # the issue's acceptance (measured 0.14 px)
     # the LIDAR check: predicted minus measured range, the noise plus the solve's range errors
     assert sc["lidar_rms_m"] is not None and sc["lidar_rms_m"] <= 2.0 * LIDAR_NOISE_M, sc
     # formal sigmas are honest: the errors are of their size (ratio RMS within a factor of 3)
@@ -173,7 +173,7 @@ def test_the_dynamics_tie_improves_positions_and_the_lidar_check(descent, capsys
     assert all(r["tied"] for r in recs if r["solved"]) and tied["n_solved"] == plain["n_solved"]
     assert tied["position_rms_m"] < plain["position_rms_m"], (tied, plain)
     assert tied["lidar_rms_m"] < plain["lidar_rms_m"] and tied["lidar_rms_m"] <= 2.0 * LIDAR_NOISE_M, tied
-    assert tied["position_rms_frac"] <= 0.01 and tied["pointing_rms_px"] <= 0.3, tied
+    assert tied["position_rms_frac"] <= 0.01 and tied["pointing_rms_px"] <= 0.2, tied
 
 
 def test_gm_from_the_trajectory(descent, capsys, tmp_path):
