@@ -85,6 +85,15 @@ class IterateSettings:
         height integration iterates the group in lock-step, so a map's result depends on its group
         (a fixed function of the landmark order), never on how groups are handed to workers. 1 makes
         every landmark independent (slow on a GPU).
+    update_step : float in (0, 1]; default 0.5
+        Fraction of the solved correction applied each round, to the cameras (position, and the
+        rotation angle about the solved axis) and to the landmarks alike; 1 applies the full
+        correction. The maps of the next round are built under the updated cameras, so a full step
+        over-corrects: registered against maps built from the other folds, the cameras of one fold
+        swing past the consensus and back, and the camera error oscillates from round to round
+        (CI terrain from 1 mrad / 0.5 % errors, 16 maps: 3.2, 2.9, 2.5, 2.4, 2.5, 2.4 px with 1;
+        3.3, 1.7, 1.5, 1.3, 1.3, 1.3 px with 0.5). With a rotation model (a closed body) the full
+        correction is applied: the cameras are then re-expressed under the new rotation.
     mapping, registration, solve, selection, overlap : the stage settings
     """
 
@@ -106,6 +115,7 @@ class IterateSettings:
         option="--group-size",
         doc="landmarks per group of the per-landmark work",
     )
+    update_step: float = bounded(0.5, lo=0.0, lo_open=True, hi=1.0, option="IterateSettings.update_step")
     mapping: MappingSettings = field(default_factory=MappingSettings)
     registration: RegistrationSettings = field(default_factory=RegistrationSettings)
     solve: SolveSettings = field(default_factory=SolveSettings)
@@ -792,6 +802,41 @@ def camera_shifts(
     return out
 
 
+def damped_camera(old: Camera, new: Camera, step: float) -> Camera:
+    """The camera a fraction ``step`` of the way from ``old`` to ``new``.
+
+    Parameters
+    ----------
+    old, new : Camera (body frame)
+    step : float in [0, 1]; 0 gives ``old``, 1 gives ``new``
+
+    Returns
+    -------
+    Camera with position ``old + step (new - old)`` (metres) and axes ``exp(step phi) old.axes`` in the
+    sense of :func:`scipy.spatial.transform.Rotation`, ``phi`` the rotation vector taking ``old.axes`` to
+    ``new.axes`` (radians); float64
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.core.camera import Camera
+    >>> from spcwarp.project.spc import damped_camera
+    >>> a = Camera.look_at([0, 0, 100.0], [0, 0, 0], focal_length=0.1, pixel_pitch=1e-5, width=64, height=64)
+    >>> b = Camera.look_at([2.0, 0, 100.0], [2.0, 0, 0], focal_length=0.1, pixel_pitch=1e-5, width=64, height=64)
+    >>> damped_camera(a, b, 0.5).position.tolist()
+    [1.0, 0.0, 100.0]
+    """
+    from scipy.spatial.transform import Rotation
+
+    a0 = np.asarray(old.axes, dtype=np.float64)
+    a1 = np.asarray(new.axes, dtype=np.float64)
+    phi = Rotation.from_matrix(a1 @ a0.T).as_rotvec()
+    axes = Rotation.from_rotvec(step * phi).as_matrix() @ a0
+    pos = np.asarray(old.position, dtype=np.float64)
+    pos = pos + step * (np.asarray(new.position, dtype=np.float64) - pos)
+    return dataclasses.replace(new, position=pos, axes=axes)
+
+
 def run_round(
     state: SpcState,
     *,
@@ -901,9 +946,15 @@ def run_round(
         lmaps = lifted
         X0 = X0f
         X1 = X0f + (X1 - X0c)
+    new_cams = list(sol.cameras)
+    if cfg.update_step < 1.0 and sol.rotation is None:
+        X1 = X0 + cfg.update_step * (X1 - X0)
+        new_cams = [
+            damped_camera(a, b, cfg.update_step) for a, b in zip(state.cameras, new_cams, strict=True)
+        ]
     moved = [lm.replace(center=lm.center + (x1 - x0)) for lm, x0, x1 in zip(lmaps, X0, X1, strict=True)]
     old_cams = state.cameras
-    state.cameras = list(sol.cameras)
+    state.cameras = new_cams
     state.rotation = sol.rotation if sol.rotation is not None else state.rotation
     state.lmaps = moved
     state.landmark_covariance = np.asarray(sol.landmark_covariance, dtype=np.float64)

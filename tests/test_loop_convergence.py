@@ -1,0 +1,103 @@
+"""The SPC loop from nominal geometry converges on the CI terrain: the camera error (after the best-fit
+similarity) falls round after round instead of oscillating, to well below what the undamped loop
+reaches (docs/method.md section 6, "Status")."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import trimesh
+
+from spcwarp.cli.main import main
+from spcwarp.core.camera import Camera
+from spcwarp.project.score import rotation_angle
+from spcwarp.project.spc import IterateSettings, damped_camera
+
+
+def _run(*args: str) -> int:
+    try:
+        return main(list(args))
+    except SystemExit as exc:
+        return int(exc.code or 0)
+
+
+@pytest.fixture(scope="module")
+def campaign(tmp_path_factory) -> dict:
+    d = tmp_path_factory.mktemp("loop")
+    scene = d / "t.usda"
+    make = "scene make terrain --size 120 --resolution 0.5 --roughness 2 --images 12 --image-size 128 --gsd 1"
+    assert _run(*make.split(), "--out", str(scene), "--focal-length", "0.012", "--emission", "5,35") == 0
+    assert _run("render", str(scene), "--out", str(d / "r"), "--device", "cpu") == 0
+    perturb = "--pointing-mrad 1 --position-frac 0.005 --seed 1"
+    assert _run("campaign", "perturb", str(d / "r"), "--out", str(d / "n"), *perturb.split()) == 0
+    plane = d / "plane.obj"
+    s = 200.0
+    trimesh.Trimesh([[-s, -s, 0], [s, -s, 0], [s, s, 0], [-s, s, 0]], [[0, 1, 2], [0, 2, 3]]).export(plane)
+    return {"dir": d, "scene": scene, "nominal": d / "n", "plane": plane}
+
+
+def _json(capsys, *args: str) -> dict:
+    capsys.readouterr()
+    assert _run(*args, "--json") == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_loop_from_nominal_converges_on_the_ci_terrain(campaign, capsys):
+    """4 rounds from 1 mrad / 0.5 % nominal errors, 6 maps: 4.3 px -> below 1.6 px, never rising.
+
+    Measured (CPU): 4.34 px nominal; 4.01, 1.96, 1.62, 1.37 px with the damped update (default
+    ``update_step`` 0.5); the undamped loop gives 4.36, 2.18, 2.28, 1.98 px.
+    """
+    work = campaign["dir"] / "w"
+    assert (
+        _run(
+            "project",
+            "init",
+            str(work),
+            "--images",
+            str(campaign["nominal"]),
+            "--shape",
+            str(campaign["plane"]),
+        )
+        == 0
+    )
+    tile = "--scale 1 --half-size 12 --max-maps 6 --device cpu".split()
+    assert _run("project", "tile", str(work), *tile) == 0
+    errors = []
+    for _ in range(4):
+        _json(capsys, "project", "iterate", str(work), "--rounds", "1", "--device", "cpu")
+        sc = _json(
+            capsys, "project", "score", str(work), "--scene", str(campaign["scene"]), "--device", "cpu"
+        )
+        errors.append(sc["camera_error_px"])
+    start = sc["start_camera_error_px"]
+    assert start > 3.5, sc  # the nominal errors are several pixels
+    assert errors[-1] < 1.6, errors
+    # from round 2 on (fine maps and folds), each round improves: no round-to-round oscillation
+    assert all(b < a + 0.05 for a, b in zip(errors[1:-1], errors[2:], strict=True)), errors
+
+
+def test_damped_camera_is_the_geodesic_fraction_of_the_update():
+    a = Camera.look_at([0, 0, 100.0], [0, 0, 0], focal_length=0.1, pixel_pitch=1e-5, width=64, height=64)
+    b = Camera.look_at(
+        [3.0, -1.0, 98.0], [1.0, 0.5, 0], focal_length=0.1, pixel_pitch=1e-5, width=64, height=64
+    )
+    for step in (0.0, 0.3, 1.0):
+        c = damped_camera(a, b, step)
+        np.testing.assert_allclose(c.position, a.position + step * (b.position - a.position), atol=1e-12)
+        full = rotation_angle(a.axes, b.axes)
+        assert rotation_angle(a.axes, c.axes) == pytest.approx(step * full, abs=1e-12)
+        assert rotation_angle(c.axes, b.axes) == pytest.approx((1 - step) * full, abs=1e-12)
+        np.testing.assert_allclose(c.axes @ c.axes.T, np.eye(3), atol=1e-12)
+
+
+def test_update_step_is_bounded():
+    from spcwarp.core.errors import SpcwarpError
+
+    assert 0 < IterateSettings().update_step <= 1
+    with pytest.raises(SpcwarpError):
+        IterateSettings(update_step=0.0)
+    with pytest.raises(SpcwarpError):
+        IterateSettings(update_step=1.5)
