@@ -101,3 +101,28 @@ def test_update_step_is_bounded():
         IterateSettings(update_step=0.0)
     with pytest.raises(SpcwarpError):
         IterateSettings(update_step=1.5)
+
+
+def test_geometry_given_as_exact_is_a_tight_prior_not_an_error(campaign, capsys):
+    """A campaign perturbed by zero records zero prior sigmas; the loop takes them as tight priors
+    (spcwarp.project.spc.EXACT_POSITION_SIGMA_M, EXACT_POINTING_SIGMA_RAD): the round runs and the
+    solved cameras stay on the given ones."""
+    from spcwarp.io.catalog import Catalog, catalog_path
+
+    d = campaign["dir"]
+    exact = "--pointing-mrad 0 --position-frac 0 --seed 1".split()
+    assert _run("campaign", "perturb", str(d / "r"), "--out", str(d / "exact"), *exact) == 0
+    work = d / "w_exact"
+    assert (
+        _run("project", "init", str(work), "--images", str(d / "exact"), "--shape", str(campaign["plane"]))
+        == 0
+    )
+    tile = "--scale 1 --half-size 12 --max-maps 4 --device cpu".split()
+    assert _run("project", "tile", str(work), *tile) == 0
+    _json(capsys, "project", "iterate", str(work), "--rounds", "1", "--device", "cpu")
+    with Catalog.open(catalog_path(work)) as cat:
+        recs = cat.images()
+    assert recs and all(r.camera is not None for r in recs)
+    for r in recs:
+        assert np.abs(r.camera.position - r.nominal_camera.position).max() < 1e-4  # metres
+        assert rotation_angle(r.camera.axes, r.nominal_camera.axes) < 1e-7  # radians

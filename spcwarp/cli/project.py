@@ -41,6 +41,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_option(p, IterateSettings, "map_iterations", metavar="N")
     add_option(p, IterateSettings, "folds", metavar="K")
     add_option(p, IterateSettings, "group_size", metavar="G")
+    add_option(p, IterateSettings, "update_step", metavar="F")
     p.add_argument(
         "--executor",
         choices=("local", "ray"),
@@ -119,7 +120,7 @@ def _iterate(args: argparse.Namespace) -> int:
     from spcwarp.project.executor import make_executor
     from spcwarp.project.work import check_project, iterate_project
 
-    keys = ("rounds", "map_iterations", "folds", "group_size")
+    keys = ("rounds", "map_iterations", "folds", "group_size", "update_step")
     kw = {k: getattr(args, k) for k in keys if getattr(args, k) is not None}
     settings = IterateSettings(**kw)
     check_project(args.work).close()  # bad input is reported before a cluster starts

@@ -115,7 +115,14 @@ class IterateSettings:
         option="--group-size",
         doc="landmarks per group of the per-landmark work",
     )
-    update_step: float = bounded(0.5, lo=0.0, lo_open=True, hi=1.0, option="IterateSettings.update_step")
+    update_step: float = bounded(
+        0.5,
+        lo=0.0,
+        lo_open=True,
+        hi=1.0,
+        doc="fraction of the solved camera and landmark correction applied each round",
+        option="--update-step",
+    )
     mapping: MappingSettings = field(default_factory=MappingSettings)
     registration: RegistrationSettings = field(default_factory=RegistrationSettings)
     solve: SolveSettings = field(default_factory=SolveSettings)
@@ -301,6 +308,9 @@ def _problem(state: SpcState, reg: Any, lmaps: Sequence[LMap], settings: Iterate
     # a prior sigma is per component: the nominal errors were drawn with these as 3-D RMS values
     sig_p = sig_p / np.sqrt(3.0)
     sig_a = sig_a / np.sqrt(3.0)
+    # a zero sigma (geometry given as exact, e.g. a campaign perturbed by 0) is a tight prior, not an error
+    sig_p = np.maximum(sig_p, EXACT_POSITION_SIGMA_M)
+    sig_a = np.maximum(sig_a, EXACT_POINTING_SIGMA_RAD)
     scales = np.array([lm.scale for lm in lmaps])
     ok = reg.accepted
     overlaps = None
@@ -800,6 +810,13 @@ def camera_shifts(
                 sides.append(np.stack([cam.project(p)[0, :2] for p in pts]))
         out[rows] = np.sum((sides[0] - sides[1]) ** 2, axis=1)
     return out
+
+
+EXACT_POSITION_SIGMA_M = 1e-6
+"""Prior sigma (metres, per component) that an image's zero ``sigma_position_m`` stands for."""
+
+EXACT_POINTING_SIGMA_RAD = 1e-9
+"""Prior sigma (radians, per component) that an image's zero ``sigma_pointing_rad`` stands for."""
 
 
 def damped_camera(old: Camera, new: Camera, step: float) -> Camera:
