@@ -56,6 +56,14 @@ class IterateSettings:
         Outer L-map iterations per round (``MappingSettings.max_iterations``).
     landmark_sigma_gsd : float in (0, 1e9]; default 1000
         Prior sigma of a landmark towards its current position, in map pixels (large: free).
+        On a closed body (a rotation model) the rotation also has a prior, towards the NOMINAL model
+        (the geometry problem is posed in its body frame): pole 1 deg per axis (RA sigma scaled by
+        1/cos Dec; the default nominal pole error of a perturbed campaign, which records ``pole_deg``
+        in its manifest but not in the project), rate 1e-4 relative (a period from lightcurves; over a
+        campaign of N rotations a rate error e turns the body frame by 2 pi N e rad at its end, so the
+        images still determine the rate), phase at t = 0 1e-5 rad. The phase fixes a gauge: a phase
+        change plus a turn of all landmarks about the pole changes neither the images nor the
+        inertial camera priors.
     overlaps : bool; default False
         Use overlap terms between neighbouring maps (:mod:`spcwarp.geometry.overlap`). Off by
         default: measured on maps that were built under wrong cameras, the terms made the landmark
@@ -294,9 +302,23 @@ def camera_in_frame(camera: Camera, time_s: float, source: Spin | None, target: 
 def _problem(state: SpcState, reg: Any, lmaps: Sequence[LMap], settings: IterateSettings) -> GeometryProblem:
     X = landmark_points(lmaps)
     n_img = len(state.nominal)
-    prior = [
-        camera_in_frame(m.camera, m.time_s, state.nominal_rotation, state.rotation) for m in state.nominal
-    ]
+    # With a rotation model the problem is posed under the NOMINAL rotation, so that the solver's
+    # rotation prior (towards ``GeometryProblem.rotation``) pulls towards the nominal model, not the
+    # last round's estimate: the start cameras are the current body-frame cameras (observations
+    # unchanged), the camera priors the nominal ones (inertial states under the nominal model).
+    rot_nom = state.nominal_rotation if state.rotation is not None else None
+    frame = state.rotation if rot_nom is None else rot_nom
+    prior = [camera_in_frame(m.camera, m.time_s, state.nominal_rotation, frame) for m in state.nominal]
+    rot_sigma = None
+    if rot_nom is not None:
+        # pole: 1 deg angle per axis (the nominal pole error of a perturbed campaign; RA scaled by
+        # 1/cos(Dec)); rate: 1e-4 relative (a lightcurve period); phase at t = 0: 1e-5 rad, a gauge
+        # (a phase change plus a turn of every landmark about the pole leaves images and inertial
+        # camera priors unchanged; only the weak landmark priors would hold it)
+        pole_sig = np.deg2rad(1.0)
+        cos_dec = max(float(np.sqrt(max(0.0, 1.0 - float(rot_nom.pole[2]) ** 2))), 1e-3)
+        rate_sig = 1e-4 * abs(float(rot_nom.rate)) if rot_nom.rate != 0 else np.inf
+        rot_sigma = np.array([pole_sig / cos_dec, pole_sig, rate_sig, 1e-5])
     sig_p = np.array(
         [m.sigma_position_m if m.sigma_position_m is not None else np.inf for m in state.nominal],
         dtype=np.float64,
@@ -332,7 +354,8 @@ def _problem(state: SpcState, reg: Any, lmaps: Sequence[LMap], settings: Iterate
         prior_cameras=prior,
         overlaps=overlaps,
         ranges=_ranges(state, lmaps),
-        rotation=state.rotation,
+        rotation=frame,
+        rotation_sigma=rot_sigma,
     )
 
 
