@@ -126,3 +126,19 @@ def test_geometry_given_as_exact_is_a_tight_prior_not_an_error(campaign, capsys)
     for r in recs:
         assert np.abs(r.camera.position - r.nominal_camera.position).max() < 1e-4  # metres
         assert rotation_angle(r.camera.axes, r.nominal_camera.axes) < 1e-7  # radians
+
+
+def test_rotation_prior_sigmas_of_a_closed_body():
+    from spcwarp.core.spin import Spin
+    from spcwarp.project.spc import rotation_prior_sigma
+
+    dec = np.deg2rad(30.0)
+    pole = np.array([np.cos(dec), 0.0, np.sin(dec)])
+    s = rotation_prior_sigma(Spin(pole=pole, rate=2 * np.pi / (12 * 3600.0)))
+    # RA sigma is an angle on the sky of 1 degree: d(RA) cos(Dec) = 1 deg
+    np.testing.assert_allclose(s[0] * np.cos(dec), np.deg2rad(1.0), rtol=1e-12)
+    np.testing.assert_allclose(s[1], np.deg2rad(1.0), rtol=1e-12)
+    np.testing.assert_allclose(s[2], 1e-4 * 2 * np.pi / (12 * 3600.0), rtol=1e-12)
+    assert s[3] == 1e-5
+    # a body that does not spin gets no rate prior
+    assert np.isinf(rotation_prior_sigma(Spin(pole=pole, rate=0.0))[2])

@@ -2,7 +2,7 @@
 
 Public API (loaded on first use, so importing the package is cheap and free of cycles):
 
-- ``spcwarp.core.atomic``: ``TEMP_TAG``, ``PARTIAL_TAG``, ``LOCK_TAG``, ``is_temporary``, ``remove_stray_temporaries``, ``atomic_path``, ``write_text``, ``read_marker``, ``check_output``, ``OutputLock``, ``output_file``, ``output_directory``, ``replace_directory``, ``check_not_interrupted``, ``install_signal_handlers``
+- ``spcwarp.core.atomic``: ``TEMP_TAG``, ``PARTIAL_TAG``, ``LOCK_TAG``, ``is_temporary``, ``remove_stray_temporaries``, ``atomic_path``, ``write_text``, ``read_marker``, ``check_output``, ``OutputLock``, ``output_file``, ``output_directory``, ``replace_directory``, ``check_partial_folder``, ``check_not_interrupted``, ``install_signal_handlers``
 - ``spcwarp.core.camera``: ``NEWTON_MAX_ITERATIONS``, ``NEWTON_TOLERANCE_PX``, ``_INVERTIBLE``, ``Distortion``, ``Camera``, ``camera_view_records``, ``project_points``, ``pixel_rays``
 - ``spcwarp.core.errors``: ``SpcwarpError``, ``InputFileError``, ``FieldError``, ``OutputError``, ``Interrupted``
 - ``spcwarp.core.harmonicfield``: ``MGAL``, ``normalisation``, ``HarmonicField``
@@ -35,6 +35,7 @@ _API = {
     "output_file": "spcwarp.core.atomic",
     "output_directory": "spcwarp.core.atomic",
     "replace_directory": "spcwarp.core.atomic",
+    "check_partial_folder": "spcwarp.core.atomic",
     "check_not_interrupted": "spcwarp.core.atomic",
     "install_signal_handlers": "spcwarp.core.atomic",
     "NEWTON_MAX_ITERATIONS": "spcwarp.core.camera",

@@ -7,7 +7,7 @@ Public API (loaded on first use, so importing the package is cheap and free of c
 - ``spcwarp.project.executor``: ``EXECUTORS``, ``LocalExecutor``, ``BlockWorker``, ``RaySettings``, ``RayExecutor``, ``make_executor``
 - ``spcwarp.project.perturb``: ``perturb_campaign``
 - ``spcwarp.project.score``: ``similarity_transform``, ``transform_camera``, ``true_landmark_points``, ``camera_errors_px``, ``rotation_angle``, ``transform_lmap``, ``lmap_height_errors``, ``measured_snr``, ``score_solution``
-- ``spcwarp.project.spc``: ``IterateSettings``, ``MIN_LEVEL_HALF_SIZE``, ``resample_lmap``, ``level_factor``, ``level_maps``, ``SpcState``, ``body_sun``, ``camera_in_frame``, ``RESULT_VERSION``, ``RoundContext``, ``round_context``, ``landmark_groups``, ``RoundImages``, ``BlockResult``, ``landmark_block``, ``assemble_registration``, ``BlockTask``, ``RoundInputs``, ``inputs_key``, ``block_tasks``, ``run_blocks_local``, ``camera_shifts``, ``run_round``
+- ``spcwarp.project.spc``: ``IterateSettings``, ``MIN_LEVEL_HALF_SIZE``, ``resample_lmap``, ``level_factor``, ``level_maps``, ``SpcState``, ``body_sun``, ``camera_in_frame``, ``rotation_prior_sigma``, ``RESULT_VERSION``, ``RoundContext``, ``round_context``, ``landmark_groups``, ``RoundImages``, ``BlockResult``, ``landmark_block``, ``assemble_registration``, ``BlockTask``, ``RoundInputs``, ``inputs_key``, ``block_tasks``, ``run_blocks_local``, ``camera_shifts``, ``EXACT_POSITION_SIGMA_M``, ``EXACT_POINTING_SIGMA_RAD``, ``damped_camera``, ``run_round``
 - ``spcwarp.project.spcfiles``: ``SPC_IMPORT_KIND``, ``SPC_IMPORT_MARKER``, ``SPC_EXPORT_KIND``, ``SPC_EXPORT_MARKER``, ``SPC_KEPT``, ``import_spc``, ``export_spc``
 - ``spcwarp.project.spicecampaign``: ``SpiceCampaignSettings``, ``campaign_from_spice``, ``campaign_to_spice``
 - ``spcwarp.project.tile``: ``MAX_CANDIDATES``, ``CLOSED_RADIUS``, ``CLOSED_SAMPLES``, ``TileSettings``, ``landmark_name``, ``is_closed``, ``surface_samples``, ``farthest_point_order``, ``lattice_points``, ``visible_from``, ``tile_landmarks``
@@ -47,6 +47,7 @@ _API = {
     "SpcState": "spcwarp.project.spc",
     "body_sun": "spcwarp.project.spc",
     "camera_in_frame": "spcwarp.project.spc",
+    "rotation_prior_sigma": "spcwarp.project.spc",
     "RESULT_VERSION": "spcwarp.project.spc",
     "RoundContext": "spcwarp.project.spc",
     "round_context": "spcwarp.project.spc",
@@ -61,6 +62,9 @@ _API = {
     "block_tasks": "spcwarp.project.spc",
     "run_blocks_local": "spcwarp.project.spc",
     "camera_shifts": "spcwarp.project.spc",
+    "EXACT_POSITION_SIGMA_M": "spcwarp.project.spc",
+    "EXACT_POINTING_SIGMA_RAD": "spcwarp.project.spc",
+    "damped_camera": "spcwarp.project.spc",
     "run_round": "spcwarp.project.spc",
     "SPC_IMPORT_KIND": "spcwarp.project.spcfiles",
     "SPC_IMPORT_MARKER": "spcwarp.project.spcfiles",

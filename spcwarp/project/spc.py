@@ -299,6 +299,40 @@ def camera_in_frame(camera: Camera, time_s: float, source: Spin | None, target: 
     return dataclasses.replace(camera, position=m @ camera.position, axes=camera.axes @ m.T)
 
 
+def rotation_prior_sigma(nominal: Spin) -> np.ndarray:
+    """Prior sigmas of the rotation model towards the nominal one, in the solver's parameter order.
+
+    Pole: 1 degree of angle per axis (the nominal pole error of a perturbed campaign), the RA sigma
+    scaled by 1 / cos(Dec) so that it is an angle on the sky; rate: 1e-4 of the rate (a period from
+    lightcurves; infinite, no prior, for a body that does not spin); phase at t = 0: 1e-5 rad. The
+    phase fixes a gauge: a phase change plus a turn of every landmark about the pole changes neither
+    the images nor the inertial camera priors, so without it only the weak landmark priors hold it.
+
+    Parameters
+    ----------
+    nominal : Spin
+        The nominal rotation model (pole unit vector, rate rad/s).
+
+    Returns
+    -------
+    (4,) float64: pole RA (rad), pole Dec (rad), rate (rad/s), phase (rad), as
+    ``GeometryProblem.rotation_sigma``
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.core.spin import Spin
+    >>> from spcwarp.project.spc import rotation_prior_sigma
+    >>> s = rotation_prior_sigma(Spin(pole=np.array([0.0, 0.0, 1.0]), rate=1e-4))
+    >>> [round(float(np.rad2deg(s[1])), 6), float(s[2]), float(s[3])]
+    [1.0, 1e-08, 1e-05]
+    """
+    pole_sig = np.deg2rad(1.0)
+    cos_dec = max(float(np.sqrt(max(0.0, 1.0 - float(nominal.pole[2]) ** 2))), 1e-3)
+    rate_sig = 1e-4 * abs(float(nominal.rate)) if nominal.rate != 0 else np.inf
+    return np.array([pole_sig / cos_dec, pole_sig, rate_sig, 1e-5], dtype=np.float64)
+
+
 def _problem(state: SpcState, reg: Any, lmaps: Sequence[LMap], settings: IterateSettings) -> GeometryProblem:
     X = landmark_points(lmaps)
     n_img = len(state.nominal)
@@ -309,16 +343,7 @@ def _problem(state: SpcState, reg: Any, lmaps: Sequence[LMap], settings: Iterate
     rot_nom = state.nominal_rotation if state.rotation is not None else None
     frame = state.rotation if rot_nom is None else rot_nom
     prior = [camera_in_frame(m.camera, m.time_s, state.nominal_rotation, frame) for m in state.nominal]
-    rot_sigma = None
-    if rot_nom is not None:
-        # pole: 1 deg angle per axis (the nominal pole error of a perturbed campaign; RA scaled by
-        # 1/cos(Dec)); rate: 1e-4 relative (a lightcurve period); phase at t = 0: 1e-5 rad, a gauge
-        # (a phase change plus a turn of every landmark about the pole leaves images and inertial
-        # camera priors unchanged; only the weak landmark priors would hold it)
-        pole_sig = np.deg2rad(1.0)
-        cos_dec = max(float(np.sqrt(max(0.0, 1.0 - float(rot_nom.pole[2]) ** 2))), 1e-3)
-        rate_sig = 1e-4 * abs(float(rot_nom.rate)) if rot_nom.rate != 0 else np.inf
-        rot_sigma = np.array([pole_sig / cos_dec, pole_sig, rate_sig, 1e-5])
+    rot_sigma = None if rot_nom is None else rotation_prior_sigma(rot_nom)
     sig_p = np.array(
         [m.sigma_position_m if m.sigma_position_m is not None else np.inf for m in state.nominal],
         dtype=np.float64,
