@@ -45,10 +45,13 @@ def _json(capsys, *args: str) -> dict:
 
 
 def test_loop_from_nominal_converges_on_the_ci_terrain(campaign, capsys):
-    """4 rounds from 1 mrad / 0.5 % nominal errors, 6 maps: 4.3 px -> below 1.6 px, never rising.
+    """10 rounds from 1 mrad / 0.5 % nominal errors, 6 maps: 4.3 px -> below 0.4 px, never rising.
 
-    Measured (CPU): 4.34 px nominal; 4.01, 1.96, 1.62, 1.37 px with the damped update (default
-    ``update_step`` 0.5); the undamped loop gives 4.36, 2.18, 2.28, 1.98 px.
+    Measured (CPU, the default campaign's three Sun axes and the well-seen-first tile cap): 4.34 px
+    nominal; 3.92, 2.65, 1.70, 1.19, 0.80, 0.53, 0.40, 0.31, 0.27, 0.24 px, L-map heights 0.15 GSD
+    (from 1.07). With the old two-axis Sun azimuths (45, 135, 225, 315) the same loop stalls near
+    0.85 px; with the old cap (farthest-point order from the middle) half the maps sat on the border
+    of the seen area where no image passes selection.
     """
     work = campaign["dir"] / "w"
     assert (
@@ -66,7 +69,7 @@ def test_loop_from_nominal_converges_on_the_ci_terrain(campaign, capsys):
     tile = "--scale 1 --half-size 12 --max-maps 6 --device cpu".split()
     assert _run("project", "tile", str(work), *tile) == 0
     errors = []
-    for _ in range(4):
+    for _ in range(10):
         _json(capsys, "project", "iterate", str(work), "--rounds", "1", "--device", "cpu")
         sc = _json(
             capsys, "project", "score", str(work), "--scene", str(campaign["scene"]), "--device", "cpu"
@@ -74,9 +77,11 @@ def test_loop_from_nominal_converges_on_the_ci_terrain(campaign, capsys):
         errors.append(sc["camera_error_px"])
     start = sc["start_camera_error_px"]
     assert start > 3.5, sc  # the nominal errors are several pixels
-    assert errors[-1] < 1.6, errors
+    assert errors[-1] < 0.4, errors
     # from round 2 on (fine maps and folds), each round improves: no round-to-round oscillation
     assert all(b < a + 0.05 for a, b in zip(errors[1:-1], errors[2:], strict=True)), errors
+    assert sc["lmap_height_rms_gsd"] < 0.25 < sc["start_height_rms_gsd"], sc
+    assert sc["n_observations"] >= 60, sc  # every map is observed (6 maps x about 11 images)
 
 
 def test_damped_camera_is_the_geodesic_fraction_of_the_update():

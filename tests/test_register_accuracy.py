@@ -44,10 +44,13 @@ def _rotation(axis, angle):
 
 def _campaign(resolution: float, shading: str) -> dict:
     """Eight noise-free 128 x 128 images (1 m GSD, 4 x 4 rays a pixel) of a 120 m terrain patch with
-    2 m RMS roughness, 16 maps (Q = 12, 1 m pixels) cut from the true body, the cameras turned."""
+    2 m RMS roughness, 16 maps (Q = 12, 1 m pixels) cut from the true body, the cameras turned.
+    The Sun azimuths are the two-axis set the thresholds were measured on (two images per azimuth;
+    the default six azimuths give 0.053 px on this case, one or two images each)."""
     scene = make_scene(
         "terrain", seed=3, size=120, resolution=resolution, roughness_rms=2.0,
-        campaign=Campaign(n_images=8, image_size=(128, 128), gsd_m=1.0, focal_length=0.012, emission_deg=(5.0, 35.0)),
+        campaign=Campaign(n_images=8, image_size=(128, 128), gsd_m=1.0, focal_length=0.012, emission_deg=(5.0, 35.0),
+                          sun_azimuths_deg=(45.0, 135.0, 225.0, 315.0)),
     )  # fmt: skip
     body = scene.body
     rendered = render_scene(

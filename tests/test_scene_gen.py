@@ -221,8 +221,10 @@ def test_committed_scenes_load(name, kind, n_views):
 
 def test_committed_tiny_scene_is_what_the_script_makes(tmp_path):
     """scenes/make_scenes.sh's last command regenerates tiny_rubble.usda byte for byte."""
-    line = [ln for ln in (SCENES / "make_scenes.sh").read_text().splitlines() if "tiny_rubble.usda" in ln][0]
-    args = line.split('"$SPCWARP"')[1].split()
+    script = (SCENES / "make_scenes.sh").read_text().splitlines()
+    line = [ln for ln in script if "tiny_rubble.usda" in ln][0]
+    old_sun = [ln for ln in script if ln.startswith("OLD_SUN=")][0].split("=", 1)[1].strip('"')
+    args = line.split('"$SPCWARP"')[1].replace("$OLD_SUN", old_sun).split()
     out = tmp_path / "tiny_rubble.usda"
     args[args.index("--out") + 1] = str(out)
     assert main(args) == 0

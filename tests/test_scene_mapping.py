@@ -3,6 +3,7 @@ the coverage count itself against a float64 brute force (numpy projection, trime
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
@@ -55,7 +56,9 @@ SURVEY = [
 @pytest.mark.parametrize("kind,body,camp,digest,k,pos", SURVEY, ids=lambda x: str(x)[:24])
 def test_survey_default_is_unchanged(kind, body, camp, digest, k, pos):
     seed = 0 if camp else 4
-    campaign = Campaign(**camp) if camp else Campaign(n_images=8, image_size=(64, 48))
+    # the Sun azimuths of that time (the default now has three illumination axes)
+    old_sun = {"sun_azimuths_deg": (45.0, 135.0, 225.0, 315.0)}
+    campaign = Campaign(**camp, **old_sun) if camp else Campaign(n_images=8, image_size=(64, 48), **old_sun)
     sc = make_scene(kind, seed=seed, campaign=campaign, **body)
     assert sc.views[k].camera.position[: len(pos)].tolist() == pos
     assert _digest(sc) == digest
@@ -118,8 +121,17 @@ def test_craters_option_gives_that_many_craters_in_the_height_field():
 
 # -- mapping campaign ----------------------------------------------------------------------------
 MAP = Campaign(
-    design="mapping", coverage=6, image_size=(128, 128), gsd_m=0.5, emission_deg=(0.0, 45.0), max_images=400
+    design="mapping",
+    coverage=6,
+    image_size=(128, 128),
+    gsd_m=0.5,
+    emission_deg=(0.0, 45.0),
+    max_images=400,
+    sun_azimuths_deg=(45.0, 135.0, 225.0, 315.0),
 )
+"""The mapping fixture: the two-axis Sun azimuths of its time (its design meets coverage 6 on every
+point; the default three-axis set leaves one pit vertex of 2562 short, which the report states,
+test_default_mapping_design_reports_what_it_reaches)."""
 
 
 @pytest.fixture(scope="module")
@@ -147,6 +159,16 @@ def test_mapping_campaign_reaches_its_coverage(mapping_scene):
     assert np.all(np.diff([v.time_s for v in sc.views]) == MAP.interval_s)
 
 
+def test_default_mapping_design_reports_what_it_reaches():
+    camp = dataclasses.replace(MAP, sun_azimuths_deg=Campaign().sun_azimuths_deg)
+    sc = make_scene("rubble-pile", seed=3, size=100.0, resolution=4, campaign=camp)
+    cov = sc.metadata["coverage"]
+    rep = campaign_coverage(sc.body, sc.views, device="cpu", **mapping_criteria(camp, sc.body))
+    assert rep.to_dict() == cov  # the report is the coverage the views reach
+    assert cov["fraction"] > 0.999 and cov["median"] >= camp.coverage
+    assert cov["met"] == (cov["min"] >= camp.coverage)
+
+
 def test_each_mapping_view_meets_the_geometry_at_its_target(mapping_scene):
     sc = mapping_scene
     tm = trimesh.Trimesh(sc.body.vertices, sc.body.triangles, process=False)
@@ -154,9 +176,18 @@ def test_each_mapping_view_meets_the_geometry_at_its_target(mapping_scene):
     classes = set()
     for v in sc.views:
         c = v.camera
-        hit, _, _ = tm.ray.intersects_location([c.position], [c.axes[2]], multiple_hits=False)
-        assert len(hit) == 1
-        target = hit[0]
+        # the target is a body vertex on the boresight (a ray cast exactly through a vertex can slip
+        # between its triangles, so it is found as the vertex nearest to the boresight line)
+        rel = sc.body.vertices - c.position
+        along = rel @ c.axes[2]
+        off = np.linalg.norm(rel - along[:, None] * c.axes[2], axis=1)
+        k = int(np.argmin(np.where(along > 0, off, np.inf)))
+        target = sc.body.vertices[k]
+        assert off[k] < 1e-6 * along[k]
+        hit, _, _ = tm.ray.intersects_location([c.position], [c.axes[2]], multiple_hits=True)
+        assert len(hit) and np.linalg.norm(hit - c.position, axis=1).min() >= along[k] * (
+            1 - 1e-6
+        )  # not hidden
         assert c.gsd(np.linalg.norm(target - c.position)) == pytest.approx(0.5, rel=1e-6)
         n = _normal_at(sc.body, target, radius)
         inc = math.degrees(math.acos(np.clip(v.sun_direction @ n, -1, 1)))

@@ -3,6 +3,8 @@ of neighbours, the visibility tests, the max_maps cap with an even spread, names
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import trimesh
@@ -14,7 +16,9 @@ from spcwarp.core.mesh import TriangleMesh
 from spcwarp.io.images import ImageMeta
 from spcwarp.project.tile import (
     TileSettings,
+    capped_order,
     farthest_point_order,
+    framed_counts,
     is_closed,
     landmark_name,
     lattice_points,
@@ -186,6 +190,36 @@ def test_max_maps_keeps_an_even_spread_and_runs_are_deterministic():
     s2 = tile_landmarks(sphere, _around(20.0), settings=SETTINGS, device="cpu")
     assert [m.name for m in s1] == [m.name for m in s2]
     assert all(np.array_equal(x.center, y.center) for x, y in zip(s1, s2, strict=True))
+
+
+def test_capped_tile_takes_well_seen_maps_before_the_border_of_the_seen_area():
+    # four cameras over the middle and one over the east edge: the east strip is seen only by it and
+    # its neighbours; plain farthest-point order from the middle would go there first
+    mesh = _plane(half=60.0, cells=12)
+    spots = [(-8.0, -8.0), (-8.0, 8.0), (8.0, -8.0), (8.0, 8.0), (45.0, 0.0)]
+    cams = [  # each sees 77 m around its own point
+        Camera.look_at([x, y, 300.0], [x, y, 0.0], focal_length=0.05, pixel_pitch=1e-4, width=128, height=128)
+        for x, y in spots
+    ]
+    capped = TileSettings(scale=1.0, half_size=4, overlap=0.3, max_maps=6)
+    maps = tile_landmarks(mesh, cams, settings=capped, min_images=1, device="cpu")
+    every = tile_landmarks(
+        mesh, cams, settings=dataclasses.replace(capped, max_maps=10_000), min_images=1, device="cpu"
+    )
+    assert len(maps) == 6 and len(every) > 6
+    seen_all = [_seen_by(lm, cams) for lm in every]
+    best = max(seen_all)
+    assert min(seen_all) < best / 2  # the border exists
+    pts = np.stack([lm.center for lm in maps])
+    seen = visible_from(mesh.bvh("cpu"), pts, cams, tolerance=0.5)
+    framed = framed_counts(pts, cams, seen, radius=capped.half_size * capped.scale)
+    assert framed.min() >= best / 2, framed  # every chosen map is wholly in at least half the best count
+    # the order itself: well-seen ones first, farthest-point within each group
+    order = list(
+        capped_order(np.array([[0.0, 0, 0], [5, 0, 0], [1, 0, 0], [30, 0, 0]]), np.array([9, 9, 9, 1]))
+    )
+    assert order == [0, 1, 2, 3]
+    assert sorted(order) == list(range(4))
 
 
 def test_hidden_centres_are_not_seen():

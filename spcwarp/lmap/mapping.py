@@ -449,7 +449,7 @@ def build_lmap(
     >>> start = create_lmap(shape, [0, 0, 0], scale=1.0, half_size=6, device="cpu")
     >>> lmap, history = build_lmap(start, images, shape, settings=MappingSettings(max_iterations=3), device="cpu")
     >>> len(history.iterations), history.selected
-    (3, [0, 1, 2, 3])
+    (2, [0, 1, 2, 3])
     >>> before = score_lmap(start, body, device="cpu").height_rms_gsd
     >>> after = score_lmap(lmap, body, device="cpu").height_rms_gsd
     >>> bool(after < 0.5 * before)

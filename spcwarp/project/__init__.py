@@ -10,7 +10,7 @@ Public API (loaded on first use, so importing the package is cheap and free of c
 - ``spcwarp.project.spc``: ``IterateSettings``, ``MIN_LEVEL_HALF_SIZE``, ``resample_lmap``, ``level_factor``, ``level_maps``, ``SpcState``, ``body_sun``, ``camera_in_frame``, ``rotation_prior_sigma``, ``RESULT_VERSION``, ``RoundContext``, ``round_context``, ``landmark_groups``, ``RoundImages``, ``BlockResult``, ``landmark_block``, ``assemble_registration``, ``BlockTask``, ``RoundInputs``, ``inputs_key``, ``block_tasks``, ``run_blocks_local``, ``camera_shifts``, ``EXACT_POSITION_SIGMA_M``, ``EXACT_POINTING_SIGMA_RAD``, ``damped_camera``, ``run_round``
 - ``spcwarp.project.spcfiles``: ``SPC_IMPORT_KIND``, ``SPC_IMPORT_MARKER``, ``SPC_EXPORT_KIND``, ``SPC_EXPORT_MARKER``, ``SPC_KEPT``, ``import_spc``, ``export_spc``
 - ``spcwarp.project.spicecampaign``: ``SpiceCampaignSettings``, ``campaign_from_spice``, ``campaign_to_spice``
-- ``spcwarp.project.tile``: ``MAX_CANDIDATES``, ``CLOSED_RADIUS``, ``CLOSED_SAMPLES``, ``TileSettings``, ``landmark_name``, ``is_closed``, ``surface_samples``, ``farthest_point_order``, ``lattice_points``, ``visible_from``, ``tile_landmarks``
+- ``spcwarp.project.tile``: ``MAX_CANDIDATES``, ``CLOSED_RADIUS``, ``CLOSED_SAMPLES``, ``TileSettings``, ``landmark_name``, ``is_closed``, ``surface_samples``, ``farthest_point_order``, ``WELL_SEEN_FRACTION``, ``framed_counts``, ``capped_order``, ``lattice_points``, ``visible_from``, ``tile_landmarks``
 - ``spcwarp.project.work``: ``START_SHAPE``, ``MAPS``, ``read_start_shape``, ``init_project``, ``tile_project``, ``load_state``, ``iterate_project``, ``project_status``, ``score_project``, ``check_project``
 """
 
@@ -84,6 +84,9 @@ _API = {
     "is_closed": "spcwarp.project.tile",
     "surface_samples": "spcwarp.project.tile",
     "farthest_point_order": "spcwarp.project.tile",
+    "WELL_SEEN_FRACTION": "spcwarp.project.tile",
+    "framed_counts": "spcwarp.project.tile",
+    "capped_order": "spcwarp.project.tile",
     "lattice_points": "spcwarp.project.tile",
     "visible_from": "spcwarp.project.tile",
     "tile_landmarks": "spcwarp.project.tile",

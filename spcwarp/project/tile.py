@@ -22,8 +22,9 @@ camera (positive depth), in frame (``0 <= sample < width``, ``0 <= line < height
 ray from the camera to the centre meets no triangle more than half a map pixel before it) and facing
 the camera, ``(W - V) . u3 > 0`` with ``u3`` the map's up vector from
 :func:`spcwarp.lmap.grid.create_lmap`. When more candidates remain than ``max_maps``, the maps are
-chosen in farthest-point order (starting from the candidate seen by the most cameras), which keeps
-the chosen ones evenly spread. The maps are created with :func:`~spcwarp.lmap.grid.create_lmap`
+chosen by :func:`capped_order`: first the well-seen candidates (a map there lies wholly in the
+frame of at least half as many images as for the best-seen one, :func:`framed_counts`) in
+farthest-point order from the best-seen one, which keeps them evenly spread, then the others. The maps are created with :func:`~spcwarp.lmap.grid.create_lmap`
 (``u3`` the surface normal, axes from :func:`~spcwarp.lmap.grid.map_axes`) and named
 ``"AA0001"``, ``"AA0002"``, ... (:func:`landmark_name`) in lattice order. Everything is
 deterministic.
@@ -279,6 +280,81 @@ def farthest_point_order(points: np.ndarray, *, first: int = 0, radius: float = 
         d[i] = 0.0
 
 
+WELL_SEEN_FRACTION = 0.5
+"""With ``max_maps`` capping the tile, candidates seen by at least this fraction of the best-seen
+candidate's image count are chosen first (:func:`capped_order`)."""
+
+
+def framed_counts(
+    points: np.ndarray, cameras: Sequence[Camera], seen: np.ndarray, *, radius: float
+) -> np.ndarray:
+    """How many cameras see each point with a map of half-width ``radius`` metres all in frame.
+
+    A camera counts for a point when ``seen`` says it sees the point and the point projects at least
+    ``radius / (depth * ifov)`` pixels inside every edge of the frame (the map's half-width in
+    that image's pixels at the point's depth; the footprint test of image selection,
+    ``SelectionSettings.full_coverage``, for a map facing the camera).
+
+    Parameters
+    ----------
+    points : (n, 3) float, metres, body frame
+    cameras : m Camera
+    seen : (n, m) bool, from :func:`visible_from`
+    radius : float, metres, keyword-only
+
+    Returns
+    -------
+    (n,) int64
+    """
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    framed = np.zeros(seen.shape, dtype=bool)
+    for j, cam in enumerate(cameras):
+        s, l, depth = cam.project(points).T
+        with np.errstate(invalid="ignore", divide="ignore"):
+            m = radius / (np.abs(depth) * cam.ifov)
+            ok = (s >= m) & (s <= cam.width - m) & (l >= m) & (l <= cam.height - m)
+        framed[:, j] = seen[:, j] & ok
+    return framed.sum(axis=1)
+
+
+def capped_order(points: np.ndarray, counts: np.ndarray) -> Iterator[int]:
+    """Order in which capped tiling takes candidates: well-seen ones first, each group evenly spread.
+
+    Candidates seen by at least ``WELL_SEEN_FRACTION`` times the largest count come first, in
+    farthest-point order from the best-seen one; the others follow, in farthest-point order among
+    themselves. Plain farthest-point order over all candidates would start with the extremes of the
+    seen area, the border strips that only two or three images reach, so that a small
+    ``--max-maps`` would give maps that hardly constrain any camera.
+
+    Parameters
+    ----------
+    points : (n, 3) float, metres, the candidate centres
+    counts : (n,) int, how many images see each candidate
+
+    Yields
+    ------
+    int, indices into ``points``, each once
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.project.tile import capped_order
+    >>> pts = np.array([[0.0, 0, 0], [1, 0, 0], [2, 0, 0], [10, 0, 0]])
+    >>> list(capped_order(pts, np.array([8, 8, 7, 2])))
+    [0, 2, 1, 3]
+    """
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    counts = np.asarray(counts).reshape(-1)
+    if not len(points):
+        return
+    well = counts >= WELL_SEEN_FRACTION * counts.max()
+    for group in (np.flatnonzero(well), np.flatnonzero(~well)):
+        if group.size:
+            first = int(np.argmax(counts[group]))
+            for k in farthest_point_order(points[group], first=first):
+                yield int(group[k])
+
+
 def _closed_lattice(mesh: TriangleMesh, spacing: float) -> np.ndarray:
     rho = CLOSED_RADIUS * spacing
     n = int(math.ceil(CLOSED_SAMPLES * _surface_area(mesh) / rho**2))
@@ -451,8 +527,8 @@ def tile_landmarks(
     if keep.size <= settings.max_maps:
         order: Iterator[int] = iter(range(keep.size))
     else:
-        counts = seen[keep].sum(axis=1)
-        order = farthest_point_order(points[keep], first=int(np.argmax(counts)))
+        framed = framed_counts(points[keep], cameras, seen[keep], radius=settings.half_size * settings.scale)
+        order = capped_order(points[keep], framed)
     made: list[tuple[int, LMap, int]] = []
     for k in order:
         i = int(keep[k])

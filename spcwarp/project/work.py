@@ -179,8 +179,11 @@ def tile_project(
 ) -> dict:
     """Seed the landmarks (round 0): maps over the part of the starting shape the images see.
 
-    A map is kept when at least ``min_images`` images pass L-map selection for it. Re-running is a
-    no-op once the tiles exist.
+    A map is kept when at least ``min_images`` images pass L-map selection for it. Under
+    ``settings.max_maps``, maps that at least half as many images select as the best-selected one
+    come first, evenly spread (:func:`spcwarp.project.tile.capped_order`), so a small cap keeps the
+    well-observed maps rather than the border of the seen area. Re-running is a no-op once the tiles
+    exist.
 
     Parameters
     ----------
@@ -204,17 +207,19 @@ def tile_project(
         shape = read_start_shape(work / START_SHAPE)
         base = refine_mesh(shape, 2.0 * settings.scale)
         import dataclasses
+        import itertools
 
-        from spcwarp.project.tile import farthest_point_order
+        from spcwarp.project.tile import capped_order
 
         every = dataclasses.replace(settings, max_maps=1_000_000)
         maps = tile_landmarks(base, metas, settings=every, min_images=min_images, device=device)
-        counts = select_table(maps, metas).counts().tolist()
-        maps = [lm for lm, c in zip(maps, counts, strict=True) if c >= min_images]
+        counts = np.asarray(select_table(maps, metas).counts())
+        good = counts >= min_images
+        maps = [lm for lm, g in zip(maps, good, strict=True) if g]
         if len(maps) > settings.max_maps:
+            # well-selected maps first (at least half the best count), each group evenly spread
             centres = np.array([lm.center for lm in maps])
-            first = int(np.argmin(np.linalg.norm(centres - centres.mean(axis=0), axis=1)))
-            keep = sorted(list(farthest_point_order(centres, first=first))[: settings.max_maps])
+            keep = sorted(itertools.islice(capped_order(centres, counts[good]), settings.max_maps))
             maps = [maps[k] for k in keep]
         if not maps:
             raise SpcwarpError(

@@ -695,9 +695,16 @@ class Campaign:
         default (256, 256)
     focal_length : float, metres, in (0, 10]; default 0.12 (Hayabusa AMICA-like)
     pixel_pitch : float, metres, in (0, 0.01]; default 12e-6
-    sun_azimuths_deg : tuple of float, degrees, each in [-360, 360]; default (45, 135, 225, 315)
+    sun_azimuths_deg : tuple of float, degrees, each in [-360, 360]; default (30, 90, 150, 210, 270, 330)
         Local Sun azimuths at the target (from local east towards local north), cycled over the images
-        so each region is lit from at least 4 directions.
+        so each region is lit from several directions. The default has three illumination AXES
+        (30/210, 90/270, 150/330 deg), not two: shading mostly measures the slope along the Sun's
+        azimuth, so with two axes each group of images alone determines one slope component of an
+        L-map, and a relative shift of the two groups is only weakly observable (albedo and
+        integrability); a third axis ties the two components together. On the CI terrain from
+        1 mrad / 0.5 % nominal errors the loop stalled at 0.83 px camera error with
+        (45, 135, 225, 315) and reached 0.22 px with this default, in the same 16 rounds
+        (docs/method.md section 6).
     azimuth_jitter_deg : float, degrees, in [0, 180]; default 10, uniform jitter added to each azimuth
     incidence_deg : (min, max) degrees, 0 <= min <= max < 90; default (30, 70), incidence at the target
     emission_deg : (min, max) degrees, 0 <= min <= max < 90; default (0, 40), emission at the target
@@ -749,7 +756,7 @@ class Campaign:
     >>> from spcwarp.scene.generate import Campaign
     >>> c = Campaign(n_images=3, image_size=(32, 32), gsd_m=1.0)
     >>> c.n_images, c.image_size, c.incidence_deg, c.sun_azimuths_deg
-    (3, (32, 32), (30.0, 70.0), (45.0, 135.0, 225.0, 315.0))
+    (3, (32, 32), (30.0, 70.0), (30.0, 90.0, 150.0, 210.0, 270.0, 330.0))
     >>> c.to_dict()["sensor"]["bit_depth"]
     12
     >>> Campaign(incidence_deg=(70, 30))
@@ -771,7 +778,7 @@ class Campaign:
     focal_length: float = bounded(0.12, lo=0.0, lo_open=True, hi=10.0, doc="focal length", unit="m")
     pixel_pitch: float = bounded(12e-6, lo=0.0, lo_open=True, hi=0.01, doc="pixel pitch", unit="m")
     sun_azimuths_deg: tuple[float, ...] = bounded(
-        (45.0, 135.0, 225.0, 315.0), lo=-360.0, hi=360.0, option="--sun-azimuths", unit="degrees"
+        (30.0, 90.0, 150.0, 210.0, 270.0, 330.0), lo=-360.0, hi=360.0, option="--sun-azimuths", unit="degrees"
     )
     azimuth_jitter_deg: float = bounded(10.0, lo=0.0, hi=180.0, option="Campaign.azimuth_jitter_deg")
     incidence_deg: tuple[float, float] = bounded(
