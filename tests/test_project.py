@@ -329,3 +329,47 @@ def test_the_newest_stored_gtm_is_the_shape_of_the_next_round(campaign):
     expect = newer.to_mesh(unit="m", albedo=False)
     np.testing.assert_array_equal(np.asarray(shape.vertices), np.asarray(expect.vertices))
     np.testing.assert_array_equal(np.asarray(shape.triangles), np.asarray(expect.triangles))
+
+
+def test_formal_over_true_compares_sigma_and_error_in_the_same_frame():
+    """A solution off by a common 2 m translation (the gauge the priors fix) whose formal sigma is
+    that translation's size: ratio 1 in the solution's frame; after the similarity the error is ~0."""
+    from spcwarp.core.mesh import TriangleMesh
+    from spcwarp.project.score import score_solution
+
+    s = 200.0
+    plane = TriangleMesh([[-s, -s, 0], [s, -s, 0], [s, s, 0], [-s, s, 0]], [[0, 1, 2], [0, 2, 3]])
+    rng = np.random.default_rng(5)
+    pts = np.column_stack([rng.uniform(-40, 40, (12, 2)), np.zeros(12)])
+    cams = [
+        Camera.look_at(
+            [x, y, 1000.0], [0, 0, 0], focal_length=0.012, pixel_pitch=12e-6, width=128, height=128
+        )
+        for x, y in ((-80, 0), (80, 0), (0, -80), (0, 80))
+    ]
+    obs_i, obs_l, obs_p = [], [], []
+    for i, cam in enumerate(cams):
+        for k, p in enumerate(pts):
+            obs_i.append(i)
+            obs_l.append(k)
+            obs_p.append(cam.project(p[None])[0, :2])
+    shift = np.array([1.0, -1.0, 1.0]) * 2.0 / np.sqrt(3.0)  # |shift| = 2 m
+    est_cams = [transform_camera(c, 1.0, np.eye(3), shift) for c in cams]
+    cov = np.repeat((np.eye(3) * 4.0 / 3.0)[None], len(pts), axis=0)  # trace 4 m^2: sigma 2 m
+    sc = score_solution(
+        cameras=est_cams,
+        start_cameras=cams,
+        true_cameras=cams,
+        landmarks=pts + shift + rng.normal(0, 1e-3, pts.shape),
+        landmark_covariance=cov,
+        lmaps=[],
+        start_lmaps=[],
+        obs_image=np.array(obs_i),
+        obs_landmark=np.array(obs_l),
+        obs_pixel=np.array(obs_p),
+        truth=plane,
+        device="cpu",
+    )
+    assert sc["formal_over_true"] == pytest.approx(1.0, rel=0.01)
+    assert sc["formal_over_true_after_similarity"] > 100  # the similarity took the gauge out of the error
+    assert sc["camera_error_px"] < 0.01 and sc["landmark_rms_m"] < 0.01

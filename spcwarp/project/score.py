@@ -357,7 +357,11 @@ def score_solution(
     dict with ``camera_error_px``, ``start_camera_error_px``, ``pointing_rms_mrad``,
     ``position_rms_m``, ``landmark_rms_m``, ``landmark_rms_gsd``, ``start_landmark_rms_gsd``,
     ``lmap_height_rms_gsd`` (median over maps), ``start_height_rms_gsd``, ``lmap_solved_fraction``,
-    ``pole_error_deg``, ``formal_over_true``, ``similarity`` (``scale``, ``rotation_deg``,
+    ``pole_error_deg``, ``formal_over_true`` (median over landmarks of the formal sigma, the root
+    of the trace of its covariance, over the true error, both in the solution's own frame: the
+    covariance holds the gauge that the priors fix, so the error keeps it too),
+    ``formal_over_true_after_similarity`` (the same ratio to the error after the similarity),
+    ``similarity`` (``scale``, ``rotation_deg``,
     ``translation_m``), ``snr`` (median), ``n_images``, ``n_landmarks``, ``n_observations``; a score
     that cannot be computed is None, never NaN.
 
@@ -402,13 +406,20 @@ def score_solution(
     moved_maps = [transform_lmap(lm, s, rot, t) for lm in lmaps]
     h_rms, solved = lmap_height_errors(moved_maps, truth, device=device)
     h0_rms, _ = lmap_height_errors(list(start_lmaps), truth, device=device)
-    formal = None
+    formal = formal_sim = None
     if landmark_covariance is not None and n_lm:
         cov = np.asarray(landmark_covariance, dtype=np.float64).reshape(n_lm, 3, 3)
-        sig = np.sqrt(np.clip(np.trace(cov, axis1=1, axis2=2), 0.0, None)) * s
+        sig = np.sqrt(np.clip(np.trace(cov, axis1=1, axis2=2), 0.0, None))
+        # the formal covariance lives in the solution's own frame (the one the priors fix, gauge
+        # included), so it is compared with the error in that frame; the ratio to the error after the
+        # similarity (which removes the gauge from the error but not from the sigma) is kept beside it
+        err_frame = np.linalg.norm(landmarks - true_pts, axis=1)
+        ok = found & np.isfinite(sig) & (err_frame > 0)
+        if ok.any():
+            formal = float(np.median(sig[ok] / err_frame[ok]))
         ok = found & np.isfinite(sig) & (err > 0)
         if ok.any():
-            formal = float(np.median(sig[ok] / err[ok]))
+            formal_sim = float(np.median(sig[ok] * s / err[ok]))
     pole_err = None
     if pole is not None and true_pole is not None:
         c = float(np.clip(np.dot(pole, true_pole) / np.linalg.norm(pole) / np.linalg.norm(true_pole), -1, 1))
@@ -431,6 +442,7 @@ def score_solution(
         "lmap_solved_fraction": _median(solved),
         "pole_error_deg": pole_err,
         "formal_over_true": formal,
+        "formal_over_true_after_similarity": formal_sim,
         "similarity": {
             "scale": float(s),
             "rotation_deg": math.degrees(rot_deg),
