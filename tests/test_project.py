@@ -331,11 +331,8 @@ def test_the_newest_stored_gtm_is_the_shape_of_the_next_round(campaign):
     np.testing.assert_array_equal(np.asarray(shape.triangles), np.asarray(expect.triangles))
 
 
-def test_formal_over_true_compares_sigma_and_error_in_the_same_frame():
-    """A solution off by a common 2 m translation (the gauge the priors fix) whose formal sigma is
-    that translation's size: ratio 1 in the solution's frame; after the similarity the error is ~0."""
+def _plane_problem():
     from spcwarp.core.mesh import TriangleMesh
-    from spcwarp.project.score import score_solution
 
     s = 200.0
     plane = TriangleMesh([[-s, -s, 0], [s, -s, 0], [s, s, 0], [-s, s, 0]], [[0, 1, 2], [0, 2, 3]])
@@ -353,6 +350,16 @@ def test_formal_over_true_compares_sigma_and_error_in_the_same_frame():
             obs_i.append(i)
             obs_l.append(k)
             obs_p.append(cam.project(p[None])[0, :2])
+    obs = {"obs_image": np.array(obs_i), "obs_landmark": np.array(obs_l), "obs_pixel": np.array(obs_p)}
+    return plane, pts, cams, obs, rng
+
+
+def test_formal_over_true_compares_sigma_and_error_in_the_same_frame():
+    """A solution off by a common 2 m translation (the gauge the priors fix) whose formal sigma is
+    that translation's size: ratio 1 in the solution's frame; after the similarity the error is ~0."""
+    from spcwarp.project.score import score_solution
+
+    plane, pts, cams, obs, rng = _plane_problem()
     shift = np.array([1.0, -1.0, 1.0]) * 2.0 / np.sqrt(3.0)  # |shift| = 2 m
     est_cams = [transform_camera(c, 1.0, np.eye(3), shift) for c in cams]
     cov = np.repeat((np.eye(3) * 4.0 / 3.0)[None], len(pts), axis=0)  # trace 4 m^2: sigma 2 m
@@ -364,12 +371,28 @@ def test_formal_over_true_compares_sigma_and_error_in_the_same_frame():
         landmark_covariance=cov,
         lmaps=[],
         start_lmaps=[],
-        obs_image=np.array(obs_i),
-        obs_landmark=np.array(obs_l),
-        obs_pixel=np.array(obs_p),
         truth=plane,
         device="cpu",
+        **obs,
     )
     assert sc["formal_over_true"] == pytest.approx(1.0, rel=0.01)
     assert sc["formal_over_true_after_similarity"] > 100  # the similarity took the gauge out of the error
     assert sc["camera_error_px"] < 0.01 and sc["landmark_rms_m"] < 0.01
+
+
+def test_a_poorly_determined_landmark_does_not_turn_the_scoring_similarity():
+    """Exact cameras, one landmark 5 m off with a formal sigma of metres: the weighted similarity
+    stays the identity (camera error ~0); unweighted it would turn the network and show in every camera."""
+    from spcwarp.project.score import score_solution, similarity_weights
+
+    plane, pts, cams, obs, _ = _plane_problem()
+    est = pts.copy()
+    est[0] += [0.0, 0.0, 5.0]
+    cov = np.repeat((np.eye(3) * 1e-4)[None], len(pts), axis=0)
+    cov[0] = np.eye(3) * 9.0
+    kw = {"cameras": cams, "start_cameras": cams, "true_cameras": cams, "landmarks": est}
+    kw |= {"lmaps": [], "start_lmaps": [], "truth": plane, "device": "cpu"}
+    good = score_solution(landmark_covariance=cov, **kw, **obs)
+    flat = score_solution(landmark_covariance=None, **kw, **obs)
+    assert good["camera_error_px"] < 0.01 < 0.05 < flat["camera_error_px"]  # 0.09 px unweighted
+    assert similarity_weights(cov, len(pts))[0] < 1e-4

@@ -314,6 +314,45 @@ def _median(v: np.ndarray) -> float | None:
     return None if len(v) == 0 else float(np.median(v))
 
 
+def similarity_weights(landmark_covariance: np.ndarray | None, n_landmarks: int) -> np.ndarray:
+    """Weights of the landmarks in the scoring similarity: ``1 / trace(C)``, normalised to mean 1.
+
+    The similarity that takes the gauge out of a solution is a weighted fit (a weighted Helmert
+    transformation): a landmark that few images constrain (formal sigma metres, where the others have
+    centimetres) would otherwise turn the whole network and carry its own error into every camera
+    and landmark score. Landmarks without a finite positive covariance get the median weight; with no
+    covariance at all every weight is 1.
+
+    Parameters
+    ----------
+    landmark_covariance : (n, 3, 3) float64, m^2, or None
+    n_landmarks : int
+
+    Returns
+    -------
+    (n,) float64
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.project.score import similarity_weights
+    >>> cov = np.stack([np.eye(3) * 0.01, np.eye(3) * 0.01, np.eye(3) * 1.0])
+    >>> np.round(similarity_weights(cov, 3), 3).tolist()
+    [1.493, 1.493, 0.015]
+    """
+    if landmark_covariance is None or not n_landmarks:
+        return np.ones(n_landmarks)
+    cov = np.asarray(landmark_covariance, dtype=np.float64).reshape(n_landmarks, 3, 3)
+    tr = np.trace(cov, axis1=1, axis2=2)
+    ok = np.isfinite(tr) & (tr > 0)
+    if not ok.any():
+        return np.ones(n_landmarks)
+    w = np.empty(n_landmarks)
+    w[ok] = 1.0 / tr[ok]
+    w[~ok] = np.median(w[ok])
+    return w / w.mean()
+
+
 def score_solution(
     *,
     cameras: Sequence[Camera],
@@ -334,6 +373,10 @@ def score_solution(
     device: str | None = None,
 ) -> dict:
     """Every score of a geometry solution against synthetic truth (the keys of ``project score``).
+
+    Every score is taken after the similarity ``Y = s R X + t`` fitted from the estimated to the true
+    landmark points, weighted by :func:`similarity_weights` (it removes the gauge, see docs/method.md
+    section 6); ``formal_over_true`` is the exception (see Returns).
 
     Parameters
     ----------
@@ -377,9 +420,10 @@ def score_solution(
         obs_image, obs_landmark, obs_pixel, true_cameras, truth, n_lm, device=device
     )
     s, rot, t = 1.0, np.eye(3), np.zeros(3)
+    weights = similarity_weights(landmark_covariance, n_lm)
     if found.sum() >= 3:
         try:
-            s, rot, t = similarity_transform(landmarks[found], true_pts[found])
+            s, rot, t = similarity_transform(landmarks[found], true_pts[found], weights=weights[found])
         except SpcwarpError:
             pass
     moved = landmarks @ rot.T * s + t
