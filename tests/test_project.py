@@ -396,3 +396,25 @@ def test_a_poorly_determined_landmark_does_not_turn_the_scoring_similarity():
     flat = score_solution(landmark_covariance=None, **kw, **obs)
     assert good["camera_error_px"] < 0.01 < 0.05 < flat["camera_error_px"]  # 0.09 px unweighted
     assert similarity_weights(cov, len(pts))[0] < 1e-4
+
+
+def test_iterate_selection_limits_reach_maps_and_registration(monkeypatch, capsys):
+    """--max-emission / --max-incidence set one selection for building and registering the maps."""
+    import spcwarp.project.work as work_mod
+
+    seen = {}
+
+    def fake(work, settings, **kw):
+        seen["settings"] = settings
+        return {"rounds": []}
+
+    monkeypatch.setattr(work_mod, "iterate_project", fake)
+    monkeypatch.setattr(work_mod, "check_project", lambda w: type("C", (), {"close": lambda self: None})())
+    _run("project", "iterate", "somewhere", "--max-emission", "30", "--max-incidence", "65", "--json")
+    st = seen["settings"]
+    assert st.selection.max_emission_deg == 30.0 and st.selection.max_incidence_deg == 65.0
+    assert st.mapping.selection == st.selection
+    capsys.readouterr()
+    assert _run("project", "iterate", "somewhere", "--max-emission", "95") == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--max-emission" in err[0]

@@ -3,10 +3,15 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import math
 import sys
 
 from spcwarp.cli.common import add_device, add_group, add_json, print_json
+from spcwarp.core.errors import SpcwarpError
 from spcwarp.core.validate import add_option
+from spcwarp.lmap.extract import SelectionSettings
+from spcwarp.lmap.mapping import MappingSettings
 from spcwarp.project.spc import IterateSettings
 from spcwarp.project.tile import TileSettings
 
@@ -42,6 +47,20 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_option(p, IterateSettings, "folds", metavar="K")
     add_option(p, IterateSettings, "group_size", metavar="G")
     add_option(p, IterateSettings, "update_step", metavar="F")
+    sel = SelectionSettings()
+    p.add_argument(
+        "--max-emission",
+        type=float,
+        metavar="DEG",
+        help="images used for a map (building and registration) see it at most this far from its normal; "
+        f"valid (0, 90] (default {sel.max_emission_deg:g}); lower it on closed bodies (docs/method.md section 6)",
+    )
+    p.add_argument(
+        "--max-incidence",
+        type=float,
+        metavar="DEG",
+        help=f"the Sun at most this far from a map's normal; valid (0, 90] (default {sel.max_incidence_deg:g})",
+    )
     p.add_argument(
         "--executor",
         choices=("local", "ray"),
@@ -122,6 +141,17 @@ def _iterate(args: argparse.Namespace) -> int:
 
     keys = ("rounds", "map_iterations", "folds", "group_size", "update_step")
     kw = {k: getattr(args, k) for k in keys if getattr(args, k) is not None}
+    limits = {}
+    for opt, key in (("max_emission", "max_emission_deg"), ("max_incidence", "max_incidence_deg")):
+        v = getattr(args, opt)
+        if v is not None:
+            if not (math.isfinite(v) and 0 < v <= 90):
+                raise SpcwarpError(f"--{opt.replace('_', '-')}: must be in (0, 90] degrees, got {v:g}")
+            limits[key] = v
+    if limits:  # one selection for building the maps and for registering them
+        sel = dataclasses.replace(SelectionSettings(), **limits)
+        kw["selection"] = sel
+        kw["mapping"] = dataclasses.replace(MappingSettings(), selection=sel)
     settings = IterateSettings(**kw)
     check_project(args.work).close()  # bad input is reported before a cluster starts
     bar = tqdm(
