@@ -147,3 +147,10 @@ def test_rotation_prior_sigmas_of_a_closed_body():
     assert s[3] == 1e-5
     # a body that does not spin gets no rate prior
     assert np.isinf(rotation_prior_sigma(Spin(pole=pole, rate=0.0))[2])
+
+
+def test_the_loop_estimates_landmarks_seen_by_three_images_or_more():
+    from spcwarp.geometry.solve import SolveSettings
+
+    assert IterateSettings().solve.min_observations_per_landmark == 3
+    assert SolveSettings().min_observations_per_landmark == 2  # the stage itself keeps the minimum

@@ -381,8 +381,9 @@ def test_formal_over_true_compares_sigma_and_error_in_the_same_frame():
 
 
 def test_a_poorly_determined_landmark_does_not_turn_the_scoring_similarity():
-    """Exact cameras, one landmark 5 m off with a formal sigma of metres: the weighted similarity
-    stays the identity (camera error ~0); unweighted it would turn the network and show in every camera."""
+    """Exact cameras, one landmark 5 m off: the scoring similarity (formal weights, Huber weights)
+    stays the identity (camera error ~0); a plain least-squares fit would turn the network and show in
+    every camera."""
     from spcwarp.project.score import score_solution, similarity_weights
 
     plane, pts, cams, obs, _ = _plane_problem()
@@ -393,8 +394,12 @@ def test_a_poorly_determined_landmark_does_not_turn_the_scoring_similarity():
     kw = {"cameras": cams, "start_cameras": cams, "true_cameras": cams, "landmarks": est}
     kw |= {"lmaps": [], "start_lmaps": [], "truth": plane, "device": "cpu"}
     good = score_solution(landmark_covariance=cov, **kw, **obs)
-    flat = score_solution(landmark_covariance=None, **kw, **obs)
-    assert good["camera_error_px"] < 0.01 < 0.05 < flat["camera_error_px"]  # 0.09 px unweighted
+    robust = score_solution(landmark_covariance=None, **kw, **obs)  # no covariance: Huber weights alone
+    assert good["camera_error_px"] < 0.01 and robust["camera_error_px"] < 0.01
+    assert robust["landmark_rms_m"] > 5.0 / np.sqrt(len(pts)) * 0.9  # the bad landmark still shows
+    s, r, t = similarity_transform(est, pts)  # the plain least-squares fit turns the network
+    plain = camera_errors_px([transform_camera(c, s, r, t) for c in cams], cams, [pts] * len(cams))
+    assert np.sqrt(np.mean(plain**2)) > 0.05  # 0.09 px
     assert similarity_weights(cov, len(pts))[0] < 1e-4
 
 

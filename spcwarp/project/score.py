@@ -353,6 +353,66 @@ def similarity_weights(landmark_covariance: np.ndarray | None, n_landmarks: int)
     return w / w.mean()
 
 
+ROBUST_K = 3.0
+"""Huber threshold of :func:`robust_similarity`, in robust standard deviations (1.4826 x MAD)."""
+
+
+def robust_similarity(
+    source: np.ndarray, target: np.ndarray, *, weights: np.ndarray | None = None, iterations: int = 10
+) -> tuple[float, np.ndarray, np.ndarray]:
+    """:func:`similarity_transform` with Huber weights on the point residuals (IRLS), float64.
+
+    The gauge of a solution is a property of the whole network: one landmark that went metres off
+    (a bad registration on a map seen by few images) must show in the landmark score, not turn the
+    network and with it every camera. Each iteration refits with the given weights times Huber
+    weights ``min(1, k sigma / r)`` of the residual distances ``r``, with ``sigma`` = 1.4826 x their
+    median absolute value and ``k`` = :data:`ROBUST_K`. With no outliers the result is the plain
+    weighted fit.
+
+    Parameters
+    ----------
+    source, target : (n, 3) float, metres; n >= 3 points, not all on one line
+    weights : (n,) float, optional, keyword-only
+    iterations : int, keyword-only; default 10
+
+    Returns
+    -------
+    s : float; R : (3, 3) float64; t : (3,) float64, metres
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.project.score import robust_similarity, similarity_transform
+    >>> rng = np.random.default_rng(0)
+    >>> x = rng.uniform(-50, 50, (12, 3))
+    >>> y = x + rng.normal(0, 0.01, x.shape)
+    >>> y[0] += [0.0, 0.0, 30.0]  # one landmark far off
+    >>> s, R, t = robust_similarity(x, y)
+    >>> bool(abs(s - 1) < 1e-3 and np.abs(t).max() < 0.05)
+    True
+    >>> s2, R2, t2 = similarity_transform(x, y)
+    >>> bool(np.abs(t2).max() > 0.5)
+    True
+    """
+    source = np.asarray(source, dtype=np.float64).reshape(-1, 3)
+    target = np.asarray(target, dtype=np.float64).reshape(-1, 3)
+    base = np.ones(len(source)) if weights is None else np.asarray(weights, dtype=np.float64).reshape(-1)
+    w = base.copy()
+    s, rot, t = similarity_transform(source, target, weights=w)
+    for _ in range(int(iterations)):
+        r = np.linalg.norm(source @ rot.T * s + t - target, axis=1)
+        sigma = 1.4826 * float(np.median(r))
+        if not sigma > 0:
+            break
+        huber = np.minimum(1.0, ROBUST_K * sigma / np.maximum(r, 1e-300))
+        w_new = base * huber
+        if np.allclose(w_new, w, rtol=1e-6, atol=0.0):
+            break
+        w = w_new
+        s, rot, t = similarity_transform(source, target, weights=w)
+    return s, rot, t
+
+
 def score_solution(
     *,
     cameras: Sequence[Camera],
@@ -375,8 +435,8 @@ def score_solution(
     """Every score of a geometry solution against synthetic truth (the keys of ``project score``).
 
     Every score is taken after the similarity ``Y = s R X + t`` fitted from the estimated to the true
-    landmark points, weighted by :func:`similarity_weights` (it removes the gauge, see docs/method.md
-    section 6); ``formal_over_true`` is the exception (see Returns).
+    landmark points (:func:`robust_similarity` with :func:`similarity_weights`; it removes the gauge,
+    see docs/method.md section 6); ``formal_over_true`` is the exception (see Returns).
 
     Parameters
     ----------
@@ -423,7 +483,7 @@ def score_solution(
     weights = similarity_weights(landmark_covariance, n_lm)
     if found.sum() >= 3:
         try:
-            s, rot, t = similarity_transform(landmarks[found], true_pts[found], weights=weights[found])
+            s, rot, t = robust_similarity(landmarks[found], true_pts[found], weights=weights[found])
         except SpcwarpError:
             pass
     moved = landmarks @ rot.T * s + t

@@ -103,6 +103,11 @@ class IterateSettings:
         3.3, 1.7, 1.5, 1.3, 1.3, 1.3 px with 0.5). With a rotation model (a closed body) the full
         correction is applied: the cameras are then re-expressed under the new rotation.
     mapping, registration, solve, selection, overlap : the stage settings
+        The loop's solve estimates a landmark only when at least 3 images observe it
+        (``SolveSettings.min_observations_per_landmark``, 2 in the stage's own default): two images
+        give a landmark one redundant number, so a bad registration in either cannot be seen; on a
+        terrain run at SNR 44 such a landmark (a border map seen twice) went 26 m off vertically in
+        one round. Maps are built from at least 3 images for the same reason.
     """
 
     rounds: int = bounded(3, lo=1, hi=1000, integer=True, option="--rounds")
@@ -133,7 +138,7 @@ class IterateSettings:
     )
     mapping: MappingSettings = field(default_factory=MappingSettings)
     registration: RegistrationSettings = field(default_factory=RegistrationSettings)
-    solve: SolveSettings = field(default_factory=SolveSettings)
+    solve: SolveSettings = field(default_factory=lambda: SolveSettings(min_observations_per_landmark=3))
     selection: SelectionSettings = field(default_factory=SelectionSettings)
     overlap: OverlapSettings = field(default_factory=OverlapSettings)
 
