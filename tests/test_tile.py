@@ -277,3 +277,13 @@ def test_bad_inputs_and_helpers():
         brute.append(k)
         d = np.minimum(d, np.linalg.norm(pts[:200] - pts[k], axis=1))
     assert full == brute  # the lazy order is the exact farthest-point order
+
+
+def test_maps_too_large_for_a_closed_body_are_warned_about():
+    from spcwarp.project.work import map_size_warnings
+
+    sphere = _sphere(20.0)  # equivalent radius ~20 m
+    assert map_size_warnings(sphere, TileSettings(scale=1.0, half_size=4)) == []  # 0.2 R
+    (w,) = map_size_warnings(sphere, TileSettings(scale=1.0, half_size=10))  # 0.5 R
+    assert "0.50 of the body's equivalent radius" in w and "--half-size 5" in w
+    assert map_size_warnings(_plane(), TileSettings(scale=1.0, half_size=100)) == []  # terrain: none

@@ -114,6 +114,8 @@ def _tile(args: argparse.Namespace) -> int:
         if getattr(args, k) is not None
     }
     out = tile_project(args.work, TileSettings(**kw), device=args.device)
+    for w in out.get("warnings", []):
+        print(f"spcwarp: warning: {w}", file=sys.stderr)
     if args.json:
         print_json(out)
     else:

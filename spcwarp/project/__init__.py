@@ -11,7 +11,7 @@ Public API (loaded on first use, so importing the package is cheap and free of c
 - ``spcwarp.project.spcfiles``: ``SPC_IMPORT_KIND``, ``SPC_IMPORT_MARKER``, ``SPC_EXPORT_KIND``, ``SPC_EXPORT_MARKER``, ``SPC_KEPT``, ``import_spc``, ``export_spc``
 - ``spcwarp.project.spicecampaign``: ``SpiceCampaignSettings``, ``campaign_from_spice``, ``campaign_to_spice``
 - ``spcwarp.project.tile``: ``MAX_CANDIDATES``, ``CLOSED_RADIUS``, ``CLOSED_SAMPLES``, ``TileSettings``, ``landmark_name``, ``is_closed``, ``surface_samples``, ``farthest_point_order``, ``WELL_SEEN_FRACTION``, ``framed_counts``, ``capped_order``, ``lattice_points``, ``visible_from``, ``tile_landmarks``
-- ``spcwarp.project.work``: ``START_SHAPE``, ``MAPS``, ``read_start_shape``, ``init_project``, ``tile_project``, ``load_state``, ``iterate_project``, ``project_status``, ``score_project``, ``check_project``
+- ``spcwarp.project.work``: ``START_SHAPE``, ``MAPS``, ``read_start_shape``, ``init_project``, ``MAX_MAP_FRACTION``, ``map_size_warnings``, ``tile_project``, ``load_state``, ``iterate_project``, ``project_status``, ``score_project``, ``check_project``
 """
 
 from __future__ import annotations
@@ -97,6 +97,8 @@ _API = {
     "MAPS": "spcwarp.project.work",
     "read_start_shape": "spcwarp.project.work",
     "init_project": "spcwarp.project.work",
+    "MAX_MAP_FRACTION": "spcwarp.project.work",
+    "map_size_warnings": "spcwarp.project.work",
     "tile_project": "spcwarp.project.work",
     "load_state": "spcwarp.project.work",
     "iterate_project": "spcwarp.project.work",

@@ -174,6 +174,43 @@ def _metas(cat: Catalog, images: list) -> list:
     return [by_name[n] for n in names]
 
 
+MAX_MAP_FRACTION = 0.3
+"""On a closed body, a map half-width (Q S) above this fraction of the body's equivalent radius is
+warned about by ``project tile`` (docs/method.md section 6)."""
+
+
+def map_size_warnings(shape: TriangleMesh, settings: TileSettings) -> list[str]:
+    """Warnings about maps too large for a closed body (an empty list for terrain patches).
+
+    A map is a height field over a plane: on a body of equivalent radius R (that of the sphere of the
+    same volume) a map of half-width w = Q S departs from its plane by about R - sqrt(R^2 - w^2) at its
+    edges, and where w approaches R it hangs off the body. Measured on a rubble pile of R = 42 m, maps of
+    w = 24 m (0.57 R) built from the TRUE cameras went to 14-450 GSD; maps of w = 12 m (0.29 R) improved.
+
+    Parameters
+    ----------
+    shape : TriangleMesh, metres
+    settings : TileSettings
+
+    Returns
+    -------
+    list of str, one line each
+    """
+    from spcwarp.project.tile import is_closed
+
+    if not is_closed(shape):
+        return []
+    r = (3.0 * abs(float(shape.volume())) / (4.0 * np.pi)) ** (1.0 / 3.0)
+    w = settings.half_size * settings.scale
+    if r > 0 and w > MAX_MAP_FRACTION * r:
+        q = max(1, int(MAX_MAP_FRACTION * r / settings.scale))
+        return [
+            f"maps of half-width {w:g} m are {w / r:.2f} of the body's equivalent radius {r:.3g} m; "
+            f"above {MAX_MAP_FRACTION:g} they leave the body's curvature (try --half-size {q} or a smaller --scale)"
+        ]
+    return []
+
+
 def tile_project(
     work: str | os.PathLike, settings: TileSettings, *, min_images: int = 3, device: str | None = None
 ) -> dict:
@@ -236,7 +273,7 @@ def tile_project(
             cat.add_landmarks(records)
             cat.update_settings({"tile": {"scale": settings.scale, "half_size": settings.half_size}})
             cat.finish_step("tile", 0, {"landmarks": len(records)})
-        return {"landmarks": len(records), "created": True}
+        return {"landmarks": len(records), "created": True, "warnings": map_size_warnings(shape, settings)}
 
 
 def load_state(work: str | os.PathLike, cat: Catalog) -> tuple[SpcState, TriangleMesh, int]:
