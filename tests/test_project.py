@@ -118,6 +118,8 @@ def test_project_reduces_the_camera_error_and_resumes(campaign, capsys):
     sc = json.loads(out)
     for key in (
         "camera_error_px",
+        "camera_error_observed_px",
+        "n_images_observed",
         "pointing_rms_mrad",
         "position_rms_m",
         "landmark_rms_m",
@@ -378,6 +380,25 @@ def test_formal_over_true_compares_sigma_and_error_in_the_same_frame():
     assert sc["formal_over_true"] == pytest.approx(1.0, rel=0.01)
     assert sc["formal_over_true_after_similarity"] > 100  # the similarity took the gauge out of the error
     assert sc["camera_error_px"] < 0.01 and sc["landmark_rms_m"] < 0.01
+    assert sc["n_images_observed"] == 4 and sc["camera_error_observed_px"] == pytest.approx(
+        sc["camera_error_px"]
+    )
+    keep = obs["obs_image"] != 0
+    keep[np.flatnonzero(obs["obs_image"] == 0)[:2]] = True  # image 0 keeps 2 landmarks: not counted
+    few = {k: v[keep] for k, v in obs.items()}
+    sc2 = score_solution(
+        cameras=est_cams,
+        start_cameras=cams,
+        true_cameras=cams,
+        landmarks=pts + shift,
+        landmark_covariance=cov,
+        lmaps=[],
+        start_lmaps=[],
+        truth=plane,
+        device="cpu",
+        **few,
+    )
+    assert sc2["n_images_observed"] == 3
 
 
 def test_a_poorly_determined_landmark_does_not_turn_the_scoring_similarity():

@@ -353,6 +353,9 @@ def similarity_weights(landmark_covariance: np.ndarray | None, n_landmarks: int)
     return w / w.mean()
 
 
+MIN_OBSERVED_LANDMARKS = 3
+"""An image counts for ``camera_error_observed_px`` when at least this many landmarks were used in it."""
+
 ROBUST_K = 3.0
 """Huber threshold of :func:`robust_similarity`, in robust standard deviations (1.4826 x MAD)."""
 
@@ -457,7 +460,9 @@ def score_solution(
 
     Returns
     -------
-    dict with ``camera_error_px``, ``start_camera_error_px``, ``pointing_rms_mrad``,
+    dict with ``camera_error_px`` (every image), ``camera_error_observed_px`` and
+    ``n_images_observed`` (the images in which at least :data:`MIN_OBSERVED_LANDMARKS` landmarks were
+    used; the others keep their nominal cameras), ``start_camera_error_px``, ``pointing_rms_mrad``,
     ``position_rms_m``, ``landmark_rms_m``, ``landmark_rms_gsd``, ``start_landmark_rms_gsd``,
     ``lmap_height_rms_gsd`` (median over maps), ``start_height_rms_gsd``, ``lmap_solved_fraction``,
     ``pole_error_deg``, ``formal_over_true`` (median over landmarks of the formal sigma, the root
@@ -495,6 +500,10 @@ def score_solution(
         image_points = [true_pts[np.unique(obs_landmark[(obs_image == i)])] for i in range(len(cameras))]
         image_points = [p[np.all(np.isfinite(p), axis=1)] for p in image_points]
     cam_err = camera_errors_px(est_cams, true_cameras, image_points)
+    n_lm_per_image = np.array(
+        [len(np.unique(obs_landmark[obs_image == i])) for i in range(len(cameras))], dtype=np.int64
+    )
+    observed = n_lm_per_image >= MIN_OBSERVED_LANDMARKS
     start_err = camera_errors_px(list(start_cameras), true_cameras, image_points)
     pointing = np.array(
         [rotation_angle(c.axes, tc.axes) for c, tc in zip(est_cams, true_cameras, strict=True)]
@@ -535,6 +544,8 @@ def score_solution(
     start_lm_rms = _rms(start_lm_err)
     return {
         "camera_error_px": _rms(cam_err),
+        "camera_error_observed_px": _rms(cam_err[observed]) if observed.any() else None,
+        "n_images_observed": int(observed.sum()),
         "start_camera_error_px": _rms(start_err),
         "pointing_rms_mrad": None if not len(pointing) else 1e3 * _rms(pointing),
         "position_rms_m": _rms(position),
