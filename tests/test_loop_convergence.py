@@ -154,3 +154,23 @@ def test_the_loop_estimates_landmarks_seen_by_three_images_or_more():
 
     assert IterateSettings().solve.min_observations_per_landmark == 3
     assert SolveSettings().min_observations_per_landmark == 2  # the stage itself keeps the minimum
+    # behaviour: landmarks 1 and 2 seen by two images, 0 and 3 by three; the loop's solve estimates 0 and 3
+    from spcwarp.geometry.solve import GeometryProblem, solve_geometry
+
+    cams = [
+        Camera.look_at(
+            [x, 0.0, 5000.0], [0.0, 0.0, 0.0], focal_length=0.1, pixel_pitch=1e-5, width=1024, height=1024
+        )
+        for x in (-500.0, 0.0, 500.0)
+    ]
+    X = np.array([[0.0, 0.0, 0.0], [100.0, 50.0, 10.0], [-80.0, 60.0, -5.0], [5.0, 5.0, 50.0]])
+    oi = np.r_[0, 0, 0, 0, 1, 1, 1, 1, 2, 2]
+    ol = np.r_[0, 1, 2, 3, 0, 1, 2, 3, 0, 3]
+    px = np.stack([cams[i].project(X[j][None])[0, :2] for i, j in zip(oi, ol, strict=True)])
+    problem = GeometryProblem(cams, [0.0, 0.0, 0.0], 1.0, 1e-4, X + 0.5, np.inf, oi, ol, px, np.eye(2))
+    loop = solve_geometry(problem, settings=IterateSettings().solve, device="cpu")
+    stage = solve_geometry(problem, settings=SolveSettings(), device="cpu")
+    flags = loop.landmark_flags.tolist()
+    assert flags[0] == flags[3] == 0 and flags[1] != 0 and flags[2] != 0, flags
+    assert np.allclose(loop.landmarks[1:3], X[1:3] + 0.5)  # kept at their prior
+    assert np.all(stage.landmark_flags == 0)  # the stage default estimates all four
