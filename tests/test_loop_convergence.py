@@ -12,6 +12,7 @@ import trimesh
 
 from spcwarp.cli.main import main
 from spcwarp.core.camera import Camera
+from spcwarp.io.lmapfile import read_lmap
 from spcwarp.project.score import rotation_angle
 from spcwarp.project.spc import IterateSettings, damped_camera
 
@@ -47,9 +48,10 @@ def _json(capsys, *args: str) -> dict:
 def test_loop_from_nominal_converges_on_the_ci_terrain(campaign, capsys):
     """10 rounds from 1 mrad / 0.5 % nominal errors, 6 maps: 4.3 px -> below 0.4 px, never rising.
 
-    Measured (CPU, the default campaign's three Sun axes and the well-seen-first tile cap): 4.34 px
-    nominal; 3.92, 2.65, 1.70, 1.19, 0.80, 0.53, 0.40, 0.31, 0.27, 0.24 px, L-map heights 0.15 GSD
-    (from 1.07). With the old two-axis Sun azimuths (45, 135, 225, 315) the same loop stalls near
+    Measured (CPU, the default campaign's three Sun axes, the well-seen-first tile cap and maps that
+    keep their level): 4.34 px nominal; 3.92, 2.80, 2.17, 1.44, 0.82, 0.51, 0.36, 0.28, 0.24, 0.21
+    px, L-map heights 0.14 GSD (from 1.07); on to 0.10 px by round 26 (0.22 px plateau before
+    ``keep_level``). With the old two-axis Sun azimuths (45, 135, 225, 315) the same loop stalls near
     0.85 px; with the old cap (farthest-point order from the middle) half the maps sat on the border
     of the seen area where no image passes selection.
     """
@@ -82,6 +84,13 @@ def test_loop_from_nominal_converges_on_the_ci_terrain(campaign, capsys):
     assert all(b < a + 0.05 for a, b in zip(errors[1:-1], errors[2:], strict=True)), errors
     assert sc["lmap_height_rms_gsd"] < 0.25 < sc["start_height_rms_gsd"], sc
     assert sc["n_observations"] >= 60, sc  # every map is observed (6 maps x about 11 images)
+    # the maps keep their level (tiled on the plane: mean height 0); the landmark solution moves them.
+    # Before MappingSettings.keep_level one map's level sank 1.5 m per rebuild onto a working shape
+    # that sagged at the map edges, the solve lifted it back each round, and after 10 rounds its
+    # mean height was -10 m under a centre 13 m above the surface.
+    last = sorted((work / "maps").glob("r*"))[-1]  # the newest round's maps
+    levels = [float(np.mean(m.heights[m.valid])) for m in map(read_lmap, sorted(last.glob("*.lmap")))]
+    assert len(levels) == 6 and max(map(abs, levels)) < 1.0, levels
 
 
 def test_damped_camera_is_the_geodesic_fraction_of_the_update():

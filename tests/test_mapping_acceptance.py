@@ -180,3 +180,26 @@ def test_pixels_without_samples_keep_nominal_values_never_nan(terrain_scene, dev
     # flagged pixels keep the starting albedo (1), up to the mean-1 normalisation of the solved ones
     assert np.ptp(lmap.albedo[dead]) < 1e-9
     assert history.iterations[-1].solved_fraction == pytest.approx(1.0 - dead.mean(), abs=0.02)
+
+
+@pytest.mark.parametrize("keep", [False, True], ids=["level-from-shape", "keep-level"])
+def test_keep_level_holds_the_map_level_on_a_shape_that_sits_lower(terrain_scene, keep, device):
+    """A map rebuilt on a shape 3 m below it keeps its level with ``keep_level``, else sinks to it.
+
+    The map starts on the smoothed truth (the right level); the constraining shape is that mesh
+    moved 3 m down, as a shape draped over maps sags between them. With the default w_c the
+    integration takes the map's mean height from h_c alone. (``score_lmap`` removes the mean, so it
+    scores the relief only.)
+    """
+    scene, smooth, images = terrain_scene
+    start = create_lmap(smooth, np.array([-20.0, 0.0, 0.0]), scale=1.0, half_size=12, device=device)
+    low = TriangleMesh(smooth.vertices - np.array([0.0, 0.0, 3.0]), smooth.triangles)
+    cfg = MappingSettings(max_iterations=3, keep_level=keep)
+    lmap, _ = build_lmap(start, images, low, settings=cfg, device=device)
+    ok = start.valid & lmap.valid
+    drop = float(np.mean(start.heights[ok]) - np.mean(lmap.heights[ok]))
+    assert score_lmap(lmap, scene.body, device=device).height_rms_gsd < 0.3  # the relief either way
+    if keep:
+        assert abs(drop) < 1e-3, drop  # to the integration's tolerance
+    else:
+        assert drop > 2.5, drop

@@ -4,6 +4,7 @@ after SIGKILL), status, score; the estimators never read the truth; scores are i
 from __future__ import annotations
 
 import ast
+import dataclasses
 import json
 import os
 import signal
@@ -20,6 +21,7 @@ import trimesh
 from spcwarp.cli.main import main
 from spcwarp.core.camera import Camera
 from spcwarp.project.score import camera_errors_px, similarity_transform, transform_camera
+from spcwarp.project.spc import IterateSettings
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -440,7 +442,39 @@ def test_iterate_selection_limits_reach_maps_and_registration(monkeypatch, capsy
     st = seen["settings"]
     assert st.selection.max_emission_deg == 30.0 and st.selection.max_incidence_deg == 65.0
     assert st.mapping.selection == st.selection
+    # the rest of the loop's mapping settings stay the loop's (its maps keep their level)
+    assert st.mapping == dataclasses.replace(IterateSettings().mapping, selection=st.selection)
+    assert st.register_selection is None  # registration takes the building selection
+    _run("project", "iterate", "somewhere", "--max-emission", "30", "--register-max-emission", "60", "--json")
+    st = seen["settings"]
+    assert st.selection.max_emission_deg == 30.0 and st.mapping.selection == st.selection
+    assert st.register_selection == dataclasses.replace(st.selection, max_emission_deg=60.0)
     capsys.readouterr()
-    assert _run("project", "iterate", "somewhere", "--max-emission", "95") == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "--max-emission" in err[0]
+    for opt in ("--max-emission", "--register-max-emission"):
+        assert _run("project", "iterate", "somewhere", opt, "95") == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and opt in err[0]
+
+
+def test_register_selection_adds_pairs_without_changing_the_maps(campaign, capsys):
+    """--register-max-emission registers the maps in more oblique images; the maps stay as built.
+
+    The campaign's views are 5-35 degrees off nadir: with maps built from the views within 20
+    degrees, registration up to 40 degrees takes every view that sees a map. One round's maps
+    (heights and albedo; the solve moves them rigidly) are the same with and without it.
+    """
+    from spcwarp.io.lmapfile import read_lmap
+
+    out = {}
+    for name, extra in (("sel20", ()), ("sel20r40", ("--register-max-emission", "40"))):
+        work = _project(campaign, name)
+        args = ("project", "iterate", str(work), "--rounds", "1", "--device", "cpu", "--max-emission", "20")
+        (summary,) = _json(capsys, *args, *extra)
+        maps = {p.name: read_lmap(p) for p in sorted((work / "maps" / "r001").glob("*.lmap"))}
+        out[name] = summary, maps
+    (s0, m0), (s1, m1) = out["sel20"], out["sel20r40"]
+    assert s1["pairs"] > s0["pairs"] and s1["accepted"] > s0["accepted"], (s0, s1)
+    assert m0.keys() == m1.keys() and len(m0) >= 3
+    for k in m0:
+        np.testing.assert_array_equal(m0[k].heights, m1[k].heights)
+        np.testing.assert_array_equal(m0[k].albedo, m1[k].albedo)

@@ -11,7 +11,6 @@ from spcwarp.cli.common import add_device, add_group, add_json, print_json
 from spcwarp.core.errors import SpcwarpError
 from spcwarp.core.validate import add_option
 from spcwarp.lmap.extract import SelectionSettings
-from spcwarp.lmap.mapping import MappingSettings
 from spcwarp.project.spc import IterateSettings
 from spcwarp.project.tile import TileSettings
 
@@ -54,6 +53,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="DEG",
         help="images used for a map (building and registration) see it at most this far from its normal; "
         f"valid (0, 90] (default {sel.max_emission_deg:g}); lower it on closed bodies (docs/method.md section 6)",
+    )
+    p.add_argument(
+        "--register-max-emission",
+        type=float,
+        metavar="DEG",
+        help="register the maps also in images up to this emission (default: the building limit, "
+        "--max-emission); valid (0, 90]",
     )
     p.add_argument(
         "--max-incidence",
@@ -150,10 +156,15 @@ def _iterate(args: argparse.Namespace) -> int:
             if not (math.isfinite(v) and 0 < v <= 90):
                 raise SpcwarpError(f"--{opt.replace('_', '-')}: must be in (0, 90] degrees, got {v:g}")
             limits[key] = v
-    if limits:  # one selection for building the maps and for registering them
-        sel = dataclasses.replace(SelectionSettings(), **limits)
+    reg_emission = args.register_max_emission
+    if reg_emission is not None and not (math.isfinite(reg_emission) and 0 < reg_emission <= 90):
+        raise SpcwarpError(f"--register-max-emission: must be in (0, 90] degrees, got {reg_emission:g}")
+    sel = dataclasses.replace(SelectionSettings(), **limits)
+    if limits:  # one selection for building the maps and (unless said) for registering them
         kw["selection"] = sel
-        kw["mapping"] = dataclasses.replace(MappingSettings(), selection=sel)
+        kw["mapping"] = dataclasses.replace(IterateSettings().mapping, selection=sel)
+    if reg_emission is not None:
+        kw["register_selection"] = dataclasses.replace(sel, max_emission_deg=reg_emission)
     settings = IterateSettings(**kw)
     check_project(args.work).close()  # bad input is reported before a cluster starts
     bar = tqdm(

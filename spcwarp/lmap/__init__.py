@@ -6,7 +6,7 @@ Public API (loaded on first use, so importing the package is cheap and free of c
 - ``spcwarp.lmap.grid``: ``shape_bvh``, ``closest_surface_point``, ``surface_normal``, ``map_axes``, ``cast_heights``, ``create_lmap``, ``heightfield_triangles``, ``MapSurface``, ``MapSurfaceBatch``
 - ``spcwarp.lmap.integrate``: ``METHODS``, ``IntegrationResult``, ``HeightIntegrator``, ``integrate_heights``
 - ``spcwarp.lmap.loop``: ``STAGES``, ``NSTAT``, ``MapBatch``, ``MapLoop``
-- ``spcwarp.lmap.mapping``: ``MappingSettings``, ``IterationRecord``, ``History``, ``smooth_mesh``, ``constraint_weight_map``, ``constraint_heights``, ``build_lmaps``, ``build_lmap``
+- ``spcwarp.lmap.mapping``: ``MappingSettings``, ``IterationRecord``, ``History``, ``smooth_mesh``, ``constraint_weight_map``, ``level_constraint``, ``constraint_heights``, ``build_lmaps``, ``build_lmap``
 - ``spcwarp.lmap.slopes``: ``FLAG_FEW_SAMPLES``, ``FLAG_ILL_CONDITIONED``, ``FLAG_NOT_CONVERGED``, ``SlopeSolution``, ``PhotometrySolution``, ``solve_slopes_albedo``, ``GAIN_SUM_CHUNKS``, ``PhotometryWorkspace``, ``estimate_gain_background``, ``normalize_albedo``, ``solve_photometry``, ``predict_brightness``, ``sample_pass_bytes``
 - ``spcwarp.lmap.truth``: ``TruthMap``, ``truth_subsamples``, ``truth_for_lmap``, ``Score``, ``score_arrays``, ``score_lmap``
 - ``spcwarp.core.lmaptype``: ``LMap``
@@ -64,6 +64,7 @@ _API = {
     "History": "spcwarp.lmap.mapping",
     "smooth_mesh": "spcwarp.lmap.mapping",
     "constraint_weight_map": "spcwarp.lmap.mapping",
+    "level_constraint": "spcwarp.lmap.mapping",
     "constraint_heights": "spcwarp.lmap.mapping",
     "build_lmaps": "spcwarp.lmap.mapping",
     "build_lmap": "spcwarp.lmap.mapping",

@@ -98,6 +98,16 @@ class MappingSettings:
     cuda_graphs : bool
         On CUDA devices, capture the launch sequence of an iteration (and the multigrid V-cycle) as
         CUDA graphs and replay them (default True); no effect on CPU. The results do not depend on it.
+    keep_level : bool
+        Shift the constraining heights h_c by a constant so that their mean over the map's valid
+        pixels equals the mean of the map's starting heights (default False: h_c as cast from the
+        shape). With the default w_c the integration takes the map's mean height from h_c alone, so
+        a map rebuilt on a shape that sits lower or higher than the map (a shape draped over maps
+        sags towards its undraped neighbours at every map edge) moves vertically with each rebuild.
+        The SPC loop sets it: there the map's position is the landmark solution's, and a rebuild
+        changes the map's relief, never its level. Measured on the CI terrain from nominal
+        geometry: without it one map sank 1.5 m per rebuild while the landmark solve lifted it back
+        each round, and its registrations, made at the wrong height, were off by 1-2 image pixels.
 
     Examples
     --------
@@ -133,6 +143,7 @@ class MappingSettings:
     selection: object | None = None
     extraction: object | None = None
     cuda_graphs: bool = True
+    keep_level: bool = False
 
     def __post_init__(self) -> None:
         check_bounds(self)
@@ -304,6 +315,39 @@ def constraint_weight_map(
     h = np.asarray(h_c, dtype=np.float64)
     ok = np.isfinite(h) if valid_c is None else (np.asarray(valid_c, bool) & np.isfinite(h))
     return np.where(ok, h, 0.0), np.where(ok, float(w_c), 0.0)
+
+
+def level_constraint(h_c: np.ndarray, has_c: np.ndarray, lmap: LMap) -> np.ndarray:
+    """``h_c`` shifted by a constant so that its mean equals the mean of the map's own heights.
+
+    Both means are taken over the pixels that are valid in the map and have a constraining height
+    (:attr:`MappingSettings.keep_level`); with no such pixel ``h_c`` comes back unchanged. Float64.
+
+    Parameters
+    ----------
+    h_c : (N, N) float, metres along u3; has_c : (N, N) bool, where h_c exists
+    lmap : LMap, whose ``heights`` (metres) and ``valid`` give the level to keep
+
+    Returns
+    -------
+    (N, N) float64, metres; zeros where ``has_c`` is False
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.core.lmaptype import LMap
+    >>> from spcwarp.lmap.mapping import level_constraint
+    >>> lm = LMap([0.0, 0.0, 0.0], np.eye(3), 1.0, 1, heights=np.full((3, 3), 2.0))
+    >>> level_constraint(np.arange(9.0).reshape(3, 3), np.ones((3, 3), bool), lm)[1].tolist()
+    [1.0, 2.0, 3.0]
+    """
+    hc = np.asarray(h_c, dtype=np.float64)
+    heights = np.asarray(lmap.heights, dtype=np.float64)
+    both = np.asarray(has_c, bool) & np.asarray(lmap.valid, bool) & np.isfinite(heights) & np.isfinite(hc)
+    if not both.any():
+        return np.where(has_c, hc, 0.0)
+    shift = float(heights[both].mean() - hc[both].mean())
+    return np.where(has_c, hc + shift, 0.0)
 
 
 def constraint_heights(lmap: LMap, shape: Any, *, device: str | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -514,6 +558,8 @@ def _prepare(
             hc, w = constraint_weight_map(hc, hit, cfg.w_c(lm.scale))
         else:
             hc, w = constraint_weight_map(given, None, cfg.w_c(lm.scale))
+        if cfg.keep_level:
+            hc = level_constraint(hc, w > 0, lm)
         hcs.append(hc)
         wcs.append(w)
     per_image = np.array([_prior_background(meta) for meta in stack.metas], np.float64)  # once per image

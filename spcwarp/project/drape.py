@@ -98,8 +98,9 @@ def drape_shape(shape: TriangleMesh, lmaps: Sequence[LMap], *, only_valid: bool 
     for lm in lmaps:
         q = lm.half_size
         rel = v - lm.center
-        reach = (q + 1) * lm.scale * np.sqrt(2.0)
-        near = np.einsum("ij,ij->i", rel, rel) < reach * reach
+        # in the map's plane: the map's centre need not lie on the surface (its heights are relative)
+        reach = (q + 1) * lm.scale
+        near = (np.abs(rel @ lm.u1) < reach) & (np.abs(rel @ lm.u2) < reach)
         if not near.any():
             continue
         r = rel[near]

@@ -102,7 +102,15 @@ class IterateSettings:
         (CI terrain from 1 mrad / 0.5 % errors, 16 maps: 3.2, 2.9, 2.5, 2.4, 2.5, 2.4 px with 1;
         3.3, 1.7, 1.5, 1.3, 1.3, 1.3 px with 0.5). With a rotation model (a closed body) the full
         correction is applied: the cameras are then re-expressed under the new rotation.
+    register_selection : SelectionSettings or None; default None
+        The images a map is registered in (None: ``selection``, the images it is built from). A
+        map is built only where at least 3 images pass ``selection``; registration may take more
+        oblique views, so that an image that sees few maps within the building limit still gets
+        landmarks (``--register-max-emission``).
     mapping, registration, solve, selection, overlap : the stage settings
+        The loop's maps keep their level when rebuilt (``MappingSettings.keep_level``, off in the
+        stage's own default): a map's position is the landmark solution's, so the shape's constraint
+        heights give a rebuild its relief only.
         The loop's solve estimates a landmark only when at least 3 images observe it
         (``SolveSettings.min_observations_per_landmark``, 2 in the stage's own default): two images
         give a landmark one redundant number, so a bad registration in either cannot be seen; on a
@@ -136,10 +144,11 @@ class IterateSettings:
         doc="fraction of the solved camera and landmark correction applied each round",
         option="--update-step",
     )
-    mapping: MappingSettings = field(default_factory=MappingSettings)
+    mapping: MappingSettings = field(default_factory=lambda: MappingSettings(keep_level=True))
     registration: RegistrationSettings = field(default_factory=RegistrationSettings)
     solve: SolveSettings = field(default_factory=lambda: SolveSettings(min_observations_per_landmark=3))
     selection: SelectionSettings = field(default_factory=SelectionSettings)
+    register_selection: SelectionSettings | None = None
     overlap: OverlapSettings = field(default_factory=OverlapSettings)
 
     def __post_init__(self) -> None:
@@ -634,7 +643,8 @@ def landmark_block(
         for j, lm in zip(on, built, strict=True):
             level[j] = lm
     t1 = time.perf_counter()
-    pairs = pairs_for(level, metas, selection=cfg.selection)
+    reg_sel = cfg.register_selection if cfg.register_selection is not None else cfg.selection
+    pairs = pairs_for(level, metas, selection=reg_sel)
     pairs = pairs[np.isin(pairs[:, 0], on)] if len(pairs) else pairs
     full = images.stack()
     parts = []
