@@ -20,6 +20,7 @@ import trimesh
 
 from spcwarp.cli.main import main
 from spcwarp.core.camera import Camera
+from spcwarp.core.mesh import TriangleMesh
 from spcwarp.project.score import camera_errors_px, similarity_transform, transform_camera
 from spcwarp.project.spc import IterateSettings
 
@@ -478,3 +479,33 @@ def test_register_selection_adds_pairs_without_changing_the_maps(campaign, capsy
     for k in m0:
         np.testing.assert_array_equal(m0[k].heights, m1[k].heights)
         np.testing.assert_array_equal(m0[k].albedo, m1[k].albedo)
+
+
+def test_a_map_left_mostly_unsolved_is_not_registered(campaign):
+    """A map hanging off the terrain's edge is built but sits out registration below min_solved_fraction.
+
+    The terrain spans +-60 m: a 25 m map centred at x = 56 m is about half solved (its outer
+    columns have no surface under them), the interior maps (almost) fully.
+    """
+    from spcwarp.io.images import read_campaign
+    from spcwarp.lmap.grid import create_lmap
+    from spcwarp.project.drape import refine_mesh
+    from spcwarp.project.spc import RoundContext, landmark_block
+
+    images = read_campaign(campaign["dir"] / "r")
+    s = 100.0
+    plane = refine_mesh(
+        TriangleMesh([[-s, -s, 0], [s, -s, 0], [s, s, 0], [-s, s, 0]], [[0, 1, 2], [0, 2, 3]]), 2.0
+    )
+    centres = ((0.0, 0.0, 0.0), (30.0, -20.0, 0.0), (56.0, 0.0, 0.0))
+    maps = [create_lmap(plane, np.array(c), scale=1.0, half_size=12, device="cpu") for c in centres]
+    seen = {}
+    for need in (0.3, 0.8):
+        cfg = IterateSettings(min_solved_fraction=need)
+        res = landmark_block(maps, [0, 1, 2], images, plane, context=RoundContext(4, 1, 0, cfg), device="cpu")
+        solved = [float(m.valid.mean()) for m in res.maps]
+        registered = {int(i) for p in res.parts for i in np.asarray(p.pairs)[:, 0]}
+        seen[need] = res.active.tolist(), registered
+        assert min(solved[:2]) > 0.95 and 0.3 < solved[2] < 0.8, solved
+    assert seen[0.3] == ([True, True, True], {0, 1, 2})
+    assert seen[0.8] == ([True, True, False], {0, 1})

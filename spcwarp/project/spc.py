@@ -102,6 +102,13 @@ class IterateSettings:
         (CI terrain from 1 mrad / 0.5 % errors, 16 maps: 3.2, 2.9, 2.5, 2.4, 2.5, 2.4 px with 1;
         3.3, 1.7, 1.5, 1.3, 1.3, 1.3 px with 0.5). With a rotation model (a closed body) the full
         correction is applied: the cameras are then re-expressed under the new rotation.
+    min_solved_fraction : float in [0, 1]; default 0.5
+        A map is registered only when at least this fraction of its pixels was solved in the
+        round's build; the others sit out the round (``inactive_maps`` in its summary) and their
+        landmarks keep their place. Unsolved pixels keep their starting heights, and a map that is
+        mostly unsolved (partly off the edge of a terrain patch, on the terminator) registers on
+        those: on a 240 m terrain patch from nominal geometry a border map with 28 % solved, seen
+        by 4 images, went 6.8 m off vertically and moved the cameras with it.
     register_selection : SelectionSettings or None; default None
         The images a map is registered in (None: ``selection``, the images it is built from). A
         map is built only where at least 3 images pass ``selection``; registration may take more
@@ -147,6 +154,9 @@ class IterateSettings:
     mapping: MappingSettings = field(default_factory=lambda: MappingSettings(keep_level=True))
     registration: RegistrationSettings = field(default_factory=RegistrationSettings)
     solve: SolveSettings = field(default_factory=lambda: SolveSettings(min_observations_per_landmark=3))
+    min_solved_fraction: float = bounded(
+        0.5, lo=0.0, hi=1.0, option="IterateSettings.min_solved_fraction", doc="solved fraction a map needs"
+    )
     selection: SelectionSettings = field(default_factory=SelectionSettings)
     register_selection: SelectionSettings | None = None
     overlap: OverlapSettings = field(default_factory=OverlapSettings)
@@ -561,7 +571,7 @@ class BlockResult:
     ----------
     indices : (b,) int64, the group's landmarks (indices into the round's maps)
     maps : b LMap at the round's level: built where ``active``, else as resampled
-    active : (b,) bool, built (at least 3 images pass selection)
+    active : (b,) bool, built (at least 3 images pass selection) and registered (solved enough)
     parts : list of Registration, one per fold in fold order (one when folds are off); ``pairs`` are
         (landmark index, image index) of the whole round
     seconds : dict, wall seconds of ``maps`` and ``registration`` where it ran
@@ -594,7 +604,8 @@ def landmark_block(
     A pure function of its inputs: the group's maps, the images with their current metadata, the
     working shape and the round's context. Each map is resampled to the round's level, built from
     every image that passes selection (:func:`spcwarp.lmap.mapping.build_lmaps`) when at least 3 do,
-    and registered in those images (:func:`spcwarp.geometry.register.register`); with folds, each
+    and, when at least ``min_solved_fraction`` of it was solved, registered in the images that pass
+    the registration selection (:func:`spcwarp.geometry.register.register`); with folds, each
     fold's images against the group's maps built from the other folds only. Each call's BVH of the
     shape has its float32 origin at the mean centre of the group's maps in that call, so nothing
     depends on the other groups of the round, on the order groups run in, or on the worker. A round
@@ -642,6 +653,11 @@ def landmark_block(
         built, _hist = build_lmaps([level[j] for j in on], images.stack(), bvh, settings=mapping, device=dev)
         for j, lm in zip(on, built, strict=True):
             level[j] = lm
+        # a map that its images leave mostly unsolved (off the terrain's edge, on the terminator)
+        # keeps its starting heights there, and registering it matches those
+        solved = np.array([float(np.mean(level[j].valid)) for j in on])
+        active[on[solved < cfg.min_solved_fraction]] = False
+        on = np.flatnonzero(active)
     t1 = time.perf_counter()
     reg_sel = cfg.register_selection if cfg.register_selection is not None else cfg.selection
     pairs = pairs_for(level, metas, selection=reg_sel)
