@@ -509,3 +509,33 @@ def test_a_map_left_mostly_unsolved_is_not_registered(campaign):
         assert min(solved[:2]) > 0.95 and 0.3 < solved[2] < 0.8, solved
     assert seen[0.3] == ([True, True, True], {0, 1, 2})
     assert seen[0.8] == ([True, True, False], {0, 1})
+
+
+def test_map_heights_are_scored_over_the_maps_the_loop_observed():
+    """``lmap_height_rms_gsd`` takes the maps whose landmark has 3 or more used observations; a map no
+    image registered (left at bumpy starting heights) shows only in ``lmap_height_rms_gsd_all_maps``."""
+    from spcwarp.core.lmaptype import LMap
+    from spcwarp.project.score import score_solution
+
+    plane, pts, cams, obs, rng = _plane_problem()
+    q = 4
+    bumpy = rng.normal(0.0, 2.0, (2 * q + 1, 2 * q + 1))
+    maps = [
+        LMap(p, np.eye(3), 1.0, q, heights=bumpy if k >= 6 else np.zeros((2 * q + 1, 2 * q + 1)))
+        for k, p in enumerate(pts)
+    ]
+    unseen = obs["obs_landmark"] < 6  # landmarks 6-11 (the bumpy maps) have no used observation
+    seen = {k: v[unseen] for k, v in obs.items()}
+    kw = dict(cameras=cams, start_cameras=cams, true_cameras=cams, landmark_covariance=None, truth=plane)
+    sc = score_solution(landmarks=pts, lmaps=maps, start_lmaps=maps, device="cpu", **kw, **seen)
+    assert sc["n_maps_scored"] == 6
+    assert sc["lmap_height_rms_gsd"] == pytest.approx(0.0, abs=1e-4)
+    assert sc["start_height_rms_gsd"] == pytest.approx(0.0, abs=1e-4)
+    # the median over all 12 maps, 6 flat and 6 bumpy, is half the smallest bumpy one
+    assert sc["lmap_height_rms_gsd_all_maps"] > 0.5
+    all_seen = score_solution(landmarks=pts, lmaps=maps, start_lmaps=maps, device="cpu", **kw, **obs)
+    assert all_seen["n_maps_scored"] == 12 and all_seen["lmap_height_rms_gsd"] > 0.5
+    # a bumpy map among the scored ones shows
+    maps2 = [m.replace(heights=bumpy) if k < 4 else m for k, m in enumerate(maps)]
+    sc2 = score_solution(landmarks=pts, lmaps=maps2, start_lmaps=maps, device="cpu", **kw, **seen)
+    assert sc2["lmap_height_rms_gsd"] > 1.0 and sc2["lmap_height_rms_gsd_all_maps"] > 1.0

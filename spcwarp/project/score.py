@@ -356,6 +356,10 @@ def similarity_weights(landmark_covariance: np.ndarray | None, n_landmarks: int)
 MIN_OBSERVED_LANDMARKS = 3
 """An image counts for ``camera_error_observed_px`` when at least this many landmarks were used in it."""
 
+MIN_SCORED_OBSERVATIONS = 3
+"""A map counts for ``lmap_height_rms_gsd`` when at least this many observations of its landmark were
+used (the loop's solve estimates such landmarks; a map no image registered is not a product of it)."""
+
 ROBUST_K = 3.0
 """Huber threshold of :func:`robust_similarity`, in robust standard deviations (1.4826 x MAD)."""
 
@@ -464,7 +468,10 @@ def score_solution(
     ``n_images_observed`` (the images in which at least :data:`MIN_OBSERVED_LANDMARKS` landmarks were
     used; the others keep their nominal cameras), ``start_camera_error_px``, ``pointing_rms_mrad``,
     ``position_rms_m``, ``landmark_rms_m``, ``landmark_rms_gsd``, ``start_landmark_rms_gsd``,
-    ``lmap_height_rms_gsd`` (median over maps), ``start_height_rms_gsd``, ``lmap_solved_fraction``,
+    ``lmap_height_rms_gsd`` (median over the maps whose landmark has at least
+    :data:`MIN_SCORED_OBSERVATIONS` used observations, every pixel of each counted; ``n_maps_scored``
+    of them; ``lmap_height_rms_gsd_all_maps`` over every map), ``start_height_rms_gsd`` and
+    ``lmap_solved_fraction`` (over the same maps),
     ``pole_error_deg``, ``formal_over_true`` (median over landmarks of the formal sigma, the root
     of the trace of its covariance, over the true error, both in the solution's own frame: the
     covariance holds the gauge that the priors fix, so the error keeps it too),
@@ -519,6 +526,10 @@ def score_solution(
     moved_maps = [transform_lmap(lm, s, rot, t) for lm in lmaps]
     h_rms, solved = lmap_height_errors(moved_maps, truth, device=device)
     h0_rms, _ = lmap_height_errors(list(start_lmaps), truth, device=device)
+    n_obs_lm = np.bincount(obs_landmark[(obs_landmark >= 0) & (obs_landmark < n_lm)], minlength=n_lm)
+    scored = n_obs_lm[: len(h_rms)] >= MIN_SCORED_OBSERVATIONS
+    if len(h0_rms) != len(h_rms):
+        h0_rms = np.full(len(h_rms), np.nan)
     formal = formal_sim = None
     if landmark_covariance is not None and n_lm:
         cov = np.asarray(landmark_covariance, dtype=np.float64).reshape(n_lm, 3, 3)
@@ -552,9 +563,11 @@ def score_solution(
         "landmark_rms_m": lm_rms,
         "landmark_rms_gsd": None if lm_rms is None else lm_rms / mean_scale,
         "start_landmark_rms_gsd": None if start_lm_rms is None else start_lm_rms / mean_scale,
-        "lmap_height_rms_gsd": _median(h_rms),
-        "start_height_rms_gsd": _median(h0_rms),
-        "lmap_solved_fraction": _median(solved),
+        "lmap_height_rms_gsd": _median(h_rms[scored]),
+        "lmap_height_rms_gsd_all_maps": _median(h_rms),
+        "n_maps_scored": int(scored.sum()),
+        "start_height_rms_gsd": _median(h0_rms[scored]),
+        "lmap_solved_fraction": _median(solved[scored]),
         "pole_error_deg": pole_err,
         "formal_over_true": formal,
         "formal_over_true_after_similarity": formal_sim,
