@@ -254,12 +254,29 @@ def lmap_height_errors(
     rms_gsd : (M,) float64, map pixels (NaN where the truth is not under the map)
     solved_fraction : (M,) float64, fraction of the scored pixels that the map solved
     """
+    from spcwarp.lmap.grid import shape_bvh
     from spcwarp.lmap.truth import score_arrays, truth_for_lmap
 
     rms = np.full(len(lmaps), np.nan)
     solved = np.full(len(lmaps), np.nan)
+    if not len(lmaps):
+        return rms, solved
+    # one truth BVH per cell of BVH_CELL_GSD map pixels (float32 relative to the cell's mean centre,
+    # so at most 1e-3 of a pixel off), instead of one per map: each BVH is a copy of the whole truth
+    # mesh, and a TriangleMesh keeps every BVH it made (16 maps on a 460k-triangle terrain: 0.6 GB)
+    cell = BVH_CELL_GSD * float(np.median([lm.scale for lm in lmaps]))
+    cells: dict[tuple, list[int]] = {}
     for k, lm in enumerate(lmaps):
-        tr = truth_for_lmap(lm, truth, device=device)
+        cells.setdefault(tuple(np.floor(np.asarray(lm.center) / cell).astype(np.int64).tolist()), []).append(
+            k
+        )
+    bvh_of = {}
+    for ks in cells.values():
+        origin = np.mean([lmaps[k].center for k in ks], axis=0)
+        b = shape_bvh(truth, origin=origin, device=device)
+        bvh_of.update({k: b for k in ks})
+    for k, lm in enumerate(lmaps):
+        tr = truth_for_lmap(lm, bvh_of[k], device=device)
         every = np.ones_like(lm.valid)
         out = score_arrays(
             lm.heights, lm.albedo, every, tr.heights, tr.albedo, tr.hit, lm.scale, margin=margin
@@ -355,6 +372,9 @@ def similarity_weights(landmark_covariance: np.ndarray | None, n_landmarks: int)
 
 MIN_OBSERVED_LANDMARKS = 3
 """An image counts for ``camera_error_observed_px`` when at least this many landmarks were used in it."""
+
+BVH_CELL_GSD = 1e4
+"""Maps within one cell of this many map pixels share one truth BVH in :func:`lmap_height_errors`."""
 
 MIN_SCORED_OBSERVATIONS = 3
 """A map counts for ``lmap_height_rms_gsd`` when at least this many observations of its landmark were

@@ -19,6 +19,7 @@ command writes it.
 
 from __future__ import annotations
 
+import gc
 import os
 import shutil
 from collections.abc import Callable
@@ -456,6 +457,10 @@ def iterate_project(
                 shutil.rmtree(old, ignore_errors=True)
             summary = dict(summary, tasks=tasks)
             out.append(summary)
+            # a TriangleMesh and the BVHs it caches refer to each other, so a round's shapes are
+            # freed by the cycle collector only; their Warp arrays are native memory, which does not
+            # count towards its thresholds (a 20-image terrain run grew by about 0.5 GB a round)
+            gc.collect()
             if progress is not None:
                 progress(summary)
     return out
@@ -502,6 +507,19 @@ def score_project(
     -------
     dict of scores
     """
+    scores = _score_project(work, scene_path, device=device, figures=figures)
+    gc.collect()  # the scene's and the state's meshes with their BVHs (see iterate_project)
+    return scores
+
+
+def _score_project(
+    work: str | os.PathLike,
+    scene_path: str | os.PathLike,
+    *,
+    device: str | None,
+    figures: str | os.PathLike | None,
+) -> dict:
+    """:func:`score_project` without the final collection."""
     from spcwarp.io.images import read_true_geometry, read_true_rotation, read_truth
     from spcwarp.io.usd import read_scene
     from spcwarp.project.score import measured_snr, score_solution
