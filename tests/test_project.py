@@ -239,13 +239,13 @@ def test_only_the_scorers_reach_for_the_truth():
         names |= {a.name for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) for a in n.names}
         if names & {"read_true_geometry", "read_true_rotation"}:
             assert rel in allowed, f"{rel} reads the true geometry"
-    # and in work.py only the scoring function does
+    # and in work.py only the scoring function (and its body, _score_project) does
     src = (ROOT / "spcwarp/project/work.py").read_text()
     tree = ast.parse(src)
     for fn in [n for n in tree.body if isinstance(n, ast.FunctionDef)]:
         body = ast.get_source_segment(src, fn)
         if "read_true_" in body:
-            assert fn.name == "score_project", fn.name
+            assert fn.name in ("score_project", "_score_project"), fn.name
 
 
 def test_camera_error_is_invariant_to_a_similarity_of_the_whole_solution():
