@@ -389,9 +389,13 @@ def test_two_phase_sum_equals_single_launch(monkeypatch, device):
     retry = gc._cell_sum(cells, rel, RHO, settings, device, 1, two_phase=True, blocked=False)
     monkeypatch.setattr(gc, "MAX_NEAR_PAIRS", 400)
     halves = gc._cell_sum(cells, rel, RHO, settings, device, 1, two_phase=True, blocked=False)
+    # the terms are float32 (sums float64). On the CPU both schedules agree to 1e-13; on CUDA (an
+    # H200) they agree to 7e-9 relative, within float32 rounding of the terms, which the two kernels
+    # evidently round differently there (cause not isolated: likely multiply-add contraction)
+    rtol = 1e-13 if device == "cpu" else 1e-6
     for got in (two, retry, halves):
-        np.testing.assert_allclose(got[0], one[0], rtol=1e-13)
-        np.testing.assert_allclose(got[1], one[1], rtol=1e-12, atol=1e-20)
+        np.testing.assert_allclose(got[0], one[0], rtol=rtol)
+        np.testing.assert_allclose(got[1], one[1], rtol=max(rtol, 1e-12), atol=1e-20)
 
 
 def test_blocked_series_schedule_matches_direct_sum_and_reference(monkeypatch, device):

@@ -12,7 +12,9 @@ def test_quick_benchmark_records(device):
     names = [r["name"] for r in recs]
     assert names.count("gravity.polyhedron") == 1 and "gravity.surface" in names
     for r in recs:
-        assert r["device"] == device and r["time_s"] > 0 and r["throughput"] > 0
+        # the numpy reference records run on the CPU whatever the device (their names say so)
+        want = "cpu" if r["name"].endswith("_numpy") else device
+        assert r["device"] == want and r["time_s"] > 0 and r["throughput"] > 0, r["name"]
     poly = next(r for r in recs if r["name"] == "gravity.polyhedron")
     assert poly["sizes"]["faces"] == 12 * 16**2 and poly["ours_nonfinite_surface_points"] == 0
     assert poly["pairs_per_s_per_core"] > 0

@@ -163,6 +163,7 @@ def test_tangent_frame_and_errors():
 
 
 def test_hrtm_build_cli(tmp_path, capsys):
+    pytest.importorskip("rasterio")  # the GeoTIFF output is the optional extra spcwarp[geotiff]
     from test_gtm import make_project
 
     from spcwarp.cli.main import main

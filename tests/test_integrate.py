@@ -191,7 +191,10 @@ def test_integrator_is_reused_and_its_graph_replays_the_cycles(device):
             ref = integrate_heights(
                 t, scale=np.array([1.0, 0.5]), h_c=hc, w_c=w, h0=h0, tol=1e-8, device=device
             )
-            np.testing.assert_array_equal(solver.heights.numpy(), ref.heights)
+            if device == "cpu":
+                np.testing.assert_array_equal(solver.heights.numpy(), ref.heights)
+            else:  # CUDA's float64 atomic sums add in no fixed order (measured on an H200: 2e-16)
+                np.testing.assert_allclose(solver.heights.numpy(), ref.heights, rtol=1e-12, atol=1e-12)
             assert int(solver.counts.numpy()[0]) == ref.cycles > 0
         if graphs and device == "cpu" and not solver.use_graphs:
             pytest.skip("this Warp cannot capture graphs on CPU (the solver fell back to launches)")

@@ -159,7 +159,10 @@ def test_captured_graphs_replay_the_same_launches(scene, device):
         a = direct.iterate()
         b = graphed.iterate()
         for key in a:
-            np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+            if device == "cpu":
+                np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+            else:  # CUDA's float atomic sums add in no fixed order (measured on an H200: 3e-16)
+                np.testing.assert_allclose(a[key], b[key], rtol=1e-12, atol=1e-12, err_msg=key)
     assert (
         graphed.use_graphs and graphed._graphs is not None
     )  # captured (it falls back to launches otherwise)
