@@ -395,7 +395,9 @@ def test_two_phase_sum_equals_single_launch(monkeypatch, device):
     rtol = 1e-13 if device == "cpu" else 1e-6
     for got in (two, retry, halves):
         np.testing.assert_allclose(got[0], one[0], rtol=rtol)
-        np.testing.assert_allclose(got[1], one[1], rtol=max(rtol, 1e-12), atol=1e-20)
+        # acceleration components that nearly cancel (1e-12 of 1e-4) are judged against the largest
+        atol = 1e-20 if device == "cpu" else rtol * float(np.abs(one[1]).max())
+        np.testing.assert_allclose(got[1], one[1], rtol=max(rtol, 1e-12), atol=atol)
 
 
 def test_blocked_series_schedule_matches_direct_sum_and_reference(monkeypatch, device):

@@ -168,7 +168,10 @@ def test_captured_graphs_replay_the_same_launches(scene, device):
     )  # captured (it falls back to launches otherwise)
     fa, fb = direct.batch.to_numpy(), graphed.batch.to_numpy()
     for key in fa:
-        np.testing.assert_array_equal(fa[key], fb[key], err_msg=key)
+        if device == "cpu":
+            np.testing.assert_array_equal(fa[key], fb[key], err_msg=key)
+        else:  # the state after those sums (an H200: gains 1e-15 relative apart)
+            np.testing.assert_allclose(fa[key], fb[key], rtol=1e-12, atol=1e-12, err_msg=key)
 
 
 def test_stage_times_cover_the_iteration(scene, device):
