@@ -539,3 +539,33 @@ def test_map_heights_are_scored_over_the_maps_the_loop_observed():
     maps2 = [m.replace(heights=bumpy) if k < 4 else m for k, m in enumerate(maps)]
     sc2 = score_solution(landmarks=pts, lmaps=maps2, start_lmaps=maps, device="cpu", **kw, **seen)
     assert sc2["lmap_height_rms_gsd"] > 1.0 and sc2["lmap_height_rms_gsd_all_maps"] > 1.0
+
+
+def test_rounds_free_their_shapes_without_the_automatic_collector(campaign):
+    """A TriangleMesh and the BVHs it caches form reference cycles, and their Warp memory is native,
+    so the collector's thresholds never see it; each round collects. With automatic collection off,
+    the live BVHs after three rounds are no more than after one (without the collection each round
+    left its shapes and their BVHs behind: 0.5 GB a round on a 20-image terrain)."""
+    import gc
+
+    from spcwarp.core.mesh import MeshBVH
+    from spcwarp.lmap.mapping import MappingSettings
+    from spcwarp.project.work import iterate_project
+
+    work = _project(campaign, "gc")
+    cfg = IterateSettings(rounds=1, mapping=MappingSettings(keep_level=True, max_iterations=2))
+
+    def live() -> int:
+        return sum(isinstance(o, MeshBVH) for o in gc.get_objects())
+
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        iterate_project(work, cfg, device="cpu")
+        after_one = live()
+        iterate_project(work, dataclasses.replace(cfg, rounds=2), device="cpu")
+        after_three = live()
+    finally:
+        if was:
+            gc.enable()
+    assert after_three <= after_one, (after_one, after_three)

@@ -130,6 +130,40 @@ def finish_solve_kernel(
 
 
 @wp.kernel
+def fill_unsolved_slopes_kernel(
+    active: wp.array(dtype=wp.uint8),
+    ok: wp.array2d(dtype=wp.uint8),
+    n: int,
+    radius: int,
+    slopes: wp.array2d(dtype=wp.vec2d),
+    slopes32: wp.array2d(dtype=wp.vec2),
+):
+    """An unsolved pixel (ok == 0) with solved pixels within ``radius`` (square window) takes the
+    mean of their slopes (float64; the float32 copy too); solved pixels are only read and unsolved
+    ones only written, so the launch has no race. Launch dim (M, P), P = n * n."""
+    m, p = wp.tid()
+    if active[m] == wp.uint8(0) or ok[m, p] != wp.uint8(0):
+        return
+    r = p / n
+    c = p - r * n
+    acc = wp.vec2d(wp.float64(0.0), wp.float64(0.0))
+    cnt = wp.float64(0.0)
+    for dr in range(-radius, radius + 1):
+        for dc in range(-radius, radius + 1):
+            rr = r + dr
+            cc = c + dc
+            if rr >= 0 and rr < n and cc >= 0 and cc < n:
+                q = rr * n + cc
+                if ok[m, q] != wp.uint8(0):
+                    acc = acc + slopes[m, q]
+                    cnt = cnt + wp.float64(1.0)
+    if cnt > wp.float64(0.0):
+        t = acc / cnt
+        slopes[m, p] = t
+        slopes32[m, p] = wp.vec2(float(t[0]), float(t[1]))
+
+
+@wp.kernel
 def residual_kernel(
     active: wp.array(dtype=wp.uint8),
     brightness: wp.array3d(dtype=float),

@@ -366,6 +366,13 @@ class MapLoop:
             ],
             device=dev,
         )  # fmt: skip
+        if cfg.fill_unsolved > 0:
+            wp.launch(
+                kloop.fill_unsolved_slopes_kernel,
+                dim=(self.m, self.p),
+                inputs=[act, b.valid, self.n, int(cfg.fill_unsolved), b.slopes, b.slopes32],
+                device=dev,
+            )
 
     def _predict(self) -> None:
         b, ws, dev = self.batch, self.workspace, self.device

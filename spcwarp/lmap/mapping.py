@@ -108,6 +108,15 @@ class MappingSettings:
         changes the map's relief, never its level. Measured on the CI terrain from nominal
         geometry: without it one map sank 1.5 m per rebuild while the landmark solve lifted it back
         each round, and its registrations, made at the wrong height, were off by 1-2 image pixels.
+    fill_unsolved : int, map pixels, 0 .. 8
+        Where the photometric solve fails at a pixel (shadow, grazing view, too few samples), the
+        integration of Eq. 5 uses, instead of the pixel's nominal slopes (those of the current
+        heights), the mean solved slope within this radius; 0 (default) keeps the nominal slopes. With
+        nominal slopes an unsolved pixel reproduces whatever step the current heights have there, so a
+        spurious cliff, once made, is never undone by the later iterations or rebuilds. Pixels with no
+        solved pixel within the radius keep their nominal slopes. The SPC loop sets 1. Measured on a
+        rubble pile after 14 rounds from nominal geometry: the worst maps had 4 m steps along lines of
+        unsolved pixels that the truth does not have.
 
     Examples
     --------
@@ -144,6 +153,7 @@ class MappingSettings:
     extraction: object | None = None
     cuda_graphs: bool = True
     keep_level: bool = False
+    fill_unsolved: int = bounded(0, lo=0, hi=8, integer=True, doc="slope fill radius", unit="map pixels")
 
     def __post_init__(self) -> None:
         check_bounds(self)

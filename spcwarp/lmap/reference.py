@@ -491,6 +491,48 @@ def _pad_samples(exts: Sequence[Extraction], sigma_floor: float) -> dict[str, np
     return out
 
 
+def fill_unsolved_slopes_reference(slopes: np.ndarray, ok: np.ndarray, *, radius: int) -> np.ndarray:
+    """Unsolved pixels take the mean slope of the solved pixels in their (2 r + 1)^2 window.
+
+    The float64 reference of ``fill_unsolved_slopes_kernel`` (:attr:`MappingSettings.fill_unsolved`):
+    solved pixels and unsolved ones without a solved pixel in the window are unchanged.
+
+    Parameters
+    ----------
+    slopes : (M, N, N, 2) float, dimensionless (t1, t2)
+    ok : (M, N, N) bool, solved pixels
+    radius : int, keyword-only, window half-width in map pixels (>= 1)
+
+    Returns
+    -------
+    (M, N, N, 2) float64
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from spcwarp.lmap.reference import fill_unsolved_slopes_reference
+    >>> t = np.zeros((1, 3, 3, 2)); t[0, :, 0, 0] = 1.0; t[0, 1, 1] = 9.0
+    >>> ok = np.ones((1, 3, 3), bool); ok[0, 1, 1] = False
+    >>> fill_unsolved_slopes_reference(t, ok, radius=1)[0, 1, 1].tolist()  # 3 of the 8 have t1 = 1
+    [0.375, 0.0]
+    """
+    t = np.asarray(slopes, np.float64)
+    ok = np.asarray(ok, bool)
+    m, n = ok.shape[0], ok.shape[1]
+    w = np.pad(ok.astype(np.float64), ((0, 0), (radius, radius), (radius, radius)))
+    tw = np.pad(t * ok[..., None], ((0, 0), (radius, radius), (radius, radius), (0, 0)))
+    acc = np.zeros_like(t)
+    cnt = np.zeros((m, n, n))
+    for dr in range(2 * radius + 1):
+        for dc in range(2 * radius + 1):
+            acc += tw[:, dr : dr + n, dc : dc + n]
+            cnt += w[:, dr : dr + n, dc : dc + n]
+    fill = ~ok & (cnt > 0)
+    out = t.copy()
+    out[fill] = acc[fill] / cnt[fill][:, None]
+    return out
+
+
 def _solve_maps(
     smp: dict[str, np.ndarray],
     t_nom: np.ndarray,
@@ -532,6 +574,8 @@ def _solve_maps(
     ps = sol.solution
     ok = np.asarray(ps.flags) == 0
     slopes = np.where(ok[..., None], np.asarray(ps.slopes, np.float64), t_nom)
+    if getattr(cfg, "fill_unsolved", 0) > 0:
+        slopes = fill_unsolved_slopes_reference(slopes, ok, radius=int(cfg.fill_unsolved))
     alb = np.where(ok, np.asarray(ps.albedo, np.float64), albedo)
     sig = np.asarray(ps.sigma, np.float64)
     sigma_t = np.where(ok, np.sqrt(0.5 * (sig[..., 0] ** 2 + sig[..., 1] ** 2)), np.inf)
