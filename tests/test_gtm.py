@@ -285,3 +285,22 @@ def _flat_map(height: float, sigma: float):
     from spcwarp.core.lmaptype import LMap
 
     return LMap([0.0, 0.0, height], np.eye(3), 1.0, 5, sigma_h=np.full((11, 11), sigma))
+
+
+def test_the_radial_pass_leaves_the_vectors_on_the_map_surfaces(device):
+    """With ``radial_pass`` every covered vector ends on the weighted map surface along its own ICQ
+    direction (a further radial pass would not move it); the normal passes alone leave it on the
+    linear interpolation between moved points, off the surface wherever the surface curves."""
+    settings = GTMSettings()
+    stack = MapStack(list(maps()), settings, device)
+    moves = {}
+    for on in (True, False):
+        cfg = GTMSettings(radial_pass=on)
+        m = build_gtm(list(maps()), start_model(), q=32, settings=cfg, device=device).model
+        v, _ = m.distinct_vertices()
+        d = v / np.linalg.norm(v, axis=1)[:, None]
+        t, w, _, _ = normal_offsets(v, d, stack, settings)
+        moves[on] = np.abs(t[w > 0])
+        assert (w > 0).mean() > 0.99
+    assert float(moves[True].max()) < 1e-3 * SCALE  # float32 map sampling only
+    assert float(np.sqrt(np.mean(moves[False] ** 2))) > 20 * float(np.sqrt(np.mean(moves[True] ** 2)))

@@ -31,7 +31,7 @@ from spcwarp.gtm.build import GTMSettings
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    """Add the ``gtm`` command group (``build``, ``maps``)."""
+    """Add the ``gtm`` command group (``build``, ``score``, ``maps``)."""
     gsub = add_group(sub, "gtm", "global topography model (GTM, ICQ) from a project's L-maps, and its maps")
     b = gsub.add_parser(
         "build",
@@ -59,6 +59,28 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_json(b, "print the stages as JSON")
     add_device(b)
     b.set_defaults(func=_build)
+
+    sc = gsub.add_parser(
+        "score",
+        help="score a GTM against the true body of a synthetic scene (radial RMS, volume, seams)",
+        description=(
+            "Radial error of every distinct ICQ vector against the outermost surface of the scene's true "
+            "body along its direction, volume against the truth resampled at the same q, and the count "
+            "of distinct vectors (6 q^2 + 2 when the seams agree). With --work the GTM is first carried "
+            "by the similarity that project score fits from the estimated to the true landmarks (the "
+            "gauge of the project's body frame), and --scale defaults to the project's map scale."
+        ),
+    )
+    sc.add_argument("model", help="GTM: ICQ file")
+    add_unit(sc, "MODEL")
+    sc.add_argument("--scene", required=True, help="the synthetic scene (USD) whose body is the truth")
+    sc.add_argument("--work", default=None, help="SPC project the GTM was built from (removes its gauge)")
+    sc.add_argument(
+        "--scale", type=float, default=None, help="L-map scale, metres (radial RMS in map pixels)"
+    )
+    add_json(sc, "print the scores as JSON")
+    add_device(sc)
+    sc.set_defaults(func=_score)
 
     m = gsub.add_parser(
         "maps", help="slope and gravity maps, stereo pair and anaglyph of a GTM (PNG figures)"
@@ -124,6 +146,52 @@ def _build(args: argparse.Namespace) -> int:
             f"{100 * res.covered_fraction:.1f} % covered by L-maps ({int(res.uncovered.sum())} labels kept from the "
             f"previous model); last stage moved RMS {last_stage.rms_offset_m:.3g} m, maps disagree RMS "
             f"{last_stage.rms_spread_m:.3g} m" + (f"; stored {stored}" if stored else ""),
+            file=sys.stdout,
+        )
+    return 0
+
+
+def _score(args: argparse.Namespace) -> int:
+    import math
+
+    from spcwarp.core.errors import SpcwarpError
+    from spcwarp.core.mesh import TriangleMesh
+    from spcwarp.gtm.score import score_gtm
+    from spcwarp.io.icq import read_icq
+    from spcwarp.io.usd import read_scene
+
+    if args.scale is not None and not (math.isfinite(args.scale) and args.scale > 0):
+        raise SpcwarpError(f"--scale: must be a positive number of metres, got {args.scale!r}")
+    model = read_icq(args.model, unit=args.unit)
+    body = read_scene(args.scene).body
+    similarity, scale = None, args.scale
+    if args.work:
+        from spcwarp.gtm.work import project_lmaps
+        from spcwarp.project.work import score_project
+
+        sim = score_project(args.work, args.scene, device=args.device)["similarity"]
+        similarity = (sim["scale"], np.asarray(sim["rotation"]), np.asarray(sim["translation_m"]))
+        if scale is None:
+            scale = float(np.median([lm.scale for lm in project_lmaps(args.work)[0]]))
+    res = score_gtm(
+        model, TriangleMesh(body.vertices, body.triangles), similarity=similarity, scale=scale,
+        device=args.device,
+    )  # fmt: skip
+    out = dict(res.to_dict(), model=str(args.model), scene=str(args.scene), work=args.work, scale_m=scale)
+    if args.work:
+        out["similarity"] = {"scale": similarity[0], "translation_m": similarity[2].tolist()}
+    if args.json:
+        print_json(out)
+    else:
+        per = "" if scale is None else f" ({res.radial_rms_over_scale:.3g} of the {scale:g} m map scale)"
+        print(
+            f"{args.model}: q = {res.q}, radial RMS {res.radial_rms_m:.4g} m{per}, mean {res.radial_mean_m:+.3g} m, "
+            f"|error| p50 / p90 / p99 {res.radial_abs_p50_m:.3g} / {res.radial_abs_p90_m:.3g} / "
+            f"{res.radial_abs_p99_m:.3g} m; {100 * res.grazing_fraction:.1f} % of the directions graze the surface "
+            f"(radial RMS {res.radial_rms_m_not_grazing or 0.0:.4g} m without them, normal RMS {res.normal_rms_m:.4g} m); volume {100 * res.volume_rel_error:+.3f} % against the truth at "
+            f"q = {res.q}; {res.vectors_distinct} distinct vectors of {res.vectors_expected}"
+            + ("" if res.seams_ok else " (seams disagree)")
+            + (f"; {res.missed} directions miss the truth" if res.missed else ""),
             file=sys.stdout,
         )
     return 0

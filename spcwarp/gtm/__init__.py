@@ -5,6 +5,7 @@ Public API (loaded on first use, so importing the package is cheap and free of c
 - ``spcwarp.gtm.build``: ``GTMSettings``, ``GTMStage``, ``GTMResult``, ``chain``, ``pixel_weights``, ``MapStack``, ``normal_offsets``, ``gtm_stage``, ``build_gtm``
 - ``spcwarp.gtm.hrtm``: ``MAX_SIZE``, ``HRTMSettings``, ``HRTMResult``, ``tangent_axes``, ``build_hrtm``
 - ``spcwarp.gtm.products``: ``laplacian``, ``ortho_image``, ``GTMSurface``, ``gtm_surface``
+- ``spcwarp.gtm.score``: ``GRAZING_COS``, ``GTMScore``, ``outer_radii``, ``score_gtm``
 - ``spcwarp.gtm.work``: ``GTM_DIR``, ``START_SHAPE``, ``gtm_file_name``, ``project_lmaps``, ``stored_gtms``, ``newest_gtm``, ``current_model``, ``build_project_gtm``, ``store_gtm``
 """
 
@@ -32,6 +33,10 @@ _API = {
     "ortho_image": "spcwarp.gtm.products",
     "GTMSurface": "spcwarp.gtm.products",
     "gtm_surface": "spcwarp.gtm.products",
+    "GRAZING_COS": "spcwarp.gtm.score",
+    "GTMScore": "spcwarp.gtm.score",
+    "outer_radii": "spcwarp.gtm.score",
+    "score_gtm": "spcwarp.gtm.score",
     "GTM_DIR": "spcwarp.gtm.work",
     "START_SHAPE": "spcwarp.gtm.work",
     "gtm_file_name": "spcwarp.gtm.work",

@@ -6,7 +6,7 @@ Public API (loaded on first use, so importing the package is cheap and free of c
 - ``spcwarp.project.drape``: ``refine_mesh``, ``drape_shape``
 - ``spcwarp.project.executor``: ``EXECUTORS``, ``LocalExecutor``, ``BlockWorker``, ``RaySettings``, ``RayExecutor``, ``make_executor``
 - ``spcwarp.project.perturb``: ``perturb_campaign``
-- ``spcwarp.project.score``: ``similarity_transform``, ``transform_camera``, ``true_landmark_points``, ``camera_errors_px``, ``rotation_angle``, ``transform_lmap``, ``lmap_height_errors``, ``measured_snr``, ``similarity_weights``, ``MIN_OBSERVED_LANDMARKS``, ``MIN_SCORED_OBSERVATIONS``, ``ROBUST_K``, ``robust_similarity``, ``score_solution``
+- ``spcwarp.project.score``: ``similarity_transform``, ``transform_camera``, ``true_landmark_points``, ``camera_errors_px``, ``rotation_angle``, ``transform_lmap``, ``lmap_height_errors``, ``measured_snr``, ``similarity_weights``, ``MIN_OBSERVED_LANDMARKS``, ``BVH_CELL_GSD``, ``MIN_SCORED_OBSERVATIONS``, ``ROBUST_K``, ``robust_similarity``, ``score_solution``
 - ``spcwarp.project.spc``: ``IterateSettings``, ``MIN_LEVEL_HALF_SIZE``, ``resample_lmap``, ``level_factor``, ``level_maps``, ``SpcState``, ``body_sun``, ``camera_in_frame``, ``rotation_prior_sigma``, ``RESULT_VERSION``, ``RoundContext``, ``round_context``, ``landmark_groups``, ``RoundImages``, ``BlockResult``, ``landmark_block``, ``assemble_registration``, ``BlockTask``, ``RoundInputs``, ``inputs_key``, ``block_tasks``, ``run_blocks_local``, ``camera_shifts``, ``EXACT_POSITION_SIGMA_M``, ``EXACT_POINTING_SIGMA_RAD``, ``damped_camera``, ``run_round``
 - ``spcwarp.project.spcfiles``: ``SPC_IMPORT_KIND``, ``SPC_IMPORT_MARKER``, ``SPC_EXPORT_KIND``, ``SPC_EXPORT_MARKER``, ``SPC_KEPT``, ``import_spc``, ``export_spc``
 - ``spcwarp.project.spicecampaign``: ``SpiceCampaignSettings``, ``campaign_from_spice``, ``campaign_to_spice``
@@ -40,6 +40,7 @@ _API = {
     "measured_snr": "spcwarp.project.score",
     "similarity_weights": "spcwarp.project.score",
     "MIN_OBSERVED_LANDMARKS": "spcwarp.project.score",
+    "BVH_CELL_GSD": "spcwarp.project.score",
     "MIN_SCORED_OBSERVATIONS": "spcwarp.project.score",
     "ROBUST_K": "spcwarp.project.score",
     "robust_similarity": "spcwarp.project.score",

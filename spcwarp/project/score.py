@@ -496,7 +496,7 @@ def score_solution(
     of the trace of its covariance, over the true error, both in the solution's own frame: the
     covariance holds the gauge that the priors fix, so the error keeps it too),
     ``formal_over_true_after_similarity`` (the same ratio to the error after the similarity),
-    ``similarity`` (``scale``, ``rotation_deg``,
+    ``similarity`` (``scale``, ``rotation_deg``, ``rotation`` (the 3 x 3 matrix R),
     ``translation_m``), ``snr`` (median), ``n_images``, ``n_landmarks``, ``n_observations``; a score
     that cannot be computed is None, never NaN.
 
@@ -594,6 +594,7 @@ def score_solution(
         "similarity": {
             "scale": float(s),
             "rotation_deg": math.degrees(rot_deg),
+            "rotation": [[float(x) for x in row] for row in np.asarray(rot)],
             "translation_m": [float(v) for v in t],
         },
         "snr": None if not len(snr_v) else float(np.median(snr_v)),

@@ -117,7 +117,9 @@ class IterateSettings:
     mapping, registration, solve, selection, overlap : the stage settings
         The loop's maps keep their level when rebuilt (``MappingSettings.keep_level``, off in the
         stage's own default): a map's position is the landmark solution's, so the shape's constraint
-        heights give a rebuild its relief only.
+        heights give a rebuild its relief only. Unsolved pixels take their solved neighbours' mean
+        slope (``MappingSettings.fill_unsolved = 1``, 0 in the stage's default), so that a step the
+        heights once got there is not carried from rebuild to rebuild.
         The loop's solve estimates a landmark only when at least 3 images observe it
         (``SolveSettings.min_observations_per_landmark``, 2 in the stage's own default): two images
         give a landmark one redundant number, so a bad registration in either cannot be seen; on a
@@ -151,7 +153,9 @@ class IterateSettings:
         doc="fraction of the solved camera and landmark correction applied each round",
         option="--update-step",
     )
-    mapping: MappingSettings = field(default_factory=lambda: MappingSettings(keep_level=True))
+    mapping: MappingSettings = field(
+        default_factory=lambda: MappingSettings(keep_level=True, fill_unsolved=1)
+    )
     registration: RegistrationSettings = field(default_factory=RegistrationSettings)
     solve: SolveSettings = field(default_factory=lambda: SolveSettings(min_observations_per_landmark=3))
     min_solved_fraction: float = bounded(
