@@ -450,11 +450,20 @@ def test_iterate_selection_limits_reach_maps_and_registration(monkeypatch, capsy
     st = seen["settings"]
     assert st.selection.max_emission_deg == 30.0 and st.mapping.selection == st.selection
     assert st.register_selection == dataclasses.replace(st.selection, max_emission_deg=60.0)
+    assert IterateSettings().mapping.fill_unsolved == 1  # the loop's default fills unsolved slopes
+    _run("project", "iterate", "somewhere", "--fill-unsolved", "0", "--max-emission", "30", "--json")
+    st = seen["settings"]
+    assert st.mapping == dataclasses.replace(
+        IterateSettings().mapping, selection=st.selection, fill_unsolved=0
+    )
     capsys.readouterr()
     for opt in ("--max-emission", "--register-max-emission"):
         assert _run("project", "iterate", "somewhere", opt, "95") == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and opt in err[0]
+    assert _run("project", "iterate", "somewhere", "--fill-unsolved", "9") == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--fill-unsolved" in err[0], err
 
 
 def test_register_selection_adds_pairs_without_changing_the_maps(campaign, capsys):

@@ -68,6 +68,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         help=f"the Sun at most this far from a map's normal; valid (0, 90] (default {sel.max_incidence_deg:g})",
     )
     p.add_argument(
+        "--fill-unsolved",
+        type=int,
+        metavar="R",
+        help="unsolved map pixels take the mean slope of the solved ones within R pixels, 0 keeps the "
+        f"slopes of the current heights; 0..8 (default {IterateSettings().mapping.fill_unsolved})",
+    )
+    p.add_argument(
         "--executor",
         choices=("local", "ray"),
         default="local",
@@ -160,9 +167,14 @@ def _iterate(args: argparse.Namespace) -> int:
     if reg_emission is not None and not (math.isfinite(reg_emission) and 0 < reg_emission <= 90):
         raise SpcwarpError(f"--register-max-emission: must be in (0, 90] degrees, got {reg_emission:g}")
     sel = dataclasses.replace(SelectionSettings(), **limits)
+    mapping = {}
     if limits:  # one selection for building the maps and (unless said) for registering them
         kw["selection"] = sel
-        kw["mapping"] = dataclasses.replace(IterateSettings().mapping, selection=sel)
+        mapping["selection"] = sel
+    if args.fill_unsolved is not None:
+        mapping["fill_unsolved"] = args.fill_unsolved
+    if mapping:
+        kw["mapping"] = dataclasses.replace(IterateSettings().mapping, **mapping)
     if reg_emission is not None:
         kw["register_selection"] = dataclasses.replace(sel, max_emission_deg=reg_emission)
     settings = IterateSettings(**kw)
