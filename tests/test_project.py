@@ -427,6 +427,22 @@ def test_a_poorly_determined_landmark_does_not_turn_the_scoring_similarity():
     assert similarity_weights(cov, len(pts))[0] < 1e-4
 
 
+def test_one_far_landmark_of_a_flat_network_does_not_tilt_the_gauge():
+    """Nine landmarks of a terrain patch (240 m across, 3 m of relief), one 5 m off vertically: the
+    robust similarity equals the fit without it. A Huber weight alone leaves the outlier a pull of
+    k sigma, which on so flat a network tilted the gauge by 13 mrad (0.5 px on every camera score)."""
+    from spcwarp.project.score import robust_similarity, rotation_angle
+
+    rng = np.random.default_rng(3)
+    x = np.c_[rng.uniform(-120, 120, (9, 2)), rng.normal(0, 3, 9)]
+    y = x + rng.normal(0, 0.1, x.shape)
+    y[0, 2] += 5.0
+    s, rot, t = robust_similarity(x, y)
+    s0, rot0, t0 = similarity_transform(x[1:], y[1:])
+    assert rotation_angle(rot, rot0) < 5e-5
+    assert abs(s - s0) < 1e-5 and np.abs(t - t0).max() < 5e-3
+
+
 def test_iterate_selection_limits_reach_maps_and_registration(monkeypatch, capsys):
     """--max-emission / --max-incidence set one selection for building and registering the maps."""
     import spcwarp.project.work as work_mod

@@ -383,6 +383,10 @@ used (the loop's solve estimates such landmarks; a map no image registered is no
 ROBUST_K = 3.0
 """Huber threshold of :func:`robust_similarity`, in robust standard deviations (1.4826 x MAD)."""
 
+TUKEY_C = 4.685
+"""Tukey biweight constant of the second phase of :func:`robust_similarity`, in robust standard
+deviations: points beyond it get weight 0 (4.685: 95 % efficiency for Gaussian residuals)."""
+
 
 def robust_similarity(
     source: np.ndarray, target: np.ndarray, *, weights: np.ndarray | None = None, iterations: int = 10
@@ -393,8 +397,11 @@ def robust_similarity(
     (a bad registration on a map seen by few images) must show in the landmark score, not turn the
     network and with it every camera. Each iteration refits with the given weights times Huber
     weights ``min(1, k sigma / r)`` of the residual distances ``r``, with ``sigma`` = 1.4826 x their
-    median absolute value and ``k`` = :data:`ROBUST_K`. With no outliers the result is the plain
-    weighted fit.
+    median absolute value and ``k`` = :data:`ROBUST_K`; from that start, Tukey biweights
+    ``(1 - (r / (c sigma))^2)^2`` (0 beyond ``c sigma``, ``c`` = :data:`TUKEY_C`) take the remaining
+    pull of a far outlier away (a Huber weight bounds it at ``k sigma`` per point, which on a terrain
+    patch of 9 landmarks with one 5 m off still tilted the gauge enough to move every camera score
+    by 0.5 px). With no outliers the result is close to the plain weighted fit.
 
     Parameters
     ----------
@@ -437,6 +444,21 @@ def robust_similarity(
             break
         w = w_new
         s, rot, t = similarity_transform(source, target, weights=w)
+    for _ in range(int(iterations)):
+        r = np.linalg.norm(source @ rot.T * s + t - target, axis=1)
+        sigma = 1.4826 * float(np.median(r))
+        if not sigma > 0:
+            break
+        u = r / (TUKEY_C * sigma)
+        w_new = base * np.where(u < 1.0, (1.0 - u**2) ** 2, 0.0)
+        if np.count_nonzero(w_new) < 3 or np.allclose(w_new, w, rtol=1e-6, atol=0.0):
+            break
+        try:
+            fit = similarity_transform(source, target, weights=w_new)
+        except SpcwarpError:  # the points left are collinear: keep the Huber fit
+            break
+        w = w_new
+        s, rot, t = fit
     return s, rot, t
 
 
