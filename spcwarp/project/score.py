@@ -6,10 +6,11 @@ therefore taken after the best-fit similarity transform ``Y = s R X + t`` that c
 landmarks onto their true positions (:func:`similarity_transform`, reported with the scores), and
 the same transform is applied to the estimated cameras and maps.
 
-The true position of a landmark is the true surface point its map centre depicts: the ray of the
-TRUE camera through the landmark's MEASURED image location (registration), cast on the true body,
-averaged over the images that observed it (:func:`true_landmark_points`). This uses the estimated
-geometry nowhere, so a wrong camera cannot hide a wrong landmark.
+The true position of a landmark is the point its measured image locations (registration) depict
+under the TRUE cameras: the least-squares intersection of the true-camera rays through them
+(:func:`true_landmark_points`), or, for a landmark seen once or along nearly parallel rays, the
+first hit of those rays on the true body, averaged. This uses the estimated geometry nowhere, so a
+wrong camera cannot hide a wrong landmark.
 
 ``camera_error_px`` is the measure the pointing/position trade-off cannot fool: per image, the RMS
 over true surface points seen by the image of the distance between their projection with the true
@@ -117,6 +118,11 @@ def transform_camera(camera: Camera, s: float, rot: np.ndarray, t: np.ndarray) -
     )
 
 
+TRIANGULATION_COND = 1e6
+"""Largest condition number of a landmark's ray normal matrix for :func:`true_landmark_points` to
+intersect its rays (1e6: two rays at least about 2e-3 rad apart); above it, the mean of the surface hits."""
+
+
 def true_landmark_points(
     obs_image: np.ndarray,
     obs_landmark: np.ndarray,
@@ -127,7 +133,16 @@ def true_landmark_points(
     *,
     device: str | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """True surface point of every landmark: true-camera rays through its measured image locations.
+    """True position of every landmark from the true-camera rays through its measured image locations.
+
+    With two or more rays whose normal matrix ``sum (I - d d^T)`` has a condition number below
+    :data:`TRIANGULATION_COND`, the point closest to all of them in least squares (float64): what the
+    true cameras make of the measurements, as the solve does with the estimated ones. Otherwise
+    (one ray, nearly parallel rays) the mean of the rays' first hits on the true body. The mean of
+    the hits alone is not the landmark: a map centre need not lie on the surface, and one ray that
+    passes a boulder's edge hits metres behind it (on a rubble pile the hits of a landmark's rays
+    were 0.19 m from their intersection in the median, 3.9 m at worst, and made the landmark score
+    0.52 GSD where the intersections give 0.09).
 
     Parameters
     ----------
@@ -140,41 +155,59 @@ def true_landmark_points(
 
     Returns
     -------
-    points : (n_landmarks, 3) float64, metres (the mean of the hits; 0 where none)
-    found : (n_landmarks,) bool, at least one ray hit
+    points : (n_landmarks, 3) float64, metres (0 where no ray)
+    found : (n_landmarks,) bool, the landmark has a point (an intersection, or at least one hit)
 
     Examples
     --------
+    Two views of a point 2 m above a plane: the rays meet at the point, while each hits the plane
+    elsewhere; one view alone gives its hit.
+
     >>> import numpy as np
     >>> from spcwarp.core.camera import Camera
     >>> from spcwarp.core.mesh import TriangleMesh
     >>> from spcwarp.project.score import true_landmark_points
     >>> plane = TriangleMesh([[-50, -50, 0], [50, -50, 0], [50, 50, 0], [-50, 50, 0]], [[0, 1, 2], [0, 2, 3]])
-    >>> cam = Camera.look_at([0, 0, 100.0], [0, 0, 0], focal_length=0.1, pixel_pitch=1e-5, width=64, height=64)
-    >>> pix = cam.project([[3.0, -2.0, 0.0]])[:, :2]
-    >>> pts, found = true_landmark_points([0], [0], pix, [cam], plane, 1, device="cpu")
+    >>> cams = [Camera.look_at([x, 0, 100.0], [0, 0, 0], focal_length=0.1, pixel_pitch=1e-5, width=64, height=64)
+    ...         for x in (-30.0, 30.0)]
+    >>> pix = np.concatenate([c.project([[3.0, -2.0, 2.0]])[:, :2] for c in cams])
+    >>> pts, found = true_landmark_points([0, 1], [0, 0], pix, cams, plane, 1, device="cpu")
     >>> (np.round(pts, 4) + 0.0).tolist(), found.tolist()
-    ([[3.0, -2.0, 0.0]], [True])
+    ([[3.0, -2.0, 2.0]], [True])
+    >>> pts, _ = true_landmark_points([0], [0], pix[:1], cams, plane, 1, device="cpu")
+    >>> bool(abs(pts[0, 2]) < 1e-4)  # on the plane
+    True
     """
     obs_image = np.asarray(obs_image, dtype=np.int64).reshape(-1)
     obs_landmark = np.asarray(obs_landmark, dtype=np.int64).reshape(-1)
     obs_pixel = np.asarray(obs_pixel, dtype=np.float64).reshape(-1, 2)
     sums = np.zeros((n_landmarks, 3))
     counts = np.zeros(n_landmarks)
-    if len(obs_image):
-        starts = np.stack([true_cameras[i].position for i in obs_image])
-        dirs = np.concatenate(
-            [true_cameras[i].rays(p[None]) for i, p in zip(obs_image, obs_pixel, strict=True)]
-        )
-        bvh = truth.bvh(device, origin=truth.bounding_center())
-        t = bvh.ray_distances(starts, dirs)
-        hit = np.isfinite(t)
-        pts = starts + t[:, None] * dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
-        np.add.at(sums, obs_landmark[hit], pts[hit])
-        np.add.at(counts, obs_landmark[hit], 1.0)
-    found = counts > 0
     points = np.zeros((n_landmarks, 3))
+    if not len(obs_image):
+        return points, counts > 0
+    starts = np.stack([true_cameras[i].position for i in obs_image])
+    dirs = np.concatenate([true_cameras[i].rays(p[None]) for i, p in zip(obs_image, obs_pixel, strict=True)])
+    dirs = dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
+    bvh = truth.bvh(device, origin=truth.bounding_center())
+    t = bvh.ray_distances(starts, dirs)
+    hit = np.isfinite(t)
+    pts = starts + t[:, None] * dirs
+    np.add.at(sums, obs_landmark[hit], pts[hit])
+    np.add.at(counts, obs_landmark[hit], 1.0)
+    found = counts > 0
     points[found] = sums[found] / counts[found, None]
+    # least-squares intersection: sum (I - d d^T) X = sum (I - d d^T) C over each landmark's rays
+    proj = np.eye(3)[None] - dirs[:, :, None] * dirs[:, None, :]
+    normal = np.zeros((n_landmarks, 3, 3))
+    rhs = np.zeros((n_landmarks, 3))
+    np.add.at(normal, obs_landmark, proj)
+    np.add.at(rhs, obs_landmark, np.einsum("nij,nj->ni", proj, starts))
+    rays = np.bincount(obs_landmark, minlength=n_landmarks)
+    for k in np.flatnonzero(rays >= 2):
+        if np.linalg.cond(normal[k]) < TRIANGULATION_COND:
+            points[k] = np.linalg.solve(normal[k], rhs[k])
+            found[k] = True
     return points, found
 
 
