@@ -596,10 +596,12 @@ def test_rounds_free_their_shapes_without_the_automatic_collector(campaign):
     assert after_three <= after_one, (after_one, after_three)
 
 
-def test_true_landmark_point_is_the_intersection_of_the_true_rays():
-    """A landmark on the top edge of a 3 m block: one of its two measured image locations is 0.5 px
-    off, so that ray passes the edge and hits the ground behind. The mean of the surface hits is then
-    metres off; the rays' least-squares intersection moves by about the 0.5 px on the ground."""
+def test_true_landmark_point_is_on_the_surface_where_the_true_rays_meet():
+    """A landmark on the top of a 3 m block, 0.2 m from its edge; one of its two measured image
+    locations is 2 px off, so that ray passes the edge and hits the ground behind. The mean of the
+    surface hits is then metres off; the rays' intersection, carried onto the surface along the mean
+    line of sight, stays on the block top within about the pixel error on the ground. A point the
+    rays put below the surface (a landmark network sitting low) is carried up to the surface."""
     from spcwarp.project.score import true_landmark_points
 
     ground = trimesh.creation.box(extents=(200.0, 200.0, 2.0))
@@ -608,22 +610,26 @@ def test_true_landmark_point_is_the_intersection_of_the_true_rays():
     block.apply_translation([0.0, 0.0, 1.5])
     body = trimesh.util.concatenate([ground, block])
     truth = TriangleMesh(body.vertices, body.faces)
-    point = np.array([4.99, 0.0, 3.0])  # on the block's top, at its +x edge
+    point = np.array([4.8, 0.0, 3.0])  # on the block's top, 0.2 m from its +x edge
     cams = [
         Camera.look_at(c, point, focal_length=0.01, pixel_pitch=1e-5, width=256, height=256)
         for c in ([-60.0, 0.0, 100.0], [60.0, 20.0, 100.0])
     ]
     pix = np.concatenate([c.project([point])[:, :2] for c in cams])
     exact, found = true_landmark_points([0, 1], [0, 0], pix, cams, truth, 1, device="cpu")
-    assert found.all() and np.abs(exact[0] - point).max() < 1e-6
+    assert found.all() and np.abs(exact[0] - point).max() < 1e-4
     off = pix.copy()
     step = cams[0].project([point + [1.0, 0.0, 0.0]])[0, :2] - pix[0]
-    off[0] += 0.5 * step / np.linalg.norm(step)  # half a pixel (about 6 cm) towards +x: past the edge
-    hits_ray = cams[0].rays(off[:1])
-    t = truth.bvh("cpu", origin=truth.bounding_center()).ray_distances(cams[0].position[None], hits_ray)
-    assert (cams[0].position + t[0] * hits_ray[0])[2] < 0.5  # that ray hits the ground behind the block
+    off[0] += 2.0 * step / np.linalg.norm(step)  # 2 px (about 0.24 m) towards +x: past the edge
+    ray = cams[0].rays(off[:1])
+    t = truth.bvh("cpu", origin=truth.bounding_center()).ray_distances(cams[0].position[None], ray)
+    assert (cams[0].position + t[0] * ray[0])[2] < 0.5  # that ray hits the ground behind the block
     got, _ = true_landmark_points([0, 1], [0, 0], off, cams, truth, 1, device="cpu")
-    assert np.linalg.norm(got[0] - point) < 0.5
+    assert abs(got[0, 2] - 3.0) < 1e-4 and np.linalg.norm(got[0] - point) < 0.3
     # the mean of the hits (the landmark seen along one ray each time) is metres off
     one = [true_landmark_points([k], [0], off[k : k + 1], cams, truth, 1, device="cpu")[0][0] for k in (0, 1)]
     assert np.linalg.norm(np.mean(one, axis=0) - point) > 1.0
+    # measurements of a point 0.3 m inside the block: the true landmark is the surface point above
+    low = np.concatenate([c.project([point - [0.0, 0.0, 0.3]])[:, :2] for c in cams])
+    got, _ = true_landmark_points([0, 1], [0, 0], low, cams, truth, 1, device="cpu")
+    assert abs(got[0, 2] - 3.0) < 1e-4 and np.linalg.norm(got[0, :2] - point[:2]) < 0.05

@@ -6,10 +6,11 @@ therefore taken after the best-fit similarity transform ``Y = s R X + t`` that c
 landmarks onto their true positions (:func:`similarity_transform`, reported with the scores), and
 the same transform is applied to the estimated cameras and maps.
 
-The true position of a landmark is the point its measured image locations (registration) depict
-under the TRUE cameras: the least-squares intersection of the true-camera rays through them
-(:func:`true_landmark_points`), or, for a landmark seen once or along nearly parallel rays, the
-first hit of those rays on the true body, averaged. This uses the estimated geometry nowhere, so a
+The true position of a landmark is the true surface point its measured image locations
+(registration) depict under the TRUE cameras: the least-squares intersection of the true-camera rays
+through them, carried along the mean line of sight onto the true body (:func:`true_landmark_points`),
+or, for a landmark seen once or along nearly parallel rays, the first hit of those rays on the true
+body, averaged. This uses the estimated geometry nowhere, so a
 wrong camera cannot hide a wrong landmark.
 
 ``camera_error_px`` is the measure the pointing/position trade-off cannot fool: per image, the RMS
@@ -118,6 +119,10 @@ def transform_camera(camera: Camera, s: float, rot: np.ndarray, t: np.ndarray) -
     )
 
 
+SNAP_BACK = 0.1
+"""Fraction of the median camera distance in front of a landmark's ray intersection from which
+:func:`true_landmark_points` casts its mean line of sight onto the true body."""
+
 TRIANGULATION_COND = 1e6
 """Largest condition number of a landmark's ray normal matrix for :func:`true_landmark_points` to
 intersect its rays (1e6: two rays at least about 2e-3 rad apart); above it, the mean of the surface hits."""
@@ -133,16 +138,19 @@ def true_landmark_points(
     *,
     device: str | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """True position of every landmark from the true-camera rays through its measured image locations.
+    """True surface point of every landmark from the true-camera rays through its measured image locations.
 
-    With two or more rays whose normal matrix ``sum (I - d d^T)`` has a condition number below
-    :data:`TRIANGULATION_COND`, the point closest to all of them in least squares (float64): what the
-    true cameras make of the measurements, as the solve does with the estimated ones. Otherwise
-    (one ray, nearly parallel rays) the mean of the rays' first hits on the true body. The mean of
-    the hits alone is not the landmark: a map centre need not lie on the surface, and one ray that
-    passes a boulder's edge hits metres behind it (on a rubble pile the hits of a landmark's rays
-    were 0.19 m from their intersection in the median, 3.9 m at worst, and made the landmark score
-    0.52 GSD where the intersections give 0.09).
+    The rays' least-squares intersection X (float64; two or more rays whose normal matrix
+    ``sum (I - d d^T)`` has a condition number below :data:`TRIANGULATION_COND`) is where the true
+    cameras put the measured feature; the landmark, a map's centre surface point, is then the first
+    hit on the true body of the mean line of sight through X, cast from
+    :data:`SNAP_BACK` x the median camera distance in front of X (within twice that; else X itself).
+    A landmark seen once, or along nearly parallel rays, takes the mean of its rays' first hits.
+    Intersecting first keeps one ray that passes a boulder's edge (and hits metres behind it) from
+    moving the point: on a rubble pile the hits of a landmark's rays lay up to 3.9 m apart. Snapping
+    to the surface keeps the score of a landmark network that sits below or above the true surface:
+    there the measurements themselves intersect off the surface (0.13 m below it in the median on
+    that rubble pile), which the intersection alone would not count.
 
     Parameters
     ----------
@@ -156,27 +164,24 @@ def true_landmark_points(
     Returns
     -------
     points : (n_landmarks, 3) float64, metres (0 where no ray)
-    found : (n_landmarks,) bool, the landmark has a point (an intersection, or at least one hit)
+    found : (n_landmarks,) bool, the landmark has a point
 
     Examples
     --------
-    Two views of a point 2 m above a plane: the rays meet at the point, while each hits the plane
-    elsewhere; one view alone gives its hit.
+    Two views of a point on a plane, one measured a pixel off: the point stays on the plane, a few
+    centimetres from the truth; the first view alone gives its own hit.
 
     >>> import numpy as np
     >>> from spcwarp.core.camera import Camera
     >>> from spcwarp.core.mesh import TriangleMesh
     >>> from spcwarp.project.score import true_landmark_points
     >>> plane = TriangleMesh([[-50, -50, 0], [50, -50, 0], [50, 50, 0], [-50, 50, 0]], [[0, 1, 2], [0, 2, 3]])
-    >>> cams = [Camera.look_at([x, 0, 100.0], [0, 0, 0], focal_length=0.1, pixel_pitch=1e-5, width=64, height=64)
+    >>> cams = [Camera.look_at([x, 0, 100.0], [0, 0, 0], focal_length=0.1, pixel_pitch=1e-4, width=64, height=64)
     ...         for x in (-30.0, 30.0)]
-    >>> pix = np.concatenate([c.project([[3.0, -2.0, 2.0]])[:, :2] for c in cams])
+    >>> pix = np.concatenate([c.project([[3.0, -2.0, 0.0]])[:, :2] for c in cams]) + [[1.0, 0.0], [0.0, 0.0]]
     >>> pts, found = true_landmark_points([0, 1], [0, 0], pix, cams, plane, 1, device="cpu")
-    >>> (np.round(pts, 4) + 0.0).tolist(), found.tolist()
-    ([[3.0, -2.0, 2.0]], [True])
-    >>> pts, _ = true_landmark_points([0], [0], pix[:1], cams, plane, 1, device="cpu")
-    >>> bool(abs(pts[0, 2]) < 1e-4)  # on the plane
-    True
+    >>> bool(abs(pts[0, 2]) < 1e-4), bool(np.linalg.norm(pts[0] - [3.0, -2.0, 0.0]) < 0.1), found.tolist()
+    (True, True, [True])
     """
     obs_image = np.asarray(obs_image, dtype=np.int64).reshape(-1)
     obs_landmark = np.asarray(obs_landmark, dtype=np.int64).reshape(-1)
@@ -201,13 +206,23 @@ def true_landmark_points(
     proj = np.eye(3)[None] - dirs[:, :, None] * dirs[:, None, :]
     normal = np.zeros((n_landmarks, 3, 3))
     rhs = np.zeros((n_landmarks, 3))
+    mean_dir = np.zeros((n_landmarks, 3))
     np.add.at(normal, obs_landmark, proj)
     np.add.at(rhs, obs_landmark, np.einsum("nij,nj->ni", proj, starts))
+    np.add.at(mean_dir, obs_landmark, dirs)
     rays = np.bincount(obs_landmark, minlength=n_landmarks)
-    for k in np.flatnonzero(rays >= 2):
-        if np.linalg.cond(normal[k]) < TRIANGULATION_COND:
-            points[k] = np.linalg.solve(normal[k], rhs[k])
-            found[k] = True
+    cross = [k for k in np.flatnonzero(rays >= 2) if np.linalg.cond(normal[k]) < TRIANGULATION_COND]
+    if not cross:
+        return points, found
+    cross = np.asarray(cross, dtype=np.int64)
+    x = np.linalg.solve(normal[cross], rhs[cross][..., None])[..., 0]
+    d = mean_dir[cross] / np.linalg.norm(mean_dir[cross], axis=1, keepdims=True)
+    ranges = np.linalg.norm(starts - x[np.searchsorted(cross, obs_landmark).clip(0, len(cross) - 1)], axis=1)
+    back = np.array([SNAP_BACK * np.median(ranges[obs_landmark == k]) for k in cross])
+    t = bvh.ray_distances(x - back[:, None] * d, d, max_distance=float(2.0 * back.max()))
+    on = np.isfinite(t) & (t < 2.0 * back)
+    points[cross] = np.where(on[:, None], x + (t - back)[:, None] * d, x)
+    found[cross] = True
     return points, found
 
 
