@@ -86,7 +86,7 @@ class GTMSettings:
         redistribution after it, so the GTM vectors lie on the map surfaces rather than on the
         linear interpolation between the normal-moved points (the pairs it skips by ``min_cos``, at
         the long ends of elongated bodies, keep the result of the normal passes). Measured on a
-        rubble pile (q = 32 from 89 maps of 1 m): radial RMS 0.49 -> 0.47 m, volume -0.50 -> -0.43 %.
+        rubble pile (q = 32 from 89 maps of 1 m): radial RMS 0.49 -> 0.47 m, volume -0.56 -> -0.49 %.
     """
 
     start_q: int = bounded(32, lo=1, hi=MAX_Q, integer=True, doc="first q of the densify chain")
