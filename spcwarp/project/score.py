@@ -10,8 +10,8 @@ The true position of a landmark is the true surface point its measured image loc
 (registration) depict under the TRUE cameras: the least-squares intersection of the true-camera rays
 through them, carried along the mean line of sight onto the true body (:func:`true_landmark_points`),
 or, for a landmark seen once or along nearly parallel rays, the first hit of those rays on the true
-body, averaged. This uses the estimated geometry nowhere, so a
-wrong camera cannot hide a wrong landmark.
+body, averaged. This uses the estimated geometry nowhere, so a wrong camera cannot hide a wrong
+landmark.
 
 ``camera_error_px`` is the measure the pointing/position trade-off cannot fool: per image, the RMS
 over true surface points seen by the image of the distance between their projection with the true
@@ -217,8 +217,12 @@ def true_landmark_points(
     cross = np.asarray(cross, dtype=np.int64)
     x = np.linalg.solve(normal[cross], rhs[cross][..., None])[..., 0]
     d = mean_dir[cross] / np.linalg.norm(mean_dir[cross], axis=1, keepdims=True)
-    ranges = np.linalg.norm(starts - x[np.searchsorted(cross, obs_landmark).clip(0, len(cross) - 1)], axis=1)
-    back = np.array([SNAP_BACK * np.median(ranges[obs_landmark == k]) for k in cross])
+    x_all = np.zeros((n_landmarks, 3))
+    x_all[cross] = x
+    # each landmark's camera distances, grouped by landmark (one sort, no per-landmark scan)
+    dist = np.linalg.norm(starts - x_all[obs_landmark], axis=1)
+    groups = np.split(dist[np.argsort(obs_landmark, kind="stable")], np.cumsum(rays)[:-1])
+    back = SNAP_BACK * np.array([np.median(groups[k]) for k in cross])
     t = bvh.ray_distances(x - back[:, None] * d, d, max_distance=float(2.0 * back.max()))
     on = np.isfinite(t) & (t < 2.0 * back)
     points[cross] = np.where(on[:, None], x + (t - back)[:, None] * d, x)
