@@ -199,3 +199,49 @@ def test_build_lmaps_builds_the_global_bvh_once(scene, device):
     assert MeshBVH.builds == before + 1
     build_lmaps(maps0, images, shape, settings=cfg, device=device)  # same mesh, device and origin: cached
     assert MeshBVH.builds == before + 1
+
+
+def _saturated(images, box, n_images):
+    """The campaign with the image pixels over the map-plane square ``box`` (x0, x1, y0, y1, metres)
+    saturated in the first ``n_images`` images (a sensor clip level above every pixel): the map pixels
+    there keep fewer than 3 valid samples and go unsolved."""
+    import dataclasses
+
+    top = max(float(img.max()) for img, _ in images) + 1.0
+    out = []
+    for k, (img, meta) in enumerate(images):
+        meta = dataclasses.replace(meta, sensor=dataclasses.replace(meta.sensor, saturation=top))
+        img = img.copy()
+        if k < n_images:
+            x0, x1, y0, y1 = box
+            xs, ys = np.meshgrid(np.linspace(x0, x1, 9), np.linspace(y0, y1, 9))
+            corners = np.stack([xs.ravel(), ys.ravel(), np.zeros(xs.size)], 1)
+            pix = meta.camera.project(corners)[:, :2]
+            (c0, r0), (c1, r1) = np.floor(pix.min(0)).astype(int), np.ceil(pix.max(0)).astype(int)
+            img[max(r0, 0) : r1 + 1, max(c0, 0) : c1 + 1] = top
+        out.append((img, meta))
+    return out
+
+
+@pytest.mark.parametrize("radius", [1, 2])
+def test_slope_fill_equals_the_host_path_on_unsolved_pixels(scene, device, radius):
+    """With unsolved pixels in the maps (saturated in 4 of 6 images), the device loop with the slope
+    fill (MappingSettings.fill_unsolved) equals the float64 host path, and the fill changes the maps."""
+    images, shape = scene
+    sat = _saturated(images, (-2.5, 0.5, -0.5, 2.5), 4)
+    specs = [(-1.0, 1.0, 6, 0.5), (2.0, -1.0, 6, 0.5)]
+    maps0 = _maps(specs)
+    cfg = MappingSettings(max_iterations=3, height_tolerance=1e-300, fill_unsolved=radius)
+    got, _ = build_lmaps(maps0, sat, shape, settings=cfg, device=device)
+    ref, _ = build_lmaps_reference(maps0, sat, shape, settings=cfg, device=device)
+    plain, _ = build_lmaps(maps0, sat, shape, settings=MappingSettings(max_iterations=3, height_tolerance=1e-300),
+                           device=device)  # fmt: skip
+    unsolved = [int((~b.valid).sum()) for b in ref]
+    assert unsolved[0] >= 4, unsolved  # the saturated square leaves pixels of the first map unsolved
+    for a, b in zip(got, ref, strict=True):
+        np.testing.assert_array_equal(a.valid, b.valid)
+        np.testing.assert_allclose(a.heights, b.heights, rtol=0, atol=2e-6)
+        np.testing.assert_allclose(a.slopes, b.slopes, rtol=0, atol=2e-6)
+    # the fill acted: the unsolved pixels' slopes differ from the unfilled build's
+    off = ~ref[0].valid
+    assert np.abs(got[0].slopes[:, off] - plain[0].slopes[:, off]).max() > 1e-3
