@@ -133,7 +133,7 @@ def test_quadric_peak_is_exact_on_quadratic_surfaces(device):
 
 def test_settings_and_pairs_are_checked():
     for bad in ({"search_radius": 0}, {"min_correlation": 2.0}, {"sigma_floor_px": 0.0},
-                {"landmark_surface": "mesh"}, {"min_valid_fraction": 0.0}):  # fmt: skip
+                {"landmark_surface": "mesh"}, {"min_valid_fraction": 0.0}, {"gradient": "template"}):  # fmt: skip
         with pytest.raises(SpcwarpError):
             RegistrationSettings(**bad)
     lm = create_lmap(_flat_mesh(), [0.0, 0.0, 0.0], scale=1.0, half_size=3, device="cpu")

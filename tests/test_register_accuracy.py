@@ -144,3 +144,52 @@ def test_cast_shadows_do_not_shift_the_locations(device, shadows):
         # measured 0.048 (Gauss-Newton) and 0.091 (stencil) on average, none towards the Sun
         assert np.mean(away) > least and min(away) > -0.01, (settings, away)
         assert np.abs(per_out).max() > np.abs(per).max()
+
+
+@pytest.fixture(scope="module")
+def oblique():
+    """48 noise-free images of one region of a rubble pile (radius about 40 m: 25 m maps curve by
+    about 2 m) at emission 30-55 deg, 1 m GSD; one true map (Q = 12, 1 m) at the point each image's
+    boresight sees."""
+    scene = make_scene(
+        "rubble-pile", seed=2, size=150, resolution=5,
+        campaign=Campaign(n_images=48, image_size=(128, 128), gsd_m=1.0, focal_length=0.012,
+                          emission_deg=(30.0, 55.0), target_spread=0.02, look_at="target"),
+    )  # fmt: skip
+    body = scene.body
+    rendered = render_scene(scene, device="cpu", progress=False, settings=RenderSettings(noise=False))
+    maps = []
+    for r in rendered:
+        c = r.meta.camera
+        point = np.asarray(r.truth["point"]).reshape(c.height, c.width, 3)[c.height // 2, c.width // 2]
+        lm = create_lmap(body, point, scale=1.0, half_size=12, device="cpu")
+        t = truth_for_lmap(lm, body, device="cpu")
+        maps.append(lm.replace(albedo=np.where(t.hit, t.albedo / t.albedo[t.hit].mean(), 1.0)))
+    return {"body": body, "maps": maps, "images": [(r.image, r.meta) for r in rendered]}
+
+
+def _up_errors(c: dict, settings: RegistrationSettings, device: str) -> np.ndarray:
+    """Error (true cameras) of every accepted pair along the image direction of its map's u3."""
+    metas = [m for _, m in c["images"]]
+    pairs = pairs_for(c["maps"], metas)
+    reg = register(c["maps"], c["images"], pairs, c["body"], settings=settings, device=device)
+    assert reg.accepted.mean() > 0.9
+    out = []
+    for k in np.flatnonzero(reg.accepted):
+        j, i = reg.pairs[k]
+        cam, x = metas[i].camera, reg.point[k]
+        p = cam.project(x[None])[0, :2]
+        up = cam.project((x + c["maps"][j].axes[2])[None])[0, :2] - p
+        out.append((reg.pixel[k] - p) @ (up / np.linalg.norm(up)))
+    return np.array(out)
+
+
+def test_oblique_views_of_curved_maps_are_not_biased_along_u3(device, oblique):
+    """With the image's gradient alone the Gauss-Newton fixed point moves every oblique registration
+    along the image direction of u3, as though the landmark lay lower (measured -0.070 pixels over
+    about 300 pairs, standard error 0.011); the symmetric gradient removes it (measured -0.003)."""
+    sym = _up_errors(oblique, RegistrationSettings(), device)
+    img = _up_errors(oblique, RegistrationSettings(gradient="image"), device)
+    assert len(sym) > 250
+    assert abs(sym.mean()) < 0.02, sym.mean()
+    assert img.mean() < -0.04, img.mean()

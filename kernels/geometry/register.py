@@ -506,6 +506,47 @@ def image_gradient(
     return wp.vec2(gs / (2.0 * h), gl / (2.0 * h))
 
 
+@wp.func
+def template_slope(
+    tmpl: wp.array2d(dtype=float),
+    template_valid: wp.array2d(dtype=wp.uint8),
+    tr: int,
+    n: int,
+    col: int,
+    row: int,
+) -> wp.vec3:
+    """``(dT/dcol, dT/drow, ok)`` of template row ``tr`` at map pixel (col, row), per map pixel:
+    central differences between valid neighbours, one-sided where only one is valid; ``ok = 0`` where
+    an axis has neither."""
+    p = row * n + col
+    t0 = tmpl[tr, p]
+    g = wp.vec2(0.0, 0.0)
+    ok = float(1.0)  # noqa: UP018 (Warp: dynamic loop variable)
+    for axis in range(2):
+        step = 1
+        at = col
+        if axis == 1:
+            step = n
+            at = row
+        lo = bool(False)  # noqa: UP018 (Warp: dynamic loop variable)
+        hi = bool(False)  # noqa: UP018 (Warp: dynamic loop variable)
+        if at > 0:
+            lo = template_valid[tr, p - step] != wp.uint8(0)
+        if at < n - 1:
+            hi = template_valid[tr, p + step] != wp.uint8(0)
+        d = float(0.0)  # noqa: UP018 (Warp: dynamic loop variable)
+        if lo and hi:
+            d = 0.5 * (tmpl[tr, p + step] - tmpl[tr, p - step])
+        elif hi:
+            d = tmpl[tr, p + step] - t0
+        elif lo:
+            d = t0 - tmpl[tr, p - step]
+        else:
+            ok = 0.0
+        g[axis] = d
+    return wp.vec3(g[0], g[1], ok)
+
+
 @wp.kernel
 def gn_sums_kernel(
     maps: wp.array(dtype=MapView),
@@ -522,13 +563,20 @@ def gn_sums_kernel(
     trow: wp.array(dtype=int),
     r: int,
     offset: wp.array(dtype=wp.vec2d),
+    symmetric: int,
+    gain: wp.array(dtype=wp.float64),
     sums: wp.array2d(dtype=wp.float64),
 ):
     """Float64 sums of the Gauss-Newton (Lucas-Kanade) step of the image-plane offset ``D``: map
     pixel p is sampled as in :func:`refine_sums_kernel` (footprint taps at ``project(P_tap) + D``),
     with its image gradient ``G = dE/dD`` (:func:`image_gradient`, averaged over the taps like
-    the value); the columns are those of :data:`NGN`. Samples out of frame or saturated are skipped.
-    Dim (pairs, N); ``sums`` (pairs, NGN) zeroed by the caller."""
+    the value). With ``symmetric`` the gradient is the mean of that and the template's own,
+    ``gain dT/dD = gain (dT / d(col, row)) J_p^-1`` (:func:`template_slope`; ``J_p`` the local
+    image pixels per map pixel, from the projections of the pixel's four neighbours on the map's
+    heights; ``gain`` the pair's current estimate), and a template pixel without a valid neighbour
+    along an axis is left out; the columns are those of :data:`NGN`. Samples out of frame or
+    saturated are skipped. Dim (pairs, N); ``sums``
+    (pairs, NGN) zeroed by the caller."""
     pi, row = wp.tid()
     mi = pair_map[pi]
     k = pair_slot[pi]
@@ -568,11 +616,33 @@ def gn_sums_kernel(
                         peak = wp.max(peak, tap[1])
                     else:
                         inside = 0
-            if inside != 0 and peak < img.max_dn:
+            use = inside != 0 and peak < img.max_dn
+            if use and symmetric != 0:
+                use = template_slope(tmpl, template_valid, tr, n, col, row)[2] != 0.0
+            if use:
                 w = wp.float64(1.0) / wp.float64(float(nsub * nsub))
                 e = wp.float64(val[0]) * w
                 v0 = wp.float64(val[1]) * w
                 v1 = wp.float64(val[2]) * w
+                if symmetric != 0:
+                    tg = template_slope(tmpl, template_valid, tr, n, col, row)
+                    # the local Jacobian: where the four neighbouring map pixels project
+                    c0 = m.start + (row + r) * ne + (col + r)
+                    pe = camera_project(cam, (x1 + s) * m.u1 + x2 * m.u2 + heights[c0 + 1] * m.u3)
+                    pw = camera_project(cam, (x1 - s) * m.u1 + x2 * m.u2 + heights[c0 - 1] * m.u3)
+                    pn = camera_project(cam, x1 * m.u1 + (x2 + s) * m.u2 + heights[c0 + ne] * m.u3)
+                    pso = camera_project(cam, x1 * m.u1 + (x2 - s) * m.u2 + heights[c0 - ne] * m.u3)
+                    j00 = wp.float64(0.5 * (pe[0] - pw[0]))
+                    j01 = wp.float64(0.5 * (pn[0] - pso[0]))
+                    j10 = wp.float64(0.5 * (pe[1] - pw[1]))
+                    j11 = wp.float64(0.5 * (pn[1] - pso[1]))
+                    det = j00 * j11 - j01 * j10
+                    if wp.abs(det) > wp.float64(1.0e-12):
+                        g0 = wp.float64(tg[0]) * gain[pi]
+                        g1 = wp.float64(tg[1]) * gain[pi]
+                        # the row vector (g0, g1) J_p^-1
+                        v0 = wp.float64(0.5) * (v0 + (g0 * j11 - g1 * j10) / det)
+                        v1 = wp.float64(0.5) * (v1 + (-g0 * j01 + g1 * j00) / det)
                 v2 = wp.float64(tmpl[tr, p])
                 v3 = wp.float64(1.0)
                 acc[0] += v0 * v0
@@ -601,6 +671,7 @@ def gn_step_kernel(
     jac: wp.array(dtype=wp.mat22d),
     min_count: wp.array(dtype=float),
     step: wp.array2d(dtype=wp.float64),
+    gain: wp.array(dtype=wp.float64),
 ):
     """The Gauss-Newton step of every pair, in map pixels along (u1, u2); dim (pairs,).
 
@@ -609,7 +680,8 @@ def gn_step_kernel(
     solution of ``G . dD - gain T - background = -E`` over the sampled pixels (4 x 4 normal
     equations from the sums, float64 Gaussian elimination with partial pivoting). The step is
     ``J^-1 dD`` (``J`` image pixels per map pixel), each component clamped to +-1 map pixel; 0 with
-    fewer than ``min_count`` pixels or a singular system."""
+    fewer than ``min_count`` pixels or a singular system. A solved gain above 0 replaces the pair's
+    ``gain`` (the symmetric gradient of the next pass uses it)."""
     pi = wp.tid()
     a = wp.mat44d()
     rhs = wp.vec4d()
@@ -657,6 +729,8 @@ def gn_step_kernel(
         for j in range(i + 1, 4):
             v = v - a[i, j] * x[j]
         x[i] = v / a[i, i]
+    if x[2] > wp.float64(0.0):
+        gain[pi] = x[2]
     jm = jac[pi]
     det = jm[0, 0] * jm[1, 1] - jm[0, 1] * jm[1, 0]
     if wp.abs(det) <= wp.float64(1.0e-30):

@@ -47,8 +47,13 @@ Per pair
    least-squares fit ``E(project(P(p)) + D) = gain T(p) + background``: linearised with the image
    gradient ``G`` at the samples (central differences of the bilinear image over +-1/2 pixel), the
    fit is linear in ``(dD, gain, background)`` and its 4 x 4 normal equations (float64 sums) give
-   the step ``dD`` (clamped to one map pixel). Its fixed point is the maximum of the correlation over
-   continuous image offsets, with no pull towards the pixel grid. With ``"stencil"`` a pass
+   the step ``dD`` (clamped to one map pixel). With :attr:`RegistrationSettings.gradient`
+   ``"symmetric"`` (default) ``G`` is the mean of the image's gradient and the template's
+   (``gain dT/dD`` through each map pixel's local Jacobian, the gain of the previous pass): the
+   image's gradient alone correlates with the image's own unmodelled texture, which moves oblique
+   registrations of curved maps along the projection of u3. With ``"image"`` the fixed point is the
+   maximum of the correlation over continuous image offsets; either has no pull towards the pixel
+   grid. With ``"stencil"`` a pass
    correlates the 3 x 3 stencil ``D + J (u, v)``, ``u, v = -1, 0, 1`` (``J``: image pixels per map
    pixel, below), fits the quadric about its centre and moves ``D`` by ``J`` times its vertex; its
    fixed point is where the correlations one map pixel either side are equal, which differs from the
@@ -199,6 +204,9 @@ LANDMARK_SURFACES = ("plane", "grid")
 REFINEMENTS = ("gauss-newton", "stencil")
 """Values of :attr:`RegistrationSettings.refinement`."""
 
+GRADIENTS = ("symmetric", "image")
+"""Values of :attr:`RegistrationSettings.gradient`."""
+
 
 @dataclass(frozen=True)
 class RegistrationSettings:
@@ -249,6 +257,18 @@ class RegistrationSettings:
         fit of the resampled image to ``gain T + background`` (converges to the correlation's
         maximum), or the vertex of a quadric on a 3 x 3 stencil one map pixel apart (converges where
         the correlations either side are equal; the earlier estimator).
+    gradient : ``"symmetric"`` or ``"image"``; default ``"symmetric"``
+        The gradient that linearises a Gauss-Newton pass. ``"image"``: the image's, ``dE/dD``; its
+        fixed point is the correlation's maximum, where the image's own unmodelled texture (facets
+        and relief finer than the map) correlates with its gradient wherever that texture's power
+        varies across the map, as foreshortening makes it vary on a curved map seen obliquely: the
+        location moves along the projection of u3, as though the landmark lay lower. ``"symmetric"``
+        (efficient second-order minimisation, Benhimane and Malis 2004): the mean of the image's
+        gradient and the template's, ``gain dT/dD`` through the local Jacobian of each map pixel.
+        With the true maps and cameras of a rendered rubble pile (1 m maps, 1 m images, emission
+        up to 60 deg) the mean error along the projection of u3 went from -0.041 to -0.001 pixels
+        (-0.09 to -0.03 at emission 40-60 deg) and along the Sun from -0.078 to -0.051
+        (docs/method.md section 6).
     max_batch_samples : int, 1e3 .. 2**31; default 2**26
         Maps of one size are processed in batches of at most about this many (map, image, enlarged
         pixel) samples (about 25 bytes each on the device).
@@ -279,6 +299,7 @@ class RegistrationSettings:
     landmark_surface: str = "plane"
     refine_iterations: int = bounded(3, lo=0, hi=20, integer=True, doc="image-plane refinement passes")
     refinement: str = "gauss-newton"
+    gradient: str = "symmetric"
     max_batch_samples: int = bounded(2**26, lo=1e3, hi=2**31, integer=True, doc="samples per batch")
     extraction: ExtractionSettings | None = None
 
@@ -290,6 +311,8 @@ class RegistrationSettings:
             )
         if self.refinement not in REFINEMENTS:
             raise SpcwarpError(f"refinement must be one of {', '.join(REFINEMENTS)}, got {self.refinement!r}")
+        if self.gradient not in GRADIENTS:
+            raise SpcwarpError(f"gradient must be one of {', '.join(GRADIENTS)}, got {self.gradient!r}")
         if self.extraction is not None and not isinstance(self.extraction, ExtractionSettings):
             raise SpcwarpError("extraction must be an ExtractionSettings or None")
 
@@ -971,6 +994,7 @@ def _run_batch(
         d_off = wp.array(offset, dtype=wp.vec2d, device=dev)
         d_tot = wp.array(first["shift"], dtype=wp.vec2d, device=dev)
         d_jac = wp.array(geo.jac[ids_a], dtype=wp.mat22d, device=dev)
+        d_gain = wp.array(np.asarray(first["gain"], np.float64), dtype=wp.float64, device=dev)
         gauss_newton = cfg.refinement == "gauss-newton"
 
         def stencil() -> dict[str, wp.array]:
@@ -992,12 +1016,13 @@ def _run_batch(
                 wp.launch(
                     kreg.gn_sums_kernel, dim=(npb, n),
                     inputs=[views, stack.views, plan.cams, stack.pixels, heights, plan.d_image, plan.d_subsamples,
-                            d_pm, d_ps, t2, tv2, d_rows, r, d_off],
+                            d_pm, d_ps, t2, tv2, d_rows, r, d_off, int(cfg.gradient == "symmetric"), d_gain],
                     outputs=[gs], device=dev,
                 )  # fmt: skip
                 d_step = wp.zeros((npb, 2), dtype=wp.float64, device=dev)
                 wp.launch(
-                    kreg.gn_step_kernel, dim=npb, inputs=[gs, d_jac, d_min_count], outputs=[d_step], device=dev
+                    kreg.gn_step_kernel, dim=npb, inputs=[gs, d_jac, d_min_count], outputs=[d_step, d_gain],
+                    device=dev,
                 )  # fmt: skip
             else:
                 d_step = stencil()["shift"]
