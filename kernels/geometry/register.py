@@ -729,8 +729,8 @@ def gn_step_kernel(
         for j in range(i + 1, 4):
             v = v - a[i, j] * x[j]
         x[i] = v / a[i, i]
-    if x[2] > wp.float64(0.0):
-        gain[pi] = x[2]
+    if x[2] < wp.float64(0.0):
+        gain[pi] = -x[2]  # the solution is (dD, -gain, -background)
     jm = jac[pi]
     det = jm[0, 0] * jm[1, 1] - jm[0, 1] * jm[1, 0]
     if wp.abs(det) <= wp.float64(1.0e-30):
