@@ -266,8 +266,8 @@ class RegistrationSettings:
         (efficient second-order minimisation, Benhimane and Malis 2004): the mean of the image's
         gradient and the template's, ``gain dT/dD`` through the local Jacobian of each map pixel.
         With the true maps and cameras of a rendered rubble pile (1 m maps, 1 m images, emission
-        up to 60 deg) the mean error along the projection of u3 went from -0.041 to -0.001 pixels
-        (-0.09 to -0.03 at emission 40-60 deg) and along the Sun from -0.078 to -0.051
+        up to 60 deg) the mean error along the projection of u3 went from -0.041 to -0.002 pixels
+        (-0.09 to -0.03 at emission 40-60 deg) and along the Sun from -0.078 to -0.052
         (docs/method.md section 6).
     max_batch_samples : int, 1e3 .. 2**31; default 2**26
         Maps of one size are processed in batches of at most about this many (map, image, enlarged
