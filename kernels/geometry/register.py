@@ -617,15 +617,16 @@ def gn_sums_kernel(
                     else:
                         inside = 0
             use = inside != 0 and peak < img.max_dn
+            tg = wp.vec3(0.0, 0.0, 0.0)
             if use and symmetric != 0:
-                use = template_slope(tmpl, template_valid, tr, n, col, row)[2] != 0.0
+                tg = template_slope(tmpl, template_valid, tr, n, col, row)
+                use = tg[2] != 0.0
             if use:
                 w = wp.float64(1.0) / wp.float64(float(nsub * nsub))
                 e = wp.float64(val[0]) * w
                 v0 = wp.float64(val[1]) * w
                 v1 = wp.float64(val[2]) * w
                 if symmetric != 0:
-                    tg = template_slope(tmpl, template_valid, tr, n, col, row)
                     # the local Jacobian: where the four neighbouring map pixels project
                     c0 = m.start + (row + r) * ne + (col + r)
                     pe = camera_project(cam, (x1 + s) * m.u1 + x2 * m.u2 + heights[c0 + 1] * m.u3)
