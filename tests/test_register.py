@@ -339,3 +339,49 @@ def test_sky_in_the_search_window_flags_the_limb(device):
     assert reg.flags[1] & FLAG_LIMB
     assert reg.emission_deg[1] > 80.0 and reg.emission_deg[0] < 5.0
     assert np.all(np.isfinite(reg.pixel)) and np.all(np.isfinite(reg.information))
+
+
+def test_limb_test_looks_at_the_footprint_not_the_search_window(device):
+    """A map whose search window, but not its footprint, reaches the limb keeps full information.
+
+    Rubble sphere of 100 m seen from 1000 m (4 m pixels, the disk 25 pixels in radius); 13 x 13 maps
+    of 4 m with a search radius of 6 pixels. The map at 45 degrees emission ends about 3 image
+    pixels inside the limb: the old test (outline grown and lifted by the search radius,
+    ``limb_margin_px = 6``) calls it a limb map, the default (1 pixel) does not, and its
+    information has rank 2. The map beyond 80 degrees is on the limb under both.
+    """
+    v, f = icosphere(4)
+    rng = np.random.default_rng(3)
+    body = TriangleMesh(v * (100.0 + rng.uniform(-1.5, 1.5, len(v)))[:, None], f)
+    cam = Camera.look_at(
+        [0.0, -1000.0, 0.0], [0.0, 0.0, 0.0], focal_length=0.1, pixel_pitch=4e-4, width=64, height=64
+    )
+    meta = ImageMeta(
+        name="disk", time_s=0.0, camera=cam, sun_direction=[0.0, -0.6, 0.8], sensor=SensorModel(bit_depth=0)
+    )
+    image = render_view(body.bvh(device, origin="center"), meta, settings=RenderSettings(noise=False)).image
+    maps = [
+        create_lmap(body, [0.0, -70.7, 70.7], scale=4.0, half_size=6, device=device),  # 45 degrees
+        create_lmap(body, [0.0, -10.0, 99.0], scale=4.0, half_size=6, device=device),  # on the top limb
+    ]
+    pairs = np.array([[0, 0], [1, 0]])
+    base = dict(limb_emission_deg=90.0, search_radius=6)  # the sky test alone
+    new = register(maps, [(image, meta)], pairs, body, settings=RegistrationSettings(**base), device=device)
+    old = register(
+        maps,
+        [(image, meta)],
+        pairs,
+        body,
+        settings=RegistrationSettings(**base, limb_margin_px=6.0),
+        device=device,
+    )
+    assert 35.0 < new.emission_deg[0] < 55.0 and new.emission_deg[1] > 80.0
+    assert old.flags[0] & FLAG_LIMB and old.flags[1] & FLAG_LIMB
+    assert not new.flags[0] & FLAG_LIMB and new.flags[1] & FLAG_LIMB
+    assert new.accepted[0] and old.accepted[0]
+    np.testing.assert_array_equal(new.pixel, old.pixel)  # the flag changes the information only
+    w_new = np.linalg.eigvalsh(new.information[0])
+    w_old = np.linalg.eigvalsh(old.information[0])
+    assert w_new[0] > 0.05 * w_new[1]  # rank 2
+    assert abs(w_old[0]) < 1e-9 * w_old[1]  # rank 1
+    np.testing.assert_allclose(new.information[0], np.linalg.inv(new.covariance[0]), rtol=1e-9)

@@ -335,24 +335,26 @@ def limb_kernel(
     pair_map: wp.array(dtype=int),
     pair_slot: wp.array(dtype=int),
     kmax: int,
-    r: int,
+    inset: int,
+    lift: float,
     shape: wp.uint64,
     sky: wp.array(dtype=wp.int32),
 ):
-    """Count the camera rays through the outline of the enlarged grid, lifted ``r`` map pixels along
-    u3, that miss the global shape: sky within the search distance of the map's outline in the image
-    (the body's limb crosses the search window); dim (pairs, 4 (NE - 1)).
+    """Count the camera rays through the outline of a grid, lifted ``lift`` map pixels along u3, that
+    miss the global shape: sky within about ``lift`` map pixels of that outline in the image; dim
+    (pairs, 4 (N_o - 1)), N_o = NE - 2 inset the outline grid's size.
 
-    ``maps`` are the enlarged maps (half-size Q + r, ``offset = V - shape origin``), ``cams`` the
+    ``maps`` are the enlarged maps (half-size Q + R, ``offset = V - shape origin``), whose pixels
+    ``inset`` in from the edge form the outline (``inset = R``: the map's own outline); ``cams`` the
     pair cameras relative to V at ``m * kmax + k``. A map seen face-on lifts its outline towards the
-    camera (no change in the image); one on the limb lifts it across the limb."""
+    camera (no change in the image); one that reaches the limb lifts it across the limb."""
     pi, t = wp.tid()
     mi = pair_map[pi]
     m = maps[mi]
     cam = cams[mi * kmax + pair_slot[pi]]
     qe = m.half_size
     ne = 2 * qe + 1
-    side_len = ne - 1
+    side_len = ne - 1 - 2 * inset
     side = t // side_len
     u = t - side * side_len
     col = u
@@ -366,7 +368,9 @@ def limb_kernel(
     elif side == 3:
         col = 0
         row = side_len - u
-    h = heights[m.start + row * ne + col] + float(r) * m.scale
+    col = col + inset
+    row = row + inset
+    h = heights[m.start + row * ne + col] + lift * m.scale
     p = (float(col - qe) * m.scale) * m.u1 + (float(row - qe) * m.scale) * m.u2 + h * m.u3
     d = p - cam.position
     if wp.dot(d, cam.c3) <= 0.0:

@@ -98,9 +98,9 @@ covariance is ``inf`` on its diagonal; the information is 0 for every pair that 
 Limb and terminator (closed bodies)
 -----------------------------------
 A map on the lit limb (emission at the centre at least ``limb_emission_deg``, or at least
-``limb_sky_rays`` of the camera rays through the enlarged grid's outline lifted ``R`` map pixels along
-u3 miss the global shape: the body's limb lies within the search distance of the map's outline in the
-image) is flagged :data:`FLAG_LIMB`. Its location along the limb is
+``limb_sky_rays`` of the camera rays through its outline, grown and lifted along u3 by
+``limb_margin_px`` map pixels, miss the global shape: the body's limb crosses the map's footprint in
+the image) is flagged :data:`FLAG_LIMB`. Its location along the limb is
 not constrained; its information keeps only the component along ``n``, the image-plane direction of
 the projected u3 (normal to the limb): ``information = n n^T / (n^T covariance n)`` (rank 1).
 A map whose valid pixels have a local incidence above ``terminator_incidence_deg`` over at least
@@ -229,9 +229,19 @@ class RegistrationSettings:
         Emission at the landmark (angle between u3 and the direction to the camera) from which the map
         counts as on the limb.
     limb_sky_rays : int, 1 .. 1e9; default 2
-        Camera rays through the enlarged grid's outline, lifted R map pixels along u3, that miss the
-        global shape, from which the map counts as on the limb (the limb lies within the search
-        distance of the map's outline in the image). Needs a global shape.
+        Camera rays through the map's outline (grown and lifted by ``limb_margin_px``) that miss the
+        global shape, from which the map counts as on the limb. Needs a global shape.
+    limb_margin_px : float, map pixels, (0, 1000]; default 1
+        How far out the limb test looks: its outline is the map's grid grown by ``ceil(margin)``
+        pixels (at most the search radius) and lifted ``margin`` pixels along u3, so a map counts as on
+        the limb when the body's silhouette passes within about that distance of its footprint in the
+        image. Only there does the limb edge dominate the correlation; a map whose search window
+        merely reaches the limb (``limb_margin_px`` = search radius, the test before this setting)
+        keeps its full information. Measured on a 42 m rubble pile with 25 m maps (truth-cast maps,
+        true cameras, about 4000 pairs): the search-window test flagged 69 % of the accepted pairs,
+        48 % of those at emission below 30 degrees, and their errors along the limb (0.135 px RMS
+        below 30 degrees, 0.26 px over all) were no larger than across it (0.125, 0.25 px): the
+        rank-1 information threw good measurements away.
     terminator_incidence_deg : float, degrees, (0, 90]; default 80
         Local incidence (on the map's slopes) above which a pixel counts towards the terminator test.
     terminator_fraction : float, (0, 1]; default 0.5
@@ -286,6 +296,9 @@ class RegistrationSettings:
         75.0, lo=0.0, hi=90.0, lo_open=True, doc="emission from which a map is on the limb", unit="deg"
     )
     limb_sky_rays: int = bounded(2, lo=1, hi=1e9, integer=True, doc="outline rays missing the body")
+    limb_margin_px: float = bounded(
+        1.0, lo=0.0, lo_open=True, hi=1e3, doc="lift of the limb test's outline", unit="map pixels"
+    )
     terminator_incidence_deg: float = bounded(
         80.0, lo=0.0, hi=90.0, lo_open=True, doc="local incidence of terminator pixels", unit="deg"
     )
@@ -620,6 +633,32 @@ def _peak_flags(pf: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------------
 # registration
 # ---------------------------------------------------------------------------------------------------
+def limb_outline(search_radius: int, margin_px: float) -> tuple[int, float]:
+    """Where the limb test looks: (inset, lift) of the outline on the grid enlarged by ``search_radius``.
+
+    The outline is the map's own grid grown by ``ceil(margin_px)`` pixels (at most ``search_radius``),
+    its points lifted ``margin_px`` map pixels along u3; ``inset`` counts the enlarged grid's pixels
+    outside it.
+
+    Parameters
+    ----------
+    search_radius : int, map pixels (R)
+    margin_px : float, map pixels, > 0
+
+    Returns
+    -------
+    inset : int, pixels in from the enlarged grid's edge; lift : float, map pixels
+
+    Examples
+    --------
+    >>> from spcwarp.geometry.register import limb_outline
+    >>> limb_outline(6, 1.0), limb_outline(6, 6.0), limb_outline(2, 5.0)
+    ((5, 1.0), (0, 6.0), (0, 5.0))
+    """
+    grow = min(int(math.ceil(float(margin_px) - 1e-9)), int(search_radius))
+    return int(search_radius) - grow, float(margin_px)
+
+
 def _enlarged(lm: LMap, r: int) -> LMap:
     """The map on a grid of half-size Q + R: heights and albedo extended from the edge, new pixels invalid."""
     return LMap(
@@ -979,9 +1018,11 @@ def _run_batch(
     first = {k: v.numpy() for k, v in _peaks(corr, sums, r).items()}
     sky = wp.zeros(npb, dtype=wp.int32, device=dev)
     if bvh is not None:
+        inset, lift = limb_outline(r, cfg.limb_margin_px)
         wp.launch(
-            kreg.limb_kernel, dim=(npb, 4 * (ne - 1)),
-            inputs=[views, plan.cams, heights, d_pm, d_ps, kmax, r, wp.uint64(bvh.id)], outputs=[sky], device=dev,
+            kreg.limb_kernel, dim=(npb, 4 * (ne - 1 - 2 * inset)),
+            inputs=[views, plan.cams, heights, d_pm, d_ps, kmax, inset, lift, wp.uint64(bvh.id)], outputs=[sky],
+            device=dev,
         )  # fmt: skip
     offset = _first_offsets(lmaps, stack, pairs, geo, ids_a, first["shift"], cfg.landmark_surface, r)
     res = dict(first)
