@@ -336,6 +336,62 @@ def test_the_newest_stored_gtm_is_the_shape_of_the_next_round(campaign):
     np.testing.assert_array_equal(np.asarray(shape.triangles), np.asarray(expect.triangles))
 
 
+def test_tile_add_fills_in_between_the_landmarks_once_per_round(campaign, capsys):
+    from scipy.spatial import cKDTree
+
+    from spcwarp.io.catalog import Catalog, catalog_path
+
+    work = _project(campaign, "add")  # 6 maps at overlap 0.3
+    with Catalog.open(catalog_path(work)) as cat:
+        old = cat.landmarks()
+    assert _run("project", "iterate", str(work), "--rounds", "1", "--device", "cpu") == 0
+    add = ("project", "tile", str(work), "--scale", "1", "--half-size", "12", "--add", "--overlap", "0.6")
+    out = _json(capsys, *add, "--max-maps", "8", "--device", "cpu")
+    assert out["created"] is True and out["round"] == 1 and 0 < out["added"] <= 8
+    assert out["landmarks"] == len(old) + out["added"]
+    again = _json(capsys, *add, "--device", "cpu")  # once per finished round
+    assert again["created"] is False and again["added"] == 0 and again["landmarks"] == out["landmarks"]
+    with Catalog.open(catalog_path(work)) as cat:
+        lms = cat.landmarks()
+    new = lms[len(old) :]
+    assert [x.name for x in lms[: len(old)]] == [x.name for x in old]
+    assert all(x.name.startswith("AB") for x in new) and len({x.name for x in lms}) == len(lms)
+    spacing = 0.4 * 25 * 1.0  # (1 - F)(2Q + 1) S
+    d, _ = cKDTree(np.array([x.center for x in old])).query(np.array([x.center for x in new]))
+    assert np.all(d >= 0.5 * spacing - 1e-9)
+    assert all((work / x.map_file).is_file() and x.map_file.startswith("maps/r000/") for x in new)
+    # the next round builds and registers the new maps too, and the scores cover them
+    rounds = _json(capsys, "project", "iterate", str(work), "--rounds", "1", "--device", "cpu")
+    last = rounds[-1]
+    assert last["round"] == 2 and last["maps"] + len(last["inactive_maps"]) == out["landmarks"]
+    with Catalog.open(catalog_path(work)) as cat:
+        obs = cat.observations(2)
+        ids = {x.id for x in new}
+    assert any(int(i) in ids for i in np.asarray(obs.landmark_id)[np.asarray(obs.used, bool)])
+    sc = _json(capsys, "project", "score", str(work), "--scene", str(campaign["scene"]), "--device", "cpu")
+    assert sc["n_landmarks"] == out["landmarks"] and np.isfinite(sc["camera_error_px"])
+    # bad input: another map size, or --add before any tiles
+    capsys.readouterr()
+    assert _run("project", "tile", str(work), "--scale", "2", "--half-size", "12", "--add") == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--scale 1" in err[0]
+    bare = campaign["dir"] / "add_bare"
+    assert (
+        _run(
+            "project",
+            "init",
+            str(bare),
+            "--images",
+            str(campaign["nominal"]),
+            "--shape",
+            str(campaign["plane"]),
+        )
+        == 0
+    )
+    assert _run("project", "tile", str(bare), "--scale", "1", "--add") == 2
+    assert "project tile first" in capsys.readouterr().err
+
+
 def _plane_problem():
     from spcwarp.core.mesh import TriangleMesh
 

@@ -35,6 +35,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_option(p, TileSettings, "half_size", metavar="Q")
     add_option(p, TileSettings, "overlap", metavar="F")
     add_option(p, TileSettings, "max_maps", metavar="N")
+    p.add_argument(
+        "--add",
+        action="store_true",
+        help="add landmarks between the existing ones (a denser lattice on the current shape, usually with "
+        "a larger --overlap); once per finished round",
+    )
+    p.add_argument(
+        "--min-distance",
+        type=float,
+        metavar="D",
+        default=None,
+        help="with --add: no new map within D metres of an existing landmark (default half the new spacing)",
+    )
     add_device(p)
     add_json(p)
     p.set_defaults(func=_tile)
@@ -119,13 +132,28 @@ def _init(args: argparse.Namespace) -> int:
 
 
 def _tile(args: argparse.Namespace) -> int:
-    from spcwarp.project.work import tile_project
+    from spcwarp.project.work import add_tiles, tile_project
 
     kw = {
         k: getattr(args, k)
         for k in ("scale", "half_size", "overlap", "max_maps")
         if getattr(args, k) is not None
     }
+    if args.add:
+        if args.min_distance is not None and not (
+            math.isfinite(args.min_distance) and args.min_distance >= 0
+        ):
+            raise SpcwarpError(f"--min-distance: must be a number >= 0, got {args.min_distance}")
+        out = add_tiles(args.work, TileSettings(**kw), min_distance=args.min_distance, device=args.device)
+        if args.json:
+            print_json(out)
+        elif out["created"]:
+            print(f"{out['added']} landmarks added after round {out['round']} ({out['landmarks']} in all)")
+        else:
+            print(f"landmarks already added after round {out['round']} ({out['landmarks']} in all)")
+        return 0
+    if args.min_distance is not None:
+        raise SpcwarpError("--min-distance: only with --add")
     out = tile_project(args.work, TileSettings(**kw), device=args.device)
     for w in out.get("warnings", []):
         print(f"spcwarp: warning: {w}", file=sys.stderr)

@@ -4,7 +4,7 @@ Public API (loaded on first use, so importing the package is cheap and free of c
 
 - ``spcwarp.geometry.overlap``: ``OverlapSettings``, ``OverlapTerms``, ``landmark_points``, ``bilinear``, ``overlap_terms``
 - ``spcwarp.geometry.perturb``: ``ImageErrors``, ``PerturbSettings``, ``centre_range``, ``draw_image_errors``, ``error_range``, ``image_rng``, ``nominal_pole``, ``nominal_spin``, ``nominal_view``, ``rotation_angle``, ``rotation_matrix``
-- ``spcwarp.geometry.register``: ``FLAG_NOT_VISIBLE``, ``FLAG_OFF_IMAGE``, ``FLAG_FEW_VALID``, ``FLAG_LOW_CORRELATION``, ``FLAG_EDGE_PEAK``, ``FLAG_BAD_PEAK``, ``FLAG_LIMB``, ``FLAG_TERMINATOR``, ``REJECT_FLAGS``, ``BILINEAR_NOISE_FACTOR``, ``LANDMARK_SURFACES``, ``REFINEMENTS``, ``RegistrationSettings``, ``Registration``, ``pairs_for``, ``ncc_surface``, ``refine_peak``, ``FLAG_NAMES``
+- ``spcwarp.geometry.register``: ``FLAG_NOT_VISIBLE``, ``FLAG_OFF_IMAGE``, ``FLAG_FEW_VALID``, ``FLAG_LOW_CORRELATION``, ``FLAG_EDGE_PEAK``, ``FLAG_BAD_PEAK``, ``FLAG_LIMB``, ``FLAG_TERMINATOR``, ``REJECT_FLAGS``, ``BILINEAR_NOISE_FACTOR``, ``LANDMARK_SURFACES``, ``REFINEMENTS``, ``GRADIENTS``, ``RegistrationSettings``, ``Registration``, ``pairs_for``, ``ncc_surface``, ``refine_peak``, ``limb_outline``, ``FLAG_NAMES``
 - ``spcwarp.geometry.solve``: ``FLAG_FEW_OBSERVATIONS``, ``FLAG_ILL_CONDITIONED``, ``FLAG_OUTLIERS``, ``OBS_OUTLIER``, ``OBS_BEHIND_CAMERA``, ``OBS_FROZEN``, ``OBS_NO_INFORMATION``, ``OBS_FLAG_NAMES``, ``flag_names``, ``Ties``, ``Overlaps``, ``Ranges``, ``GeometryProblem``, ``SolveSettings``, ``rotation_partials``, ``ObservationJacobians``, ``observation_jacobians``, ``NormalSystem``, ``NormalStep``, ``solve_normal_system``, ``GeometrySolution``, ``normal_system``, ``solve_geometry``, ``residual_report``
 """
 
@@ -42,11 +42,13 @@ _API = {
     "BILINEAR_NOISE_FACTOR": "spcwarp.geometry.register",
     "LANDMARK_SURFACES": "spcwarp.geometry.register",
     "REFINEMENTS": "spcwarp.geometry.register",
+    "GRADIENTS": "spcwarp.geometry.register",
     "RegistrationSettings": "spcwarp.geometry.register",
     "Registration": "spcwarp.geometry.register",
     "pairs_for": "spcwarp.geometry.register",
     "ncc_surface": "spcwarp.geometry.register",
     "refine_peak": "spcwarp.geometry.register",
+    "limb_outline": "spcwarp.geometry.register",
     "FLAG_FEW_OBSERVATIONS": "spcwarp.geometry.solve",
     "FLAG_ILL_CONDITIONED": "spcwarp.geometry.solve",
     "FLAG_OUTLIERS": "spcwarp.geometry.solve",

@@ -6,12 +6,12 @@ Public API (loaded on first use, so importing the package is cheap and free of c
 - ``spcwarp.project.drape``: ``refine_mesh``, ``drape_shape``
 - ``spcwarp.project.executor``: ``EXECUTORS``, ``LocalExecutor``, ``BlockWorker``, ``RaySettings``, ``RayExecutor``, ``make_executor``
 - ``spcwarp.project.perturb``: ``perturb_campaign``
-- ``spcwarp.project.score``: ``similarity_transform``, ``transform_camera``, ``true_landmark_points``, ``camera_errors_px``, ``rotation_angle``, ``transform_lmap``, ``lmap_height_errors``, ``measured_snr``, ``similarity_weights``, ``MIN_OBSERVED_LANDMARKS``, ``BVH_CELL_GSD``, ``MIN_SCORED_OBSERVATIONS``, ``ROBUST_K``, ``robust_similarity``, ``score_solution``
+- ``spcwarp.project.score``: ``similarity_transform``, ``transform_camera``, ``SNAP_BACK``, ``TRIANGULATION_COND``, ``true_landmark_points``, ``camera_errors_px``, ``rotation_angle``, ``transform_lmap``, ``lmap_height_errors``, ``measured_snr``, ``similarity_weights``, ``MIN_OBSERVED_LANDMARKS``, ``BVH_CELL_GSD``, ``MIN_SCORED_OBSERVATIONS``, ``ROBUST_K``, ``TUKEY_C``, ``robust_similarity``, ``score_solution``
 - ``spcwarp.project.spc``: ``IterateSettings``, ``MIN_LEVEL_HALF_SIZE``, ``resample_lmap``, ``level_factor``, ``level_maps``, ``SpcState``, ``body_sun``, ``camera_in_frame``, ``rotation_prior_sigma``, ``RESULT_VERSION``, ``RoundContext``, ``round_context``, ``landmark_groups``, ``RoundImages``, ``BlockResult``, ``landmark_block``, ``assemble_registration``, ``BlockTask``, ``RoundInputs``, ``inputs_key``, ``block_tasks``, ``run_blocks_local``, ``camera_shifts``, ``EXACT_POSITION_SIGMA_M``, ``EXACT_POINTING_SIGMA_RAD``, ``damped_camera``, ``run_round``
 - ``spcwarp.project.spcfiles``: ``SPC_IMPORT_KIND``, ``SPC_IMPORT_MARKER``, ``SPC_EXPORT_KIND``, ``SPC_EXPORT_MARKER``, ``SPC_KEPT``, ``import_spc``, ``export_spc``
 - ``spcwarp.project.spicecampaign``: ``SpiceCampaignSettings``, ``campaign_from_spice``, ``campaign_to_spice``
 - ``spcwarp.project.tile``: ``MAX_CANDIDATES``, ``CLOSED_RADIUS``, ``CLOSED_SAMPLES``, ``TileSettings``, ``landmark_name``, ``is_closed``, ``surface_samples``, ``farthest_point_order``, ``WELL_SEEN_FRACTION``, ``framed_counts``, ``capped_order``, ``lattice_points``, ``visible_from``, ``tile_landmarks``
-- ``spcwarp.project.work``: ``START_SHAPE``, ``MAPS``, ``read_start_shape``, ``init_project``, ``MAX_MAP_FRACTION``, ``map_size_warnings``, ``tile_project``, ``load_state``, ``iterate_project``, ``project_status``, ``score_project``, ``check_project``
+- ``spcwarp.project.work``: ``START_SHAPE``, ``MAPS``, ``read_start_shape``, ``init_project``, ``MAX_MAP_FRACTION``, ``map_size_warnings``, ``tile_project``, ``add_tiles``, ``load_state``, ``iterate_project``, ``project_status``, ``score_project``, ``check_project``
 """
 
 from __future__ import annotations
@@ -32,6 +32,8 @@ _API = {
     "perturb_campaign": "spcwarp.project.perturb",
     "similarity_transform": "spcwarp.project.score",
     "transform_camera": "spcwarp.project.score",
+    "SNAP_BACK": "spcwarp.project.score",
+    "TRIANGULATION_COND": "spcwarp.project.score",
     "true_landmark_points": "spcwarp.project.score",
     "camera_errors_px": "spcwarp.project.score",
     "rotation_angle": "spcwarp.project.score",
@@ -43,6 +45,7 @@ _API = {
     "BVH_CELL_GSD": "spcwarp.project.score",
     "MIN_SCORED_OBSERVATIONS": "spcwarp.project.score",
     "ROBUST_K": "spcwarp.project.score",
+    "TUKEY_C": "spcwarp.project.score",
     "robust_similarity": "spcwarp.project.score",
     "score_solution": "spcwarp.project.score",
     "IterateSettings": "spcwarp.project.spc",
@@ -103,6 +106,7 @@ _API = {
     "MAX_MAP_FRACTION": "spcwarp.project.work",
     "map_size_warnings": "spcwarp.project.work",
     "tile_project": "spcwarp.project.work",
+    "add_tiles": "spcwarp.project.work",
     "load_state": "spcwarp.project.work",
     "iterate_project": "spcwarp.project.work",
     "project_status": "spcwarp.project.work",

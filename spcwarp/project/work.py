@@ -22,7 +22,7 @@ from __future__ import annotations
 import gc
 import os
 import shutil
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -275,6 +275,112 @@ def tile_project(
             cat.update_settings({"tile": {"scale": settings.scale, "half_size": settings.half_size}})
             cat.finish_step("tile", 0, {"landmarks": len(records)})
         return {"landmarks": len(records), "created": True, "warnings": map_size_warnings(shape, settings)}
+
+
+def _free_prefix(names: Sequence[str]) -> str:
+    """The first two-letter name prefix ("AA", "AB", ... "ZZ") that no landmark name starts with."""
+    used = {n[:2] for n in names}
+    for a in "ABCDEFGHIJKLMNOPQRSTUVWXYZ":
+        for b in "ABCDEFGHIJKLMNOPQRSTUVWXYZ":
+            if a + b not in used:
+                return a + b
+    raise SpcwarpError("no free two-letter landmark name prefix is left (676 in use)")
+
+
+def add_tiles(
+    work: str | os.PathLike,
+    settings: TileSettings,
+    *,
+    min_distance: float | None = None,
+    min_images: int = 3,
+    device: str | None = None,
+) -> dict:
+    """Add landmarks between a project's existing ones: a denser tiling of the current shape.
+
+    The new lattice (``settings.overlap``, usually larger than the first tiling's) is laid over the
+    project's current working shape (the newest stored GTM, else the starting shape draped over the
+    solved maps) with the current cameras; a lattice map is added where at least ``min_images`` images
+    pass selection and no existing landmark lies within ``min_distance`` of its centre. New maps start
+    from the working shape, like the first tiles, and are named with the first free two-letter prefix
+    (``AB0001``, ...). Their starting maps are written with the first tiles' (``maps/r000``), so
+    ``project score`` reports their starting errors too. One step per finished round: running it again
+    before the next round is a no-op; a killed run leaves nothing in the catalog and is redone.
+
+    On a closed rubble pile (42 m, 25 m maps) the first tiling at overlap 0.3 leaves 8.9 % of the
+    q = 64 GTM vectors uncovered, where the GTM keeps the coarse starting shape; adding maps at overlap
+    0.5 after 61 rounds (92 -> 187 landmarks) covered 98.5 % of them and took the GTM's radial RMS
+    from 0.49 to 0.41 m after 10 more rounds (docs/method.md section 6).
+
+    Parameters
+    ----------
+    work : project folder (tiled, see :func:`tile_project`)
+    settings : TileSettings; ``scale`` and ``half_size`` must be the project's (one map size per
+        project), ``max_maps`` caps the number added
+    min_distance : float, metres, keyword-only; default half the new lattice spacing,
+        ``(1 - F)(2Q + 1) S / 2``
+    min_images : int, keyword-only
+    device : Warp device, keyword-only
+
+    Returns
+    -------
+    dict: ``landmarks`` (the number now), ``added`` (0 when the step was done already), ``created``
+    (False when it was), ``round`` (the last finished round)
+
+    Raises
+    ------
+    SpcwarpError
+        When the project has no tiles yet, or ``scale`` / ``half_size`` differ from the project's.
+    """
+    from scipy.spatial import cKDTree
+
+    from spcwarp.lmap.extract import select_table
+
+    work = Path(work).absolute()
+    with OutputLock(work), _open(work) as cat:
+        tile = cat.settings().get("tile")
+        lms = cat.landmarks()
+        if not tile or not lms:
+            raise SpcwarpError(f"{work}: no landmarks to add to (run spcwarp project tile first)")
+        if not (
+            np.isclose(float(tile["scale"]), settings.scale) and int(tile["half_size"]) == settings.half_size
+        ):
+            raise SpcwarpError(
+                f"--add: the project's maps have --scale {tile['scale']:g} and --half-size "
+                f"{tile['half_size']}; added maps must have the same (got {settings.scale:g} and {settings.half_size})"
+            )
+        state, _base, last = load_state(work, cat)
+        step = "tile-add"
+        if not cat.begin_step(step, last):
+            return {"landmarks": len(lms), "added": 0, "created": False, "round": last}
+        metas = state.metas()
+        spacing = (1.0 - settings.overlap) * (2 * settings.half_size + 1) * settings.scale
+        dmin = 0.5 * spacing if min_distance is None else float(min_distance)
+        import dataclasses
+
+        every = dataclasses.replace(settings, max_maps=1_000_000)
+        cand = tile_landmarks(state.shape, metas, settings=every, min_images=min_images, device=device)
+        if cand:
+            counts = np.asarray(select_table(cand, metas).counts())
+            cand = [lm for lm, c in zip(cand, counts.tolist(), strict=True) if c >= min_images]
+        if cand:
+            dist, _ = cKDTree(np.array([lm.center for lm in state.lmaps])).query(
+                np.array([lm.center for lm in cand])
+            )
+            cand = [lm for lm, d in zip(cand, dist.tolist(), strict=True) if d >= dmin]
+        cand = cand[: settings.max_maps]
+        prefix = _free_prefix([x.name for x in lms])
+        folder = _round_dir(work, 0)
+        folder.mkdir(parents=True, exist_ok=True)
+        records = []
+        for k, lm in enumerate(cand):
+            lm = lm.replace(name=f"{prefix}{k + 1:04d}")
+            write_lmap(folder / f"{lm.name}.lmap", lm)
+            records.append(LandmarkRecord.from_lmap(lm, f"{MAPS}/r000/{lm.name}.lmap", round=last))
+        with cat.transaction():
+            if records:
+                cat.add_landmarks(records)
+            cat.finish_step(step, last, {"added": len(records), "min_distance_m": dmin})
+        return {"landmarks": len(lms) + len(records), "added": len(records), "created": True, "round": last}
 
 
 def load_state(work: str | os.PathLike, cat: Catalog) -> tuple[SpcState, TriangleMesh, int]:
