@@ -376,18 +376,8 @@ def test_tile_add_fills_in_between_the_landmarks_once_per_round(campaign, capsys
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--scale 1" in err[0]
     bare = campaign["dir"] / "add_bare"
-    assert (
-        _run(
-            "project",
-            "init",
-            str(bare),
-            "--images",
-            str(campaign["nominal"]),
-            "--shape",
-            str(campaign["plane"]),
-        )
-        == 0
-    )
+    init = ("project", "init", str(bare), "--images", str(campaign["nominal"]))
+    assert _run(*init, "--shape", str(campaign["plane"])) == 0
     assert _run("project", "tile", str(bare), "--scale", "1", "--add") == 2
     assert "project tile first" in capsys.readouterr().err
 

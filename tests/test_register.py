@@ -318,10 +318,8 @@ def test_limb_information_is_rank_one_along_projected_up(device, terrain):
         assert w[1] == pytest.approx(1.0 / (n @ reg.covariance[i] @ n), rel=1e-9)
 
 
-def test_sky_in_the_search_window_flags_the_limb(device):
-    """A closed body: a map on the limb sees sky through its search window, one at the disk centre does not."""
-    v, f = icosphere(4)
-    body = TriangleMesh(100.0 * v, f)
+def _disk_view(device, body: TriangleMesh, centres) -> tuple[np.ndarray, ImageMeta, list]:
+    """A 100 m body seen from 1000 m (4 m pixels, the disk 25 pixels in radius) and 13 x 13 maps of 4 m."""
     cam = Camera.look_at(
         [0.0, -1000.0, 0.0], [0.0, 0.0, 0.0], focal_length=0.1, pixel_pitch=4e-4, width=64, height=64
     )
@@ -329,10 +327,15 @@ def test_sky_in_the_search_window_flags_the_limb(device):
         name="disk", time_s=0.0, camera=cam, sun_direction=[0.0, -0.6, 0.8], sensor=SensorModel(bit_depth=0)
     )
     image = render_view(body.bvh(device, origin="center"), meta, settings=RenderSettings(noise=False)).image
-    maps = [
-        create_lmap(body, [0.0, -100.0, 0.0], scale=4.0, half_size=6, device=device),
-        create_lmap(body, [0.0, -10.0, 99.0], scale=4.0, half_size=6, device=device),  # near the top limb
-    ]
+    maps = [create_lmap(body, c, scale=4.0, half_size=6, device=device) for c in centres]
+    return image, meta, maps
+
+
+def test_sky_in_the_search_window_flags_the_limb(device):
+    """A closed body: a map on the limb sees sky through its search window, one at the disk centre does not."""
+    v, f = icosphere(4)
+    body = TriangleMesh(100.0 * v, f)
+    image, meta, maps = _disk_view(device, body, ([0.0, -100.0, 0.0], [0.0, -10.0, 99.0]))  # centre, top limb
     cfg = RegistrationSettings(limb_emission_deg=90.0, search_radius=3)
     reg = register(maps, [(image, meta)], np.array([[0, 0], [1, 0]]), body, settings=cfg, device=device)
     assert not reg.flags[0] & FLAG_LIMB
@@ -353,17 +356,7 @@ def test_limb_test_looks_at_the_footprint_not_the_search_window(device):
     v, f = icosphere(4)
     rng = np.random.default_rng(3)
     body = TriangleMesh(v * (100.0 + rng.uniform(-1.5, 1.5, len(v)))[:, None], f)
-    cam = Camera.look_at(
-        [0.0, -1000.0, 0.0], [0.0, 0.0, 0.0], focal_length=0.1, pixel_pitch=4e-4, width=64, height=64
-    )
-    meta = ImageMeta(
-        name="disk", time_s=0.0, camera=cam, sun_direction=[0.0, -0.6, 0.8], sensor=SensorModel(bit_depth=0)
-    )
-    image = render_view(body.bvh(device, origin="center"), meta, settings=RenderSettings(noise=False)).image
-    maps = [
-        create_lmap(body, [0.0, -70.7, 70.7], scale=4.0, half_size=6, device=device),  # 45 degrees
-        create_lmap(body, [0.0, -10.0, 99.0], scale=4.0, half_size=6, device=device),  # on the top limb
-    ]
+    image, meta, maps = _disk_view(device, body, ([0.0, -70.7, 70.7], [0.0, -10.0, 99.0]))  # 45 deg, top limb
     pairs = np.array([[0, 0], [1, 0]])
     base = dict(limb_emission_deg=90.0, search_radius=6)  # the sky test alone
     new = register(maps, [(image, meta)], pairs, body, settings=RegistrationSettings(**base), device=device)
