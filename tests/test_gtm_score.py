@@ -115,7 +115,7 @@ def test_gtm_score_cli(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(gw, "project_lmaps", lambda work: ([type("M", (), {"scale": 1.5})()], 3))
     assert main(["gtm", "score", str(model), "--scene", str(path), "--work", str(tmp_path), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["radial_rms_m"] < 1e-3 and abs(out["volume_rel_error"]) < 1e-9
+    assert out["radial_rms_m"] < 1e-3 and abs(out["volume_rel_error"]) < 1e-6  # float32 casts on a GPU: 5e-9
     assert out["scale_m"] == 1.5 and out["similarity"]["scale"] == pytest.approx(1 / 1.02)
     assert main(["gtm", "score", str(model), "--scene", str(path), "--scale", "-1"]) == 2
     assert "--scale" in capsys.readouterr().err

@@ -372,7 +372,9 @@ def test_limb_test_looks_at_the_footprint_not_the_search_window(device):
     assert old.flags[0] & FLAG_LIMB and old.flags[1] & FLAG_LIMB
     assert not new.flags[0] & FLAG_LIMB and new.flags[1] & FLAG_LIMB
     assert new.accepted[0] and old.accepted[0]
-    np.testing.assert_array_equal(new.pixel, old.pixel)  # the flag changes the information only
+    np.testing.assert_allclose(
+        new.pixel, old.pixel, rtol=0, atol=1e-9
+    )  # the flag changes the information only
     w_new = np.linalg.eigvalsh(new.information[0])
     w_old = np.linalg.eigvalsh(old.information[0])
     assert w_new[0] > 0.05 * w_new[1]  # rank 2
