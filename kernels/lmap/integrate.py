@@ -118,16 +118,33 @@ def residual_kernel(
     hy: wp.array(dtype=wp.float64),
     dyi: wp.array(dtype=wp.float64),
     res: wp.array3d(dtype=wp.float64),
-    norms: wp.array2d(dtype=wp.float64),
 ):
-    """res = b - A h; norms[m, 0] += res^2, norms[m, 1] += b^2 (float64 sums)."""
+    """res = b - A h (float64)."""
     m, r, c = wp.tid()
     sn = neighbour_sum(h, hx, dxi, hy, dyi, m, r, c)
-    bp = b[m, r, c]
-    rp = bp - ((sn[1] + w[m, r, c]) * h[m, r, c] - sn[0])
-    res[m, r, c] = rp
-    wp.atomic_add(norms, m, 0, rp * rp)
-    wp.atomic_add(norms, m, 1, bp * bp)
+    res[m, r, c] = b[m, r, c] - ((sn[1] + w[m, r, c]) * h[m, r, c] - sn[0])
+
+
+@wp.kernel
+def norms_kernel(
+    res: wp.array3d(dtype=wp.float64),
+    b: wp.array3d(dtype=wp.float64),
+    norms: wp.array2d(dtype=wp.float64),
+):
+    """norms[m, 0] += sum res^2, norms[m, 1] += sum b^2 over one row (float64); launch dim (M, rows).
+
+    One thread sums a row and adds it once: an atomic add per cell to the same two addresses made
+    the 1025^2 residual norm the slow part of a V-cycle on a GPU."""
+    m, r = wp.tid()
+    s_r = wp.float64(0.0)
+    s_b = wp.float64(0.0)
+    for c in range(res.shape[2]):
+        rp = res[m, r, c]
+        bp = b[m, r, c]
+        s_r += rp * rp
+        s_b += bp * bp
+    wp.atomic_add(norms, m, 0, s_r)
+    wp.atomic_add(norms, m, 1, s_b)
 
 
 @wp.kernel

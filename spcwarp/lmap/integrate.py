@@ -202,14 +202,22 @@ class _Level:
                     device=self.device,
                 )
 
-    def residual(self) -> None:
-        self.norms.zero_()
+    def residual(self, norms: bool = True) -> None:
+        """``res = b - A h``; with ``norms`` also ``self.norms`` = per map (||res||^2, ||b||^2)."""
         wp.launch(
             kint.residual_kernel,
             dim=self.shape,
-            inputs=[self.h, self.b, self.w, *self._geometry(), self.res, self.norms],
+            inputs=[self.h, self.b, self.w, *self._geometry(), self.res],
             device=self.device,
         )
+        if norms:
+            self.norms.zero_()
+            wp.launch(
+                kint.norms_kernel,
+                dim=self.shape[:2],
+                inputs=[self.res, self.b, self.norms],
+                device=self.device,
+            )
 
 
 def _build_levels(fine: _Level, coarsest: int) -> list[_Level]:
@@ -229,7 +237,7 @@ def _vcycle(levels: list[_Level], li: int, pre: int, post: int, coarse_sweeps: i
         lev.sweep(coarse_sweeps)
         return
     lev.sweep(pre, (0, 1))
-    lev.residual()
+    lev.residual(norms=False)  # the V-cycle restricts the residual; only the check needs its norm
     nxt = levels[li + 1]
     wp.launch(kint.restrict_kernel, dim=nxt.shape, inputs=[lev.res, nxt.b], device=lev.device)
     nxt.h.zero_()
