@@ -121,3 +121,12 @@ def test_gtm_score_cli(tmp_path, capsys, monkeypatch):
     assert "--scale" in capsys.readouterr().err
     assert main(["gtm", "score", str(tmp_path / "none.icq"), "--scene", str(path)]) == 2
     assert "none.icq" in capsys.readouterr().err
+    # a model in metres scored as km (the default unit) is 1000 times the body: one line, exit 2
+    in_m = tmp_path / "gtm_m.icq"
+    write_icq(exact, in_m)
+    assert main(["gtm", "score", str(in_m), "--scene", str(path), "--device", "cpu"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert (
+        len(err) == 1 and "gtm_m.icq" in err[0] and "--unit" in err[0] and "times that of the scene" in err[0]
+    )
+    assert main(["gtm", "score", str(in_m), "--unit", "m", "--scene", str(path), "--device", "cpu"]) == 0

@@ -154,7 +154,7 @@ def _build(args: argparse.Namespace) -> int:
 def _score(args: argparse.Namespace) -> int:
     import math
 
-    from spcwarp.core.errors import SpcwarpError
+    from spcwarp.core.errors import InputFileError, SpcwarpError
     from spcwarp.core.mesh import TriangleMesh
     from spcwarp.gtm.score import score_gtm
     from spcwarp.io.icq import read_icq
@@ -164,6 +164,14 @@ def _score(args: argparse.Namespace) -> int:
         raise SpcwarpError(f"--scale: must be a positive number of metres, got {args.scale!r}")
     model = read_icq(args.model, unit=args.unit)
     body = read_scene(args.scene).body
+    r_model = float(np.median(np.linalg.norm(model.in_unit("m").vectors.reshape(-1, 3), axis=1)))
+    r_body = float(np.median(np.linalg.norm(np.asarray(body.vertices, dtype=np.float64), axis=1)))
+    if r_body > 0 and not 0.1 < r_model / r_body < 10.0:  # a km model read as m is 1000 times off
+        raise InputFileError(
+            str(args.model),
+            f"its median radius, read as --unit {args.unit}, is {r_model:.4g} m, {r_model / r_body:.4g} times "
+            f"that of the scene's body ({r_body:.4g} m): is --unit right?",
+        )
     similarity, scale = None, args.scale
     if args.work:
         from spcwarp.gtm.work import project_lmaps
