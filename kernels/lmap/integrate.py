@@ -133,8 +133,9 @@ def norms_kernel(
 ):
     """norms[m, 0] += sum res^2, norms[m, 1] += sum b^2 over one row (float64); launch dim (M, rows).
 
-    One thread sums a row and adds it once: an atomic add per cell to the same two addresses made
-    the 1025^2 residual norm the slow part of a V-cycle on a GPU."""
+    One thread sums a row and adds it once, instead of an atomic add per cell to the same two
+    addresses (about a million contended float64 atomics per norm at 1025^2; suspected, not yet
+    measured, to be much of the 9.6 ms V-cycle on an H200, BENCHMARKS.md)."""
     m, r = wp.tid()
     s_r = wp.float64(0.0)
     s_b = wp.float64(0.0)

@@ -30,6 +30,7 @@ import numpy as np
 
 from spcwarp.core.atomic import OutputLock
 from spcwarp.core.errors import InputFileError, SpcwarpError
+from spcwarp.core.lmaptype import LMap
 from spcwarp.core.mesh import TriangleMesh
 from spcwarp.core.spin import Spin
 from spcwarp.geometry.overlap import landmark_points
@@ -212,6 +213,44 @@ def map_size_warnings(shape: TriangleMesh, settings: TileSettings) -> list[str]:
     return []
 
 
+def _selected_tiles(
+    shape: Any,
+    metas: Sequence[Any],
+    settings: TileSettings,
+    *,
+    min_images: int,
+    away_from: np.ndarray | None = None,
+    min_distance: float = 0.0,
+    device: str | None = None,
+) -> list[LMap]:
+    """The lattice maps on ``shape`` that ``min_images`` images select, optionally at least
+    ``min_distance`` metres from every point of ``away_from`` ((k, 3)), capped at ``settings.max_maps``:
+    well-selected maps first (at least half the best count), each group evenly spread."""
+    import dataclasses
+    import itertools
+
+    from scipy.spatial import cKDTree
+
+    from spcwarp.lmap.extract import select_table
+    from spcwarp.project.tile import capped_order
+
+    every = dataclasses.replace(settings, max_maps=1_000_000)
+    maps = tile_landmarks(shape, metas, settings=every, min_images=min_images, device=device)
+    if not maps:
+        return []
+    counts = np.asarray(select_table(maps, metas).counts())
+    good = counts >= min_images
+    if away_from is not None and len(away_from):
+        dist, _ = cKDTree(np.asarray(away_from, dtype=np.float64)).query(np.array([lm.center for lm in maps]))
+        good &= dist >= min_distance
+    maps = [lm for lm, g in zip(maps, good, strict=True) if g]
+    if len(maps) > settings.max_maps:
+        centres = np.array([lm.center for lm in maps])
+        keep = sorted(itertools.islice(capped_order(centres, counts[good]), settings.max_maps))
+        maps = [maps[k] for k in keep]
+    return maps
+
+
 def tile_project(
     work: str | os.PathLike, settings: TileSettings, *, min_images: int = 3, device: str | None = None
 ) -> dict:
@@ -234,8 +273,6 @@ def tile_project(
     -------
     dict: ``landmarks`` (number), ``created`` (False when the tiles existed)
     """
-    from spcwarp.lmap.extract import select_table
-
     work = Path(work).absolute()
     with OutputLock(work), _open(work) as cat:
         if not cat.begin_step("tile", 0):
@@ -244,21 +281,7 @@ def tile_project(
         metas = [m for _, m in images]
         shape = read_start_shape(work / START_SHAPE)
         base = refine_mesh(shape, 2.0 * settings.scale)
-        import dataclasses
-        import itertools
-
-        from spcwarp.project.tile import capped_order
-
-        every = dataclasses.replace(settings, max_maps=1_000_000)
-        maps = tile_landmarks(base, metas, settings=every, min_images=min_images, device=device)
-        counts = np.asarray(select_table(maps, metas).counts())
-        good = counts >= min_images
-        maps = [lm for lm, g in zip(maps, good, strict=True) if g]
-        if len(maps) > settings.max_maps:
-            # well-selected maps first (at least half the best count), each group evenly spread
-            centres = np.array([lm.center for lm in maps])
-            keep = sorted(itertools.islice(capped_order(centres, counts[good]), settings.max_maps))
-            maps = [maps[k] for k in keep]
+        maps = _selected_tiles(base, metas, settings, min_images=min_images, device=device)
         if not maps:
             raise SpcwarpError(
                 f"no landmark map of scale {settings.scale:g} m and half-size {settings.half_size} is seen by "
@@ -308,8 +331,10 @@ def add_tiles(
 
     On a closed rubble pile (42 m, 25 m maps) the first tiling at overlap 0.3 leaves 8.9 % of the
     q = 64 GTM vectors uncovered, where the GTM keeps the coarse starting shape; adding maps at overlap
-    0.5 after 61 rounds (92 -> 187 landmarks) covered 98.5 % of them and took the GTM's radial RMS
-    from 0.49 to 0.41 m after 10 more rounds (docs/method.md section 6).
+    0.5 with a minimum distance of 7 m after 61 rounds (92 -> 187 landmarks; the same procedure, run
+    as a script before this function) covered 98.5 % of them and took the GTM's radial RMS from 0.49
+    to 0.41 m after 10 more rounds (docs/method.md section 6). Under a ``max_maps`` cap the added maps
+    are taken as :func:`tile_project` takes its first ones.
 
     Parameters
     ----------
@@ -331,10 +356,6 @@ def add_tiles(
     SpcwarpError
         When the project has no tiles yet, or ``scale`` / ``half_size`` differ from the project's.
     """
-    from scipy.spatial import cKDTree
-
-    from spcwarp.lmap.extract import select_table
-
     work = Path(work).absolute()
     with OutputLock(work), _open(work) as cat:
         tile = cat.settings().get("tile")
@@ -352,22 +373,12 @@ def add_tiles(
         step = "tile-add"
         if not cat.begin_step(step, last):
             return {"landmarks": len(lms), "added": 0, "created": False, "round": last}
-        metas = state.metas()
         spacing = (1.0 - settings.overlap) * (2 * settings.half_size + 1) * settings.scale
         dmin = 0.5 * spacing if min_distance is None else float(min_distance)
-        import dataclasses
-
-        every = dataclasses.replace(settings, max_maps=1_000_000)
-        cand = tile_landmarks(state.shape, metas, settings=every, min_images=min_images, device=device)
-        if cand:
-            counts = np.asarray(select_table(cand, metas).counts())
-            cand = [lm for lm, c in zip(cand, counts.tolist(), strict=True) if c >= min_images]
-        if cand:
-            dist, _ = cKDTree(np.array([lm.center for lm in state.lmaps])).query(
-                np.array([lm.center for lm in cand])
-            )
-            cand = [lm for lm, d in zip(cand, dist.tolist(), strict=True) if d >= dmin]
-        cand = cand[: settings.max_maps]
+        cand = _selected_tiles(
+            state.shape, state.metas(), settings, min_images=min_images,
+            away_from=np.array([lm.center for lm in state.lmaps]), min_distance=dmin, device=device,
+        )  # fmt: skip
         prefix = _free_prefix([x.name for x in lms])
         folder = _round_dir(work, 0)
         folder.mkdir(parents=True, exist_ok=True)
