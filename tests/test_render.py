@@ -23,6 +23,11 @@ from spcwarp.render.raycast import RenderSettings, render_radiance, render_scene
 R_SPHERE = 1000.0
 
 
+POINT = RenderSettings(samples=1)
+"""One ray through each pixel centre: the per-pixel closed forms below hold for that ray (the default
+integrates 2 x 2 rays per pixel)."""
+
+
 def _icosphere(subdiv: int = 5, radius: float = R_SPHERE, center=(0.0, 0.0, 0.0)):
     m = trimesh.creation.icosphere(subdivisions=subdiv, radius=radius)
     return m.vertices + np.asarray(center, dtype=np.float64), np.asarray(m.faces)
@@ -65,7 +70,7 @@ def test_sphere_closed_form_per_pixel(device, model):
     cam = _sphere_camera()
     sun = _unit([1.0, 0.8, 0.35])  # phase ~ 40 deg
     mid = MODELS[model]
-    out = render_radiance(mm, cam, sun, photometric_model=model)
+    out = render_radiance(mm, cam, sun, photometric_model=model, settings=POINT)
     rad = out["radiance"].numpy()
     face = out["face"].numpy()
     code = out["shadow_code"].numpy()
@@ -111,7 +116,7 @@ def test_sphere_smooth_shading_matches_analytic(device):
     cam = _sphere_camera()
     sun = _unit([1.0, -0.6, 0.4])
     out = render_radiance(
-        mm, cam, sun, photometric_model="lambert", settings=RenderSettings(shading="smooth")
+        mm, cam, sun, photometric_model="lambert", settings=RenderSettings(samples=1, shading="smooth")
     )
     rad = out["radiance"].numpy()
     nrm = out["normal"].numpy().reshape(cam.height, cam.width, 3)
@@ -131,7 +136,7 @@ def test_sphere_smooth_shading_matches_analytic(device):
     assert ang[away].mean() < 0.025 * edge
     assert np.abs(rad[rows, cols] - mu0s)[away].max() < 0.1 * edge
     # flat shading of the same mesh deviates by up to ~edge / 2
-    flat = render_radiance(mm, cam, sun, photometric_model="lambert")["radiance"].numpy()
+    flat = render_radiance(mm, cam, sun, photometric_model="lambert", settings=POINT)["radiance"].numpy()
     assert np.abs(flat[rows, cols] - mu0s)[away].max() > 0.2 * edge
 
 
@@ -240,7 +245,7 @@ def test_block_on_plane_casts_analytic_shadow(device):
         (300.0, -1500.0, 2500.0), (0.0, 0.0, 0.0), focal_length=0.1, pixel_pitch=1e-3, width=128, height=96
     )
     sun = _unit([-1.0, 0.5, 0.9])
-    out = render_radiance(mm, cam, sun, photometric_model="lambert")
+    out = render_radiance(mm, cam, sun, photometric_model="lambert", settings=POINT)
     face = out["face"].numpy()
     code = out["shadow_code"].numpy()
     rad = out["radiance"].numpy()
@@ -260,7 +265,9 @@ def test_block_on_plane_casts_analytic_shadow(device):
     on_box = face >= len(pt)
     assert (code[on_box] == 2).any() and (code[on_box] == 0).any()
     # without shadow rays the same pixels are lit
-    off = render_radiance(mm, cam, sun, photometric_model="lambert", settings=RenderSettings(shadows=False))
+    off = render_radiance(
+        mm, cam, sun, photometric_model="lambert", settings=RenderSettings(samples=1, shadows=False)
+    )
     assert np.all(off["shadow_code"].numpy()[sure_shadow] == 0)
     np.testing.assert_allclose(off["radiance"].numpy()[sure_shadow], sun[2], rtol=2e-6)
 
@@ -281,7 +288,7 @@ def test_no_self_shadowing_at_grazing_sun(device, elevation_deg):
     )
     e = np.radians(elevation_deg)
     sun = np.array([np.cos(e) * 0.6, np.cos(e) * 0.8, np.sin(e)])
-    out = render_radiance(mm, cam, sun, photometric_model="lambert")
+    out = render_radiance(mm, cam, sun, photometric_model="lambert", settings=POINT)
     vis = out["visible"].numpy().astype(bool)
     assert vis.all()
     assert np.all(out["shadow_code"].numpy() == 0)
@@ -340,7 +347,7 @@ def test_supersampling_equals_block_mean_of_fine_render(device, n):
     )
     sun = _unit([1.0, 0.3, 0.2])
     coarse = render_radiance(mm, cam, sun, photometric_model="gaskell", settings=RenderSettings(samples=n))
-    hi = render_radiance(mm, fine, sun, photometric_model="gaskell")
+    hi = render_radiance(mm, fine, sun, photometric_model="gaskell", settings=POINT)
     block = hi["radiance"].numpy().reshape(cam.height, n, cam.width, n).mean(axis=(1, 3))
     cov_block = hi["coverage"].numpy().reshape(cam.height, n, cam.width, n).mean(axis=(1, 3))
     diff = np.abs(coarse["radiance"].numpy() - block)
@@ -364,7 +371,7 @@ def test_truth_layers_consistent(device):
     cam = _sphere_camera(position=c + [0.0, 5000.0, 0.0], target=c)
     sun = _unit([0.3, 1.0, 0.5])
     scene = Scene(TriangleMesh(v, f, alb), [View("v0", 0.0, cam, sun, photometric_model="gaskell")])
-    (img,) = render_scene(scene, device=device)
+    (img,) = render_scene(scene, device=device, settings=POINT)
     t = img.truth
     vis = t["visible"]
     assert vis.sum() > 1000
@@ -445,7 +452,7 @@ def test_generated_terrain_scene_renders(device):
         resolution=1.0,
         campaign=scenegen.Campaign(n_images=2, image_size=(40, 32)),
     )
-    imgs = render_scene(scene, device=device)
+    imgs = render_scene(scene, device=device, settings=POINT)
     assert len(imgs) == 2
     for r, v in zip(imgs, scene.views, strict=True):
         assert r.image.shape == (32, 40) and r.meta.camera.width == 40

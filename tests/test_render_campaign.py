@@ -121,7 +121,7 @@ def test_resume_extends_finished_campaign(stage, tmp_path):
     # resuming with other settings is refused, and the finished directory stays as it was
     with pytest.raises(ValueError, match="cannot resume"):
         render_campaign(
-            stage, out, settings=RenderSettings(samples=2), device="cpu", resume=True, progress=False
+            stage, out, settings=RenderSettings(samples=3), device="cpu", resume=True, progress=False
         )
     assert (out / MANIFEST_NAME).is_file()
 
@@ -246,7 +246,9 @@ def test_committed_example_scene_renders(tmp_path):
 
     stage = Path(__file__).resolve().parents[1] / "scenes" / "tiny_rubble.usda"
     out = tmp_path / "tiny"
-    assert main(["render", str(stage), "--out", str(out), "--device", "cpu", "--quiet"]) == 0
+    assert (
+        main(["render", str(stage), "--out", str(out), "--device", "cpu", "--samples", "1", "--quiet"]) == 0
+    )
     images = read_campaign(out)
     assert len(images) == 4
     for img, meta in images:

@@ -145,7 +145,7 @@ class DatasetSettings:
     >>> from spcwarp.dataset.make import DatasetSettings
     >>> s = DatasetSettings(bodies=2, views=3, image_size=(64, 64))
     >>> s.kinds, s.to_dict()["render"]["samples"]
-    (('rubble-pile', 'elongated', 'terrain'), 1)
+    (('rubble-pile', 'elongated', 'terrain'), 2)
     >>> DatasetSettings(kinds=("comet",))
     Traceback (most recent call last):
     ...
