@@ -16,6 +16,7 @@ from spcwarp.lmap.grid import (
     heightfield_triangles,
     map_axes,
     shape_bvh,
+    surface_normal,
 )
 
 
@@ -161,6 +162,29 @@ def test_create_lmap_on_sphere(device):
     r = np.linalg.norm(m.heights_to_points(), axis=-1)
     assert r.max() < radius + 1e-3 and r.min() > radius - 0.4  # on the facets, inside the sphere
     assert -11.0 < m.heights[0, 0] < -9.0  # curvature: -(100^2 + 100^2) / (2 R) = -10 m
+
+
+def test_surface_normal_from_the_mesh_tree_equals_the_pass_over_all_triangles():
+    """The cached centroid tree of a mesh picks the triangles the pass over every triangle picks."""
+    from spcwarp.core.mesh import TriangleMesh
+
+    rng = np.random.default_rng(3)
+    v, f = icosphere(100.0, 4)
+    v = v * (1.0 + 0.05 * rng.standard_normal(len(v)))[:, None]  # a rough, non-convex body
+    mesh = TriangleMesh(v, f)
+    for _ in range(20):
+        d = rng.standard_normal(3)
+        p = 100.0 * d / np.linalg.norm(d)
+        for radius in (0.5, 5.0, 12.0, 40.0):  # 0.5 m holds fewer than 8 centroids: the nearest 8
+            ref = surface_normal(v, f, p, radius)
+            fast = surface_normal(v, f, p, radius, mesh=mesh)
+            np.testing.assert_allclose(fast, ref, atol=1e-12)
+    assert mesh.centroid_tree() is mesh.centroid_tree()  # built once
+    c, x = mesh.face_data()
+    import trimesh
+
+    np.testing.assert_allclose(np.linalg.norm(x, axis=1).sum() / 2, trimesh.Trimesh(v, f, process=False).area)
+    np.testing.assert_allclose(c, v[f].mean(axis=1))
 
 
 def test_create_lmap_on_tilted_plane_and_misses(device):

@@ -95,7 +95,7 @@ def make_problem(device: str, sz: dict, *, seed: int = 0):
     (SpcState, dict of setup facts: terrain size, triangles, seconds to render and to create maps)
     """
     from spcwarp.core.mesh import TriangleMesh
-    from spcwarp.lmap.grid import create_lmap
+    from spcwarp.lmap.grid import create_lmap, shape_bvh
     from spcwarp.lmap.mapping import smooth_mesh
     from spcwarp.project.spc import SpcState
     from spcwarp.project.tile import landmark_name
@@ -122,8 +122,11 @@ def make_problem(device: str, sz: dict, *, seed: int = 0):
     xs = np.linspace(-half, half, side)
     pts = np.array([[x, y, 0.0] for y in xs for x in xs])[:m]
     t0 = time.perf_counter()
+    # one BVH of the starting shape for every map, as `project tile` does (a mesh passed instead
+    # would give each map a BVH of its own, at its own origin)
+    bvh = shape_bvh(start, origin=pts.mean(axis=0), device=device)
     lmaps = [
-        create_lmap(start, p, scale=gsd, half_size=q, name=landmark_name(k), device=device)
+        create_lmap(bvh, p, scale=gsd, half_size=q, name=landmark_name(k), device=device)
         for k, p in enumerate(pts)
     ]
     t_maps = time.perf_counter() - t0

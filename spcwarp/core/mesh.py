@@ -234,6 +234,8 @@ class TriangleMesh:
         self.triangles = t
         self.albedo = a
         self._normals: np.ndarray | None = None
+        self._faces: tuple[np.ndarray, np.ndarray] | None = None
+        self._tree: Any = None
         self._bvh: dict[tuple, MeshBVH] = {}
         self._lock = threading.Lock()
 
@@ -297,6 +299,38 @@ class TriangleMesh:
             n.flags.writeable = False
             self._normals = n
         return self._normals
+
+    def face_data(self) -> tuple[np.ndarray, np.ndarray]:
+        """Triangle centroids and edge cross products (cached).
+
+        Returns
+        -------
+        centroids : (m, 3) float64, metres
+        cross : (m, 3) float64, m^2; ``(p1 - p0) x (p2 - p0)``, twice the area times the outward normal
+        """
+        if self._faces is None:
+            tri = self.vertices[self.triangles]
+            c = tri.mean(axis=1)
+            x = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+            c.flags.writeable = False
+            x.flags.writeable = False
+            self._faces = (c, x)
+        return self._faces
+
+    def centroid_tree(self) -> Any:
+        """A ``scipy.spatial.cKDTree`` of the triangle centroids (cached; built on first use).
+
+        The neighbourhood queries of many maps on one large shape (a map's normal from the triangles
+        within its footprint) then cost O(log m + k) each instead of a pass over all ``m`` triangles.
+        """
+        if self._tree is None:
+            from scipy.spatial import cKDTree
+
+            tree = cKDTree(self.face_data()[0])
+            with self._lock:
+                if self._tree is None:
+                    self._tree = tree
+        return self._tree
 
     def bounding_center(self) -> np.ndarray:
         """(3,) float64 centre of the vertices' bounding box, metres."""

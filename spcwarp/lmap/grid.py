@@ -90,6 +90,7 @@ def surface_normal(
     *,
     min_triangles: int = 8,
     bvh: MeshBVH | None = None,
+    mesh: TriangleMesh | None = None,
 ) -> np.ndarray:
     """The shape's outward normal around a point, float64.
 
@@ -105,23 +106,43 @@ def surface_normal(
     radius : float, metres
     min_triangles : int
     bvh : MeshBVH of the same shape, optional
+    mesh : TriangleMesh of the same shape, optional (default: ``bvh``'s mesh). With a mesh the
+        triangles are found in its cached centroid tree (:meth:`TriangleMesh.centroid_tree`), so many
+        calls on one large shape do not each pass over every triangle; the same triangles are chosen.
 
     Returns
     -------
     (3,) float64 unit vector
     """
+    point = np.asarray(point, dtype=np.float64).reshape(3)
+    if mesh is None and bvh is not None:
+        mesh = bvh.source
+    if mesh is not None:
+        _, cross = mesh.face_data()
+        tree = mesh.centroid_tree()
+        near = np.asarray(tree.query_ball_point(point, radius), dtype=np.int64)
+        if near.size >= min_triangles:
+            n = cross[np.sort(near)].sum(axis=0)
+        elif bvh is not None:
+            _, f, (u, v) = closest_surface_point(bvh, point)
+            vn = bvh.source.vertex_normals()[bvh.triangles[f]]
+            n = u * vn[0] + v * vn[1] + (1.0 - u - v) * vn[2]
+        else:
+            _, idx = tree.query(point, k=min(min_triangles, len(cross)))
+            n = cross[np.atleast_1d(idx)].sum(axis=0)
+        norm = np.linalg.norm(n)
+        if norm == 0 or not np.isfinite(norm):
+            raise SpcwarpError("the shape's triangles near the point have no defined mean normal")
+        return n / norm
     tri = vertices[triangles]
     cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])  # 2 * area * normal
     dist = np.linalg.norm(tri.mean(axis=1) - point, axis=1)
     near = dist <= radius
-    if near.sum() >= min_triangles:
-        n = cross[near].sum(axis=0)
-    elif bvh is not None:
-        _, f, (u, v) = closest_surface_point(bvh, point)
-        vn = bvh.source.vertex_normals()[bvh.triangles[f]]
-        n = u * vn[0] + v * vn[1] + (1.0 - u - v) * vn[2]
-    else:
-        n = cross[np.argsort(dist)[:min_triangles]].sum(axis=0)
+    n = (
+        cross[near].sum(axis=0)
+        if near.sum() >= min_triangles
+        else cross[np.argsort(dist)[:min_triangles]].sum(axis=0)
+    )
     norm = np.linalg.norm(n)
     if norm == 0 or not np.isfinite(norm):
         raise SpcwarpError("the shape's triangles near the point have no defined mean normal")
@@ -238,7 +259,9 @@ def create_lmap(
 
     Parameters
     ----------
-    shape : MeshBVH or anything :func:`shape_bvh` accepts (e.g. a scene's body)
+    shape : MeshBVH or anything :func:`shape_bvh` accepts (e.g. a scene's body). A mesh gets a BVH
+        at ``point`` as its origin, built for this map and cached on the mesh; for many maps on one
+        shape pass one :func:`shape_bvh` (origin near the maps) instead, as ``project tile`` does
     point : (3,) float, metres, body frame; the map goes to the closest surface point
     scale : float, metres per pixel (s)
     half_size : int (Q), default 49 (99 x 99 pixels)
