@@ -133,9 +133,9 @@ class RenderSettings:
         Sub-pixel rays per pixel along each axis: ``samples**2`` stratified rays per pixel
         (antialiasing); the truth layers always come from the pixel-centre ray. The bound keeps a
         frame's work within ``256`` rays per pixel. A detector integrates over its pixel; one ray
-        per pixel (``1``) samples one point of it, which on a mesh as fine as the pixel shows one
-        facet's brightness per pixel (aliasing). Measured on a rendered 240 m terrain (roughness
-        3 m, 1 m pixels; docs/method.md section 6): the images at 1 and 2 rays per axis differ by
+        per pixel (``1``) samples one point of it, which on a mesh as fine as the pixel or finer shows
+        one facet's brightness per pixel (aliasing). Measured on a rendered 240 m terrain (roughness
+        3 m, 0.5 m facets, 1 m pixels; docs/method.md section 6): the images at 1 and 2 rays per axis differ by
         15 % of their mean brightness on average, and L-maps built from the true heights with the
         true cameras settle at 0.160 GSD height RMS from point-sampled images against 0.130 GSD at
         2 x 2 rays (0.131 at 3 x 3), so 2 is the default; 1 remains for speed.
