@@ -130,19 +130,16 @@ def surface_normal(
         else:
             _, idx = tree.query(point, k=min(min_triangles, len(cross)))
             n = cross[np.atleast_1d(idx)].sum(axis=0)
-        norm = np.linalg.norm(n)
-        if norm == 0 or not np.isfinite(norm):
-            raise SpcwarpError("the shape's triangles near the point have no defined mean normal")
-        return n / norm
-    tri = vertices[triangles]
-    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])  # 2 * area * normal
-    dist = np.linalg.norm(tri.mean(axis=1) - point, axis=1)
-    near = dist <= radius
-    n = (
-        cross[near].sum(axis=0)
-        if near.sum() >= min_triangles
-        else cross[np.argsort(dist)[:min_triangles]].sum(axis=0)
-    )
+    else:  # plain arrays: one pass over every triangle
+        tri = vertices[triangles]
+        cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])  # 2 * area * normal
+        dist = np.linalg.norm(tri.mean(axis=1) - point, axis=1)
+        near = dist <= radius
+        n = (
+            cross[near].sum(axis=0)
+            if near.sum() >= min_triangles
+            else cross[np.argsort(dist)[:min_triangles]].sum(axis=0)
+        )
     norm = np.linalg.norm(n)
     if norm == 0 or not np.isfinite(norm):
         raise SpcwarpError("the shape's triangles near the point have no defined mean normal")
